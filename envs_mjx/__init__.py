@@ -1,0 +1,26 @@
+"""Environments as pure functions over pytrees (thesis 3.4, chapter 4).
+
+Every environment module exposes the same small interface, so the training
+loop never special-cases one:
+
+``default_config()``            config defaults for runs on it (steps per episode, ...)
+``default_params(...)``         parameters of one task instance
+``params_from(static, hp)``     the same from a run's static config and dynamic hparams
+``reset(params, key)``          -> ``(state, obs)``
+``step(params, state, a, key)`` -> ``(state, obs, done)``; ``done`` = terminal
+``goal / success / solved``     what the reward functions and the evaluation test
+``REWARDS``                     name -> reward function (thesis 3.1: the agent's side)
+``obs_size / num_actions / action_mask / OBS_DTYPE``  shapes for the learner
+"""
+from __future__ import annotations
+
+import importlib
+from types import ModuleType
+
+ENVS = ("bitflip",)
+
+
+def get(name: str) -> ModuleType:
+    if name not in ENVS:
+        raise KeyError(name)
+    return importlib.import_module(f"envs_mjx.{name}")

@@ -1,0 +1,28 @@
+"""Multilayer perceptrons used by every learner (thesis 3.3, table 3.1).
+
+Hidden layers are ReLU; weights start Glorot-uniform with zero biases, Keras's
+defaults, which the thesis's Keras models used.
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+import flax.linen as nn
+import jax.numpy as jnp
+
+
+class MLP(nn.Module):
+    """``hidden`` ReLU layers, then a linear (or tanh) output of size ``out``."""
+
+    hidden: Sequence[int]
+    out: int
+    tanh_output: bool = False
+
+    @nn.compact
+    def __call__(self, x):
+        dense = lambda size: nn.Dense(size, kernel_init=nn.initializers.glorot_uniform())
+        x = x.astype(jnp.float32)
+        for size in self.hidden:
+            x = nn.relu(dense(size)(x))
+        x = dense(self.out)(x)
+        return jnp.tanh(x) if self.tanh_output else x

@@ -1,0 +1,17 @@
+"""sles-jax: the thesis 'A Self Learning Embedded System' (Bechtold 2019) as vmapped JAX graphs.
+
+Python API: ``run_sweep(grid, ...)`` runs a grid (``sles_jax.grid.Grid``) and
+returns what it wrote; ``load_policy(run_dir, index)`` gives a saved agent's
+greedy policy as a NumPy callable.
+"""
+import importlib
+
+_EXPORTS = {"Config": "config", "ConfigError": "config", "Grid": "grid", "load_policy": "policy",
+            "run_sweep": "sweep", "SweepResult": "sweep"}
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name):  # lazy, so `python -m sles_jax.sweep` does not import the module twice
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(f"sles_jax.{_EXPORTS[name]}"), name)
+    raise AttributeError(name)

@@ -1,0 +1,295 @@
+"""Run configuration: one flat, validated ``Config`` per agent, split into
+``Static`` (decides the compiled graph) and ``HParams`` (vmapped data).
+
+A run is the thesis's 4-tuple ``(M, E, RM, RF)`` (eq. 3.3) plus schedule and
+hyperparameters.  Every field is marked ``static`` (it fixes array shapes or
+the program) or ``dynamic`` (an array per agent, so agents that differ in it
+share one graph).  ``None`` means *auto* and is resolved per graph:
+``max_batch`` = the largest ``batch_size``, ``n_max`` = the largest ``n``,
+``explore_steps`` = episodes x steps per episode (thesis 3.3).
+"""
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import typing
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+
+import envs_mjx
+
+ALGORITHMS = {"dqn": "dqn", "ddqn": "dqn"}  # algorithm -> learner family (static)
+EXPLORATIONS = ("eg",)
+REPLAYS = ("expr",)
+
+
+class ConfigError(ValueError):
+    """Bad user input; the CLI prints it as one line and exits with status 2."""
+
+
+def _field(default, kind: str, help: str, check=None):
+    return field(default=default, metadata={"kind": kind, "help": help, "check": check})
+
+
+def _positive(v):
+    return None if v >= 1 else "must be >= 1"
+
+
+def _nonneg(v):
+    return None if v >= 0 else "must be >= 0"
+
+
+def _unit(v):
+    return None if 0.0 <= v <= 1.0 else "must be in [0, 1]"
+
+
+def _auto_positive(v):
+    return None if v is None or v >= 1 else "must be >= 1 or 'auto'"
+
+
+@dataclass(frozen=True)
+class Config:
+    """Everything one agent's run needs.  ``--set key=value`` overrides any field."""
+
+    # -- the method RL = (M, E, RM, RF), thesis eq. 3.3 --
+    env: str = _field("bitflip", "static", f"environment: {', '.join(envs_mjx.ENVS)}")
+    algorithm: str = _field("ddqn", "static*", "M: dqn | ddqn (family static, DQN/DDQN switch is data)")
+    exploration: str = _field("eg", "static", "E: eg (epsilon-greedy)")
+    replay: str = _field("expr", "static", "RM: expr (uniform experience replay)")
+    reward: str = _field("shaped", "dynamic", "RF: a reward function of the environment")
+    # -- schedule --
+    episodes: int = _field(50, "static", "training episodes", _positive)
+    steps_per_episode: int = _field(200, "static", "environment steps per episode", _positive)
+    eval_every: int = _field(1, "static", "greedy evaluation after every k-th episode", _positive)
+    eval_episodes: int = _field(1, "static", "greedy episodes per evaluation", _positive)
+    warmup_steps: int = _field(128, "static", "environment steps before the first gradient step", _nonneg)
+    chunk_episodes: int = _field(1, "static", "episodes per compiled chunk call (must divide episodes)",
+                                 _positive)
+    # -- shapes --
+    hidden: tuple = _field((64, 128), "static", "hidden layer sizes, e.g. 64,128 (table 3.1)")
+    capacity: int = _field(500_000, "static", "replay capacity (never more slots than steps)", _positive)
+    max_batch: typing.Optional[int] = _field(None, "static", "slots sampled per step ('auto' = largest batch)",
+                                             _auto_positive)
+    n_max: typing.Optional[int] = _field(None, "static", "bit-flip padding length ('auto' = largest n)",
+                                         _auto_positive)
+    # -- dynamic hyperparameters --
+    seed: int = _field(0, "dynamic", "random seed (grids add 0..seeds-1)", _nonneg)
+    lr: float = _field(1e-3, "dynamic", "Adam learning rate", _nonneg)
+    gamma: float = _field(0.98, "dynamic", "discount factor", _unit)
+    tau: float = _field(1e-3, "dynamic", "soft target update factor (DDQN)", _unit)
+    batch_size: int = _field(64, "dynamic", "minibatch size (masked inside max_batch)", _positive)
+    eps_start: float = _field(1.0, "dynamic", "epsilon at step 0", _unit)
+    eps_end: float = _field(0.1, "dynamic", "epsilon after explore_steps", _unit)
+    explore_steps: typing.Optional[int] = _field(None, "dynamic",
+                                                 "annealing horizon ('auto' = episodes x steps)", _auto_positive)
+    n: int = _field(8, "dynamic", "bit-flip vector length", _positive)
+    target_seed: int = _field(0, "dynamic", "bit-flip target table seed", _nonneg)
+
+    def replace(self, **changes) -> "Config":
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        return {f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v)
+                for f in dataclasses.fields(self)}
+
+
+FIELDS = {f.name: f for f in dataclasses.fields(Config)}
+_TYPES = typing.get_type_hints(Config)
+STATIC_FIELDS = tuple(n for n, f in FIELDS.items() if f.metadata["kind"].startswith("static"))
+
+
+def describe_fields() -> str:
+    """A table of every config field, its kind, default and meaning (for ``--help``)."""
+    rows = []
+    for name, f in FIELDS.items():
+        default = f.default if f.default is not None else "auto"
+        if isinstance(default, tuple):
+            default = ",".join(map(str, default))
+        rows.append(f"  {name:<18} {f.metadata['kind']:<8} {str(default):<10} {f.metadata['help']}")
+    return "\n".join(rows)
+
+
+def _type_name(tp) -> str:
+    if tp is tuple:
+        return "a comma-separated list of integers"
+    base = [a for a in typing.get_args(tp) if a is not type(None)] or [tp]
+    name = {int: "an integer", float: "a number", str: "a string"}[base[0]]
+    return name + (" or 'auto'" if type(None) in typing.get_args(tp) else "")
+
+
+def coerce(key: str, value):
+    """``value`` (a CLI string or a Python object) as the type of field ``key``."""
+    if key not in FIELDS:
+        near = difflib.get_close_matches(key, FIELDS, n=1)
+        hint = f" (did you mean '{near[0]}'?)" if near else ""
+        raise ConfigError(f"unknown config key '{key}'{hint}; see --help for the list of keys")
+    tp = _TYPES[key]
+    optional = type(None) in typing.get_args(tp)
+    base = next((a for a in typing.get_args(tp) if a is not type(None)), tp)
+    bad = ConfigError(f"invalid value {value!r} for {key}: expected {_type_name(tp)}")
+    if optional and (value is None or (isinstance(value, str) and value.lower() in ("auto", "none"))):
+        return None
+    try:
+        if base is tuple:
+            items = value.split(",") if isinstance(value, str) else list(value)
+            out = tuple(int(str(v).strip()) for v in items)
+            if not out:
+                raise ValueError
+            return out
+        if base is int:
+            if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
+                raise ValueError
+            return int(value) if not isinstance(value, str) else int(value.strip())
+        if base is float:
+            if isinstance(value, bool):
+                raise ValueError
+            out = float(value)
+            if not np.isfinite(out):
+                raise ValueError
+            return out
+        if not isinstance(value, str):
+            raise ValueError
+        return value
+    except (TypeError, ValueError):
+        raise bad from None
+
+
+def parse_set(item: str) -> tuple[str, object]:
+    """``'key=value'`` from ``--set`` as a typed pair."""
+    if "=" not in item:
+        raise ConfigError(f"--set expects key=value, got {item!r}")
+    key, value = item.split("=", 1)
+    key = key.strip()
+    return key, coerce(key, value)
+
+
+def validate(cfg: Config) -> None:
+    """Raise ``ConfigError`` naming the first out-of-range value and what is allowed."""
+
+    def choice(key, allowed):
+        if getattr(cfg, key) not in allowed:
+            raise ConfigError(f"invalid {key} {getattr(cfg, key)!r}: allowed are {', '.join(allowed)}")
+
+    choice("env", envs_mjx.ENVS)
+    choice("algorithm", tuple(ALGORITHMS))
+    choice("exploration", EXPLORATIONS)
+    choice("replay", REPLAYS)
+    choice("reward", tuple(envs_mjx.get(cfg.env).REWARDS))
+    for name, f in FIELDS.items():
+        check = f.metadata["check"]
+        if check is not None and (msg := check(getattr(cfg, name))):
+            raise ConfigError(f"invalid {name} {getattr(cfg, name)!r}: {msg}")
+    if any(h < 1 for h in cfg.hidden):
+        raise ConfigError(f"invalid hidden {cfg.hidden!r}: every layer needs >= 1 unit")
+    if cfg.batch_size > cfg.capacity:
+        raise ConfigError(f"invalid batch_size {cfg.batch_size}: must be <= capacity ({cfg.capacity})")
+    if cfg.max_batch is not None and cfg.batch_size > cfg.max_batch:
+        raise ConfigError(f"invalid batch_size {cfg.batch_size}: must be <= max_batch ({cfg.max_batch})")
+    if cfg.n_max is not None and cfg.n > cfg.n_max:
+        raise ConfigError(f"invalid n {cfg.n}: must be <= n_max ({cfg.n_max})")
+    if cfg.episodes % cfg.chunk_episodes:
+        raise ConfigError(f"invalid chunk_episodes {cfg.chunk_episodes}: must divide episodes ({cfg.episodes})")
+
+
+@dataclass(frozen=True)
+class Static:
+    """The shape-fixing part of a config: one compiled graph per distinct value."""
+
+    env: str
+    family: str
+    exploration: str
+    replay: str
+    episodes: int
+    steps_per_episode: int
+    eval_every: int
+    eval_episodes: int
+    warmup_steps: int
+    chunk_episodes: int
+    hidden: tuple
+    slots: int  # replay slots actually allocated: min(capacity, episodes x steps)
+    max_batch: int
+    n_max: int
+
+    @property
+    def total_steps(self) -> int:
+        return self.episodes * self.steps_per_episode
+
+    @property
+    def num_evals(self) -> int:
+        return self.episodes // self.eval_every
+
+    @property
+    def num_chunks(self) -> int:
+        return self.episodes // self.chunk_episodes
+
+
+def group_key(cfg: Config) -> tuple:
+    """Configs with equal keys share a graph (``algorithm`` counts through its family)."""
+    return tuple(ALGORITHMS[cfg.algorithm] if k == "algorithm" else getattr(cfg, k) for k in STATIC_FIELDS)
+
+
+def resolve_group(configs: list[Config]) -> tuple[Static, list[Config]]:
+    """Fill the 'auto' fields of configs that share a graph; return its ``Static`` and the resolved configs."""
+    first = configs[0]
+    max_batch = first.max_batch or max(c.batch_size for c in configs)
+    n_max = first.n_max or max(c.n for c in configs)
+    resolved = [c.replace(max_batch=max_batch, n_max=n_max,
+                          explore_steps=c.explore_steps or c.episodes * c.steps_per_episode)
+                for c in configs]
+    for c in resolved:
+        validate(c)
+    static = Static(
+        env=first.env, family=ALGORITHMS[first.algorithm], exploration=first.exploration,
+        replay=first.replay, episodes=first.episodes, steps_per_episode=first.steps_per_episode,
+        eval_every=first.eval_every, eval_episodes=first.eval_episodes, warmup_steps=first.warmup_steps,
+        chunk_episodes=first.chunk_episodes, hidden=tuple(first.hidden),
+        slots=min(first.capacity, first.episodes * first.steps_per_episode),
+        max_batch=max_batch, n_max=n_max)
+    return static, resolved
+
+
+def group_configs(configs: list[Config]) -> list[tuple[Static, list[int], list[Config]]]:
+    """Split agents into graphs: ``[(static, agent_indices, resolved_configs), ...]`` in first-seen order."""
+    groups: dict[tuple, list[int]] = {}
+    for i, c in enumerate(configs):
+        groups.setdefault(group_key(c), []).append(i)
+    out = []
+    for indices in groups.values():
+        static, resolved = resolve_group([configs[i] for i in indices])
+        out.append((static, indices, resolved))
+    return out
+
+
+class HParams(NamedTuple):
+    """The dynamic part of a config as arrays (one row per agent once stacked)."""
+
+    seed: np.ndarray  # uint32
+    lr: np.ndarray
+    gamma: np.ndarray
+    tau: np.ndarray
+    double: np.ndarray  # 1.0 for DDQN, 0.0 for DQN
+    batch_size: np.ndarray  # int32
+    eps_start: np.ndarray
+    eps_end: np.ndarray
+    explore_steps: np.ndarray
+    reward: np.ndarray  # int32 index into the environment's REWARDS
+    n: np.ndarray  # int32
+    target_seed: np.ndarray  # uint32
+
+
+def hparams(cfg: Config) -> HParams:
+    """One resolved config's dynamic values as typed scalars."""
+    f32 = np.float32
+    return HParams(
+        seed=np.uint32(cfg.seed), lr=f32(cfg.lr), gamma=f32(cfg.gamma), tau=f32(cfg.tau),
+        double=f32(cfg.algorithm == "ddqn"), batch_size=np.int32(cfg.batch_size),
+        eps_start=f32(cfg.eps_start), eps_end=f32(cfg.eps_end), explore_steps=f32(cfg.explore_steps),
+        reward=np.int32(list(envs_mjx.get(cfg.env).REWARDS).index(cfg.reward)),
+        n=np.int32(cfg.n), target_seed=np.uint32(cfg.target_seed))
+
+
+def stack_hparams(configs: list[Config]) -> HParams:
+    rows = [hparams(c) for c in configs]
+    return HParams(*(np.stack(col) for col in zip(*rows)))

@@ -1,0 +1,127 @@
+"""Run directories: what a sweep writes and how it is read back.
+
+``RUN_DIR/config.json``  grid, resolved config of every agent, graphs, versions, device
+``RUN_DIR/summary.csv``  one row per agent: varied config fields, final metrics, wall time
+``RUN_DIR/curves.npz``   evaluation and training curves, leading axis = agent
+``RUN_DIR/params/agent_NNNNN.npz``  final network parameters of each agent
+
+Every file is written to a temporary name and renamed, so a crash never
+leaves a half-written file under its real name.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import platform
+import sys
+from importlib import metadata
+from pathlib import Path
+
+import jax
+import numpy as np
+from flax import traverse_util
+
+from sles_jax.config import ConfigError
+
+PACKAGES = ("jax", "jaxlib", "flax", "optax", "chex", "numpy", "mujoco", "mujoco-mjx")
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def make_run_dir(path: Path) -> Path:
+    """Create a new run directory; refuse one that already exists."""
+    if path.exists():
+        raise ConfigError(f"output directory {str(path)!r} already exists: choose a new --out")
+    try:
+        path.mkdir(parents=True)
+        (path / "params").mkdir()
+    except OSError as e:
+        raise ConfigError(f"cannot create output directory {str(path)!r}: {e.strerror}") from None
+    return path
+
+
+def versions() -> dict:
+    out = {"python": sys.version.split()[0]}
+    for name in PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def device_description() -> str:
+    """The accelerator JAX runs on, e.g. 'gpu: NVIDIA H100 80GB HBM3 x1' or 'cpu: <model> (N cores)'."""
+    devices = jax.devices()
+    d = devices[0]
+    if d.platform == "cpu":
+        return f"cpu: {cpu_model()} ({os.cpu_count()} cores)"
+    return f"{d.platform}: {d.device_kind} x{len(devices)}"
+
+
+def write_json(path: Path, obj) -> None:
+    atomic_write(path, (json.dumps(obj, indent=2, default=_json_default) + "\n").encode())
+
+
+def _json_default(x):
+    if isinstance(x, (np.integer, np.floating, np.bool_)):
+        return x.item()
+    if isinstance(x, tuple):
+        return list(x)
+    raise TypeError(type(x))
+
+
+def write_csv(path: Path, rows: list[dict]) -> None:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write(path, buf.getvalue().encode())
+
+
+def write_npz(path: Path, arrays: dict) -> None:
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    atomic_write(path, buf.getvalue())
+
+
+def params_path(run_dir: Path, index: int) -> Path:
+    return Path(run_dir) / "params" / f"agent_{index:05d}.npz"
+
+
+def save_params(run_dir: Path, index: int, params) -> None:
+    flat = traverse_util.flatten_dict(jax.device_get(params), sep="/")
+    write_npz(params_path(run_dir, index), {k: np.asarray(v) for k, v in flat.items()})
+
+
+def load_params(run_dir: Path, index: int):
+    with np.load(params_path(run_dir, index)) as f:
+        return traverse_util.unflatten_dict({k: f[k] for k in f.files}, sep="/")
+
+
+def read_config(run_dir: Path) -> dict:
+    path = Path(run_dir) / "config.json"
+    if not path.is_file():
+        raise ConfigError(f"{str(run_dir)!r} is not a run directory (no config.json)")
+    return json.loads(path.read_text())
+
+
+def read_summary(run_dir: Path) -> list[dict]:
+    with open(Path(run_dir) / "summary.csv", newline="") as f:
+        return list(csv.DictReader(f))

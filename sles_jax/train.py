@@ -1,0 +1,174 @@
+"""The training loop of algorithms 3-5 as one compiled, vmapped graph.
+
+``make_train(static)`` returns ``Train(init, chunk)``:
+
+* ``init(hparams, keys) -> Carry``: every agent's learner, replay memory,
+  exploration state and environment, from per-agent hyperparameters and keys.
+* ``chunk(carry, hparams) -> (carry, metrics)``: advances every agent by
+  ``static.chunk_episodes`` episodes.  Per step and agent: explore -> env step
+  -> reward (the agent's RF, thesis 3.1) -> store -> one gradient step once
+  ``warmup_steps`` have passed.  After every ``eval_every``-th episode the
+  greedy policy runs ``eval_episodes`` episodes inside the graph.
+
+The host calls the same compiled ``chunk`` over and over (progress, metrics,
+later checkpoints between calls): one compilation per ``Static``.  Schedules
+(warm-up, evaluation) depend only on the shared step counter, so their
+``lax.cond``s stay real branches under ``vmap``.
+"""
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+import envs_mjx
+from algorithms import dqn, exploration, replay as replay_lib
+from algorithms.replay import Transition
+from sles_jax.config import Static
+
+TRACE_COUNT = {"chunk": 0}  # how many times the chunk graph was traced (= compiled)
+
+
+class AgentState(NamedTuple):
+    learner: Any
+    replay: Any
+    explore: Any
+    env_state: Any
+    obs: jax.Array
+    key: jax.Array
+
+
+class Carry(NamedTuple):
+    agents: AgentState  # every leaf has a leading agent axis
+    episode: jax.Array  # int32 scalar: episodes completed, shared by all agents
+
+
+class Train(NamedTuple):
+    init: Any
+    chunk: Any
+    policy: Any  # (params, obs, action_mask) -> greedy action, for saved agents
+
+
+def tree_where(cond, a, b):
+    return jax.tree.map(lambda x, y: jnp.where(cond, x, y), a, b)
+
+
+def learners(static: Static, env) -> dqn.Learner:
+    """The learner (M) for a static config's family."""
+    return {"dqn": lambda: dqn.make(static.hidden, env.num_actions(static))}[static.family]()
+
+
+def make_train(static: Static) -> Train:
+    env = envs_mjx.get(static.env)
+    learner = learners(static, env)
+    memory = replay_lib.get(static.replay)
+    explore = exploration.EXPLORATIONS[static.exploration]
+    reward_fns = tuple(env.REWARDS.values())
+    action_dtype = jnp.uint8 if env.num_actions(static) <= 256 else jnp.int32
+    steps = static.steps_per_episode
+
+    def reward(hp, params, obs, action, next_obs, goal):
+        """The agent's reward function RF, chosen per agent by ``hp.reward``."""
+        return jax.lax.switch(hp.reward, reward_fns, params, obs, action, next_obs, goal)
+
+    def init_agent(hp, key) -> AgentState:
+        params = env.params_from(static, hp)
+        key, k_net, k_env = jax.random.split(key, 3)
+        env_state, obs = env.reset(params, k_env)
+        example = Transition(obs, jnp.zeros((), action_dtype), jnp.float32(0), obs, jnp.bool_(False))
+        return AgentState(learner.init(k_net, obs, hp), memory.init(example, static.slots),
+                          explore.init(hp), env_state, obs, key)
+
+    def learn(learner_state, replay_state, key, action_mask, hp):
+        batch, indices, weights = memory.sample(replay_state, key, static.max_batch)
+        mask = jnp.arange(static.max_batch) < hp.batch_size
+        learner_state, td, loss = learner.update(learner_state, batch, weights, mask, action_mask, hp)
+        return learner_state, memory.update(replay_state, indices, td, mask), loss
+
+    def skip_learning(learner_state, replay_state, key, action_mask, hp):
+        return learner_state, replay_state, jnp.float32(jnp.nan)
+
+    def agent_step(agent: AgentState, hp, t):
+        params = env.params_from(static, hp)
+        mask = env.action_mask(params)
+        key, k_act, k_env, k_reset, k_learn = jax.random.split(agent.key, 5)
+        greedy = learner.greedy(agent.learner.params, agent.obs, mask)
+        action, explore_state = explore.act(agent.explore, k_act, greedy, mask, hp, t)
+        env_state, next_obs, terminal = env.step(params, agent.env_state, action, k_env)
+        r = reward(hp, params, agent.obs, action, next_obs, env.goal(params, agent.env_state))
+        replay_state = memory.add(agent.replay, Transition(agent.obs, action.astype(action_dtype), r,
+                                                           next_obs, terminal))
+        learner_state, replay_state, loss = jax.lax.cond(
+            t >= static.warmup_steps, learn, skip_learning, agent.learner, replay_state, k_learn, mask, hp)
+        # A terminal state restarts the task inside the fixed-length episode window.
+        reset_state, reset_obs = env.reset(params, k_reset)
+        env_state = tree_where(terminal, reset_state, env_state)
+        obs = jnp.where(terminal, reset_obs, next_obs)
+        return AgentState(learner_state, replay_state, explore_state, env_state, obs, key), (r, loss)
+
+    def evaluate(agent: AgentState, hp):
+        """Greedy episodes: return (summed until a terminal state), steps to first success, solved."""
+        params = env.params_from(static, hp)
+        mask = env.action_mask(params)
+
+        def episode(key):
+            k_reset, key = jax.random.split(key)
+            env_state, obs = env.reset(params, k_reset)
+
+            def step(c, x):
+                env_state, obs, done, ret, first = c
+                i, k = x
+                action = learner.greedy(agent.learner.params, obs, mask)
+                goal = env.goal(params, env_state)
+                env_state2, obs2, terminal = env.step(params, env_state, action, k)
+                r = reward(hp, params, obs, action, obs2, goal)
+                ret = ret + jnp.where(done, 0.0, r)
+                hit = ~done & (first < 0) & env.success(params, obs2, goal)
+                first = jnp.where(hit, i + 1, first)
+                return (env_state2, obs2, done | terminal, ret, first), None
+
+            xs = (jnp.arange(steps), jax.random.split(key, steps))
+            init = (env_state, obs, jnp.bool_(False), jnp.float32(0), jnp.int32(-1))
+            (_, _, _, ret, first), _ = jax.lax.scan(step, init, xs)
+            return ret, first, env.solved(params, first)
+
+        keys = jax.random.split(jax.random.fold_in(agent.key, 1), static.eval_episodes)
+        return jax.vmap(episode)(keys)
+
+    def skip_eval(agent, hp):
+        e = static.eval_episodes
+        return (jnp.full((e,), jnp.nan, jnp.float32), jnp.full((e,), -1, jnp.int32),
+                jnp.zeros((e,), jnp.bool_))
+
+    def agent_episode(agent: AgentState, hp, episode):
+        params = env.params_from(static, hp)
+        key, k_reset = jax.random.split(agent.key)
+        env_state, obs = env.reset(params, k_reset)
+        agent = agent._replace(env_state=env_state, obs=obs, explore=explore.reset(agent.explore), key=key)
+        ts = episode * steps + jnp.arange(steps)
+        agent, (rewards, losses) = jax.lax.scan(lambda a, t: agent_step(a, hp, t), agent, ts)
+        do_eval = (episode + 1) % static.eval_every == 0
+        eval_return, eval_steps, eval_solved = jax.lax.cond(do_eval, evaluate, skip_eval, agent, hp)
+        metrics = {
+            "train_return": rewards.sum(),
+            "loss": jnp.nanmean(losses),
+            "eval_return": eval_return,
+            "eval_steps_to_success": eval_steps,
+            "eval_solved": eval_solved,
+        }
+        return agent, metrics
+
+    def init(hparams, keys) -> Carry:
+        return Carry(jax.vmap(init_agent)(hparams, keys), jnp.int32(0))
+
+    def chunk(carry: Carry, hparams):
+        TRACE_COUNT["chunk"] += 1  # runs at trace time only
+
+        def one_episode(carry: Carry, _):
+            agents, metrics = jax.vmap(agent_episode, in_axes=(0, 0, None))(carry.agents, hparams, carry.episode)
+            return Carry(agents, carry.episode + 1), metrics
+
+        return jax.lax.scan(one_episode, carry, None, length=static.chunk_episodes)
+
+    return Train(init=jax.jit(init), chunk=jax.jit(chunk, donate_argnums=0), policy=learner.greedy)

@@ -1,0 +1,63 @@
+"""Bad input: one-line error naming the value and what is allowed, exit 2, no traceback, nothing overwritten."""
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from sles_jax.sweep import main
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--grid", "nope"], "unknown grid 'nope': available are batch_sizes"),
+    (["--grid", "batch_sizes", "--set", "lrr=0.1"], "unknown config key 'lrr' (did you mean 'lr'?)"),
+    (["--grid", "batch_sizes", "--set", "lr=abc"], "invalid value 'abc' for lr: expected a number"),
+    (["--grid", "batch_sizes", "--set", "batch_size=1.5"], "invalid value '1.5' for batch_size: expected an integer"),
+    (["--grid", "batch_sizes", "--set", "batch_size=0"], "invalid batch_size 0: must be >= 1"),
+    (["--grid", "batch_sizes", "--set", "batch_size=600000"], "invalid batch_size 600000: must be <= capacity"),
+    (["--grid", "batch_sizes", "--set", "lr=-0.1"], "invalid lr -0.1: must be >= 0"),
+    (["--grid", "batch_sizes", "--set", "gamma=1.5"], "invalid gamma 1.5: must be in [0, 1]"),
+    (["--grid", "batch_sizes", "--set", "n_max=8"], "invalid n 12: must be <= n_max (8)"),
+    (["--grid", "batch_sizes", "--set", "algorithm=ppo"], "invalid algorithm 'ppo': allowed are dqn, ddqn"),
+    (["--grid", "batch_sizes", "--set", "reward=hybrid"], "invalid reward 'hybrid': allowed are shaped, nonshaped"),
+    (["--grid", "batch_sizes", "--set", "chunk_episodes=7"], "invalid chunk_episodes 7: must divide episodes (50)"),
+    (["--grid", "batch_sizes", "--set", "noequals"], "--set expects key=value, got 'noequals'"),
+    (["--grid", "batch_sizes", "--seeds", "0"], "invalid seeds 0: must be an integer >= 1"),
+    (["--grid", "batch_sizes", "--seeds", "-2"], "invalid seeds -2: must be an integer >= 1"),
+    (["--grid", "batch_sizes", "--seeds", "two"], "invalid --seeds 'two': must be an integer >= 1"),
+    (["--bogus"], "unrecognized arguments: --bogus"),
+    ([], "--grid is required"),
+])
+def test_bad_input_is_one_line_exit_2(argv, needle, capsys, tmp_path):
+    out = tmp_path / "run"
+    assert main([*argv, "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("error: ") and needle in err, err
+    assert not out.exists()
+
+
+def run_cli(*args, cwd):
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "JAX_PLATFORMS": "cpu"}
+    return subprocess.run([sys.executable, "-m", "sles_jax.sweep", *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_existing_output_directory_is_refused_and_kept(tmp_path):
+    out = tmp_path / "old"
+    out.mkdir()
+    (out / "summary.csv").write_text("precious\n")
+    proc = run_cli("--grid", "batch_sizes", "--out", str(out), cwd=tmp_path)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [f"error: output directory '{out}' already exists: choose a new --out"]
+    assert "Traceback" not in proc.stdout + proc.stderr
+    assert (out / "summary.csv").read_text() == "precious\n" and os.listdir(out) == ["summary.csv"]
+
+
+def test_list_and_help_from_another_directory(tmp_path):
+    listing = run_cli("--list", cwd=tmp_path)
+    assert listing.returncode == 0 and listing.stdout.startswith("batch_sizes ")
+    help_ = run_cli("--help", cwd=tmp_path)
+    assert help_.returncode == 0 and "batch_size" in help_.stdout and "--set KEY=VALUE" in help_.stdout

@@ -1,0 +1,100 @@
+"""The sweep runner end to end on tiny grids: one compilation, determinism, outputs, policies, learning."""
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from envs_mjx import bitflip
+from sles_jax import Grid, load_policy, run_sweep
+
+TINY = {"n": 4, "episodes": 3, "steps_per_episode": 20, "warmup_steps": 8, "hidden": (16, 16)}
+METRICS = ("final_return", "best_return", "final_solved", "solved_episode", "train_return", "loss")
+
+
+def sweep(tmp_path, name="g", base=None, axes=None, seeds=2, **kw):
+    grid = Grid(name=name, description="test", base={**TINY, **(base or {})}, axes=axes or {}, seeds=seeds)
+    return run_sweep(grid, out=tmp_path / name, progress=False, **kw)
+
+
+def test_dynamic_fields_share_one_compilation(tmp_path):
+    axes = {"batch_size": [8, 16, 32], "algorithm": ["dqn", "ddqn"], "lr": [1e-3, 3e-4], "n": [3, 5],
+            "reward": ["shaped", "nonshaped"], "gamma": [0.9, 0.98]}
+    res = sweep(tmp_path, axes=axes)
+    assert res.compile_count == 1
+    assert len(res.summary) == 3 * 2 * 2 * 2 * 2 * 2 * 2
+    with open(res.run_dir / "summary.csv") as f:
+        header = next(csv.reader(f))
+    assert header[:9] == ["agent", "graph", "batch_size", "algorithm", "lr", "n", "reward", "gamma", "seed"]
+
+
+def test_each_static_value_gets_its_own_graph(tmp_path):
+    res = sweep(tmp_path, axes={"steps_per_episode": [10, 20], "episodes": [2, 3]}, seeds=1)
+    assert res.compile_count == 4
+    assert len(json.loads((res.run_dir / "config.json").read_text())["graphs"]) == 4
+    # curves of shorter runs are padded: 2-episode agents have a NaN third episode
+    short = [r["agent"] for r, c in zip(res.summary, res.configs) if c.episodes == 2]
+    assert np.isnan(res.curves["train_return"][short, 2]).all()
+
+
+def test_same_seed_same_result_different_seed_different(tmp_path):
+    a = sweep(tmp_path, "a", axes={"batch_size": [8, 16]})
+    b = sweep(tmp_path, "b", axes={"batch_size": [8, 16]})
+    c = sweep(tmp_path, "c", axes={"batch_size": [8, 16]}, overrides={"seed": 100})
+    for k in a.curves:
+        np.testing.assert_array_equal(a.curves[k], b.curves[k])
+    assert [[r[m] for m in METRICS] for r in a.summary] == [[r[m] for m in METRICS] for r in b.summary]
+    assert not np.array_equal(a.curves["loss"], c.curves["loss"])
+    # seeds 0 and 1 of one grid point differ too
+    assert not np.array_equal(a.curves["loss"][0], a.curves["loss"][1])
+
+
+def test_batch_size_as_data_matches_a_graph_compiled_for_it(tmp_path):
+    """An agent with B = 8 inside a max_batch = 32 graph trains as it would in a graph built for 8."""
+    mixed = sweep(tmp_path, "mixed", axes={"batch_size": [8, 32]}, seeds=1)
+    alone = sweep(tmp_path, "alone", axes={"batch_size": [8]}, seeds=1)
+    assert mixed.configs[0].max_batch == 32 and alone.configs[0].max_batch == 8
+    np.testing.assert_allclose(mixed.curves["train_return"][0], alone.curves["train_return"][0], rtol=1e-5)
+    np.testing.assert_allclose(mixed.curves["loss"][0], alone.curves["loss"][0], rtol=1e-3)
+    p_mixed = np.load(mixed.run_dir / "params" / "agent_00000.npz")
+    p_alone = np.load(alone.run_dir / "params" / "agent_00000.npz")
+    for k in p_alone.files:
+        np.testing.assert_allclose(p_mixed[k], p_alone[k], rtol=1e-4, atol=1e-5)
+
+
+def test_run_directory_contents_and_saved_policies(tmp_path):
+    res = sweep(tmp_path, axes={"batch_size": [8, 16]}, base={"eval_every": 1})
+    meta = json.loads((res.run_dir / "config.json").read_text())
+    assert meta["grid"] == "g" and meta["compile_count"] == 1 and len(meta["agents"]) == 4
+    assert meta["device"].startswith("cpu") and meta["versions"]["jax"]
+    assert meta["agents"][0]["max_batch"] == 16 and meta["agents"][0]["explore_steps"] == 60
+    curves = np.load(res.run_dir / "curves.npz")
+    assert curves["eval_return"].shape == (4, 3, 1) and curves["train_return"].shape == (4, 3)
+    assert len(list((res.run_dir / "params").glob("agent_*.npz"))) == 4
+    for i, cfg in enumerate(res.configs):
+        policy = load_policy(res.run_dir, i)
+        params = bitflip.default_params(cfg.n, cfg.target_seed, cfg.n_max)
+        state, obs = bitflip.reset(params, None)
+        first = -1
+        for t in range(cfg.steps_per_episode):
+            state, obs, _ = bitflip.step(params, state, int(policy(np.asarray(obs))), None)
+            if first < 0 and bool(bitflip.success(params, obs, params.target)):
+                first = t + 1
+        # the policy rebuilt from disk retraces the in-graph final evaluation
+        assert first == curves["eval_steps_to_success"][i, -1, 0]
+
+
+def test_ddqn_learns_shaped_bitflip_n8(tmp_path):
+    """Learning check: DDQN + EXPR + EG, shaped reward, n = 8, 12 episodes of 200 flips, 3 seeds.
+
+    Control: the same agents with lr = 0 (in the same graph) never solve it.
+    """
+    grid = Grid(name="learn", description="", base={"n": 8, "episodes": 12, "batch_size": 64},
+                axes={"lr": [1e-3, 0.0]}, seeds=3)
+    res = run_sweep(grid, out=tmp_path / "learn", progress=False)
+    learned = [r for r in res.summary if r["lr"] > 0]
+    frozen = [r for r in res.summary if r["lr"] == 0]
+    assert all(r["solved_episode"] != "" for r in learned), learned
+    assert np.mean([r["final_solved"] for r in learned]) >= 2 / 3
+    assert all(r["solved_episode"] == "" for r in frozen)
+

@@ -23,7 +23,8 @@ import jax
 import jax.numpy as jnp
 
 import envs_mjx
-from algorithms import dqn, exploration, replay as replay_lib
+from algorithms import actions as actions_lib, ddpg, dqn, exploration, replay as replay_lib
+from algorithms.learner import Learner
 from algorithms.replay import Transition
 from sles_jax.config import Static
 
@@ -47,25 +48,25 @@ class Carry(NamedTuple):
 class Train(NamedTuple):
     init: Any
     chunk: Any
-    policy: Any  # (params, obs, action_mask) -> greedy action, for saved agents
 
 
 def tree_where(cond, a, b):
     return jax.tree.map(lambda x, y: jnp.where(cond, x, y), a, b)
 
 
-def learners(static: Static, env) -> dqn.Learner:
-    """The learner (M) for a static config's family."""
-    return {"dqn": lambda: dqn.make(static.hidden, env.num_actions(static))}[static.family]()
+def components(static: Static):
+    """The environment module, action mapping and learner (M) of a static config."""
+    env = envs_mjx.get(static.env)
+    actions = actions_lib.make(env, static, static.discrete)
+    make = {"dqn": dqn.make, "ddpg": ddpg.make}[static.family]
+    return env, actions, make(static.hidden, actions.size)
 
 
 def make_train(static: Static) -> Train:
-    env = envs_mjx.get(static.env)
-    learner = learners(static, env)
+    env, actions, learner = components(static)
     memory = replay_lib.get(static.replay)
-    explore = exploration.EXPLORATIONS[static.exploration]
+    explore = exploration.for_learner(static.discrete)
     reward_fns = tuple(env.REWARDS.values())
-    action_dtype = jnp.uint8 if env.num_actions(static) <= 256 else jnp.int32
     steps = static.steps_per_episode
 
     def reward(hp, params, obs, action, next_obs, goal):
@@ -76,31 +77,37 @@ def make_train(static: Static) -> Train:
         params = env.params_from(static, hp)
         key, k_net, k_env = jax.random.split(key, 3)
         env_state, obs = env.reset(params, k_env)
-        example = Transition(obs, jnp.zeros((), action_dtype), jnp.float32(0), obs, jnp.bool_(False))
+        action = jnp.zeros(() if actions.discrete else (actions.size,), actions.dtype)
+        example = Transition(obs, action, jnp.float32(0), obs, jnp.bool_(False))
         return AgentState(learner.init(k_net, obs, hp), memory.init(example, static.slots),
-                          explore.init(hp), env_state, obs, key)
+                          explore.init(actions.size), env_state, obs, key)
 
     def learn(learner_state, replay_state, key, action_mask, hp):
+        """One gradient step on a masked minibatch; returns what the replay's priority update needs."""
         batch, indices, weights = memory.sample(replay_state, key, static.max_batch)
         mask = jnp.arange(static.max_batch) < hp.batch_size
         learner_state, td, loss = learner.update(learner_state, batch, weights, mask, action_mask, hp)
-        return learner_state, memory.update(replay_state, indices, td, mask), loss
+        return learner_state, indices, td, mask, loss
 
     def skip_learning(learner_state, replay_state, key, action_mask, hp):
-        return learner_state, replay_state, jnp.float32(jnp.nan)
+        zeros = jnp.zeros((static.max_batch,))
+        return (learner_state, zeros.astype(jnp.int32), zeros, zeros.astype(jnp.bool_), jnp.float32(jnp.nan))
 
     def agent_step(agent: AgentState, hp, t):
         params = env.params_from(static, hp)
-        mask = env.action_mask(params)
+        mask = actions.mask(params)
         key, k_act, k_env, k_reset, k_learn = jax.random.split(agent.key, 5)
         greedy = learner.greedy(agent.learner.params, agent.obs, mask)
         action, explore_state = explore.act(agent.explore, k_act, greedy, mask, hp, t)
-        env_state, next_obs, terminal = env.step(params, agent.env_state, action, k_env)
-        r = reward(hp, params, agent.obs, action, next_obs, env.goal(params, agent.env_state))
-        replay_state = memory.add(agent.replay, Transition(agent.obs, action.astype(action_dtype), r,
+        env_action = actions.to_env(action, params)
+        env_state, next_obs, terminal = env.step(params, agent.env_state, env_action, k_env)
+        r = reward(hp, params, agent.obs, env_action, next_obs, env.goal(params, agent.env_state))
+        replay_state = memory.add(agent.replay, Transition(agent.obs, action.astype(actions.dtype), r,
                                                            next_obs, terminal))
-        learner_state, replay_state, loss = jax.lax.cond(
+        # The replay memory stays outside the cond, so its (large) buffers are never copied between branches.
+        learner_state, indices, td, used, loss = jax.lax.cond(
             t >= static.warmup_steps, learn, skip_learning, agent.learner, replay_state, k_learn, mask, hp)
+        replay_state = memory.update(replay_state, indices, td, used)
         # A terminal state restarts the task inside the fixed-length episode window.
         reset_state, reset_obs = env.reset(params, k_reset)
         env_state = tree_where(terminal, reset_state, env_state)
@@ -110,7 +117,7 @@ def make_train(static: Static) -> Train:
     def evaluate(agent: AgentState, hp):
         """Greedy episodes: return (summed until a terminal state), steps to first success, solved."""
         params = env.params_from(static, hp)
-        mask = env.action_mask(params)
+        mask = actions.mask(params)
 
         def episode(key):
             k_reset, key = jax.random.split(key)
@@ -119,7 +126,7 @@ def make_train(static: Static) -> Train:
             def step(c, x):
                 env_state, obs, done, ret, first = c
                 i, k = x
-                action = learner.greedy(agent.learner.params, obs, mask)
+                action = actions.to_env(learner.greedy(agent.learner.params, obs, mask), params)
                 goal = env.goal(params, env_state)
                 env_state2, obs2, terminal = env.step(params, env_state, action, k)
                 r = reward(hp, params, obs, action, obs2, goal)
@@ -171,4 +178,4 @@ def make_train(static: Static) -> Train:
 
         return jax.lax.scan(one_episode, carry, None, length=static.chunk_episodes)
 
-    return Train(init=jax.jit(init), chunk=jax.jit(chunk, donate_argnums=0), policy=learner.greedy)
+    return Train(init=jax.jit(init), chunk=jax.jit(chunk, donate_argnums=0))

@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from algorithms.learner import Learner, adam_step, masked_mean, soft_update
 from algorithms.networks import MLP
 
 
@@ -27,19 +28,6 @@ class State(NamedTuple):
     params: Any  # online network theta
     target: Any  # target network theta- (used by DDQN only)
     opt: Any  # Adam moments
-
-
-class Learner(NamedTuple):
-    """A learner as a bundle of pure functions (the thesis's M)."""
-
-    init: Any  # (key, obs_example, hp) -> State
-    greedy: Any  # (params, obs, action_mask) -> action
-    update: Any  # (state, batch, weights, mask, action_mask, hp) -> (state, td_error, loss)
-
-
-def masked_mean(x: jax.Array, mask: jax.Array) -> jax.Array:
-    """Mean of ``x`` over the entries where ``mask`` is true."""
-    return jnp.sum(jnp.where(mask, x, 0.0)) / jnp.maximum(jnp.sum(mask), 1)
 
 
 def masked_q(q: jax.Array, action_mask: jax.Array) -> jax.Array:
@@ -55,18 +43,6 @@ def td_targets(q_next_online, q_next_target, reward, terminal, action_mask, gamm
     ddqn_value = jnp.take_along_axis(q_next_target, best[..., None], axis=-1)[..., 0]
     next_value = jnp.where(double > 0.5, ddqn_value, dqn_value)
     return reward + gamma * (1.0 - terminal.astype(jnp.float32)) * next_value
-
-
-def soft_update(target, online, tau):
-    """``theta- <- (1 - tau) theta- + tau theta`` (thesis 2.1.6)."""
-    return jax.tree.map(lambda t, o: (1.0 - tau) * t + tau * o, target, online)
-
-
-def adam_step(optimizer, params, grads, opt_state, lr):
-    """One Adam step with a per-agent learning rate ``lr`` (data, not a constant)."""
-    updates, opt_state = optimizer.update(grads, opt_state, params)
-    params = jax.tree.map(lambda p, u: p - lr * u, params, updates)
-    return params, opt_state
 
 
 def make(hidden, num_actions: int) -> Learner:

@@ -11,6 +11,11 @@ import flax.linen as nn
 import jax.numpy as jnp
 
 
+def dense(size: int) -> nn.Dense:
+    """A Keras-initialised dense layer."""
+    return nn.Dense(size, kernel_init=nn.initializers.glorot_uniform())
+
+
 class MLP(nn.Module):
     """``hidden`` ReLU layers, then a linear (or tanh) output of size ``out``."""
 
@@ -20,7 +25,6 @@ class MLP(nn.Module):
 
     @nn.compact
     def __call__(self, x):
-        dense = lambda size: nn.Dense(size, kernel_init=nn.initializers.glorot_uniform())
         x = x.astype(jnp.float32)
         for size in self.hidden:
             x = nn.relu(dense(size)(x))

@@ -1,0 +1,65 @@
+"""Between a learner's action and an environment's (thesis 3.4.2-3.4.3).
+
+A learner acts either discretely (DQN/DDQN: an index into ``K`` Q-values) or
+continuously (DDPG: a vector in ``[-1, 1]^d`` from its tanh output).  An
+environment takes either an index (bit-flip) or a real vector in its own
+bounds (pendulum: torque in N*m).  The four pairings:
+
+* discrete learner, discrete env: the index itself; invalid indices masked.
+* discrete learner, continuous env: ``K`` evenly spaced values over the bounds,
+  index ``k`` -> ``low + k (high - low) / (K - 1)``; K = 21 on the thesis's
+  pendulum gives torques -1.0, -0.9, ..., 1.0.
+* continuous learner, continuous env: ``[-1, 1]`` scaled linearly onto the bounds.
+* continuous learner, discrete env: ``[-1, 1]`` split into ``n`` equal sections,
+  one per valid action (thesis 3.4.2); the top edge belongs to the last one.
+
+Replay memories store the learner's action; rewards see the environment's.
+"""
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax.numpy as jnp
+
+
+class Actions(NamedTuple):
+    discrete: bool  # the learner's side
+    size: int  # K Q-values (discrete) or d action dimensions (continuous)
+    dtype: Any  # how the learner's action is stored in replay
+    mask: Any  # env params -> bool[K], the learner's valid actions (all true when continuous)
+    to_env: Any  # (learner action, env params) -> environment action
+
+
+def scale(a, low, high):
+    """``[-1, 1]`` onto ``[low, high]``."""
+    return low + (a + 1.0) * 0.5 * (high - low)
+
+
+def section(a, n):
+    """The index of the section of ``[-1, 1]`` split into ``n`` equal parts that holds ``a``."""
+    return jnp.clip(jnp.floor((a + 1.0) * 0.5 * n), 0, n - 1).astype(jnp.int32)
+
+
+def make(env, static, discrete_learner: bool) -> Actions:
+    """The action mapping for a learner kind on environment module ``env``."""
+    env_discrete = env.ACTION == "discrete"
+    if discrete_learner:
+        if env_discrete:
+            k = env.num_actions(static)
+            return Actions(True, k, jnp.uint8 if k <= 256 else jnp.int32, env.action_mask,
+                           lambda a, params: a)
+        k = static.discrete_actions
+
+        def to_env(a, params):
+            low, high = env.action_bounds(params)
+            return scale(jnp.atleast_1d(a * (2.0 / (k - 1)) - 1.0), low, high)
+
+        return Actions(True, k, jnp.uint8 if k <= 256 else jnp.int32,
+                       lambda params: jnp.ones((k,), jnp.bool_), to_env)
+    if env_discrete:
+        mask = lambda params: jnp.ones((1,), jnp.bool_)
+        return Actions(False, 1, jnp.float32, mask,
+                       lambda a, params: section(a[0], jnp.sum(env.action_mask(params))))
+    d = env.action_size(static)
+    mask = lambda params: jnp.ones((d,), jnp.bool_)
+    return Actions(False, d, jnp.float32, mask, lambda a, params: scale(a, *env.action_bounds(params)))

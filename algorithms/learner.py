@@ -1,0 +1,32 @@
+"""What every learner (the thesis's M) shares: its interface and the update pieces."""
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+
+class Learner(NamedTuple):
+    """A learner as a bundle of pure functions."""
+
+    init: Any  # (key, obs_example, hp) -> state
+    greedy: Any  # (params, obs, action_mask) -> action
+    update: Any  # (state, batch, weights, mask, action_mask, hp) -> (state, td_error, loss)
+
+
+def masked_mean(x: jax.Array, mask: jax.Array) -> jax.Array:
+    """Mean of ``x`` over the entries where ``mask`` is true (the agent's own minibatch)."""
+    return jnp.sum(jnp.where(mask, x, 0.0)) / jnp.maximum(jnp.sum(mask), 1)
+
+
+def soft_update(target, online, tau):
+    """``theta- <- (1 - tau) theta- + tau theta`` (thesis 2.1.6)."""
+    return jax.tree.map(lambda t, o: (1.0 - tau) * t + tau * o, target, online)
+
+
+def adam_step(optimizer, params, grads, opt_state, lr):
+    """One step of ``optimizer`` (Adam's scaling) with a per-agent learning rate ``lr``: data, not a constant."""
+    updates, opt_state = optimizer.update(grads, opt_state, params)
+    params = jax.tree.map(lambda p, u: p - lr * u, params, updates)
+    return params, opt_state

@@ -10,14 +10,16 @@ loop never special-cases one:
 ``step(params, state, a, key)`` -> ``(state, obs, done)``; ``done`` = terminal
 ``goal / success / solved``     what the reward functions and the evaluation test
 ``REWARDS``                     name -> reward function (thesis 3.1: the agent's side)
-``obs_size / num_actions / action_mask / OBS_DTYPE``  shapes for the learner
+``OBS_DTYPE, obs_size``          observations
+``ACTION``                      "discrete" (``num_actions``, ``action_mask``) or
+                                "continuous" (``action_size``, ``action_bounds``)
 """
 from __future__ import annotations
 
 import importlib
 from types import ModuleType
 
-ENVS = ("bitflip",)
+ENVS = ("bitflip", "pendulum")
 
 
 def get(name: str) -> ModuleType:

@@ -40,7 +40,7 @@ class State(NamedTuple):
 
 def default_config() -> dict:
     """Config defaults for bit-flip runs (thesis 3.4.2)."""
-    return {"steps_per_episode": 200, "n": 8, "reward": "shaped", "exploration": "eg"}
+    return {"steps_per_episode": 200, "n": 8, "reward": "shaped"}
 
 
 def _mix32(x: jax.Array) -> jax.Array:
@@ -88,6 +88,7 @@ def num_actions(static) -> int:
 
 
 OBS_DTYPE = jnp.uint8
+ACTION = "discrete"
 
 
 def action_mask(params: Params) -> jax.Array:

@@ -6,7 +6,8 @@ hyperparameters.  Every field is marked ``static`` (it fixes array shapes or
 the program) or ``dynamic`` (an array per agent, so agents that differ in it
 share one graph).  ``None`` means *auto* and is resolved per graph:
 ``max_batch`` = the largest ``batch_size``, ``n_max`` = the largest ``n``,
-``explore_steps`` = episodes x steps per episode (thesis 3.3).
+``explore_steps`` = episodes x steps per episode (thesis 3.3), ``exploration``
+= ``eg`` for DQN/DDQN and ``egc`` for DDPG (thesis 3.4.2).
 """
 from __future__ import annotations
 
@@ -19,10 +20,16 @@ from typing import NamedTuple
 import numpy as np
 
 import envs_mjx
+from algorithms import exploration as exploration_lib
 
-ALGORITHMS = {"dqn": "dqn", "ddqn": "dqn"}  # algorithm -> learner family (static)
-EXPLORATIONS = ("eg",)
+ALGORITHMS = {"dqn": "dqn", "ddqn": "dqn", "ddpg": "ddpg"}  # algorithm -> learner family (static)
+DISCRETE_FAMILIES = ("dqn",)
 REPLAYS = ("expr",)
+
+
+def explorations(algorithm: str) -> tuple:
+    """The exploration methods an algorithm's family can use (its learner acts discretely or not)."""
+    return exploration_lib.for_learner(ALGORITHMS.get(algorithm) in DISCRETE_FAMILIES).names
 
 
 class ConfigError(ValueError):
@@ -55,8 +62,8 @@ class Config:
 
     # -- the method RL = (M, E, RM, RF), thesis eq. 3.3 --
     env: str = _field("bitflip", "static", f"environment: {', '.join(envs_mjx.ENVS)}")
-    algorithm: str = _field("ddqn", "static*", "M: dqn | ddqn (family static, DQN/DDQN switch is data)")
-    exploration: str = _field("eg", "static", "E: eg (epsilon-greedy)")
+    algorithm: str = _field("ddqn", "static*", "M: dqn | ddqn | ddpg (DQN/DDQN share a graph: double is data)")
+    exploration: typing.Optional[str] = _field(None, "dynamic", "E: eg (DQN/DDQN); egc | ou | oua (DDPG)")
     replay: str = _field("expr", "static", "RM: expr (uniform experience replay)")
     reward: str = _field("shaped", "dynamic", "RF: a reward function of the environment")
     # -- schedule --
@@ -69,6 +76,7 @@ class Config:
                                  _positive)
     # -- shapes --
     hidden: tuple = _field((64, 128), "static", "hidden layer sizes, e.g. 64,128 (table 3.1)")
+    discrete_actions: int = _field(21, "static", "DQN/DDQN outputs on a continuous env (3.4.3: 21 torques)")
     capacity: int = _field(500_000, "static", "replay capacity (never more slots than steps)", _positive)
     max_batch: typing.Optional[int] = _field(None, "static", "slots sampled per step ('auto' = largest batch)",
                                              _auto_positive)
@@ -76,14 +84,22 @@ class Config:
                                          _auto_positive)
     # -- dynamic hyperparameters --
     seed: int = _field(0, "dynamic", "random seed (grids add 0..seeds-1)", _nonneg)
-    lr: float = _field(1e-3, "dynamic", "Adam learning rate", _nonneg)
+    lr: float = _field(1e-3, "dynamic", "Adam learning rate (DQN/DDQN)", _nonneg)
+    actor_lr: float = _field(1e-3, "dynamic", "DDPG actor learning rate", _nonneg)
+    critic_lr: float = _field(1e-3, "dynamic", "DDPG critic learning rate", _nonneg)
+    l2: float = _field(0.0, "dynamic", "L2 weight decay on the DDPG critic's kernels", _nonneg)
     gamma: float = _field(0.98, "dynamic", "discount factor", _unit)
-    tau: float = _field(1e-3, "dynamic", "soft target update factor (DDQN)", _unit)
+    tau: float = _field(1e-3, "dynamic", "soft target update factor (DDQN, DDPG)", _unit)
     batch_size: int = _field(64, "dynamic", "minibatch size (masked inside max_batch)", _positive)
     eps_start: float = _field(1.0, "dynamic", "epsilon at step 0", _unit)
     eps_end: float = _field(0.1, "dynamic", "epsilon after explore_steps", _unit)
     explore_steps: typing.Optional[int] = _field(None, "dynamic",
                                                  "annealing horizon ('auto' = episodes x steps)", _auto_positive)
+    ou_theta: float = _field(0.15, "dynamic", "OU mean reversion theta (table 3.1)", _nonneg)
+    ou_mu: float = _field(0.0, "dynamic", "OU mean mu")
+    ou_sigma: float = _field(0.2, "dynamic", "OU volatility sigma", _nonneg)
+    max_torque: float = _field(1.0, "dynamic", "pendulum torque limit, N*m (thesis 1.0, Gymnasium 2.0)",
+                               lambda v: None if v > 0 else "must be > 0")
     n: int = _field(8, "dynamic", "bit-flip vector length", _positive)
     target_seed: int = _field(0, "dynamic", "bit-flip target table seed", _nonneg)
 
@@ -174,7 +190,9 @@ def validate(cfg: Config) -> None:
 
     choice("env", envs_mjx.ENVS)
     choice("algorithm", tuple(ALGORITHMS))
-    choice("exploration", EXPLORATIONS)
+    if cfg.exploration is not None and cfg.exploration not in explorations(cfg.algorithm):
+        raise ConfigError(f"invalid exploration {cfg.exploration!r} for {cfg.algorithm}: allowed are "
+                          f"{', '.join(explorations(cfg.algorithm))}")
     choice("replay", REPLAYS)
     choice("reward", tuple(envs_mjx.get(cfg.env).REWARDS))
     for name, f in FIELDS.items():
@@ -183,6 +201,10 @@ def validate(cfg: Config) -> None:
             raise ConfigError(f"invalid {name} {getattr(cfg, name)!r}: {msg}")
     if any(h < 1 for h in cfg.hidden):
         raise ConfigError(f"invalid hidden {cfg.hidden!r}: every layer needs >= 1 unit")
+    if cfg.algorithm == "ddpg" and len(cfg.hidden) < 2:
+        raise ConfigError(f"invalid hidden {cfg.hidden!r} for ddpg: needs >= 2 layers (the action joins the 2nd)")
+    if cfg.discrete_actions < 2:
+        raise ConfigError(f"invalid discrete_actions {cfg.discrete_actions}: must be >= 2")
     if cfg.batch_size > cfg.capacity:
         raise ConfigError(f"invalid batch_size {cfg.batch_size}: must be <= capacity ({cfg.capacity})")
     if cfg.max_batch is not None and cfg.batch_size > cfg.max_batch:
@@ -199,7 +221,6 @@ class Static:
 
     env: str
     family: str
-    exploration: str
     replay: str
     episodes: int
     steps_per_episode: int
@@ -208,9 +229,15 @@ class Static:
     warmup_steps: int
     chunk_episodes: int
     hidden: tuple
+    discrete_actions: int
     slots: int  # replay slots actually allocated: min(capacity, episodes x steps)
     max_batch: int
     n_max: int
+
+    @property
+    def discrete(self) -> bool:
+        """Whether the learner acts discretely (DQN/DDQN) or continuously (DDPG)."""
+        return self.family in DISCRETE_FAMILIES
 
     @property
     def total_steps(self) -> int:
@@ -230,21 +257,24 @@ def group_key(cfg: Config) -> tuple:
     return tuple(ALGORITHMS[cfg.algorithm] if k == "algorithm" else getattr(cfg, k) for k in STATIC_FIELDS)
 
 
+def resolve_agent(cfg: Config) -> Config:
+    """Fill the per-agent 'auto' fields: the annealing horizon and the exploration method."""
+    return cfg.replace(explore_steps=cfg.explore_steps or cfg.episodes * cfg.steps_per_episode,
+                       exploration=cfg.exploration or explorations(cfg.algorithm)[0])
+
+
 def resolve_group(configs: list[Config]) -> tuple[Static, list[Config]]:
     """Fill the 'auto' fields of configs that share a graph; return its ``Static`` and the resolved configs."""
     first = configs[0]
     max_batch = first.max_batch or max(c.batch_size for c in configs)
     n_max = first.n_max or max(c.n for c in configs)
-    resolved = [c.replace(max_batch=max_batch, n_max=n_max,
-                          explore_steps=c.explore_steps or c.episodes * c.steps_per_episode)
-                for c in configs]
+    resolved = [resolve_agent(c).replace(max_batch=max_batch, n_max=n_max) for c in configs]
     for c in resolved:
         validate(c)
     static = Static(
-        env=first.env, family=ALGORITHMS[first.algorithm], exploration=first.exploration,
-        replay=first.replay, episodes=first.episodes, steps_per_episode=first.steps_per_episode,
+        env=first.env, family=ALGORITHMS[first.algorithm], replay=first.replay, episodes=first.episodes, steps_per_episode=first.steps_per_episode,
         eval_every=first.eval_every, eval_episodes=first.eval_episodes, warmup_steps=first.warmup_steps,
-        chunk_episodes=first.chunk_episodes, hidden=tuple(first.hidden),
+        chunk_episodes=first.chunk_episodes, hidden=tuple(first.hidden), discrete_actions=first.discrete_actions,
         slots=min(first.capacity, first.episodes * first.steps_per_episode),
         max_batch=max_batch, n_max=n_max)
     return static, resolved
@@ -267,27 +297,39 @@ class HParams(NamedTuple):
 
     seed: np.ndarray  # uint32
     lr: np.ndarray
+    actor_lr: np.ndarray
+    critic_lr: np.ndarray
+    l2: np.ndarray
     gamma: np.ndarray
     tau: np.ndarray
     double: np.ndarray  # 1.0 for DDQN, 0.0 for DQN
     batch_size: np.ndarray  # int32
+    exploration: np.ndarray  # int32 index into the learner kind's exploration names
     eps_start: np.ndarray
     eps_end: np.ndarray
     explore_steps: np.ndarray
+    ou_theta: np.ndarray
+    ou_mu: np.ndarray
+    ou_sigma: np.ndarray
     reward: np.ndarray  # int32 index into the environment's REWARDS
     n: np.ndarray  # int32
     target_seed: np.ndarray  # uint32
+    max_torque: np.ndarray
 
 
 def hparams(cfg: Config) -> HParams:
-    """One resolved config's dynamic values as typed scalars."""
+    """One config's dynamic values as typed scalars."""
+    cfg = resolve_agent(cfg)
     f32 = np.float32
     return HParams(
-        seed=np.uint32(cfg.seed), lr=f32(cfg.lr), gamma=f32(cfg.gamma), tau=f32(cfg.tau),
-        double=f32(cfg.algorithm == "ddqn"), batch_size=np.int32(cfg.batch_size),
+        seed=np.uint32(cfg.seed), lr=f32(cfg.lr), actor_lr=f32(cfg.actor_lr), critic_lr=f32(cfg.critic_lr),
+        l2=f32(cfg.l2), gamma=f32(cfg.gamma), tau=f32(cfg.tau), double=f32(cfg.algorithm == "ddqn"),
+        batch_size=np.int32(cfg.batch_size),
+        exploration=np.int32(explorations(cfg.algorithm).index(cfg.exploration)),
         eps_start=f32(cfg.eps_start), eps_end=f32(cfg.eps_end), explore_steps=f32(cfg.explore_steps),
+        ou_theta=f32(cfg.ou_theta), ou_mu=f32(cfg.ou_mu), ou_sigma=f32(cfg.ou_sigma),
         reward=np.int32(list(envs_mjx.get(cfg.env).REWARDS).index(cfg.reward)),
-        n=np.int32(cfg.n), target_seed=np.uint32(cfg.target_seed))
+        n=np.int32(cfg.n), target_seed=np.uint32(cfg.target_seed), max_torque=f32(cfg.max_torque))
 
 
 def stack_hparams(configs: list[Config]) -> HParams:

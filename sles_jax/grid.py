@@ -1,9 +1,12 @@
 """Named grids: a base config, axes to sweep, and a number of seeds.
 
+An axis is a config field with a list of values, or a named list of dicts
+that set several fields together (e.g. ``"method": [{"algorithm": "ddpg",
+"exploration": "ou"}, ...]``, for combinations that are not a product).
 Precedence, lowest first: ``Config`` defaults, the environment's
 ``default_config()``, the grid's ``base``, the grid's ``axes``, then the
-user's overrides (``--set``).  An override of an axis field replaces that axis
-by the single value.  Agent seeds are ``seed + 0 .. seed + seeds - 1``.
+user's overrides (``--set``).  An override of a field replaces every axis
+that sets it by the single value.  Agent seeds are ``seed + 0 .. seed + seeds - 1``.
 """
 from __future__ import annotations
 
@@ -11,7 +14,7 @@ import itertools
 from dataclasses import dataclass, field
 
 import envs_mjx
-from sles_jax.config import Config, ConfigError, coerce, validate
+from sles_jax.config import FIELDS, Config, ConfigError, coerce, validate
 
 
 @dataclass(frozen=True)
@@ -19,8 +22,20 @@ class Grid:
     name: str
     description: str
     base: dict = field(default_factory=dict)
-    axes: dict = field(default_factory=dict)  # field -> list of values
+    axes: dict = field(default_factory=dict)  # field -> values, or name -> list of {field: value}
     seeds: int = 5
+    task: str = "train"  # "train", or "ou_study" (noise processes only, thesis 3.4.1)
+
+
+def axis_points(name: str, values) -> list[dict]:
+    """An axis as a list of ``{field: value}`` settings."""
+    if not values:
+        raise ConfigError(f"grid axis {name!r} has no values")
+    if name in FIELDS:
+        return [{name: coerce(name, v)} for v in values]
+    if not all(isinstance(v, dict) for v in values):
+        raise ConfigError(f"grid axis {name!r} is not a config field, so its values must be dicts of fields")
+    return [{k: coerce(k, v) for k, v in point.items()} for point in values]
 
 
 def expand(grid: Grid, overrides: dict | None = None, seeds: int | None = None) -> list[Config]:
@@ -34,13 +49,11 @@ def expand(grid: Grid, overrides: dict | None = None, seeds: int | None = None) 
     if env not in envs_mjx.ENVS:
         raise ConfigError(f"invalid env {env!r}: allowed are {', '.join(envs_mjx.ENVS)}")
     fixed = {**envs_mjx.get(env).default_config(), **base, **overrides}
-    axes = {k: [coerce(k, v) for v in values] for k, values in grid.axes.items() if k not in overrides}
-    for k, values in axes.items():
-        if not values:
-            raise ConfigError(f"grid axis {k!r} has no values")
+    axes = [axis_points(k, v) for k, v in grid.axes.items()]
+    axes = [points for points in axes if not set(points[0]) & set(overrides)]
     configs = []
-    for point in itertools.product(*axes.values()):
-        cfg = Config(**{**fixed, **dict(zip(axes, point))})
+    for point in itertools.product(*axes):
+        cfg = Config(**{**fixed, **{k: v for setting in point for k, v in setting.items()}})
         for i in range(seeds):
             agent = cfg.replace(seed=cfg.seed + i)
             validate(agent)
@@ -50,4 +63,9 @@ def expand(grid: Grid, overrides: dict | None = None, seeds: int | None = None) 
 
 def varied_fields(grid: Grid, overrides: dict | None = None) -> list[str]:
     """The config fields a grid varies (its axes not pinned by overrides), then ``seed``."""
-    return [k for k in grid.axes if k not in (overrides or {})] + ["seed"]
+    out = []
+    for name, values in grid.axes.items():
+        keys = [name] if name in FIELDS else list(dict.fromkeys(k for v in values for k in v))
+        if not set(keys) & set(overrides or {}):
+            out += [k for k in keys if k not in out]
+    return out + ["seed"]

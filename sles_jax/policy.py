@@ -7,30 +7,34 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-import envs_mjx
 from sles_jax import results
 from sles_jax.config import Config, ConfigError, Static, coerce, hparams
-from sles_jax.train import learners
+from sles_jax.train import components
 
 
 class Policy:
-    """The greedy policy of one saved agent; call it on a NumPy observation (or a batch of them)."""
+    """The greedy policy of one saved agent, as the environment's action (a bit index, a torque in N*m).
+
+    Call it on a NumPy observation or a batch of them.
+    """
 
     def __init__(self, config: Config, static: Static, params):
         self.config, self.static = config, static
-        env = envs_mjx.get(static.env)
+        env, actions, learner = components(static)
         self.obs_size = env.obs_size(static)
-        self._env_params = env.params_from(static, hparams(config))
-        self._mask = env.action_mask(self._env_params)
-        greedy = learners(static, env).greedy
-        self._act = jax.jit(lambda p, obs: greedy(p, obs, self._mask))
+        env_params = env.params_from(static, hparams(config))
+        mask = actions.mask(env_params)
+        act = lambda p, obs: actions.to_env(learner.greedy(p, obs, mask), env_params)
+        self._act = jax.jit(jax.vmap(act, in_axes=(None, 0)))
         self.params = jax.device_put(params)
 
     def __call__(self, obs):
         obs = np.asarray(obs)
-        if obs.shape[-1] != self.obs_size:
-            raise ValueError(f"observation has {obs.shape[-1]} entries, the policy expects {self.obs_size}")
-        return np.asarray(self._act(self.params, jnp.asarray(obs)))
+        if obs.ndim == 0 or obs.shape[-1] != self.obs_size:
+            raise ValueError(f"observation has shape {obs.shape}, the policy expects (..., {self.obs_size})")
+        flat = jnp.asarray(obs.reshape(-1, self.obs_size))
+        out = np.asarray(self._act(self.params, flat))
+        return out.reshape(obs.shape[:-1] + out.shape[1:])
 
 
 def load_policy(run_dir: str | Path, index: int) -> Policy:

@@ -19,7 +19,7 @@ import numpy as np
 from tqdm import tqdm
 
 import sweeps
-from sles_jax import results
+from sles_jax import figures, ou_study, results
 from sles_jax.config import Config, ConfigError, Static, describe_fields, group_configs, parse_set, stack_hparams
 from sles_jax.grid import Grid, expand, varied_fields
 from sles_jax.train import TRACE_COUNT, make_train
@@ -137,7 +137,7 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
         for i, c in zip(indices, group):
             resolved[i] = c
     varied = varied_fields(grid, overrides)
-    meta = {"grid": grid.name, "description": grid.description, "varied": varied,
+    meta = {"grid": grid.name, "description": grid.description, "task": grid.task, "varied": varied,
             "overrides": {k: str(v) for k, v in (overrides or {}).items()},
             "command": sys.argv if progress else None, "started": datetime.now().isoformat(timespec="seconds"),
             "device": results.device_description(), "versions": results.versions(),
@@ -146,6 +146,10 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
     results.write_json(run_dir / "config.json", meta)
     print(f"{grid.name}: {len(configs)} agents in {len(groups)} graph(s) on {meta['device']} -> {run_dir}",
           file=sys.stderr)
+    if grid.task == "ou_study":
+        rows = ou_study.run(resolved, run_dir)
+        figures.draw(run_dir)
+        return SweepResult(run_dir, resolved, rows, {}, 0)
     traces_before = TRACE_COUNT["chunk"]
     compiled = []
     for g, (static, _, group) in enumerate(groups):
@@ -177,6 +181,7 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
     meta["graphs"] = [{"static": vars(r.static), "agents": r.indices, "compile_s": r.compile_s,
                        "train_s": r.train_s} for r in runs]
     results.write_json(run_dir / "config.json", meta)
+    figures.draw(run_dir)
     print_summary(rows, [k for k in varied if k != "seed"])
     print(f"training graph compiled {compile_count} time(s) for {len(configs)} agents; results in {run_dir}")
     return SweepResult(run_dir, resolved, rows, curves, compile_count)

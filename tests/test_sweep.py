@@ -98,3 +98,39 @@ def test_ddqn_learns_shaped_bitflip_n8(tmp_path):
     assert np.mean([r["final_solved"] for r in learned]) >= 2 / 3
     assert all(r["solved_episode"] == "" for r in frozen)
 
+
+
+def test_pendulum_grid_one_graph_per_family_and_figures(tmp_path):
+    from sles_jax import figures
+    from sweeps.pendulum_shaped import METHODS
+
+    base = {"env": "pendulum", "episodes": 4, "steps_per_episode": 20, "eval_every": 2, "eval_episodes": 3,
+            "warmup_steps": 8, "hidden": (16, 16), "max_torque": 2.0}
+    res = run_sweep(Grid(name="pend", description="", base=base, axes={"method": METHODS, "batch_size": [8, 16]},
+                         seeds=1), out=tmp_path / "pend", progress=False)
+    assert res.compile_count == 2 and len(res.summary) == 8
+    assert res.curves["eval_return"].shape == (8, 2, 3)
+    assert {(c.algorithm, c.exploration) for c in res.configs} == {(m["algorithm"], m["exploration"]) for m in METHODS}
+    png = res.run_dir / "eval_return.png"
+    assert png.stat().st_size > 10_000
+    png.unlink()
+    assert figures.main([str(res.run_dir)]) == 0 and png.is_file()
+    ddpg_agent = next(i for i, c in enumerate(res.configs) if c.algorithm == "ddpg")
+    torque = load_policy(res.run_dir, ddpg_agent)(np.array([1.0, 0.0, 0.0], np.float32))
+    assert torque.shape == (1,) and abs(float(torque[0])) <= 2.0
+    dqn_agent = next(i for i, c in enumerate(res.configs) if c.algorithm == "dqn")
+    torques = load_policy(res.run_dir, dqn_agent)(np.zeros((5, 3), np.float32))
+    assert torques.shape == (5, 1) and set(np.round(torques.ravel() / 0.2, 6)) <= set(range(-10, 11))
+
+
+def test_ou_study_reproduces_table_3_2(tmp_path, capsys):
+    import sweeps
+
+    res = run_sweep(sweeps.get("ou_params"), out=tmp_path / "ou", seeds=5, progress=False,
+                    overrides={"steps_per_episode": 4000})
+    ou = [r for r in res.summary if r["exploration"] == "ou"]
+    assert [r["measured"] for r in ou] == [r["table_3_2"] for r in ou]
+    assert "table 3.2 reproduced for 3/3 OU settings" in capsys.readouterr().out
+    assert (res.run_dir / "fig_3_2_ou.png").is_file() and (res.run_dir / "fig_3_3_oua.png").is_file()
+    with np.load(res.run_dir / "ou.npz") as f:
+        assert f["hist"].shape == (6, 2000) and f["hist"][0].sum() == pytest.approx(4000)

@@ -1,0 +1,114 @@
+"""DDPG (algorithm 5): critic target by hand, both gradients against NumPy finite differences."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from algorithms import ddpg
+from algorithms.replay import Transition
+from sles_jax.config import Config, hparams
+
+
+def np_dense(p, x):
+    return x @ np.asarray(p["kernel"], np.float64) + np.asarray(p["bias"], np.float64)
+
+
+def np_actor(params, s):
+    p = params["params"]
+    h = np.maximum(np_dense(p["Dense_0"], s), 0)
+    h = np.maximum(np_dense(p["Dense_1"], h), 0)
+    return np.tanh(np_dense(p["Dense_2"], h))
+
+
+def np_critic(params, s, a):
+    """The state through layer 1, the action joining at layer 2 (Lillicrap et al.)."""
+    p = params["params"]
+    h = np.maximum(np_dense(p["Dense_0"], s), 0)
+    h = np.maximum(np_dense(p["Dense_1"], np.concatenate([h, a], -1)), 0)
+    return np_dense(p["Dense_2"], h)[..., 0]
+
+
+def flat(tree):
+    leaves, treedef = jax.tree.flatten(tree)
+    return leaves, treedef
+
+
+def fd_grad(f, tree, eps=1e-6):
+    """Central finite differences of scalar f(tree) w.r.t. every leaf, in float64."""
+    leaves, treedef = flat(jax.tree.map(lambda x: np.asarray(x, np.float64), tree))
+    grads = []
+    for i, leaf in enumerate(leaves):
+        g = np.zeros_like(leaf)
+        for j in np.ndindex(leaf.shape):
+            for sign in (1, -1):
+                bumped = [x.copy() for x in leaves]
+                bumped[i][j] += sign * eps
+                g[j] += sign * f(jax.tree.unflatten(treedef, bumped)) / (2 * eps)
+        grads.append(g)
+    return jax.tree.unflatten(treedef, grads)
+
+
+def setup(l2=0.0, batch_size=3):
+    hp = hparams(Config(algorithm="ddpg", gamma=0.9, tau=0.2, actor_lr=1e-2, critic_lr=1e-2, l2=l2,
+                        batch_size=batch_size))
+    learner = ddpg.make((4, 3), 2)
+    state = learner.init(jax.random.PRNGKey(0), jnp.zeros(3), hp)
+    k = jax.random.split(jax.random.PRNGKey(1), 4)
+    batch = Transition(obs=jax.random.normal(k[0], (5, 3)), action=jax.random.uniform(k[1], (5, 2), minval=-1),
+                       reward=jax.random.normal(k[2], (5,)), next_obs=jax.random.normal(k[3], (5, 3)),
+                       terminal=jnp.array([False, True, False, False, False]))
+    return hp, learner, state, batch
+
+
+def test_critic_target_by_hand():
+    """Target networks with zero kernels: Q'(s', mu'(s')) is the critic's output bias c, so y = r + gamma c."""
+    hp, learner, state, batch = setup()
+    zero = jax.tree.map(jnp.zeros_like, state.target)
+    zero["critic"]["params"]["Dense_2"]["bias"] = jnp.array([2.5])
+    state = state._replace(target=zero)
+    _, td, _ = learner.update(state, batch, jnp.ones(5), jnp.arange(5) < 3, None, hp)
+    q = np_critic(state.params["critic"], np.asarray(batch.obs, np.float64), np.asarray(batch.action, np.float64))
+    y = np.asarray(batch.reward) + 0.9 * np.where(np.asarray(batch.terminal), 0.0, 2.5)
+    np.testing.assert_allclose(np.asarray(td) + q, y, rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("l2", [0.0, 0.01])
+def test_gradients_match_finite_differences(l2):
+    """Adam's first moment after one step is 0.1 * gradient: recover both gradients and check them."""
+    hp, learner, state, batch = setup(l2=l2)
+    new, _, loss = learner.update(state, batch, jnp.ones(5), jnp.arange(5) < 3, None, hp)
+    s, a, r = (np.asarray(x, np.float64)[:3] for x in (batch.obs, batch.action, batch.reward))
+    s2, done = np.asarray(batch.next_obs, np.float64)[:3], np.asarray(batch.terminal)[:3]
+    y = r + 0.9 * (1 - done) * np_critic(state.target["critic"], s2, np_actor(state.target["actor"], s2))
+
+    def critic_loss(p):
+        kernels = sum(np.sum(p["params"][f"Dense_{i}"]["kernel"] ** 2) for i in range(3))
+        return np.mean((y - np_critic(p, s, a)) ** 2) + l2 * kernels
+
+    assert float(loss) == pytest.approx(critic_loss(jax.tree.map(np.asarray, state.params["critic"])), rel=1e-4)
+    critic_grad = jax.tree.map(lambda m: np.asarray(m) / 0.1, new.critic_opt.mu)
+    jax.tree.map(lambda g, e: np.testing.assert_allclose(g, e, rtol=2e-3, atol=2e-5),
+                 critic_grad, fd_grad(critic_loss, state.params["critic"]))
+
+    # the actor ascends Q(s, mu(s)) through the critic *after* its update: grad_a Q * grad_theta mu
+    updated_critic = new.params["critic"]
+    actor_loss = lambda p: -np.mean(np_critic(updated_critic, s, np_actor(p, s)))
+    actor_grad = jax.tree.map(lambda m: np.asarray(m) / 0.1, new.actor_opt.mu)
+    jax.tree.map(lambda g, e: np.testing.assert_allclose(g, e, rtol=2e-3, atol=2e-5),
+                 actor_grad, fd_grad(actor_loss, state.params["actor"]))
+
+
+def test_targets_soft_update_both_networks():
+    hp, learner, state, batch = setup()
+    new, _, _ = learner.update(state, batch, jnp.ones(5), jnp.arange(5) < 3, None, hp)
+    expected = jax.tree.map(lambda t, p: 0.8 * t + 0.2 * p, state.target, new.params)
+    jax.tree.map(lambda x, e: np.testing.assert_allclose(x, e, rtol=1e-6, atol=1e-7), new.target, expected)
+
+
+def test_actor_output_in_range_and_l2_penalty():
+    _, learner, state, _ = setup()
+    out = learner.greedy(state.params, jnp.full((7, 3), 50.0), None)
+    assert out.shape == (7, 2) and float(jnp.abs(out).max()) <= 1.0
+    p = state.params["critic"]["params"]
+    by_hand = sum(float(jnp.sum(p[f"Dense_{i}"]["kernel"] ** 2)) for i in range(3))
+    assert float(ddpg.l2_penalty(state.params["critic"])) == pytest.approx(by_hand, rel=1e-6)

@@ -9,7 +9,7 @@ networks (hidden 64/128), batch 64, a gradient step from the first step on (no
 warm-up) and no evaluation inside the timed chunks.  Compilation and a first
 warm chunk are excluded; the time is the median over ``--repeats`` chunk calls
 of ``--steps`` steps each.  Prints a Markdown table row per task and agent
-count, with the device.
+count, with the device; ``--set key=value`` changes the measured config.
 """
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ import time
 import jax
 import numpy as np
 
-from sles_jax.config import Config, group_configs, stack_hparams
+from sles_jax.config import Config, group_configs, parse_set, stack_hparams
 from sles_jax.results import device_description
 from sles_jax.train import make_train
 
@@ -31,10 +31,10 @@ TASKS = {
 }
 
 
-def measure(task: str, agents: int, steps: int, repeats: int) -> tuple[float, float]:
+def measure(task: str, agents: int, steps: int, repeats: int, overrides: dict | None = None) -> tuple[float, float]:
     episodes = repeats + 2  # one warm-up chunk, `repeats` timed ones, one with the final evaluation
-    cfg = Config(**TASKS[task], batch_size=64, episodes=episodes, steps_per_episode=steps, eval_every=episodes,
-                 warmup_steps=0)
+    cfg = Config(**{**TASKS[task], "batch_size": 64, "episodes": episodes, "steps_per_episode": steps,
+                    "eval_every": episodes, "warmup_steps": 0, **(overrides or {})})
     [(static, _, configs)] = group_configs([cfg.replace(seed=i) for i in range(agents)])
     train = make_train(static)
     hp = jax.device_put(stack_hparams(configs))
@@ -50,7 +50,7 @@ def measure(task: str, agents: int, steps: int, repeats: int) -> tuple[float, fl
         carry, m = chunk(carry, hp)
         jax.block_until_ready(m)
         times.append(time.perf_counter() - start)
-    assert np.isfinite(np.asarray(m["loss"])).all()
+    assert not np.isinf(np.asarray(m["loss"])).any()  # NaN = no gradient step yet (warm-up)
     return agents * steps / statistics.median(times), compile_s
 
 
@@ -60,12 +60,14 @@ def main() -> None:
     p.add_argument("--agents", type=int, nargs="+", default=[1, 64, 1024])
     p.add_argument("--steps", type=int, default=200, help="env steps per timed chunk")
     p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config field")
     args = p.parse_args()
+    overrides = dict(parse_set(item) for item in args.set)
     device = device_description()
     print("| task | agents | agent-steps/s | compile s | device |\n|---|---:|---:|---:|---|")
     for task in args.task:
         for agents in args.agents:
-            rate, compile_s = measure(task, agents, args.steps, args.repeats)
+            rate, compile_s = measure(task, agents, args.steps, args.repeats, overrides)
             print(f"| {task} | {agents} | {rate:,.0f} | {compile_s:.1f} | {device} |", flush=True)
 
 

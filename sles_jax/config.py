@@ -211,6 +211,8 @@ def validate(cfg: Config) -> None:
         raise ConfigError(f"invalid batch_size {cfg.batch_size}: must be <= max_batch ({cfg.max_batch})")
     if cfg.n_max is not None and cfg.n > cfg.n_max:
         raise ConfigError(f"invalid n {cfg.n}: must be <= n_max ({cfg.n_max})")
+    if cfg.eval_every > cfg.episodes:
+        raise ConfigError(f"invalid eval_every {cfg.eval_every}: must be <= episodes ({cfg.episodes})")
     if cfg.episodes % cfg.chunk_episodes:
         raise ConfigError(f"invalid chunk_episodes {cfg.chunk_episodes}: must divide episodes ({cfg.episodes})")
 

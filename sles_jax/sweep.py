@@ -187,19 +187,21 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
     return SweepResult(run_dir, resolved, rows, curves, compile_count)
 
 
-def print_summary(rows: list[dict], keys: list[str]) -> None:
-    """One line per value of the varied fields: mean +- std over seeds."""
+def print_summary(rows: list[dict], keys: list[str], limit: int = 24) -> None:
+    """One line per value of the varied fields (at most ``limit``): mean +- std over seeds."""
     table: dict[tuple, list[dict]] = {}
     for r in rows:
         table.setdefault(tuple(r[k] for k in keys), []).append(r)
     header = [*keys, "agents", "final_return", "solved(ever)", "solved_episode", "final_solved"]
     lines = [header]
-    for key, rs in table.items():
+    for key, rs in list(table.items())[:limit]:
         fr = np.array([r["final_return"] for r in rs])
         ever = [r["solved_episode"] for r in rs if r["solved_episode"] != ""]
-        lines.append([*map(str, key), str(len(rs)), f"{fr.mean():.3g} ± {fr.std():.2g}",
-                      f"{len(ever)}/{len(rs)}", f"{np.mean(ever):.3g}" if ever else "-",
-                      f"{np.mean([r['final_solved'] for r in rs]):.2f}"])
+        lines.append([*(f"{v:.3g}" if isinstance(v, float) else str(v) for v in key), str(len(rs)),
+                      f"{fr.mean():.3g} ± {fr.std():.2g}", f"{len(ever)}/{len(rs)}",
+                      f"{np.mean(ever):.3g}" if ever else "-", f"{np.mean([r['final_solved'] for r in rs]):.2f}"])
+    if len(table) > limit:
+        print(f"(first {limit} of {len(table)} rows; all in summary.csv)")
     widths = [max(len(line[c]) for line in lines) for c in range(len(header))]
     for line in lines:
         print("  ".join(cell.rjust(w) for cell, w in zip(line, widths)))

@@ -1,4 +1,5 @@
-"""Named grids, one module per grid, each defining ``GRID`` (a ``sles_jax.grid.Grid``).
+"""Named grids, one module per grid, each defining ``GRID`` (a ``sles_jax.grid.Grid``),
+and search scripts (modules without ``GRID``, run as ``python -m sweeps.NAME``).
 
 Found through the installed package, so ``python -m sles_jax.sweep --grid NAME``
 works from any directory.
@@ -13,7 +14,9 @@ from sles_jax.grid import Grid
 
 
 def names() -> list[str]:
-    return sorted(m.name for m in pkgutil.iter_modules(__path__) if not m.name.startswith("_"))
+    """The named grids: modules of this package that define ``GRID``."""
+    modules = (m.name for m in pkgutil.iter_modules(__path__) if not m.name.startswith("_"))
+    return sorted(n for n in modules if hasattr(importlib.import_module(f"{__name__}.{n}"), "GRID"))
 
 
 def get(name: str) -> Grid:

@@ -134,3 +134,13 @@ def test_ou_study_reproduces_table_3_2(tmp_path, capsys):
     assert (res.run_dir / "fig_3_2_ou.png").is_file() and (res.run_dir / "fig_3_3_oua.png").is_file()
     with np.load(res.run_dir / "ou.npz") as f:
         assert f["hist"].shape == (6, 2000) and f["hist"][0].sum() == pytest.approx(4000)
+
+
+def test_random_search_runs_every_sample_in_one_graph(tmp_path, capsys):
+    from sweeps import random_search_ddpg
+
+    res = random_search_ddpg.main(["--configs", "6", "--episodes", "10", "--out", str(tmp_path / "rs")])
+    assert res.compile_count == 1 and len(res.summary) == 6
+    lrs = [c.actor_lr for c in res.configs]
+    assert len(set(lrs)) == 6 and all(1e-5 <= x <= 1e-2 for x in lrs)
+    assert "best 5 of 6" in capsys.readouterr().out

@@ -1,9 +1,14 @@
 """Replay memories, the thesis's RM (2.1.9), each a Flashbax-style bundle of pure functions.
 
-``init(example_transition, capacity) -> state``, ``add(state, transition) -> state``,
-``sample(state, key, batch) -> (transitions, indices, importance_weights)`` and
-``update(state, indices, td_error, mask) -> state`` (priorities of the sampled
-slots that ``mask`` marks as used; a no-op for EXPR).
+``init(example_transition, capacity) -> state``
+``add(state, transition, hp) -> state``
+``sample(state, key, batch, hp, progress) -> (transitions, indices, importance_weights)``
+``update(state, indices, td_error, mask, hp) -> state``  priorities of the used samples
+``end_episode(state, hp) -> state``                       periodic upkeep (PRANK's re-ranking)
+
+``progress`` is the run's fraction done (PPROP anneals beta with it).  EXPR is
+``uniform.py``; PPROP and PRANK are ``prioritized.py``; HER and HERGD relabel
+goals of whichever memory's samples (``hindsight.py``).
 """
 from __future__ import annotations
 
@@ -14,10 +19,12 @@ import jax
 
 class Transition(NamedTuple):
     obs: jax.Array
-    action: jax.Array
+    action: jax.Array  # the learner's action (index or [-1, 1] vector)
     reward: jax.Array
     next_obs: jax.Array
     terminal: jax.Array
+    goal: jax.Array = None  # the environment's goal when stored (shape (0,) without goal inputs)
+    step: jax.Array = None  # int32 step within its episode (HER draws future goals from the same episode)
 
 
 class Replay(NamedTuple):
@@ -25,9 +32,15 @@ class Replay(NamedTuple):
     add: Any
     sample: Any
     update: Any
+    end_episode: Any
 
 
-def get(name: str) -> Replay:
+def get(prioritized: bool) -> Replay:
+    """The memory structure of a graph: a sum tree if any of its agents prioritizes, else the plain ring."""
+    if prioritized:
+        from algorithms.replay.prioritized import PRIORITIZED
+
+        return PRIORITIZED
     from algorithms.replay.uniform import UNIFORM
 
-    return {"expr": UNIFORM}[name]
+    return UNIFORM

@@ -30,7 +30,7 @@ def capacity_of(state: State) -> int:
     return jax.tree.leaves(state.data)[0].shape[0]
 
 
-def add(state: State, transition) -> State:
+def add(state: State, transition, hp=None) -> State:
     """Write ``transition`` at ``pos``, overwriting the oldest when full."""
     capacity = capacity_of(state)
     data = jax.tree.map(lambda buf, x: buf.at[state.pos].set(x), state.data, transition)
@@ -47,7 +47,7 @@ def uniforms(key: jax.Array, batch: int) -> jax.Array:
     return jax.vmap(lambda j: jax.random.uniform(jax.random.fold_in(key, j)))(jnp.arange(batch))
 
 
-def sample(state: State, key: jax.Array, batch: int):
+def sample(state: State, key: jax.Array, batch: int, hp=None, progress=None):
     """``batch`` slots drawn uniformly from the filled ones; returns ``(transitions, indices, weights)``."""
     size = jnp.maximum(state.size, 1)
     indices = jnp.minimum((uniforms(key, batch) * size).astype(jnp.int32), size - 1)
@@ -58,10 +58,14 @@ def gather(state: State, indices: jax.Array):
     return jax.tree.map(lambda buf: buf[indices], state.data)
 
 
-def update(state: State, indices, td_error, mask) -> State:
+def update(state: State, indices, td_error, mask, hp=None) -> State:
     """Uniform replay keeps no priorities."""
-    del indices, td_error, mask
+    del indices, td_error, mask, hp
     return state
 
 
-UNIFORM = Replay(init=init, add=add, sample=sample, update=update)
+def end_episode(state: State, hp=None) -> State:
+    return state
+
+
+UNIFORM = Replay(init=init, add=add, sample=sample, update=update, end_episode=end_episode)

@@ -1,0 +1,60 @@
+"""Hindsight experience replay: HER (thesis 2.1.9.3; Andrychowicz et al. 2017) and HERGD (thesis 3.2.1).
+
+Goal-conditioned networks see ``state || goal``.  What an agent feeds as the
+goal is data (``hp.hindsight``):
+
+* ``none``  -- a placeholder (no goal information; the thesis's EXPR/PPROP runs);
+* ``goal``  -- the environment's goal, never relabelled (the HER paper's baseline);
+* ``her``   -- the goal, and relabelling with strategy *future*;
+* ``hergd`` -- the placeholder until the goal is *discovered* (the first state the
+  agent's reward function pays as the goal: the environment's success test),
+  then as ``her``.  Relabelled virtual goals are used from the start, as the
+  thesis says ("the virtual goals are inserted as defined in standard HER").
+
+The placeholder is a vector of -1: never a bit vector, nor a (cos, sin) pair.
+
+Relabelling happens at *sample* time, as in OpenAI baselines' HER: each drawn
+sample is relabelled with probability ``k / (k + 1)`` (k = ``hp.her_k``, 4) with
+the achieved goal of a uniformly drawn transition of the same episode at or
+after it, and its reward is recomputed by the run's reward function for that
+goal.  Why not at store time: the memory keeps each transition once (k + 1
+times less memory), every replay draws a fresh future goal, it composes with
+any memory (EXPR, PPROP: a relabelled sample keeps its slot's priority), and
+for HERGD a goal discovered later applies to everything already stored.
+The same episode: each slot records its step in the episode, and the ring
+holds every agent's steps in order, so the future of slot ``i`` at step ``t``
+is slots ``i .. i + min(T - 1 - t, written after i)``.
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from algorithms.replay import uniform
+
+NONE, GOAL, HER, HERGD = 0, 1, 2, 3  # hp.hindsight: indices of config HINDSIGHT
+PLACEHOLDER = -1.0
+
+
+def goal_input(goal: jax.Array, hp, discovered) -> jax.Array:
+    """The goal the networks are fed: the goal itself, or the placeholder."""
+    shown = (hp.hindsight == GOAL) | (hp.hindsight == HER) | ((hp.hindsight == HERGD) & discovered)
+    return jnp.where(shown, goal.astype(jnp.float32), PLACEHOLDER)
+
+
+def relabel(ring: uniform.State, batch, indices, key, hp, discovered, reward_fn, steps_per_episode: int):
+    """Give sampled ``batch`` its network goals: relabelled (future) or as stored; recompute relabelled rewards.
+
+    ``reward_fn(obs, action, next_obs, goal) -> reward`` is the agent's RF for one sample.
+    """
+    capacity = uniform.capacity_of(ring)
+    coin = uniform.uniforms(jax.random.fold_in(key, 0), indices.shape[0])
+    offset_u = uniform.uniforms(jax.random.fold_in(key, 1), indices.shape[0])
+    relabelled = (hp.hindsight >= HER) & (coin < hp.her_k / (hp.her_k + 1.0))
+    written_after = (ring.pos - 1 - indices) % capacity
+    room = jnp.minimum(steps_per_episode - 1 - batch.step, written_after)
+    offset = jnp.minimum((offset_u * (room + 1)).astype(jnp.int32), room)
+    future_goal = ring.data.next_obs[(indices + offset) % capacity]  # achieved goal = observation
+    goal = jnp.where(relabelled[:, None], future_goal.astype(jnp.float32), goal_input(batch.goal, hp, discovered))
+    new_reward = jax.vmap(reward_fn)(batch.obs, batch.action, batch.next_obs, future_goal)
+    return batch._replace(goal=goal, reward=jnp.where(relabelled, new_reward, batch.reward))

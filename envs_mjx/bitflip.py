@@ -10,6 +10,8 @@ Action: ``int32`` index of the bit to flip, valid in ``[0, n)``; an index
 ``>= n`` is a no-op (learners never pick one: see :func:`action_mask`).
 Reset: the vector is all zeros (thesis: "always reset to zero").
 Target: :func:`target_bits` ``(n, target_seed)``, a fixed, documented look-up.
+With ``random_goal`` (the HER paper's setting, sec. 3.1) the start vector and
+the goal are instead drawn uniformly at random at every reset.
 Done: never.  An episode is exactly 200 flips (thesis: "exactly after 200 bit
 flips"); reaching the target is a *success* (see :func:`success`), not a
 terminal state.  Decision: with the target terminal, the shaped reward (eq.
@@ -32,10 +34,12 @@ import jax.numpy as jnp
 class Params(NamedTuple):
     n: jax.Array  # int32, actual vector length, 1 <= n <= n_max
     target: jax.Array  # uint8[n_max], the goal vector (zeros beyond n)
+    random_goal: jax.Array  # bool: random start and goal per episode instead
 
 
 class State(NamedTuple):
     bits: jax.Array  # uint8[n_max]
+    goal: jax.Array  # uint8[n_max], this episode's goal
 
 
 def default_config() -> dict:
@@ -68,15 +72,16 @@ def target_bits(n: jax.Array, target_seed: jax.Array, n_max: int) -> jax.Array:
 
 
 def default_params(n: int | jax.Array = 8, target_seed: int | jax.Array = 0,
-                   n_max: int | None = None) -> Params:
+                   n_max: int | None = None, random_goal=False) -> Params:
     """Parameters for one bit-flip task; ``n_max`` defaults to ``n`` (static)."""
     n_max = int(n) if n_max is None else n_max
-    return Params(n=jnp.asarray(n, jnp.int32), target=target_bits(n, target_seed, n_max))
+    return Params(n=jnp.asarray(n, jnp.int32), target=target_bits(n, target_seed, n_max),
+                  random_goal=jnp.asarray(random_goal, jnp.bool_))
 
 
 def params_from(static, hp) -> Params:
     """Environment parameters from a run's static config and dynamic hparams."""
-    return default_params(hp.n, hp.target_seed, static.n_max)
+    return default_params(hp.n, hp.target_seed, static.n_max, hp.random_goal)
 
 
 def obs_size(static) -> int:
@@ -97,9 +102,13 @@ def action_mask(params: Params) -> jax.Array:
 
 
 def reset(params: Params, key: jax.Array) -> tuple[State, jax.Array]:
-    del key  # deterministic start (thesis: reset to zero)
-    bits = jnp.zeros_like(params.target)
-    return State(bits), bits
+    """All zeros and the table target, or (``random_goal``) random start and goal bits."""
+    k_bits, k_goal = jax.random.split(key)
+    valid = (jnp.arange(params.target.shape[0]) < params.n).astype(jnp.uint8)
+    draw = lambda k: jax.random.bernoulli(k, 0.5, params.target.shape).astype(jnp.uint8) * valid
+    bits = jnp.where(params.random_goal, draw(k_bits), jnp.zeros_like(params.target))
+    goal = jnp.where(params.random_goal, draw(k_goal), params.target)
+    return State(bits, goal), bits
 
 
 def step(params: Params, state: State, action: jax.Array, key: jax.Array):
@@ -107,13 +116,13 @@ def step(params: Params, state: State, action: jax.Array, key: jax.Array):
     del key
     flip = ((jnp.arange(state.bits.shape[0]) == action) & (action < params.n)).astype(jnp.uint8)
     bits = state.bits ^ flip
-    return State(bits), bits, jnp.bool_(False)
+    return State(bits, state.goal), bits, jnp.bool_(False)
 
 
 def goal(params: Params, state: State) -> jax.Array:
-    """The goal the reward functions compare against (fixed per (n, seed))."""
-    del state
-    return params.target
+    """The goal the reward functions compare against: this episode's (the table target unless random)."""
+    del params
+    return state.goal
 
 
 def success(params: Params, achieved: jax.Array, goal: jax.Array) -> jax.Array:

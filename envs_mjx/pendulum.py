@@ -92,15 +92,20 @@ def angle(obs: jax.Array) -> jax.Array:
 
 
 def goal(params: Params, state: State) -> jax.Array:
-    """Upright and at rest; the reward functions below test it directly."""
+    """Upright and at rest, as an observation (an achieved goal is the observation itself)."""
     del params, state
     return jnp.array([1.0, 0.0, 0.0], OBS_DTYPE)
 
 
 def success(params: Params, achieved: jax.Array, goal: jax.Array) -> jax.Array:
-    """Upright within 1 degree (the rewarded region of eq. 3.7)."""
-    del params, goal
-    return jnp.abs(angle(achieved)) <= jnp.deg2rad(1.0)
+    """Within 1 degree of the goal's angle (the rewarded region of eq. 3.7 for the upright goal).
+
+    Only the angle counts, so a goal discovered while swinging through the top
+    (HERGD, thesis 3.4.3) still means "upright", whatever its velocity.
+    """
+    del params
+    diff = jnp.arctan2(jnp.sin(angle(achieved) - angle(goal)), jnp.cos(angle(achieved) - angle(goal)))
+    return jnp.abs(diff) <= jnp.deg2rad(1.0)
 
 
 def solved(params: Params, steps_to_success: jax.Array) -> jax.Array:
@@ -119,7 +124,7 @@ def reward_shaped(params: Params, obs, action, next_obs, goal) -> jax.Array:
 
 
 def reward_nonshaped(params: Params, obs, action, next_obs, goal) -> jax.Array:
-    """Eq. 3.7: +1 if the reached state is within 1 degree of upright, else -1."""
+    """Eq. 3.7: +1 if the reached state is within 1 degree of the goal (upright), else -1."""
     return jnp.where(success(params, next_obs, goal), 1.0, -1.0)
 
 

@@ -24,7 +24,8 @@ from algorithms import exploration as exploration_lib
 
 ALGORITHMS = {"dqn": "dqn", "ddqn": "dqn", "ddpg": "ddpg"}  # algorithm -> learner family (static)
 DISCRETE_FAMILIES = ("dqn",)
-REPLAYS = ("expr",)
+REPLAYS = ("expr", "pprop", "prank")  # the memory; indices as in algorithms/replay/prioritized.py
+HINDSIGHT = ("none", "goal", "her", "hergd")  # goal relabelling; indices as in algorithms/replay/hindsight.py
 
 
 def explorations(algorithm: str) -> tuple:
@@ -64,7 +65,8 @@ class Config:
     env: str = _field("bitflip", "static", f"environment: {', '.join(envs_mjx.ENVS)}")
     algorithm: str = _field("ddqn", "static*", "M: dqn | ddqn | ddpg (DQN/DDQN share a graph: double is data)")
     exploration: typing.Optional[str] = _field(None, "dynamic", "E: eg (DQN/DDQN); egc | ou | oua (DDPG)")
-    replay: str = _field("expr", "static", "RM: expr (uniform experience replay)")
+    replay: str = _field("expr", "dynamic", "RM memory: expr | pprop | prank (a sum tree if any agent prioritizes)")
+    hindsight: str = _field("none", "dynamic", "RM relabelling: none | goal (goal input only) | her | hergd")
     reward: str = _field("shaped", "dynamic", "RF: a reward function of the environment")
     # -- schedule --
     episodes: int = _field(50, "static", "training episodes", _positive)
@@ -95,6 +97,9 @@ class Config:
     eps_end: float = _field(0.1, "dynamic", "epsilon after explore_steps", _unit)
     explore_steps: typing.Optional[int] = _field(None, "dynamic",
                                                  "annealing horizon ('auto' = episodes x steps)", _auto_positive)
+    per_alpha: float = _field(0.6, "dynamic", "PPROP/PRANK prioritization exponent alpha (table 3.1)", _nonneg)
+    per_beta0: float = _field(0.4, "dynamic", "importance-sampling beta at the start (annealed to 1)", _unit)
+    her_k: int = _field(4, "dynamic", "HER: relabelled goals per real one (strategy future, table 3.1)", _nonneg)
     ou_theta: float = _field(0.15, "dynamic", "OU mean reversion theta (table 3.1)", _nonneg)
     ou_mu: float = _field(0.0, "dynamic", "OU mean mu")
     ou_sigma: float = _field(0.2, "dynamic", "OU volatility sigma", _nonneg)
@@ -102,6 +107,7 @@ class Config:
                                lambda v: None if v > 0 else "must be > 0")
     n: int = _field(8, "dynamic", "bit-flip vector length", _positive)
     target_seed: int = _field(0, "dynamic", "bit-flip target table seed", _nonneg)
+    random_goal: bool = _field(False, "dynamic", "bit-flip: random start and goal each episode (HER paper setting)")
 
     def replace(self, **changes) -> "Config":
         return dataclasses.replace(self, **changes)
@@ -131,7 +137,7 @@ def _type_name(tp) -> str:
     if tp is tuple:
         return "a comma-separated list of integers"
     base = [a for a in typing.get_args(tp) if a is not type(None)] or [tp]
-    name = {int: "an integer", float: "a number", str: "a string"}[base[0]]
+    name = {int: "an integer", float: "a number", str: "a string", bool: "true or false"}[base[0]]
     return name + (" or 'auto'" if type(None) in typing.get_args(tp) else "")
 
 
@@ -154,6 +160,12 @@ def coerce(key: str, value):
             if not out:
                 raise ValueError
             return out
+        if base is bool:
+            if isinstance(value, str) and value.strip().lower() in ("true", "false", "1", "0"):
+                return value.strip().lower() in ("true", "1")
+            if isinstance(value, (bool, np.bool_)):
+                return bool(value)
+            raise ValueError
         if base is int:
             if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
                 raise ValueError
@@ -194,6 +206,7 @@ def validate(cfg: Config) -> None:
         raise ConfigError(f"invalid exploration {cfg.exploration!r} for {cfg.algorithm}: allowed are "
                           f"{', '.join(explorations(cfg.algorithm))}")
     choice("replay", REPLAYS)
+    choice("hindsight", HINDSIGHT)
     choice("reward", tuple(envs_mjx.get(cfg.env).REWARDS))
     for name, f in FIELDS.items():
         check = f.metadata["check"]
@@ -223,7 +236,6 @@ class Static:
 
     env: str
     family: str
-    replay: str
     episodes: int
     steps_per_episode: int
     eval_every: int
@@ -235,6 +247,8 @@ class Static:
     slots: int  # replay slots actually allocated: min(capacity, episodes x steps)
     max_batch: int
     n_max: int
+    prioritized: bool = False  # a sum-tree memory (some agent uses PPROP or PRANK)
+    goal_input: bool = False  # networks see obs || goal (some agent uses goal, HER or HERGD)
 
     @property
     def discrete(self) -> bool:
@@ -274,11 +288,12 @@ def resolve_group(configs: list[Config]) -> tuple[Static, list[Config]]:
     for c in resolved:
         validate(c)
     static = Static(
-        env=first.env, family=ALGORITHMS[first.algorithm], replay=first.replay, episodes=first.episodes, steps_per_episode=first.steps_per_episode,
+        env=first.env, family=ALGORITHMS[first.algorithm], episodes=first.episodes, steps_per_episode=first.steps_per_episode,
         eval_every=first.eval_every, eval_episodes=first.eval_episodes, warmup_steps=first.warmup_steps,
         chunk_episodes=first.chunk_episodes, hidden=tuple(first.hidden), discrete_actions=first.discrete_actions,
         slots=min(first.capacity, first.episodes * first.steps_per_episode),
-        max_batch=max_batch, n_max=n_max)
+        max_batch=max_batch, n_max=n_max, prioritized=any(c.replay != "expr" for c in configs),
+        goal_input=any(c.hindsight != "none" for c in configs))
     return static, resolved
 
 
@@ -310,12 +325,18 @@ class HParams(NamedTuple):
     eps_start: np.ndarray
     eps_end: np.ndarray
     explore_steps: np.ndarray
+    replay: np.ndarray  # int32 index into REPLAYS
+    hindsight: np.ndarray  # int32 index into HINDSIGHT
+    per_alpha: np.ndarray  # 0 for EXPR agents: EXPR is PPROP with alpha 0
+    per_beta0: np.ndarray
+    her_k: np.ndarray
     ou_theta: np.ndarray
     ou_mu: np.ndarray
     ou_sigma: np.ndarray
     reward: np.ndarray  # int32 index into the environment's REWARDS
     n: np.ndarray  # int32
     target_seed: np.ndarray  # uint32
+    random_goal: np.ndarray  # bool
     max_torque: np.ndarray
 
 
@@ -329,9 +350,13 @@ def hparams(cfg: Config) -> HParams:
         batch_size=np.int32(cfg.batch_size),
         exploration=np.int32(explorations(cfg.algorithm).index(cfg.exploration)),
         eps_start=f32(cfg.eps_start), eps_end=f32(cfg.eps_end), explore_steps=f32(cfg.explore_steps),
+        replay=np.int32(REPLAYS.index(cfg.replay)), hindsight=np.int32(HINDSIGHT.index(cfg.hindsight)),
+        per_alpha=f32(0.0 if cfg.replay == "expr" else cfg.per_alpha), per_beta0=f32(cfg.per_beta0),
+        her_k=f32(cfg.her_k),
         ou_theta=f32(cfg.ou_theta), ou_mu=f32(cfg.ou_mu), ou_sigma=f32(cfg.ou_sigma),
         reward=np.int32(list(envs_mjx.get(cfg.env).REWARDS).index(cfg.reward)),
-        n=np.int32(cfg.n), target_seed=np.uint32(cfg.target_seed), max_torque=f32(cfg.max_torque))
+        n=np.int32(cfg.n), target_seed=np.uint32(cfg.target_seed),
+        random_goal=np.bool_(cfg.random_goal), max_torque=f32(cfg.max_torque))
 
 
 def stack_hparams(configs: list[Config]) -> HParams:

@@ -15,25 +15,38 @@ from sles_jax.train import components
 class Policy:
     """The greedy policy of one saved agent, as the environment's action (a bit index, a torque in N*m).
 
-    Call it on a NumPy observation or a batch of them.
+    Call it on a NumPy observation or a batch of them.  A goal-conditioned agent
+    (HER, HERGD, goal) also takes ``goal=``; by default the task's fixed goal.
     """
 
-    def __init__(self, config: Config, static: Static, params):
+    def __init__(self, config: Config, static: Static, params, discovered: bool = False):
         self.config, self.static = config, static
-        env, actions, learner = components(static)
+        env, actions, learner, features = components(static)
         self.obs_size = env.obs_size(static)
-        env_params = env.params_from(static, hparams(config))
+        hp = jax.tree.map(jnp.asarray, hparams(config))
+        env_params = env.params_from(static, hp)
         mask = actions.mask(env_params)
-        act = lambda p, obs: actions.to_env(learner.greedy(p, obs, mask), env_params)
-        self._act = jax.jit(jax.vmap(act, in_axes=(None, 0)))
+        self._default_goal = None if config.random_goal else np.asarray(env.goal(env_params, env.reset(
+            env_params, jax.random.PRNGKey(0))[0]))
+
+        def act(p, obs, goal):
+            x = features(obs, goal, hp, jnp.bool_(discovered))
+            return actions.to_env(learner.greedy(p, x, mask), env_params)
+
+        self._act = jax.jit(jax.vmap(act, in_axes=(None, 0, 0)))
         self.params = jax.device_put(params)
 
-    def __call__(self, obs):
+    def __call__(self, obs, goal=None):
         obs = np.asarray(obs)
         if obs.ndim == 0 or obs.shape[-1] != self.obs_size:
             raise ValueError(f"observation has shape {obs.shape}, the policy expects (..., {self.obs_size})")
-        flat = jnp.asarray(obs.reshape(-1, self.obs_size))
-        out = np.asarray(self._act(self.params, flat))
+        if goal is None:
+            if self._default_goal is None:
+                raise ValueError("this agent was trained on random goals: pass goal=")
+            goal = self._default_goal
+        flat = obs.reshape(-1, self.obs_size)
+        goals = np.broadcast_to(np.asarray(goal), flat.shape)
+        out = np.asarray(self._act(self.params, jnp.asarray(flat), jnp.asarray(goals)))
         return out.reshape(obs.shape[:-1] + out.shape[1:])
 
 
@@ -45,4 +58,6 @@ def load_policy(run_dir: str | Path, index: int) -> Policy:
     config = Config(**{k: coerce(k, v) for k, v in meta["agents"][index].items()})
     graph = next(g for g in meta["graphs"] if index in g["agents"])
     static = Static(**{k: tuple(v) if isinstance(v, list) else v for k, v in graph["static"].items()})
-    return Policy(config, static, results.load_params(Path(run_dir), index))
+    with np.load(Path(run_dir) / "curves.npz") as f:
+        discovered = bool(f["goal_discovered"][index])
+    return Policy(config, static, results.load_params(Path(run_dir), index), discovered)

@@ -14,6 +14,10 @@ The host calls the same compiled ``chunk`` over and over (progress, metrics,
 later checkpoints between calls): one compilation per ``Static``.  Schedules
 (warm-up, evaluation) depend only on the shared step counter, so their
 ``lax.cond``s stay real branches under ``vmap``.
+
+With goal inputs (``static.goal_input``) the networks see ``obs || goal``
+(``algorithms/replay/hindsight.py`` says which goal), and sampled minibatches
+are relabelled by HER before the update.
 """
 from __future__ import annotations
 
@@ -24,8 +28,7 @@ import jax.numpy as jnp
 
 import envs_mjx
 from algorithms import actions as actions_lib, ddpg, dqn, exploration, replay as replay_lib
-from algorithms.learner import Learner
-from algorithms.replay import Transition
+from algorithms.replay import Transition, hindsight
 from sles_jax.config import Static
 
 TRACE_COUNT = {"chunk": 0}  # how many times the chunk graph was traced (= compiled)
@@ -37,6 +40,8 @@ class AgentState(NamedTuple):
     explore: Any
     env_state: Any
     obs: jax.Array
+    step: jax.Array  # int32 step within the episode
+    discovered: jax.Array  # bool: the environment's goal has been reached once (HERGD)
     key: jax.Array
 
 
@@ -54,65 +59,99 @@ def tree_where(cond, a, b):
     return jax.tree.map(lambda x, y: jnp.where(cond, x, y), a, b)
 
 
-def components(static: Static):
-    """The environment module, action mapping and learner (M) of a static config."""
+class Components(NamedTuple):
+    env: Any  # the environment module
+    actions: actions_lib.Actions
+    learner: Any
+    features: Any  # (obs, goal, hp, discovered) -> network input
+
+
+def components(static: Static) -> Components:
+    """The environment, action mapping, learner (M) and network input of a static config."""
     env = envs_mjx.get(static.env)
     actions = actions_lib.make(env, static, static.discrete)
     make = {"dqn": dqn.make, "ddpg": ddpg.make}[static.family]
-    return env, actions, make(static.hidden, actions.size)
+
+    def features(obs, goal, hp, discovered):
+        if not static.goal_input:
+            return obs
+        return jnp.concatenate([obs.astype(jnp.float32), hindsight.goal_input(goal, hp, discovered)], axis=-1)
+
+    return Components(env, actions, make(static.hidden, actions.size), features)
 
 
 def make_train(static: Static) -> Train:
-    env, actions, learner = components(static)
-    memory = replay_lib.get(static.replay)
+    env, actions, learner, features = components(static)
+    memory = replay_lib.get(static.prioritized)
     explore = exploration.for_learner(static.discrete)
     reward_fns = tuple(env.REWARDS.values())
     steps = static.steps_per_episode
 
     def reward(hp, params, obs, action, next_obs, goal):
-        """The agent's reward function RF, chosen per agent by ``hp.reward``."""
+        """The agent's reward function RF, chosen per agent by ``hp.reward``; ``action`` as the env takes it."""
         return jax.lax.switch(hp.reward, reward_fns, params, obs, action, next_obs, goal)
+
+    def goal_of(params, env_state):
+        goal = env.goal(params, env_state)
+        return goal if static.goal_input else goal[:0]
 
     def init_agent(hp, key) -> AgentState:
         params = env.params_from(static, hp)
         key, k_net, k_env = jax.random.split(key, 3)
         env_state, obs = env.reset(params, k_env)
+        goal = goal_of(params, env_state)
         action = jnp.zeros(() if actions.discrete else (actions.size,), actions.dtype)
-        example = Transition(obs, action, jnp.float32(0), obs, jnp.bool_(False))
-        return AgentState(learner.init(k_net, obs, hp), memory.init(example, static.slots),
-                          explore.init(actions.size), env_state, obs, key)
+        example = Transition(obs, action, jnp.float32(0), obs, jnp.bool_(False), goal, jnp.int32(0))
+        net_input = features(obs, goal, hp, jnp.bool_(False))
+        return AgentState(learner.init(k_net, net_input, hp), memory.init(example, static.slots),
+                          explore.init(actions.size), env_state, obs, jnp.int32(0), jnp.bool_(False), key)
 
-    def learn(learner_state, replay_state, key, action_mask, hp):
+    def learn(agent: AgentState, replay_state, key, action_mask, hp, t):
         """One gradient step on a masked minibatch; returns what the replay's priority update needs."""
-        batch, indices, weights = memory.sample(replay_state, key, static.max_batch)
+        params = env.params_from(static, hp)
+        k_sample, k_relabel = jax.random.split(key)
+        batch, indices, weights = memory.sample(replay_state, k_sample, static.max_batch, hp,
+                                                t / static.total_steps)
+        if static.goal_input:
+            ring = replay_state.ring if static.prioritized else replay_state
+            rf = lambda o, a, o2, g: reward(hp, params, o, actions.to_env(a, params), o2, g)
+            batch = hindsight.relabel(ring, batch, indices, k_relabel, hp, agent.discovered, rf, steps)
+            # the goal is already the network's goal input here
+            batch = batch._replace(obs=jnp.concatenate([batch.obs.astype(jnp.float32), batch.goal], -1),
+                                   next_obs=jnp.concatenate([batch.next_obs.astype(jnp.float32), batch.goal], -1))
         mask = jnp.arange(static.max_batch) < hp.batch_size
-        learner_state, td, loss = learner.update(learner_state, batch, weights, mask, action_mask, hp)
+        learner_state, td, loss = learner.update(agent.learner, batch, weights, mask, action_mask, hp)
         return learner_state, indices, td, mask, loss
 
-    def skip_learning(learner_state, replay_state, key, action_mask, hp):
+    def skip_learning(agent, replay_state, key, action_mask, hp, t):
         zeros = jnp.zeros((static.max_batch,))
-        return (learner_state, zeros.astype(jnp.int32), zeros, zeros.astype(jnp.bool_), jnp.float32(jnp.nan))
+        return agent.learner, zeros.astype(jnp.int32), zeros, zeros.astype(jnp.bool_), jnp.float32(jnp.nan)
 
     def agent_step(agent: AgentState, hp, t):
         params = env.params_from(static, hp)
         mask = actions.mask(params)
         key, k_act, k_env, k_reset, k_learn = jax.random.split(agent.key, 5)
-        greedy = learner.greedy(agent.learner.params, agent.obs, mask)
+        goal = goal_of(params, agent.env_state)
+        greedy = learner.greedy(agent.learner.params, features(agent.obs, goal, hp, agent.discovered), mask)
         action, explore_state = explore.act(agent.explore, k_act, greedy, mask, hp, t)
         env_action = actions.to_env(action, params)
         env_state, next_obs, terminal = env.step(params, agent.env_state, env_action, k_env)
         r = reward(hp, params, agent.obs, env_action, next_obs, env.goal(params, agent.env_state))
-        replay_state = memory.add(agent.replay, Transition(agent.obs, action.astype(actions.dtype), r,
-                                                           next_obs, terminal))
+        discovered = agent.discovered | env.success(params, next_obs, env.goal(params, agent.env_state))
+        transition = Transition(agent.obs, action.astype(actions.dtype), r, next_obs, terminal, goal, agent.step)
+        replay_state = memory.add(agent.replay, transition, hp)
         # The replay memory stays outside the cond, so its (large) buffers are never copied between branches.
         learner_state, indices, td, used, loss = jax.lax.cond(
-            t >= static.warmup_steps, learn, skip_learning, agent.learner, replay_state, k_learn, mask, hp)
-        replay_state = memory.update(replay_state, indices, td, used)
+            t >= static.warmup_steps, learn, skip_learning, agent._replace(discovered=discovered), replay_state,
+            k_learn, mask, hp, t)
+        replay_state = memory.update(replay_state, indices, td, used, hp)
         # A terminal state restarts the task inside the fixed-length episode window.
         reset_state, reset_obs = env.reset(params, k_reset)
         env_state = tree_where(terminal, reset_state, env_state)
         obs = jnp.where(terminal, reset_obs, next_obs)
-        return AgentState(learner_state, replay_state, explore_state, env_state, obs, key), (r, loss)
+        agent = AgentState(learner_state, replay_state, explore_state, env_state, obs, agent.step + 1, discovered,
+                           key)
+        return agent, (r, loss)
 
     def evaluate(agent: AgentState, hp):
         """Greedy episodes: return (summed until a terminal state), steps to first success, solved."""
@@ -126,8 +165,9 @@ def make_train(static: Static) -> Train:
             def step(c, x):
                 env_state, obs, done, ret, first = c
                 i, k = x
-                action = actions.to_env(learner.greedy(agent.learner.params, obs, mask), params)
                 goal = env.goal(params, env_state)
+                net_input = features(obs, goal_of(params, env_state), hp, agent.discovered)
+                action = actions.to_env(learner.greedy(agent.learner.params, net_input, mask), params)
                 env_state2, obs2, terminal = env.step(params, env_state, action, k)
                 r = reward(hp, params, obs, action, obs2, goal)
                 ret = ret + jnp.where(done, 0.0, r)
@@ -152,9 +192,11 @@ def make_train(static: Static) -> Train:
         params = env.params_from(static, hp)
         key, k_reset = jax.random.split(agent.key)
         env_state, obs = env.reset(params, k_reset)
-        agent = agent._replace(env_state=env_state, obs=obs, explore=explore.reset(agent.explore), key=key)
+        agent = agent._replace(env_state=env_state, obs=obs, step=jnp.int32(0), explore=explore.reset(agent.explore),
+                               key=key)
         ts = episode * steps + jnp.arange(steps)
         agent, (rewards, losses) = jax.lax.scan(lambda a, t: agent_step(a, hp, t), agent, ts)
+        agent = agent._replace(replay=memory.end_episode(agent.replay, hp))
         do_eval = (episode + 1) % static.eval_every == 0
         eval_return, eval_steps, eval_solved = jax.lax.cond(do_eval, evaluate, skip_eval, agent, hp)
         metrics = {

@@ -1,5 +1,9 @@
 """Figures from saved results: ``python -m sles_jax.figures RUN_DIR [RUN_DIR ...]``.
 
+``python -m sles_jax.figures --best RUN_DIR ...`` instead derives table 3.3
+(the best algorithm and replay memory per environment class and reward
+type) from the run directories given and prints it beside the thesis's.
+
 Redraws a run directory's PNGs from ``curves.npz`` / ``summary.csv`` /
 ``config.json`` without rerunning anything; the sweep runner calls the same
 code when a grid finishes.  Layout as in the thesis (figs 3.8, 3.9, 4.17):
@@ -73,6 +77,10 @@ def draw(run_dir: str | Path) -> list[Path]:
         from sles_jax import ou_study
 
         return ou_study.draw(run_dir, meta)
+    if meta.get("task") == "bitflip_protocol":
+        from sles_jax import protocol
+
+        return protocol.draw(run_dir, meta=meta)
     if not (run_dir / "curves.npz").is_file():
         raise ConfigError(f"{str(run_dir)!r} has no curves.npz (the sweep did not finish)")
     with np.load(run_dir / "curves.npz") as f:
@@ -84,11 +92,86 @@ def draw(run_dir: str | Path) -> list[Path]:
     return out
 
 
+THESIS_TABLE_3_3 = {  # (action space, state space, reward) -> best (algorithm, replay), thesis table 3.3
+    ("continuous", "continuous", "nonshaped"): "DDPG, EXPR", ("discrete", "continuous", "nonshaped"): "DDQN, EXPR",
+    ("continuous", "discrete", "nonshaped"): "DDPG, HERGD(PPROP)",
+    ("discrete", "discrete", "nonshaped"): "DDQN, HERGD(PPROP)",
+    ("continuous", "continuous", "shaped"): "DDPG, EXPR", ("discrete", "continuous", "shaped"): "DDQN, EXPR",
+    ("continuous", "discrete", "shaped"): "DDPG, EXPR", ("discrete", "discrete", "shaped"): "DDQN, PPROP",
+}
+STATE_SPACE = {"bitflip": "discrete", "pendulum": "continuous"}
+
+
+def method_scores(run_dir: Path) -> dict:
+    """``{(action space, state space, reward): {"ALGO, MEMORY": score}}`` from one run directory.
+
+    Bit-flip protocol runs score a method by its success rate averaged over batch
+    sizes, ties broken by the mean largest n solved; curve runs by the mean greedy
+    test return of the last five tests over all batch sizes and seeds (the best
+    exploration method counts).  Scores are tuples, compared in order.
+    """
+    from sles_jax import protocol
+
+    meta = results.read_config(run_dir)
+    scores: dict = {}
+    if meta.get("task") == "bitflip_protocol":
+        by_method: dict = {}
+        for r in results.read_csv(run_dir / "protocol.csv"):
+            by_method.setdefault(r["method"], []).append((float(r["success_rate"]), float(r["max_n_solved"])))
+        for method, values in by_method.items():
+            agent = next(a for a in meta["agents"] if protocol.method_name(a) == method)
+            scores[method] = (agent, tuple(np.mean(values, axis=0).tolist()))
+    else:
+        with np.load(run_dir / "curves.npz") as f:
+            returns = f["eval_return"]
+        grouped: dict = {}
+        for i, agent in enumerate(meta["agents"]):
+            tested = returns[i][np.isfinite(returns[i]).all(-1)]
+            grouped.setdefault(protocol.method_name(agent), {}).setdefault(agent["exploration"], []).append(
+                np.mean(tested[-5:]))
+        for method, by_exploration in grouped.items():
+            agent = next(a for a in meta["agents"] if protocol.method_name(a) == method)
+            scores[method] = (agent, (max(float(np.mean(v)) for v in by_exploration.values()),))
+    out: dict = {}
+    for method, (agent, score) in scores.items():
+        action = "discrete" if agent["algorithm"] in ("dqn", "ddqn") else "continuous"
+        out.setdefault((action, STATE_SPACE[agent["env"]], agent["reward"]), {})[method] = score
+    return out
+
+
+def best_table(run_dirs) -> list[dict]:
+    """Table 3.3 from saved results: per class, the best-scoring method beside the thesis's choice."""
+    merged: dict = {}
+    for run_dir in run_dirs:
+        for cls, methods in method_scores(Path(run_dir)).items():
+            merged.setdefault(cls, {}).update(methods)
+    rows = []
+    for cls, thesis in THESIS_TABLE_3_3.items():
+        methods = merged.get(cls)
+        best = max(methods, key=methods.get) if methods else None
+        rows.append({"action": cls[0], "state": cls[1], "reward": cls[2], "ours": best or "(no run)",
+                     "score": methods[best] if best else None, "thesis": thesis,
+                     "agree": best is not None and best == thesis})
+    return rows
+
+
+def print_best(rows: list[dict]) -> None:
+    print(f"{'action':<11} {'state':<11} {'reward':<10} {'measured best':<22} {'score':>9}  thesis table 3.3")
+    for r in rows:
+        score = "" if r["score"] is None else f"{r['score'][0]:.3g}"
+        mark = "=" if r["agree"] else " "
+        print(f"{r['action']:<11} {r['state']:<11} {r['reward']:<10} {r['ours']:<22} {score:>9} {mark} {r['thesis']}")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m sles_jax.figures", description=__doc__.split("\n")[0])
     p.add_argument("run_dirs", nargs="+", metavar="RUN_DIR")
+    p.add_argument("--best", action="store_true", help="print table 3.3 derived from these runs instead")
     args = p.parse_args(argv)
     try:
+        if args.best:
+            print_best(best_table(args.run_dirs))
+            return 0
         for run_dir in args.run_dirs:
             for path in draw(run_dir):
                 print(path)

@@ -122,6 +122,6 @@ def read_config(run_dir: Path) -> dict:
     return json.loads(path.read_text())
 
 
-def read_summary(run_dir: Path) -> list[dict]:
-    with open(Path(run_dir) / "summary.csv", newline="") as f:
+def read_csv(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
         return list(csv.DictReader(f))

@@ -19,7 +19,7 @@ import numpy as np
 from tqdm import tqdm
 
 import sweeps
-from sles_jax import figures, ou_study, results
+from sles_jax import figures, ou_study, protocol, results
 from sles_jax.config import Config, ConfigError, Static, describe_fields, group_configs, parse_set, stack_hparams
 from sles_jax.grid import Grid, expand, varied_fields
 from sles_jax.train import TRACE_COUNT, make_train
@@ -70,7 +70,9 @@ def train_group(train, chunk, static: Static, configs: list[Config], bar: tqdm) 
         pending = metrics
     chunks.append(_report(jax.device_get(pending), bar, steps_per_chunk, start, len(configs)))
     per_episode = {k: np.concatenate([c[k] for c in chunks]).swapaxes(0, 1) for k in chunks[0]}
-    return _curves(static, per_episode), carry.agents.learner.params, time.perf_counter() - start
+    curves = _curves(static, per_episode)
+    curves["goal_discovered"] = np.asarray(carry.agents.discovered)
+    return curves, carry.agents.learner.params, time.perf_counter() - start
 
 
 def _report(metrics: dict, bar: tqdm, steps_per_chunk: int, start: float, agents: int) -> dict:
@@ -128,6 +130,8 @@ def agent_summary(curves: dict, i: int) -> dict:
 def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = None,
               overrides: dict | None = None, progress: bool = True, root: str | Path = "runs") -> SweepResult:
     """Run every agent of ``grid`` and write its run directory; returns what was written."""
+    if grid.task == "bitflip_protocol":
+        grid = protocol.with_n_axis(grid, overrides or {})
     configs = expand(grid, overrides, seeds)
     groups = group_configs(configs)
     run_dir = results.make_run_dir(Path(out) if out else
@@ -181,8 +185,11 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
     meta["graphs"] = [{"static": vars(r.static), "agents": r.indices, "compile_s": r.compile_s,
                        "train_s": r.train_s} for r in runs]
     results.write_json(run_dir / "config.json", meta)
-    figures.draw(run_dir)
-    print_summary(rows, [k for k in varied if k != "seed"])
+    if grid.task == "bitflip_protocol":
+        protocol.report(run_dir, resolved, rows, meta)
+    else:
+        figures.draw(run_dir)
+        print_summary(rows, [k for k in varied if k != "seed"])
     print(f"training graph compiled {compile_count} time(s) for {len(configs)} agents; results in {run_dir}")
     return SweepResult(run_dir, resolved, rows, curves, compile_count)
 

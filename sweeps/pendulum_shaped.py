@@ -1,18 +1,19 @@
 """Thesis fig. 3.8: the pendulum with the shaped reward (eq. 3.6), torque limited to +-1 N*m.
 
-DDPG x {EGC, OU} and DQN, DDQN x EG (21 discrete torques), all with EXPR,
-x batch sizes 16/32/64/128; 250 episodes x 300 steps, greedy test of 20
-episodes after every 10th episode (thesis 3.4.3).  Two graphs: the DQN family
-and DDPG.
+DDPG x {EGC, OU} and DQN, DDQN x EG (21 discrete torques), each with EXPR and
+PPROP, x batch sizes 16/32/64/128; 250 episodes x 300 steps, greedy test of
+20 episodes after every 10th episode (thesis 3.4.3).  Two graphs: the DQN
+family and DDPG (PPROP and EXPR share them: EXPR is PPROP with alpha 0).
 """
 from sles_jax.grid import Grid
 
-METHODS = [
+LEARNERS = [
     {"algorithm": "ddpg", "exploration": "egc"},
     {"algorithm": "ddpg", "exploration": "ou"},
     {"algorithm": "dqn", "exploration": "eg"},
     {"algorithm": "ddqn", "exploration": "eg"},
 ]
+METHODS = [{**m, "replay": r} for m in LEARNERS for r in ("expr", "pprop")]
 PROTOCOL = {"env": "pendulum", "replay": "expr", "max_torque": 1.0, "episodes": 250, "steps_per_episode": 300,
             "eval_every": 10, "eval_episodes": 20}
 

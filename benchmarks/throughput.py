@@ -32,9 +32,11 @@ TASKS = {
 
 
 def measure(task: str, agents: int, steps: int, repeats: int, overrides: dict | None = None) -> tuple[float, float]:
-    episodes = repeats + 2  # one warm-up chunk, `repeats` timed ones, one with the final evaluation
-    cfg = Config(**{**TASKS[task], "batch_size": 64, "episodes": episodes, "steps_per_episode": steps,
-                    "eval_every": episodes, "warmup_steps": 0, **(overrides or {})})
+    """Agent-steps per second and compile seconds; ``overrides`` may set ``episodes`` to size the replay
+    memory as a long run would (only ``repeats + 1`` chunks run, the evaluation at the end never does)."""
+    episodes = max(repeats + 2, (overrides or {}).get("episodes", 0))
+    cfg = Config(**{**TASKS[task], "batch_size": 64, "steps_per_episode": steps, "warmup_steps": 0,
+                    **(overrides or {}), "episodes": episodes, "eval_every": episodes})
     [(static, _, configs)] = group_configs([cfg.replace(seed=i) for i in range(agents)])
     train = make_train(static)
     hp = jax.device_put(stack_hparams(configs))

@@ -55,7 +55,7 @@ def test_reset_is_zero_and_step_flips_one_bit():
 
 def test_rewards_by_hand():
     # n = 4, target 1010 (padded to 6)
-    params = bitflip.Params(n=jnp.int32(4), target=jnp.array([1, 0, 1, 0, 0, 0], jnp.uint8))
+    params = bitflip.Params(n=jnp.int32(4), target=jnp.array([1, 0, 1, 0, 0, 0], jnp.uint8), random_goal=jnp.bool_(False))
     goal = params.target
     at_goal = goal
     two_equal = jnp.array([1, 1, 0, 0, 0, 0], jnp.uint8)  # bits 0 and 3 equal

@@ -99,5 +99,11 @@ def test_rewards_by_hand():
     # non-shaped, eq. 3.7: +1 within 1 degree of upright in the reached state
     in_1deg = jnp.array([np.cos(np.deg2rad(0.9)), np.sin(np.deg2rad(0.9)), 0.0], jnp.float32)
     out_1deg = jnp.array([np.cos(np.deg2rad(1.1)), -np.sin(np.deg2rad(1.1)), 0.0], jnp.float32)
-    assert float(pendulum.reward_nonshaped(params, tilted, jnp.zeros(1), in_1deg, None)) == 1.0
-    assert float(pendulum.reward_nonshaped(params, tilted, jnp.zeros(1), out_1deg, None)) == -1.0
+    up = pendulum.goal(params, None)
+    assert float(pendulum.reward_nonshaped(params, tilted, jnp.zeros(1), in_1deg, up)) == 1.0
+    assert float(pendulum.reward_nonshaped(params, tilted, jnp.zeros(1), out_1deg, up)) == -1.0
+    # a relabelled (HER) goal at 90 degrees: rewarded near 90 degrees, whatever the velocity
+    side = jnp.array([0.0, 1.0, 5.0])
+    near_side = jnp.array([np.cos(np.deg2rad(90.5)), np.sin(np.deg2rad(90.5)), -3.0], jnp.float32)
+    assert float(pendulum.reward_nonshaped(params, tilted, jnp.zeros(1), near_side, side)) == 1.0
+    assert float(pendulum.reward_nonshaped(params, tilted, jnp.zeros(1), in_1deg, side)) == -1.0

@@ -2,6 +2,7 @@
 import csv
 import json
 
+import jax
 import numpy as np
 import pytest
 
@@ -74,7 +75,7 @@ def test_run_directory_contents_and_saved_policies(tmp_path):
     for i, cfg in enumerate(res.configs):
         policy = load_policy(res.run_dir, i)
         params = bitflip.default_params(cfg.n, cfg.target_seed, cfg.n_max)
-        state, obs = bitflip.reset(params, None)
+        state, obs = bitflip.reset(params, jax.random.PRNGKey(0))
         first = -1
         for t in range(cfg.steps_per_episode):
             state, obs, _ = bitflip.step(params, state, int(policy(np.asarray(obs))), None)
@@ -106,11 +107,12 @@ def test_pendulum_grid_one_graph_per_family_and_figures(tmp_path):
 
     base = {"env": "pendulum", "episodes": 4, "steps_per_episode": 20, "eval_every": 2, "eval_episodes": 3,
             "warmup_steps": 8, "hidden": (16, 16), "max_torque": 2.0}
-    res = run_sweep(Grid(name="pend", description="", base=base, axes={"method": METHODS, "batch_size": [8, 16]},
+    res = run_sweep(Grid(name="pend", description="", base=base, axes={"method": METHODS, "batch_size": [8]},
                          seeds=1), out=tmp_path / "pend", progress=False)
-    assert res.compile_count == 2 and len(res.summary) == 8
+    assert res.compile_count == 2 and len(res.summary) == 8  # DDPG x {EGC, OU} and DQN, DDQN, each x EXPR/PPROP
     assert res.curves["eval_return"].shape == (8, 2, 3)
-    assert {(c.algorithm, c.exploration) for c in res.configs} == {(m["algorithm"], m["exploration"]) for m in METHODS}
+    assert {(c.algorithm, c.exploration, c.replay) for c in res.configs} == {
+        (m["algorithm"], m["exploration"], m["replay"]) for m in METHODS}
     png = res.run_dir / "eval_return.png"
     assert png.stat().st_size > 10_000
     png.unlink()

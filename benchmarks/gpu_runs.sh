@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# Every GPU measurement recorded in benchmarks/RESULTS.md, by stage:
+#   bash benchmarks/gpu_runs.sh OUT_DIR STAGE...
+# Stages: throughput anchors replay pendulum bitflip her.  Each writes OUT_DIR/<stage>.log and, for grids,
+# OUT_DIR/<stage>.tar.gz with the run directories (without per-agent parameters).
+set -uo pipefail
+out=$1; shift
+mkdir -p "$out"
+export PYTHONUNBUFFERED=1
+runs=$(mktemp -d)
+for stage in "$@"; do
+  log="$out/$stage.log"
+  echo "== $stage $(date -u +%FT%TZ)" | tee "$log"
+  case $stage in
+    throughput) python3 benchmarks/throughput.py --agents 1 64 1024 4096 2>&1 | tee -a "$log" ;;
+    anchors) python3 benchmarks/anchors.py --agents 1 64 1024 --steps 2000 2>&1 | grep -vi warn | tee -a "$log" ;;
+    replay) python3 benchmarks/replay_cost.py --agents 1024 2>&1 | tee -a "$log" ;;
+    pendulum|bitflip)
+      for grid in "${stage}_shaped" "${stage}_nonshaped"; do
+        python3 -m sles_jax.sweep --grid "$grid" --out "$runs/$grid" --no-progress 2>&1 | tee -a "$log"
+      done ;;
+    her) python3 benchmarks/learning_her.py --out "$runs/her" 2>&1 | grep -v "chunk/s" | tee -a "$log" ;;
+  esac
+  if ls "$runs"/* >/dev/null 2>&1; then
+    tar -czf "$out/$stage.tar.gz" -C "$runs" --exclude=params . && rm -rf "${runs:?}"/*
+  fi
+done

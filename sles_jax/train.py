@@ -10,8 +10,12 @@
   ``warmup_steps`` have passed.  After every ``eval_every``-th episode the
   greedy policy runs ``eval_episodes`` episodes inside the graph.
 
+NaN isolation: an agent whose loss or parameters become non-finite keeps its
+last finite state from that step on (``diverged_at`` records the step); the
+other agents never see it, since nothing crosses the agent axis.
+
 The host calls the same compiled ``chunk`` over and over (progress, metrics,
-later checkpoints between calls): one compilation per ``Static``.  Schedules
+checkpoints between calls): one compilation per ``Static``.  Schedules
 (warm-up, evaluation) depend only on the shared step counter, so their
 ``lax.cond``s stay real branches under ``vmap``.
 
@@ -42,6 +46,7 @@ class AgentState(NamedTuple):
     obs: jax.Array
     step: jax.Array  # int32 step within the episode
     discovered: jax.Array  # bool: the environment's goal has been reached once (HERGD)
+    diverged_at: jax.Array  # int32 global step at which the agent went non-finite and froze; -1 if never
     key: jax.Array
 
 
@@ -92,8 +97,8 @@ def make_train(static: Static) -> Train:
         return jax.lax.switch(hp.reward, reward_fns, params, obs, action, next_obs, goal)
 
     def goal_of(params, env_state):
-        goal = env.goal(params, env_state)
-        return goal if static.goal_input else goal[:0]
+        """The goal stored with transitions and fed to the networks; nothing without goal inputs."""
+        return env.goal(params, env_state) if static.goal_input else None
 
     def init_agent(hp, key) -> AgentState:
         params = env.params_from(static, hp)
@@ -104,7 +109,8 @@ def make_train(static: Static) -> Train:
         example = Transition(obs, action, jnp.float32(0), obs, jnp.bool_(False), goal, jnp.int32(0))
         net_input = features(obs, goal, hp, jnp.bool_(False))
         return AgentState(learner.init(k_net, net_input, hp), memory.init(example, static.slots),
-                          explore.init(actions.size), env_state, obs, jnp.int32(0), jnp.bool_(False), key)
+                          explore.init(actions.size), env_state, obs, jnp.int32(0), jnp.bool_(False),
+                          jnp.int32(-1), key)
 
     def learn(agent: AgentState, replay_state, key, action_mask, hp, t):
         """One gradient step on a masked minibatch; returns what the replay's priority update needs."""
@@ -128,6 +134,15 @@ def make_train(static: Static) -> Train:
         return agent.learner, zeros.astype(jnp.int32), zeros, zeros.astype(jnp.bool_), jnp.float32(jnp.nan)
 
     def agent_step(agent: AgentState, hp, t):
+        """One step of a live agent; a diverged one stays frozen (its reward and loss read NaN)."""
+        new, (r, loss) = live_step(agent, hp, t)
+        finite = jnp.isfinite(loss) & jnp.isfinite(sum(jnp.sum(x) for x in jax.tree.leaves(new.learner.params)))
+        bad = (agent.diverged_at < 0) & (t >= static.warmup_steps) & ~finite
+        frozen = (agent.diverged_at >= 0) | bad
+        agent = tree_where(frozen, agent, new)._replace(diverged_at=jnp.where(bad, t, agent.diverged_at))
+        return agent, (jnp.where(frozen, jnp.nan, r), jnp.where(frozen, jnp.nan, loss))
+
+    def live_step(agent: AgentState, hp, t):
         params = env.params_from(static, hp)
         mask = actions.mask(params)
         key, k_act, k_env, k_reset, k_learn = jax.random.split(agent.key, 5)
@@ -150,7 +165,7 @@ def make_train(static: Static) -> Train:
         env_state = tree_where(terminal, reset_state, env_state)
         obs = jnp.where(terminal, reset_obs, next_obs)
         agent = AgentState(learner_state, replay_state, explore_state, env_state, obs, agent.step + 1, discovered,
-                           key)
+                           agent.diverged_at, key)
         return agent, (r, loss)
 
     def evaluate(agent: AgentState, hp):
@@ -205,6 +220,7 @@ def make_train(static: Static) -> Train:
             "eval_return": eval_return,
             "eval_steps_to_success": eval_steps,
             "eval_solved": eval_solved,
+            "diverged": agent.diverged_at >= 0,
         }
         return agent, metrics
 

@@ -6,7 +6,8 @@
 ``RUN_DIR/params/agent_NNNNN.npz``  final network parameters of each agent
 
 Every file is written to a temporary name and renamed, so a crash never
-leaves a half-written file under its real name.
+leaves a half-written file under its real name.  With several processes
+(``jax.distributed``) only process 0 writes.
 """
 from __future__ import annotations
 
@@ -29,6 +30,8 @@ PACKAGES = ("jax", "jaxlib", "flax", "optax", "chex", "numpy", "mujoco", "mujoco
 
 
 def atomic_write(path: Path, data: bytes) -> None:
+    if jax.process_index() != 0:
+        return
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_bytes(data)
     os.replace(tmp, path)
@@ -38,6 +41,8 @@ def make_run_dir(path: Path) -> Path:
     """Create a new run directory; refuse one that already exists."""
     if path.exists():
         raise ConfigError(f"output directory {str(path)!r} already exists: choose a new --out")
+    if jax.process_index() != 0:
+        return path
     try:
         path.mkdir(parents=True)
         (path / "params").mkdir()

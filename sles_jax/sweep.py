@@ -2,14 +2,14 @@
 
 Expands a grid into agents, splits them into graphs by their static config
 (one compilation each; a grid that varies only dynamic fields compiles once),
-trains every graph with all its agents vmapped, and writes the run directory
-(see ``sles_jax.results``).
+checks the memory they need, trains every graph with its agents vmapped and
+sharded over all devices, checkpoints as it goes (``--resume RUN_DIR``
+continues after a crash) and writes the run directory (``sles_jax.results``).
 """
 from __future__ import annotations
 
 import argparse
 import sys
-import time
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
@@ -19,12 +19,15 @@ import numpy as np
 from tqdm import tqdm
 
 import sweeps
-from sles_jax import figures, ou_study, protocol, results
-from sles_jax.config import Config, ConfigError, Static, describe_fields, group_configs, parse_set, stack_hparams
+from sles_jax import figures, memory, ou_study, protocol, results, runner
+from sles_jax.checkpoint import Checkpoints, load_partial, partial_path, save_partial
+from sles_jax.config import Config, ConfigError, coerce, describe_fields, group_configs, parse_set
 from sles_jax.grid import Grid, expand, varied_fields
-from sles_jax.train import TRACE_COUNT, make_train
+from sles_jax.placement import Placement
+from sles_jax.train import TRACE_COUNT
 
 CURVE_FILL = {np.dtype(np.float32): np.nan, np.dtype(np.int32): -1, np.dtype(np.bool_): False}
+CHECKPOINT_EVERY_S = 300.0
 
 
 @dataclass
@@ -36,86 +39,25 @@ class SweepResult:
     compile_count: int
 
 
-@dataclass
-class GroupRun:
-    static: Static
-    indices: list
-    curves: dict
-    params: object  # learner params with a leading agent axis
-    compile_s: float
-    train_s: float
-
-
-def compile_group(static: Static, configs: list[Config]):
-    """Build and compile one graph from shapes alone (nothing allocated yet)."""
-    train = make_train(static)
-    hp = stack_hparams(configs)
-    keys = jax.ShapeDtypeStruct((len(configs), 2), np.uint32)
-    start = time.perf_counter()
-    chunk = train.chunk.lower(jax.eval_shape(train.init, hp, keys), hp).compile()
-    return train, chunk, time.perf_counter() - start
-
-
-def train_group(train, chunk, static: Static, configs: list[Config], bar: tqdm) -> tuple[dict, object, float]:
-    """Train one graph's agents with its compiled chunk; returns per-agent curves, final params, seconds."""
-    hp = jax.device_put(stack_hparams(configs))
-    carry = train.init(hp, jax.vmap(jax.random.PRNGKey)(hp.seed))
-    start = time.perf_counter()
-    pending, chunks = None, []
-    steps_per_chunk = len(configs) * static.chunk_episodes * static.steps_per_episode
-    for _ in range(static.num_chunks):
-        carry, metrics = chunk(carry, hp)  # dispatched asynchronously
-        if pending is not None:
-            chunks.append(_report(jax.device_get(pending), bar, steps_per_chunk, start, len(configs)))
-        pending = metrics
-    chunks.append(_report(jax.device_get(pending), bar, steps_per_chunk, start, len(configs)))
-    per_episode = {k: np.concatenate([c[k] for c in chunks]).swapaxes(0, 1) for k in chunks[0]}
-    curves = _curves(static, per_episode)
-    curves["goal_discovered"] = np.asarray(carry.agents.discovered)
-    return curves, carry.agents.learner.params, time.perf_counter() - start
-
-
-def _report(metrics: dict, bar: tqdm, steps_per_chunk: int, start: float, agents: int) -> dict:
-    bar.update(1)
-    evals = metrics["eval_return"]
-    if np.isfinite(evals).any():
-        bar.set_postfix_str(f"agents {agents}, eval return {np.nanmean(evals):.3g}", refresh=False)
-    bar.set_description(f"{bar.n * steps_per_chunk / max(time.perf_counter() - start, 1e-9):.3g} env steps/s",
-                        refresh=False)
-    return metrics
-
-
-def _curves(static: Static, per_episode: dict) -> dict:
-    """Per-episode metrics -> curves: training curves per episode, evaluation rows only where evaluated."""
-    evaluated = np.arange(static.eval_every - 1, static.episodes, static.eval_every)
-    out = {"train_return": per_episode["train_return"], "loss": per_episode["loss"]}
-    for k in ("eval_return", "eval_steps_to_success", "eval_solved"):
-        out[k] = per_episode[k][:, evaluated]
-    out["eval_episode"] = np.broadcast_to(evaluated + 1, out["eval_return"].shape[:2]).astype(np.int32)
-    return out
-
-
-def _pad_stack(runs: list[GroupRun], n_agents: int) -> dict:
-    """Curves of all graphs in one array per name, padded where graphs differ in length."""
+def _pad_stack(parts: list[tuple[list, dict]], n_agents: int) -> dict:
+    """Curves of all graphs ``[(agent indices, curves)]`` in one array per name, padded where lengths differ."""
     out = {}
-    for k, first in runs[0].curves.items():
-        shape = tuple(max(r.curves[k].shape[d] for r in runs) for d in range(1, first.ndim))
+    for k, first in parts[0][1].items():
+        shape = tuple(max(c[k].shape[d] for _, c in parts) for d in range(1, first.ndim))
         arr = np.full((n_agents,) + shape, CURVE_FILL[first.dtype], first.dtype)
-        for r in runs:
-            c = r.curves[k]
-            arr[(np.asarray(r.indices),) + tuple(slice(0, s) for s in c.shape[1:])] = c
+        for indices, c in parts:
+            arr[(np.asarray(indices),) + tuple(slice(0, s) for s in c[k].shape[1:])] = c[k]
         out[k] = arr
     return out
 
 
-def agent_summary(curves: dict, i: int) -> dict:
-    """Final metrics of agent ``i`` from its curves (evaluation = greedy policy)."""
+def agent_summary(curves: dict, i: int, episodes: int) -> dict:
+    """Final metrics of agent ``i`` (which ran ``episodes`` episodes) from its curves (evaluation = greedy)."""
     valid = curves["eval_episode"][i] > 0
     returns = np.nanmean(curves["eval_return"][i][valid], axis=-1)
     solved_all = curves["eval_solved"][i][valid].all(axis=-1)
     first = int(np.argmax(solved_all)) if solved_all.any() else None
     steps = curves["eval_steps_to_success"][i][valid]
-    episodes = (~np.isnan(curves["train_return"][i])).sum()
     return {
         "final_return": float(returns[-1]),
         "best_return": float(returns.max()),
@@ -124,25 +66,35 @@ def agent_summary(curves: dict, i: int) -> dict:
         "flips_to_solve": "" if first is None else float(steps[first].mean()),
         "train_return": float(curves["train_return"][i][episodes - 1]),
         "loss": float(curves["loss"][i][episodes - 1]),
+        "status": "diverged" if curves["diverged_at"][i] >= 0 else "ok",
+        "diverged_step": int(curves["diverged_at"][i]) if curves["diverged_at"][i] >= 0 else "",
     }
 
 
 def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = None,
-              overrides: dict | None = None, progress: bool = True, root: str | Path = "runs") -> SweepResult:
-    """Run every agent of ``grid`` and write its run directory; returns what was written."""
+              overrides: dict | None = None, progress: bool = True, root: str | Path = "runs",
+              checkpoint_every: float | None = CHECKPOINT_EVERY_S) -> SweepResult:
+    """Run every agent of ``grid`` and write its run directory; returns what was written.
+
+    ``checkpoint_every``: seconds between checkpoints (0: after every chunk, None: never).
+    """
     if grid.task == "bitflip_protocol":
         grid = protocol.with_n_axis(grid, overrides or {})
     configs = expand(grid, overrides, seeds)
     groups = group_configs(configs)
-    run_dir = results.make_run_dir(Path(out) if out else
-                                   Path(root) / f"{grid.name}-{datetime.now():%Y%m%d-%H%M%S}")
     resolved = list(configs)
     for _, indices, group in groups:
         for i, c in zip(indices, group):
             resolved[i] = c
-    varied = varied_fields(grid, overrides)
-    meta = {"grid": grid.name, "description": grid.description, "task": grid.task, "varied": varied,
-            "overrides": {k: str(v) for k, v in (overrides or {}).items()},
+    placement = Placement()
+    graphs = [runner.prepare(g, static, indices, group, placement)
+              for g, (static, indices, group) in enumerate(groups)] if grid.task != "ou_study" else []
+    memory_line = memory.check([runner.estimate(g) for g in graphs], placement.devices, len(configs),
+                               max(g.static.slots for g in graphs)) if graphs else None
+    run_dir = results.make_run_dir(Path(out) if out else
+                                   Path(root) / f"{grid.name}-{datetime.now():%Y%m%d-%H%M%S}")
+    meta = {"grid": grid.name, "description": grid.description, "task": grid.task,
+            "varied": varied_fields(grid, overrides), "overrides": {k: str(v) for k, v in (overrides or {}).items()},
             "command": sys.argv if progress else None, "started": datetime.now().isoformat(timespec="seconds"),
             "device": results.device_description(), "versions": results.versions(),
             "graphs": [{"static": vars(s), "agents": idx} for s, idx, _ in groups],
@@ -154,44 +106,81 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
         rows = ou_study.run(resolved, run_dir)
         figures.draw(run_dir)
         return SweepResult(run_dir, resolved, rows, {}, 0)
-    traces_before = TRACE_COUNT["chunk"]
-    compiled = []
-    for g, (static, _, group) in enumerate(groups):
-        print(f"compiling graph {g + 1}/{len(groups)} ({len(group)} agents) ...", file=sys.stderr)
-        compiled.append(compile_group(static, group))
-    compile_count = TRACE_COUNT["chunk"] - traces_before
-    runs = []
-    with tqdm(total=sum(s.num_chunks for s, _, _ in groups), unit="chunk", disable=not progress,
-              file=sys.stderr, dynamic_ncols=True) as bar:
-        for (static, indices, group), (train, chunk, compile_s) in zip(groups, compiled):
-            curves, params, train_s = train_group(train, chunk, static, group, bar)
-            runs.append(GroupRun(static, indices, curves, params, compile_s, train_s))
+    print(memory_line, file=sys.stderr)
+    return _execute(run_dir, meta, resolved, graphs, placement, progress, checkpoint_every)
 
-    curves = _pad_stack(runs, len(configs))
+
+def resume_sweep(run_dir: str | Path, *, progress: bool = True,
+                 checkpoint_every: float | None = CHECKPOINT_EVERY_S) -> SweepResult:
+    """Continue a sweep that was interrupted, from its newest checkpoint and finished graphs."""
+    run_dir = Path(run_dir)
+    meta = results.read_config(run_dir)
+    if (run_dir / "summary.csv").is_file():
+        raise ConfigError(f"{str(run_dir)!r} is complete (summary.csv exists): nothing to resume")
+    if meta.get("task") == "ou_study":
+        raise ConfigError(f"{str(run_dir)!r} is an OU study: it has no checkpoints; run it again")
+    configs = [Config(**{k: coerce(k, v) for k, v in a.items()}) for a in meta["agents"]]
+    groups = group_configs(configs)
+    if [idx for _, idx, _ in groups] != [g["agents"] for g in meta["graphs"]]:
+        raise ConfigError(f"{str(run_dir)!r}: its graphs do not match its agents (config.json was edited?)")
+    placement = Placement()
+    graphs = [runner.prepare(g, static, indices, group, placement)
+              for g, (static, indices, group) in enumerate(groups)]
+    print(f"resuming {meta['grid']} in {run_dir}", file=sys.stderr)
+    return _execute(run_dir, meta, configs, graphs, placement, progress, checkpoint_every)
+
+
+def _execute(run_dir: Path, meta: dict, configs: list, graphs: list, placement: Placement, progress: bool,
+             checkpoint_every: float | None) -> SweepResult:
+    """Compile and train every graph not finished yet, then write the results."""
+    checkpoints = Checkpoints(run_dir) if checkpoint_every is not None else None
+    if checkpoints:
+        print(f"checkpoints: {checkpoints.dir} (the newest only)", file=sys.stderr)
+    traces_before = TRACE_COUNT["chunk"]
+    todo = [g for g in graphs if not partial_path(run_dir, g.index).is_file()]
+    for g in todo:
+        print(f"compiling graph {g.index + 1}/{len(graphs)} ({len(g.agents)} agents) ...", file=sys.stderr)
+        runner.compile_graph(g, placement)
+    compile_count = TRACE_COUNT["chunk"] - traces_before
+    offsets = np.cumsum([0] + [g.static.num_chunks for g in graphs])
+    with tqdm(total=sum(g.static.num_chunks for g in todo), unit="chunk", disable=not progress, file=sys.stderr,
+              dynamic_ncols=True) as bar:
+        for g in todo:
+            curves, params, train_s = runner.train(g, placement, bar, checkpoints, checkpoint_every,
+                                                   int(offsets[g.index]))
+            save_partial(run_dir, g.index, curves, params, {"compile_s": g.compile_s, "train_s": train_s})
+    parts = [load_partial(run_dir, g.index) for g in graphs]
+    return _write_results(run_dir, meta, configs, graphs, parts, compile_count)
+
+
+def _write_results(run_dir, meta, configs, graphs, parts, compile_count) -> SweepResult:
+    curves = _pad_stack([(g.agents, p[0]) for g, p in zip(graphs, parts)], len(configs))
+    for g, (_, params, _) in zip(graphs, parts):
+        for j, i in enumerate(g.agents):
+            results.save_params(run_dir, i, jax.tree.map(lambda x: x[j], params))
+    graph_of = {i: g.index for g in graphs for i in g.agents}
     rows = []
-    for g, r in enumerate(runs):
-        for j, i in enumerate(r.indices):
-            results.save_params(run_dir, i, jax.tree.map(lambda x: x[j], r.params))
-    graph_of = {i: g for g, r in enumerate(runs) for i in r.indices}
-    for i, c in enumerate(resolved):
-        r = runs[graph_of[i]]
-        rows.append({"agent": i, "graph": graph_of[i], **{k: getattr(c, k) for k in varied},
-                     **agent_summary(curves, i), "compile_s": round(r.compile_s, 3),
-                     "wall_time_s": round(r.train_s, 3)})
+    for i, c in enumerate(configs):
+        info = parts[graph_of[i]][2]
+        rows.append({"agent": i, "graph": graph_of[i], **{k: getattr(c, k) for k in meta["varied"]},
+                     **agent_summary(curves, i, c.episodes), "compile_s": round(info["compile_s"], 3),
+                     "wall_time_s": round(info["train_s"], 3)})
     results.write_npz(run_dir / "curves.npz", curves)
-    results.write_csv(run_dir / "summary.csv", rows)
     meta["finished"] = datetime.now().isoformat(timespec="seconds")
     meta["compile_count"] = compile_count
-    meta["graphs"] = [{"static": vars(r.static), "agents": r.indices, "compile_s": r.compile_s,
-                       "train_s": r.train_s} for r in runs]
+    meta["graphs"] = [{"static": vars(g.static), "agents": g.agents, "compile_s": p[2]["compile_s"],
+                       "train_s": p[2]["train_s"]} for g, p in zip(graphs, parts)]
     results.write_json(run_dir / "config.json", meta)
-    if grid.task == "bitflip_protocol":
-        protocol.report(run_dir, resolved, rows, meta)
+    results.write_csv(run_dir / "summary.csv", rows)  # last: its presence marks the run complete
+    if meta["task"] == "bitflip_protocol":
+        protocol.report(run_dir, configs, rows, meta)
     else:
         figures.draw(run_dir)
-        print_summary(rows, [k for k in varied if k != "seed"])
-    print(f"training graph compiled {compile_count} time(s) for {len(configs)} agents; results in {run_dir}")
-    return SweepResult(run_dir, resolved, rows, curves, compile_count)
+        print_summary(rows, [k for k in meta["varied"] if k != "seed"])
+    diverged = sum(r["status"] == "diverged" for r in rows)
+    print(f"training graph compiled {compile_count} time(s) for {len(configs)} agents"
+          f"{f', {diverged} diverged' if diverged else ''}; results in {run_dir}")
+    return SweepResult(run_dir, configs, rows, curves, compile_count)
 
 
 def print_summary(rows: list[dict], keys: list[str], limit: int = 24) -> None:
@@ -230,6 +219,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="output directory (default: runs/<grid>-<timestamp>/)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config field; repeatable")
+    p.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted sweep from its checkpoint")
+    p.add_argument("--checkpoint-every", type=float, default=CHECKPOINT_EVERY_S, metavar="SECONDS",
+                   help=f"seconds between checkpoints (default {CHECKPOINT_EVERY_S:g}; 0: every chunk; -1: never)")
+    p.add_argument("--distributed", action="store_true",
+                   help="multi-host: call jax.distributed.initialize() first (run the same command on every host)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -237,6 +231,14 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     try:
         args = build_parser().parse_args(argv)
+        if args.distributed:
+            jax.distributed.initialize()
+        every = None if args.checkpoint_every < 0 else args.checkpoint_every
+        if args.resume:
+            if args.grid or args.set or args.seeds or args.out:
+                raise ConfigError("--resume takes no --grid, --set, --seeds or --out: the run directory has them")
+            resume_sweep(args.resume, progress=not args.no_progress, checkpoint_every=every)
+            return 0
         if args.list:
             for name in sweeps.names():
                 print(f"{name:<20} {sweeps.get(name).description}")
@@ -251,7 +253,8 @@ def main(argv=None) -> int:
             except ValueError:
                 raise ConfigError(f"invalid --seeds {args.seeds!r}: must be an integer >= 1") from None
         overrides = dict(parse_set(item) for item in args.set)
-        run_sweep(grid, out=args.out, seeds=seeds, overrides=overrides, progress=not args.no_progress)
+        run_sweep(grid, out=args.out, seeds=seeds, overrides=overrides, progress=not args.no_progress,
+                  checkpoint_every=every)
         return 0
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)

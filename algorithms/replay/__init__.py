@@ -23,7 +23,7 @@ class Transition(NamedTuple):
     reward: jax.Array
     next_obs: jax.Array
     terminal: jax.Array
-    goal: jax.Array = None  # the environment's goal when stored (shape (0,) without goal inputs)
+    goal: jax.Array = None  # the environment's goal when stored (None without goal inputs)
     step: jax.Array = None  # int32 step within its episode (HER draws future goals from the same episode)
 
 

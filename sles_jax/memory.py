@@ -1,0 +1,83 @@
+"""Memory pre-check: estimate a grid's device memory before compiling anything, refuse what cannot fit.
+
+Per graph, the estimate is its carried state -- replay memories, network
+parameters, optimizer and exploration states, environment states, computed
+exactly from ``jax.eval_shape`` of ``init`` -- plus a working set for one
+step's minibatch activations and gradients (every agent, ``max_batch`` rows,
+every layer's width, for each network pass: 8 for DQN/DDQN, 16 for DDPG) and
+for the greedy test episodes.  The chunk donates its state, so the state is
+counted once.  Graphs run one after another, so the largest one decides;
+with the agent axis sharded, each device holds its share.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import jax
+import numpy as np
+
+from sles_jax.config import ConfigError, Static
+
+GiB = 2**30
+PASSES = {"dqn": 8, "ddpg": 16}
+
+
+@dataclass
+class Estimate:
+    replay: int
+    other_state: int
+    working: int
+
+    @property
+    def total(self) -> int:
+        return self.replay + self.other_state + self.working
+
+    def describe(self) -> str:
+        return (f"{size(self.total)} (replay {size(self.replay)}, networks/optimizers/envs "
+                f"{size(self.other_state)}, working set {size(self.working)})")
+
+
+def size(n: float) -> str:
+    return f"{n / GiB:.2f} GiB" if n >= GiB / 10 else f"{n / 2**20:.1f} MiB"
+
+
+def nbytes(tree) -> int:
+    return sum(int(np.prod(x.shape)) * np.dtype(x.dtype).itemsize for x in jax.tree.leaves(tree))
+
+
+def estimate(static: Static, abstract_carry, agents: int, obs_size: int) -> Estimate:
+    """Bytes one graph needs on its devices (all devices together)."""
+    replay = nbytes(abstract_carry.agents.replay)
+    other = nbytes(abstract_carry) - replay
+    width = sum(static.hidden) + 4 * obs_size  # hidden layers plus inputs (obs, goal) and outputs
+    per_row = width * 4 * PASSES[static.family]
+    working = agents * (static.max_batch * per_row + static.eval_episodes * width * 4 * 4)
+    return Estimate(replay, other, working)
+
+
+def available(device) -> tuple[int, str]:
+    """Bytes one device can hold, and what it is."""
+    stats = device.memory_stats() if device.platform != "cpu" else None
+    if stats and "bytes_limit" in stats:
+        return int(stats["bytes_limit"]), f"{device.platform} {device.device_kind}"
+    with open("/proc/meminfo") as f:
+        info = dict(line.split(":", 1) for line in f)
+    return int(info["MemAvailable"].split()[0]) * 1024, "host memory (cpu)"
+
+
+def check(estimates: list[Estimate], devices, agents: int, slots: int) -> str:
+    """One line describing the need; ConfigError (exit 2) if the largest graph cannot fit one device's share.
+
+    ``SLES_MEMORY_LIMIT_GIB`` caps what a device may use (a shared card, or a test).
+    """
+    largest = max(estimates, key=lambda e: e.total)
+    need = largest.total / len(devices)
+    have, what = available(devices[0])
+    if os.environ.get("SLES_MEMORY_LIMIT_GIB"):
+        have = min(have, int(float(os.environ["SLES_MEMORY_LIMIT_GIB"]) * GiB))
+    if need > have:
+        raise ConfigError(f"the grid needs {size(need)} per device but {what} has {size(have)}: "
+                          f"run fewer agents ({agents} now: fewer seeds or grid values) or a smaller replay "
+                          f"capacity (--set capacity=..., {slots:,} slots now)")
+    return f"memory: {largest.describe()} for the largest graph, {size(need)} per device of {what} ({size(have)})"

@@ -28,6 +28,7 @@ class Graph:
     chunk: object  # the compiled chunk
     abstract_carry: object
     compile_s: float
+    xla_bytes: int = 0  # XLA's own plan for the chunk: arguments + temporaries + outputs - donated
 
 
 def prepare(index: int, static: Static, agents: list, configs: list[Config], placement: Placement) -> Graph:
@@ -52,7 +53,17 @@ def compile_graph(graph: Graph, placement: Placement) -> Graph:
     hp = placement.abstract(stack_hparams(graph.configs))
     graph.chunk = graph.train.chunk.lower(graph.abstract_carry, hp).compile()
     graph.compile_s = time.perf_counter() - start
+    plan = graph.chunk.memory_analysis()
+    if plan is not None:
+        graph.xla_bytes = (plan.argument_size_in_bytes + plan.temp_size_in_bytes + plan.output_size_in_bytes
+                           - plan.alias_size_in_bytes)
     return graph
+
+
+def device_peak_bytes(placement: Placement) -> int | None:
+    """The accelerator's peak memory in use so far (None on the CPU, which does not report it)."""
+    stats = placement.devices[0].memory_stats()
+    return stats.get("peak_bytes_in_use") if stats else None
 
 
 def curves_of(static: Static, per_episode: dict) -> dict:

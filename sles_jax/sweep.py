@@ -148,7 +148,13 @@ def _execute(run_dir: Path, meta: dict, configs: list, graphs: list, placement: 
         for g in todo:
             curves, params, train_s = runner.train(g, placement, bar, checkpoints, checkpoint_every,
                                                    int(offsets[g.index]))
-            save_partial(run_dir, g.index, curves, params, {"compile_s": g.compile_s, "train_s": train_s})
+            peak = runner.device_peak_bytes(placement)
+            used = {"estimated_bytes": runner.estimate(g).total, "xla_plan_bytes": g.xla_bytes,
+                    "device_peak_bytes": peak}
+            bar.write(f"graph {g.index}: memory estimated {memory.size(used['estimated_bytes'])}, XLA plan "
+                      f"{memory.size(g.xla_bytes)}" + (f", device peak so far {memory.size(peak)}" if peak else ""),
+                      file=sys.stderr)
+            save_partial(run_dir, g.index, curves, params, {"compile_s": g.compile_s, "train_s": train_s, **used})
     parts = [load_partial(run_dir, g.index) for g in graphs]
     return _write_results(run_dir, meta, configs, graphs, parts, compile_count)
 
@@ -168,8 +174,7 @@ def _write_results(run_dir, meta, configs, graphs, parts, compile_count) -> Swee
     results.write_npz(run_dir / "curves.npz", curves)
     meta["finished"] = datetime.now().isoformat(timespec="seconds")
     meta["compile_count"] = compile_count
-    meta["graphs"] = [{"static": vars(g.static), "agents": g.agents, "compile_s": p[2]["compile_s"],
-                       "train_s": p[2]["train_s"]} for g, p in zip(graphs, parts)]
+    meta["graphs"] = [{"static": vars(g.static), "agents": g.agents, **p[2]} for g, p in zip(graphs, parts)]
     results.write_json(run_dir / "config.json", meta)
     results.write_csv(run_dir / "summary.csv", rows)  # last: its presence marks the run complete
     if meta["task"] == "bitflip_protocol":

@@ -134,12 +134,18 @@ def make_train(static: Static) -> Train:
         return agent.learner, zeros.astype(jnp.int32), zeros, zeros.astype(jnp.bool_), jnp.float32(jnp.nan)
 
     def agent_step(agent: AgentState, hp, t):
-        """One step of a live agent; a diverged one stays frozen (its reward and loss read NaN)."""
+        """One step; a diverged agent's learner stays frozen and its reward and loss read NaN.
+
+        Only the learner state is held back (a small select): the replay memory,
+        environment and exploration of a frozen agent run on unobserved, so no
+        step ever selects between two copies of a replay buffer.
+        """
         new, (r, loss) = live_step(agent, hp, t)
         finite = jnp.isfinite(loss) & jnp.isfinite(sum(jnp.sum(x) for x in jax.tree.leaves(new.learner.params)))
         bad = (agent.diverged_at < 0) & (t >= static.warmup_steps) & ~finite
         frozen = (agent.diverged_at >= 0) | bad
-        agent = tree_where(frozen, agent, new)._replace(diverged_at=jnp.where(bad, t, agent.diverged_at))
+        agent = new._replace(learner=tree_where(frozen, agent.learner, new.learner),
+                             diverged_at=jnp.where(bad, t, agent.diverged_at))
         return agent, (jnp.where(frozen, jnp.nan, r), jnp.where(frozen, jnp.nan, loss))
 
     def live_step(agent: AgentState, hp, t):

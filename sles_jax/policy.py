@@ -20,13 +20,13 @@ class Policy:
     """
 
     def __init__(self, config: Config, static: Static, params, discovered: bool = False):
-        self.config, self.static = config, static
+        self.config, self.static, self.discovered = config, static, discovered
         env, actions, learner, features = components(static)
         self.obs_size = env.obs_size(static)
         hp = jax.tree.map(jnp.asarray, hparams(config))
         env_params = env.params_from(static, hp)
         mask = actions.mask(env_params)
-        self._default_goal = None if config.random_goal else np.asarray(env.goal(env_params, env.reset(
+        self.default_goal = None if config.random_goal else np.asarray(env.goal(env_params, env.reset(
             env_params, jax.random.PRNGKey(0))[0]))
 
         def act(p, obs, goal):
@@ -41,23 +41,30 @@ class Policy:
         if obs.ndim == 0 or obs.shape[-1] != self.obs_size:
             raise ValueError(f"observation has shape {obs.shape}, the policy expects (..., {self.obs_size})")
         if goal is None:
-            if self._default_goal is None:
+            if self.default_goal is None:
                 raise ValueError("this agent was trained on random goals: pass goal=")
-            goal = self._default_goal
+            goal = self.default_goal
         flat = obs.reshape(-1, self.obs_size)
         goals = np.broadcast_to(np.asarray(goal), flat.shape)
         out = np.asarray(self._act(self.params, jnp.asarray(flat), jnp.asarray(goals)))
         return out.reshape(obs.shape[:-1] + out.shape[1:])
 
 
-def load_policy(run_dir: str | Path, index: int) -> Policy:
-    """The greedy policy of agent ``index`` of a finished sweep in ``run_dir``."""
+def saved_agent(run_dir: str | Path, index: int) -> tuple[Config, Static]:
+    """The resolved config and the graph's static config of agent ``index`` of a run directory."""
     meta = results.read_config(Path(run_dir))
     if not 0 <= index < len(meta["agents"]):
         raise ConfigError(f"invalid agent index {index}: {run_dir} has agents 0..{len(meta['agents']) - 1}")
     config = Config(**{k: coerce(k, v) for k, v in meta["agents"][index].items()})
     graph = next(g for g in meta["graphs"] if index in g["agents"])
-    static = Static(**{k: tuple(v) if isinstance(v, list) else v for k, v in graph["static"].items()})
+    static = Static(**{k: tuple(v) if isinstance(v, list) else v for k, v in graph["static"].items()
+                       if k in Static.__dataclass_fields__})
+    return config, static
+
+
+def load_policy(run_dir: str | Path, index: int) -> Policy:
+    """The greedy policy of agent ``index`` of a finished sweep in ``run_dir``."""
+    config, static = saved_agent(run_dir, index)
     with np.load(Path(run_dir) / "curves.npz") as f:
         discovered = bool(f["goal_discovered"][index])
     return Policy(config, static, results.load_params(Path(run_dir), index), discovered)

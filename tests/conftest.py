@@ -2,3 +2,24 @@ import os
 
 # Tests run on the CPU (CI has no GPU); keep XLA from grabbing every core's threads for tiny graphs.
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def trained(tmp_path_factory):
+    """Small trained agents of every learner/environment pairing: name -> (run_dir, agent index)."""
+    from sles_jax import Grid, run_sweep
+
+    root = tmp_path_factory.mktemp("trained")
+    pend = run_sweep(Grid(name="pend", description="", base={
+        "env": "pendulum", "max_torque": 2.0, "episodes": 4, "steps_per_episode": 50, "eval_every": 4,
+        "warmup_steps": 32, "hidden": (32, 32)}, axes={"algorithm": ["ddpg", "dqn"]}, seeds=1),
+        out=root / "pend", progress=False, checkpoint_every=None)
+    bits = run_sweep(Grid(name="bits", description="", base={
+        "env": "bitflip", "n": 6, "n_max": 8, "episodes": 4, "steps_per_episode": 50, "warmup_steps": 32,
+        "hidden": (32, 32)}, axes={"method": [{"algorithm": "ddqn"}, {"algorithm": "ddpg"},
+                                              {"algorithm": "ddqn", "hindsight": "her"}]}, seeds=1),
+        out=root / "bits", progress=False, checkpoint_every=None)
+    return {"ddpg_pendulum": (pend.run_dir, 0), "dqn_pendulum": (pend.run_dir, 1),
+            "ddqn_bitflip": (bits.run_dir, 0), "ddpg_bitflip": (bits.run_dir, 1), "her_bitflip": (bits.run_dir, 2)}

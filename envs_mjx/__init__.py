@@ -19,7 +19,7 @@ from __future__ import annotations
 import importlib
 from types import ModuleType
 
-ENVS = ("bitflip", "pendulum")
+ENVS = ("bitflip", "pendulum", "rover")
 
 
 def get(name: str) -> ModuleType:

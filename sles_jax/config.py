@@ -108,6 +108,10 @@ class Config:
     n: int = _field(8, "dynamic", "bit-flip vector length", _positive)
     target_seed: int = _field(0, "dynamic", "bit-flip target table seed", _nonneg)
     random_goal: bool = _field(False, "dynamic", "bit-flip: random start and goal each episode (HER paper setting)")
+    rover_agent: str = _field("simple", "static", "rover: simple (round, 4 range finders) | real (two offset wheels)")
+    rover_backend: str = _field("kinematic", "static", "rover physics: kinematic (planar, fast) | mjx (MuJoCo MJX)")
+    rover_substeps: int = _field(5, "static", "rover physics steps per 0.1 s control step", _positive)
+    rover_slip: float = _field(0.8, "dynamic", "kinematic real rover: share of the turn lost to wheel slip", _unit)
 
     def replace(self, **changes) -> "Config":
         return dataclasses.replace(self, **changes)
@@ -207,6 +211,8 @@ def validate(cfg: Config) -> None:
                           f"{', '.join(explorations(cfg.algorithm))}")
     choice("replay", REPLAYS)
     choice("hindsight", HINDSIGHT)
+    choice("rover_agent", ("simple", "real"))
+    choice("rover_backend", ("kinematic", "mjx"))
     choice("reward", tuple(envs_mjx.get(cfg.env).REWARDS))
     for name, f in FIELDS.items():
         check = f.metadata["check"]
@@ -216,6 +222,8 @@ def validate(cfg: Config) -> None:
         raise ConfigError(f"invalid hidden {cfg.hidden!r}: every layer needs >= 1 unit")
     if cfg.algorithm == "ddpg" and len(cfg.hidden) < 2:
         raise ConfigError(f"invalid hidden {cfg.hidden!r} for ddpg: needs >= 2 layers (the action joins the 2nd)")
+    if cfg.env == "rover" and ALGORITHMS[cfg.algorithm] in DISCRETE_FAMILIES:
+        raise ConfigError(f"invalid algorithm {cfg.algorithm!r} for the rover: its two actuators need ddpg")
     if cfg.discrete_actions < 2:
         raise ConfigError(f"invalid discrete_actions {cfg.discrete_actions}: must be >= 2")
     if cfg.batch_size > cfg.capacity:
@@ -247,6 +255,9 @@ class Static:
     slots: int  # replay slots actually allocated: min(capacity, episodes x steps)
     max_batch: int
     n_max: int
+    rover_agent: str = "simple"
+    rover_backend: str = "kinematic"
+    rover_substeps: int = 5
     prioritized: bool = False  # a sum-tree memory (some agent uses PPROP or PRANK)
     goal_input: bool = False  # networks see obs || goal (some agent uses goal, HER or HERGD)
 
@@ -292,7 +303,8 @@ def resolve_group(configs: list[Config]) -> tuple[Static, list[Config]]:
         eval_every=first.eval_every, eval_episodes=first.eval_episodes, warmup_steps=first.warmup_steps,
         chunk_episodes=first.chunk_episodes, hidden=tuple(first.hidden), discrete_actions=first.discrete_actions,
         slots=min(first.capacity, first.episodes * first.steps_per_episode),
-        max_batch=max_batch, n_max=n_max, prioritized=any(c.replay != "expr" for c in configs),
+        max_batch=max_batch, n_max=n_max, rover_agent=first.rover_agent, rover_backend=first.rover_backend,
+        rover_substeps=first.rover_substeps, prioritized=any(c.replay != "expr" for c in configs),
         goal_input=any(c.hindsight != "none" for c in configs))
     return static, resolved
 
@@ -337,6 +349,7 @@ class HParams(NamedTuple):
     n: np.ndarray  # int32
     target_seed: np.ndarray  # uint32
     random_goal: np.ndarray  # bool
+    rover_slip: np.ndarray
     max_torque: np.ndarray
 
 
@@ -356,7 +369,7 @@ def hparams(cfg: Config) -> HParams:
         ou_theta=f32(cfg.ou_theta), ou_mu=f32(cfg.ou_mu), ou_sigma=f32(cfg.ou_sigma),
         reward=np.int32(list(envs_mjx.get(cfg.env).REWARDS).index(cfg.reward)),
         n=np.int32(cfg.n), target_seed=np.uint32(cfg.target_seed),
-        random_goal=np.bool_(cfg.random_goal), max_torque=f32(cfg.max_torque))
+        random_goal=np.bool_(cfg.random_goal), rover_slip=f32(cfg.rover_slip), max_torque=f32(cfg.max_torque))
 
 
 def stack_hparams(configs: list[Config]) -> HParams:

@@ -1,0 +1,136 @@
+"""The rover charging task (thesis chapter 4): find the charging station and stay on its pads.
+
+Two rover kinds (``rover_agent``, static: they sense and act differently) and
+two backends (``rover_backend``, static): ``mjx`` steps the MJCF model
+(``simple.xml``, ``real.xml``) in MuJoCo MJX; ``kinematic`` moves the same
+footprint by a planar model (``kinematic.py``) for fast sweeps.  Both share
+the sensor models of ``sensors.py`` and the geometry of ``geometry.py``.
+
+Observation (``float32``, thesis 4.3): the range finders (real: front, right;
+simple: front, right, back, left; metres, capped at 2), the front IR
+receiver's value (eq. 4.1, in [0, 1]), the body-frame velocity (vx, vy), the
+compass's horizontal field (x, y) and the charging flag -- 8 values for the
+real agent, 10 for the simple one.
+Action: ``float32[2]`` in [-1, 1]: real -- left and right wheel torque (+1
+full forward); simple -- forward/backward force and turn.
+Reset: a uniformly random position and heading on the floor, clear of the
+walls and never inside the station.  500 steps per episode, no terminal
+state (a charging rover should stay charging).
+Reward (agent side, thesis 3.1): ``hybrid`` (eq. 4.2).
+"""
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from envs_mjx.rover import geometry as geo
+from envs_mjx.rover import kinematic, sensors
+
+OBS_DTYPE = jnp.float32
+ACTION = "continuous"
+AGENTS = ("simple", "real")
+BACKENDS = ("kinematic", "mjx")
+
+
+@struct.dataclass
+class Params:
+    slip: jax.Array  # kinematic real agent's slip factor
+    agent: str = struct.field(pytree_node=False, default="simple")
+    backend: str = struct.field(pytree_node=False, default="kinematic")
+    substeps: int = struct.field(pytree_node=False, default=5)
+
+
+class State(NamedTuple):
+    pose: jax.Array  # (x, y, yaw)
+    velocity: jax.Array  # body-frame (vx, vy) of the last step
+    physics: Any  # the MJX Data (mjx backend) or None
+
+
+def default_config() -> dict:
+    """Config defaults for rover runs (thesis 4.4, table 4.1)."""
+    return {"steps_per_episode": 500, "reward": "hybrid"}
+
+
+def default_params(agent: str = "simple", backend: str = "kinematic", slip=0.8, substeps: int = 5) -> Params:
+    return Params(jnp.asarray(slip, jnp.float32), agent, backend, substeps)
+
+
+def params_from(static, hp) -> Params:
+    return default_params(static.rover_agent, static.rover_backend, hp.rover_slip, static.rover_substeps)
+
+
+def obs_size(static) -> int:
+    return geo.BODIES[static.rover_agent].obs_size
+
+
+def action_size(static) -> int:
+    return 2
+
+
+def action_bounds(params: Params):
+    return -1.0, 1.0
+
+
+def _observe(params: Params, pose, velocity):
+    body = geo.BODIES[params.agent]
+    if params.backend == "mjx":
+        from envs_mjx.rover import mjx_backend
+
+        ranges = mjx_backend.ranges(params.agent, pose)
+        return jnp.concatenate([ranges, sensors.observe(pose, velocity, body)[len(body.rangers):]])
+    return sensors.observe(pose, velocity, body)
+
+
+def reset(params: Params, key) -> tuple[State, jax.Array]:
+    pose = sensors.random_pose(key, geo.BODIES[params.agent])
+    velocity = jnp.zeros(2, jnp.float32)
+    physics = None
+    if params.backend == "mjx":
+        from envs_mjx.rover import mjx_backend
+
+        physics = mjx_backend.reset(params.agent, pose)
+    return State(pose, velocity, physics), _observe(params, pose, velocity)
+
+
+def step(params: Params, state: State, action, key):
+    del key
+    if params.backend == "mjx":
+        from envs_mjx.rover import mjx_backend
+
+        physics, pose, velocity = mjx_backend.step(params.agent, state.physics, action, params.substeps)
+    else:
+        physics = None
+        pose, velocity = kinematic.step(state.pose, action, params.agent, params.slip, params.substeps)
+    return State(pose, velocity, physics), _observe(params, pose, velocity), jnp.bool_(False)
+
+
+def charging_of(obs) -> jax.Array:
+    return obs[-1] > 0.5
+
+
+def goal(params: Params, state: State) -> jax.Array:
+    """The state to reach, as an observation: charging (only its last entry is tested)."""
+    del state
+    return jnp.zeros(geo.BODIES[params.agent].obs_size, OBS_DTYPE).at[-1].set(1.0)
+
+
+def success(params: Params, achieved, goal) -> jax.Array:
+    del params, goal
+    return charging_of(achieved)
+
+
+def solved(params: Params, steps_to_success) -> jax.Array:
+    del params
+    return steps_to_success > 0
+
+
+def reward_hybrid(params: Params, obs, action, next_obs, goal) -> jax.Array:
+    """Eq. 4.2: +100 while charging, else 10 (-1 + IR value): -10 when the LED is not seen."""
+    ir = next_obs[len(geo.BODIES[params.agent].rangers)]
+    return jnp.where(charging_of(next_obs), 100.0, 10.0 * (-1.0 + ir)).astype(jnp.float32)
+
+
+REWARDS = {"hybrid": reward_hybrid}

@@ -89,7 +89,26 @@ def draw(run_dir: str | Path) -> list[Path]:
     if meta["agents"][0]["env"] == "bitflip":
         curves["eval_solved"] = curves["eval_solved"].astype(np.float32)
         out.append(curve_figure(meta, curves, "eval_solved", "solved within n flips", run_dir / "eval_solved.png"))
+    if meta["agents"][0]["env"] == "rover":
+        out += rover_figures_of(run_dir, meta)
     return out
+
+
+def rover_figures_of(run_dir: Path, meta: dict) -> list[Path]:
+    """Figs 4.18 and 4.19: the best agent of each rover kind driving greedily, and the reward maps."""
+    from sles_jax import rover_figures
+    from sles_jax.policy import load_policy
+
+    rows = results.read_csv(run_dir / "summary.csv")
+    runs = []
+    for kind in dict.fromkeys(a["rover_agent"] for a in meta["agents"]):
+        members = [i for i, a in enumerate(meta["agents"]) if a["rover_agent"] == kind]
+        best = max(members, key=lambda i: float(rows[i]["final_return"]))
+        agent = meta["agents"][best]
+        runs.append((f"{kind} rover (agent {best}, seed {agent['seed']})", load_policy(run_dir, best), kind,
+                     agent["rover_backend"], agent["steps_per_episode"]))
+    return [rover_figures.draw_trajectories(run_dir / "fig_4_18_trajectory.png", runs),
+            rover_figures.draw_reward_maps(run_dir / "fig_4_19_reward_map.png")]
 
 
 THESIS_TABLE_3_3 = {  # (action space, state space, reward) -> best (algorithm, replay), thesis table 3.3

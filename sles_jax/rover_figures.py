@@ -1,0 +1,90 @@
+"""The rover's figures: fig. 4.18 (a greedy trajectory over the arena) and fig. 4.19 (reward over positions)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.patches import Polygon  # noqa: E402
+
+import envs_mjx.rover as rover  # noqa: E402
+from envs_mjx.rover import geometry as geo  # noqa: E402
+from envs_mjx.rover import sensors  # noqa: E402
+
+
+def draw_arena(ax) -> None:
+    for centre, half, yaw in geo.wall_boxes():
+        corners = np.array([[sx * half[0], sy * half[1]] for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+        c, s = np.cos(yaw), np.sin(yaw)
+        ax.add_patch(Polygon(centre + corners @ np.array([[c, s], [-s, c]]), color="0.45"))
+    for (d0, d1), (l0, l1), colour in ((geo.PAD_DEPTH, geo.PLUS_PAD, "red"), (geo.PAD_DEPTH, geo.MINUS_PAD, "blue")):
+        pts = [geo.STATION_OPENING + d * geo.STATION_IN + lat * geo.STATION_LEFT
+               for d, lat in ((d0, l0), (d1, l0), (d1, l1), (d0, l1))]
+        ax.add_patch(Polygon(np.array(pts), color=colour, alpha=0.6))
+    beam = np.array([geo.LED, geo.LED - 4.0 * geo.STATION_IN])
+    ax.plot(beam[:, 0], beam[:, 1], "r--", lw=0.8)
+    ax.set_xlim(-0.1, geo.ARENA + 0.1)
+    ax.set_ylim(-0.1, geo.ARENA + 0.1)
+    ax.set_aspect("equal")
+
+
+def reward_map(agent: str, towards: bool, cell: float = 0.1) -> np.ndarray:
+    """Hybrid reward (eq. 4.2) at every cell centre, the rover at rest heading at the LED or away from it."""
+    params = rover.default_params(agent)
+    body = geo.BODIES[agent]
+    centres = np.arange(cell / 2, geo.ARENA, cell)
+
+    def at(x, y):
+        yaw = jnp.arctan2(geo.LED[1] - y, geo.LED[0] - x) + (0.0 if towards else jnp.pi)
+        obs = sensors.observe(jnp.stack([x, y, yaw]), jnp.zeros(2), body)
+        return rover.reward_hybrid(params, obs, None, obs, None)
+
+    xs, ys = np.meshgrid(centres, centres)
+    return np.asarray(jax.jit(jax.vmap(at))(jnp.asarray(xs.ravel()), jnp.asarray(ys.ravel()))).reshape(xs.shape)
+
+
+def draw_reward_maps(path: Path, agent: str = "simple") -> Path:
+    """Fig. 4.19: reward over the arena pointing away from / towards the station."""
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.6), layout="constrained")
+    for ax, towards in zip(axes, (False, True)):
+        image = ax.imshow(reward_map(agent, towards), origin="lower", extent=(0, geo.ARENA, 0, geo.ARENA),
+                          vmin=-10, vmax=0, cmap="viridis")
+        draw_arena(ax)
+        ax.set_title(f"{agent} rover heading {'towards' if towards else 'away from'} the LED", fontsize=9)
+    fig.colorbar(image, ax=axes, label="reward (100 on the pads)")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def greedy_trajectory(policy, agent: str, backend: str, steps: int, seed: int = 0):
+    """Poses and rewards of one greedy episode of ``policy`` (a ``load_policy`` callable)."""
+    params = rover.default_params(agent, backend, slip=policy.config.rover_slip)
+    state, obs = rover.reset(params, jax.random.PRNGKey(seed))
+    step = jax.jit(lambda s, a: rover.step(params, s, a, None))
+    poses, total = [np.asarray(state.pose)], 0.0
+    for _ in range(steps):
+        state, obs, _ = step(state, jnp.asarray(policy(np.asarray(obs)), jnp.float32))
+        total += float(rover.reward_hybrid(params, None, None, obs, None))
+        poses.append(np.asarray(state.pose))
+    return np.array(poses), total
+
+
+def draw_trajectories(path: Path, runs: list) -> Path:
+    """Fig. 4.18: one greedy episode per (label, policy, agent, backend, steps) over the arena."""
+    fig, axes = plt.subplots(1, len(runs), figsize=(5 * len(runs), 4.8), squeeze=False, layout="constrained")
+    for ax, (label, policy, agent, backend, steps) in zip(axes[0], runs):
+        poses, total = greedy_trajectory(policy, agent, backend, steps)
+        draw_arena(ax)
+        ax.plot(poses[:, 0], poses[:, 1], "-", lw=1.0)
+        ax.plot(*poses[0, :2], "go", ms=5)
+        ax.plot(*poses[-1, :2], "kx", ms=6)
+        ax.set_title(f"{label}: return {total:.0f}", fontsize=9)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -1,0 +1,136 @@
+"""The rover: sensor models at hand-computed poses, the MJCF in MuJoCo and MJX, kinematic vs MJX agreement."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import envs_mjx.rover as rover
+from envs_mjx.rover import geometry as geo
+from envs_mjx.rover import mjx_backend, sensors
+
+REAL, SIMPLE = geo.BODIES["real"], geo.BODIES["simple"]
+BEAM_YAW = float(np.arctan2(-geo.STATION_IN[1], -geo.STATION_IN[0]))  # the LED shines this way
+
+
+def pose_with_receiver_at(point, yaw, body):
+    """The rover pose whose IR receiver sits at ``point`` with the rover heading ``yaw``."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    rx, ry = body.receiver
+    return jnp.array([point[0] - (c * rx - s * ry), point[1] - (s * rx + c * ry), yaw])
+
+
+@pytest.mark.parametrize("angle_deg, expected", [(0, 1 - 1.0 / 10), (69, np.cos(np.deg2rad(69)) - 0.1), (71, 0.0)])
+def test_ir_receiver_on_the_beam_at_1m(angle_deg, expected):
+    """Eq. 4.1 on the beam axis 1 m from the LED (no displacement): cos(angle) - distance/10; 0 beyond 70 deg."""
+    receiver = geo.LED - 1.0 * geo.STATION_IN
+    facing_led = BEAM_YAW + np.pi
+    pose = pose_with_receiver_at(receiver, facing_led + np.deg2rad(angle_deg), REAL)
+    assert float(sensors.ir_value(pose, REAL)) == pytest.approx(expected, abs=1e-5)
+
+
+def test_ir_displacement_and_cone():
+    facing_led = BEAM_YAW + np.pi
+    off_axis = geo.LED - 1.0 * geo.STATION_IN + 0.2 * geo.STATION_LEFT  # 0.2 m beside the beam, inside the cone
+    pose = pose_with_receiver_at(off_axis, facing_led, REAL)
+    to_led = geo.LED - off_axis
+    cos_angle = np.dot([np.cos(facing_led), np.sin(facing_led)], to_led) / np.linalg.norm(to_led)
+    expected = cos_angle - 0.75 * 0.2 - np.linalg.norm(to_led) / 10
+    assert float(sensors.ir_value(pose, REAL)) == pytest.approx(expected, abs=1e-5)
+    outside = geo.LED - 0.5 * geo.STATION_IN + 0.3 * geo.STATION_LEFT  # 31 degrees off the beam
+    assert float(sensors.ir_value(pose_with_receiver_at(outside, facing_led, REAL), REAL)) == 0.0
+
+
+def test_range_finders_against_known_walls():
+    # real rover at (1, 1) facing +x: front sensor at x = 1.10 sees the east wall at x = 3; right sensor at
+    # y = 0.93 sees the south wall at y = 0
+    np.testing.assert_allclose(sensors.ranges(jnp.array([1.0, 1.0, 0.0]), REAL), [1.9, 0.93], atol=1e-5)
+    # facing -y from (0.5, 2.5): the front sensor is 2.4 m from the south wall -> capped at 2 m
+    np.testing.assert_allclose(sensors.ranges(jnp.array([0.5, 2.5, -np.pi / 2]), REAL)[0], geo.RANGE_MAX)
+    # the simple rover's four, at the arena centre facing +x: 1.5 - r each way
+    np.testing.assert_allclose(sensors.ranges(jnp.array([1.5, 1.5, 0.0]), SIMPLE), [1.41] * 4, atol=1e-5)
+
+
+def station_pose(depth, yaw_offset=0.0, lateral=0.0):
+    centre = geo.STATION_OPENING + depth * geo.STATION_IN + lateral * geo.STATION_LEFT
+    return jnp.array([*centre, np.arctan2(geo.STATION_IN[1], geo.STATION_IN[0]) + yaw_offset])
+
+
+@pytest.mark.parametrize("body", [REAL, SIMPLE])
+def test_charging_only_on_the_pads(body):
+    assert bool(sensors.charging(station_pose(0.10), body))  # pads over the station's pads
+    assert not bool(sensors.charging(station_pose(0.25), body))  # driven fully in: past the pads
+    assert not bool(sensors.charging(station_pose(0.10, np.pi), body))  # backwards: polarity swapped
+    assert not bool(sensors.charging(station_pose(-0.3), body))  # in front of the station
+    assert not bool(sensors.charging(jnp.array([1.0, 1.0, 0.3]), body))
+
+
+@pytest.mark.parametrize("kind", ["real", "simple"])
+def test_reset_never_inside_the_station_or_a_wall(kind):
+    params = rover.default_params(kind)
+    states, obs = jax.vmap(lambda k: rover.reset(params, k))(jax.random.split(jax.random.PRNGKey(0), 4000))
+    poses = states.pose
+    assert not bool(jnp.any(jax.vmap(lambda p: sensors.inside_station(p[:2]))(poses)))
+    assert not bool(jnp.any(jax.vmap(lambda p: sensors.collides(p, geo.BODIES[kind]))(poses)))
+    assert float(poses[:, 0].min()) < 0.5 and float(poses[:, 0].max()) > 2.5  # spread over the floor
+    assert obs.shape == (4000, geo.BODIES[kind].obs_size)
+
+
+def test_hybrid_reward_values():
+    params = rover.default_params("simple")
+    on_pads = sensors.observe(station_pose(0.10), jnp.zeros(2), SIMPLE)
+    assert float(rover.reward_hybrid(params, None, None, on_pads, None)) == 100.0
+    away = sensors.observe(jnp.array([1.0, 1.0, BEAM_YAW]), jnp.zeros(2), SIMPLE)  # facing away from the LED
+    assert float(rover.reward_hybrid(params, None, None, away, None)) == -10.0
+    receiver = geo.LED - 1.0 * geo.STATION_IN
+    seeing = sensors.observe(pose_with_receiver_at(receiver, BEAM_YAW + np.pi, SIMPLE), jnp.zeros(2), SIMPLE)
+    assert float(rover.reward_hybrid(params, None, None, seeing, None)) == pytest.approx(10 * (-1 + 0.9), abs=1e-4)
+    from sles_jax.rover_figures import reward_map
+
+    towards, away_map = reward_map("simple", True), reward_map("simple", False)
+    assert (away_map == -10).all() and towards.max() > -2 and (towards == -10).mean() > 0.5
+
+
+@pytest.mark.parametrize("kind", ["simple", "real"])
+def test_mjcf_loads_in_mujoco_and_mjx_and_matches_the_geometry(kind):
+    m, mx, rest = mjx_backend.model(kind)
+    assert m.nmat >= 1 and mx.ngeom == m.ngeom
+    walls = mjx_backend.wall_geoms(kind)
+    names = ["wall_south", "wall_north", "wall_west", "wall_east", "station_back", "station_left", "station_right"]
+    for name, (centre, half, yaw) in zip(names, geo.wall_boxes()):
+        c, h, y = walls[name]
+        np.testing.assert_allclose(c, centre, atol=1e-4, err_msg=name)
+        np.testing.assert_allclose(h, half, atol=1e-4, err_msg=name)
+        assert abs(np.sin(y - yaw)) < 1e-4, name
+    # MJX ray casting agrees with the analytic range finders
+    for pose in ([1.0, 1.0, 0.0], [2.0, 0.7, 2.3], [2.2, 2.2, 0.785], [0.4, 2.6, -1.2]):
+        np.testing.assert_allclose(mjx_backend.ranges(kind, jnp.array(pose)),
+                                   sensors.ranges(jnp.array(pose), geo.BODIES[kind]), atol=1e-4)
+
+
+def rollout(kind, backend, actions, pose0):
+    params = rover.default_params(kind, backend)
+    physics = mjx_backend.reset(kind, pose0) if backend == "mjx" else None
+    state = rover.State(pose0, jnp.zeros(2), physics)
+
+    def f(s, a):
+        s, obs, _ = rover.step(params, s, a, None)
+        return s, s.pose
+
+    return np.asarray(jax.jit(lambda s, a: jax.lax.scan(f, s, a))(state, actions)[1])
+
+
+@pytest.mark.parametrize("kind, pos_tol, yaw_tol", [("simple", 0.06, 0.25), ("real", 0.10, 0.15)])
+def test_kinematic_backend_tracks_mjx(kind, pos_tol, yaw_tol):
+    """Same smooth random actions for 2 s from the same pose: positions within ``pos_tol`` m, headings within
+    ``yaw_tol`` rad (the real rover's kinematic slip factor 0.8 is calibrated against MJX)."""
+    rng = np.random.default_rng(1)
+    x, actions = np.zeros(2), []
+    for _ in range(20):
+        x = 0.7 * x + 0.3 * rng.normal(size=2)
+        actions.append(np.clip(x + ([0.4, 0.0] if kind == "simple" else [0.4, 0.4]), -1, 1))  # mostly forward
+    actions = jnp.asarray(np.array(actions), jnp.float32)
+    pose0 = jnp.array([1.3, 1.1, 0.6])
+    kin, mjx = rollout(kind, "kinematic", actions, pose0), rollout(kind, "mjx", actions, pose0)
+    assert np.linalg.norm(kin[:, :2] - mjx[:, :2], axis=1).max() < pos_tol
+    assert np.abs(np.angle(np.exp(1j * (kin[:, 2] - mjx[:, 2])))).max() < yaw_tol
+    assert np.linalg.norm(mjx[-1, :2] - np.asarray(pose0[:2])) > 0.3  # it did drive

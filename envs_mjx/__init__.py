@@ -11,6 +11,7 @@ loop never special-cases one:
 ``goal / success / solved``     what the reward functions and the evaluation test
 ``REWARDS``                     name -> reward function (thesis 3.1: the agent's side)
 ``OBS_DTYPE, obs_size``          observations
+``HAS_TERMINAL``                whether ``step`` can report a terminal state (then the loop resets there)
 ``ACTION``                      "discrete" (``num_actions``, ``action_mask``) or
                                 "continuous" (``action_size``, ``action_bounds``)
 """

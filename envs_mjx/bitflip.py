@@ -93,6 +93,7 @@ def num_actions(static) -> int:
 
 
 OBS_DTYPE = jnp.uint8
+HAS_TERMINAL = False  # episodes end by time limit only; the loop skips reset-on-terminal
 ACTION = "discrete"
 
 

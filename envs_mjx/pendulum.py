@@ -22,6 +22,7 @@ import jax.numpy as jnp
 
 G, M, L, DT, MAX_SPEED = 10.0, 1.0, 1.0, 0.05, 8.0
 OBS_DTYPE = jnp.float32
+HAS_TERMINAL = False  # episodes end by time limit only; the loop skips reset-on-terminal
 ACTION = "continuous"
 
 

@@ -166,10 +166,11 @@ def make_train(static: Static) -> Train:
             t >= static.warmup_steps, learn, skip_learning, agent._replace(discovered=discovered), replay_state,
             k_learn, mask, hp, t)
         replay_state = memory.update(replay_state, indices, td, used, hp)
-        # A terminal state restarts the task inside the fixed-length episode window.
-        reset_state, reset_obs = env.reset(params, k_reset)
-        env_state = tree_where(terminal, reset_state, env_state)
-        obs = jnp.where(terminal, reset_obs, next_obs)
+        obs = next_obs
+        if env.HAS_TERMINAL:  # a terminal state restarts the task inside the fixed-length episode window
+            reset_state, reset_obs = env.reset(params, k_reset)
+            env_state = tree_where(terminal, reset_state, env_state)
+            obs = jnp.where(terminal, reset_obs, next_obs)
         agent = AgentState(learner_state, replay_state, explore_state, env_state, obs, agent.step + 1, discovered,
                            agent.diverged_at, key)
         return agent, (r, loss)

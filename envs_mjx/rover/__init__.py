@@ -30,6 +30,7 @@ from envs_mjx.rover import geometry as geo
 from envs_mjx.rover import kinematic, sensors
 
 OBS_DTYPE = jnp.float32
+HAS_TERMINAL = False  # episodes end by time limit only; the loop skips reset-on-terminal
 ACTION = "continuous"
 AGENTS = ("simple", "real")
 BACKENDS = ("kinematic", "mjx")

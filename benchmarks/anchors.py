@@ -23,7 +23,6 @@ import argparse
 import time
 
 import jax
-import numpy as np
 
 from benchmarks.throughput import measure
 from sles_jax.results import device_description

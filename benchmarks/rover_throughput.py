@@ -15,7 +15,6 @@ import statistics
 import time
 
 import jax
-import jax.numpy as jnp
 
 import envs_mjx.rover as rover
 from sles_jax.results import device_description

@@ -7,7 +7,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from sles_jax import Grid, run_sweep
 from sles_jax.results import read_csv

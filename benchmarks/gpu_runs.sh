@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Every GPU measurement recorded in benchmarks/RESULTS.md, by stage:
 #   bash benchmarks/gpu_runs.sh OUT_DIR STAGE...
-# Stages: throughput anchors replay pendulum bitflip her.  Each writes OUT_DIR/<stage>.log and, for grids,
+# Stages: throughput anchors replay rover_speed rover_grid pendulum bitflip her.  Each writes OUT_DIR/<stage>.log and, for grids,
 # OUT_DIR/<stage>.tar.gz with the run directories (without per-agent parameters).
 set -uo pipefail
 out=$1; shift
@@ -19,7 +19,12 @@ for stage in "$@"; do
       for grid in "${stage}_shaped" "${stage}_nonshaped"; do
         python3 -m sles_jax.sweep --grid "$grid" --out "$runs/$grid" --no-progress 2>&1 | tee -a "$log"
       done ;;
-    her) python3 benchmarks/learning_her.py --out "$runs/her" 2>&1 | grep -v "chunk/s" | tee -a "$log" ;;
+    rover_speed) python3 benchmarks/rover_throughput.py --rovers 1024 8192 16384 2>&1 | tee -a "$log" ;;
+    rover_grid)  # the full grid's wall time, projected from its first 200 of 1500 episodes (config.json: train_s)
+      python3 -m sles_jax.sweep --grid rover --set episodes=200 --checkpoint-every 1e9 --out "$runs/rover" \
+        --no-progress 2>&1 | tee -a "$log" ;;
+    her) python3 benchmarks/learning_her.py --search --n 50 --episodes 20000 --out "$runs/her" 2>&1 \
+      | grep -v "chunk/s" | tee -a "$log" ;;
   esac
   if ls "$runs"/* >/dev/null 2>&1; then
     tar -czf "$out/$stage.tar.gz" -C "$runs" --exclude=params . && rm -rf "${runs:?}"/*

@@ -1,6 +1,7 @@
-"""Learning check: HER solves 50-bit flipping where the same learner without relabelling does not.
+"""Learning check: HER solves n-bit flipping where the same learner without relabelling does not.
 
-    python benchmarks/learning_her.py [--n 50] [--episodes 8000] [--seeds 4] [--out DIR]
+    python benchmarks/learning_her.py [--n 50] [--episodes 8000] [--seeds 4] [--set KEY=VALUE ...] [--out DIR]
+    python benchmarks/learning_her.py --search [--n 50] [--episodes 16000] [--search-seeds 2] [--seeds 4]
 
 The HER paper's setting (Andrychowicz et al. 2017, sec. 3.1/4.1): random start
 vector and random goal at every reset, n flips per episode, the goal given
@@ -12,14 +13,89 @@ strategy future and k = 4 against the same agents without relabelling
 within n flips) is measured on 100 random (start, goal) pairs after every
 ``--episodes / 20`` episodes.  Claim: HER reaches >= 90 % at the end; without
 HER success stays near 0 (the paper: plain DQN fails beyond about 13 bits).
+
+``--search`` first trains every combination of ``SEARCH`` (HER only, seeds
+0 .. search-seeds - 1, one graph), ranks them by the mean success of their
+last two tests, then runs the check above with the best one on fresh seeds
+(1000 ..), so the reported success is not the selection's.
 """
 from __future__ import annotations
 
 import argparse
+import itertools
 
 import numpy as np
 
 from sles_jax import Grid, run_sweep
+from sles_jax.config import ConfigError, parse_set
+
+SEARCH = {  # field: values; explore_frac = share of the run over which epsilon anneals to eps_end
+    "lr": [1e-3, 3e-4],
+    "tau": [1e-3, 1e-2],
+    ("eps_end", "explore_frac"): [(0.1, 1.0), (0.02, 0.25)],
+}
+CONFIRM_SEED = 1000
+
+
+def her_grid(n: int, episodes: int, seeds: int, *, seed: int = 0, settings=None, hindsight=("her", "goal")) -> Grid:
+    """The check's grid: ``hindsight`` x ``settings`` (a list of field dicts) x seeds, one graph."""
+    return Grid(name=f"her_bitflip_{n}", description=f"HER vs no relabelling, {n} random bits",
+                base={"env": "bitflip", "algorithm": "ddqn", "reward": "nonshaped", "random_goal": True,
+                      "n": n, "steps_per_episode": n, "episodes": episodes, "seed": seed,
+                      "eval_every": episodes // 20, "eval_episodes": 100, "batch_size": 128,
+                      "hidden": (256,), "chunk_episodes": episodes // 20},
+                axes={"hindsight": list(hindsight), "setting": settings or [{}]}, seeds=seeds)
+
+
+def search_settings(n: int, episodes: int) -> list[dict]:
+    """Every combination of ``SEARCH`` as config fields (explore_frac becomes explore_steps)."""
+    out = []
+    for values in itertools.product(*SEARCH.values()):
+        flat = {}
+        for key, value in zip(SEARCH, values):
+            flat.update(zip(key, value) if isinstance(key, tuple) else [(key, value)])
+        flat["explore_steps"] = int(flat.pop("explore_frac") * episodes * n)
+        out.append(flat)
+    return out
+
+
+def success_table(res, n: int) -> np.ndarray:
+    """Print every agent's success curve; returns agents x evaluations."""
+    success = res.curves["eval_solved"].mean(axis=-1)
+    episodes = res.curves["eval_episode"][0]
+    print(f"\ngreedy success within n = {n} flips on 100 random goals, by episode:")
+    print("method  seed  setting" + " " * 34 + " ".join(f"{e:>5}" for e in episodes))
+    for i, c in enumerate(res.configs):
+        setting = f"lr {c.lr:.0e} tau {c.tau:.0e} eps_end {c.eps_end} explore {c.explore_steps}"
+        print(f"{c.hindsight:<6} {c.seed:>5}  {setting:<40} " + " ".join(f"{v:5.2f}" for v in success[i]))
+    return success
+
+
+def check(n: int, episodes: int, seeds: int, seed: int, setting: dict, out) -> bool:
+    """Train HER and the no-relabelling baseline with ``setting``; print the curves and PASS/FAIL."""
+    res = run_sweep(her_grid(n, episodes, seeds, seed=seed, settings=[setting]), out=out, progress=True)
+    success = success_table(res, n)
+    her = success[[c.hindsight == "her" for c in res.configs], -1]
+    plain = success[[c.hindsight == "goal" for c in res.configs], -1]
+    passed = her.mean() >= 0.9 and plain.mean() < 0.5 * her.mean()
+    print(f"{'PASS' if passed else 'FAIL'}: final success HER {her.mean():.2f} (seeds {np.round(her, 2).tolist()}), "
+          f"without HER {plain.mean():.2f} (seeds {np.round(plain, 2).tolist()}); {episodes} episodes x {n} steps, "
+          f"seeds {seed}..{seed + seeds - 1}, setting {setting or 'defaults'}")
+    return passed
+
+
+def search(n: int, episodes: int, seeds: int, out) -> dict:
+    """Train every ``SEARCH`` setting with HER; return the best by mean success over its last two tests."""
+    settings = search_settings(n, episodes)
+    res = run_sweep(her_grid(n, episodes, seeds, settings=settings, hindsight=("her",)),
+                    out=out and f"{out}/search", progress=True)
+    score = success_table(res, n)[:, -2:].mean(axis=-1)
+    per_setting = [score[i * seeds:(i + 1) * seeds] for i in range(len(settings))]  # seeds innermost (grid.expand)
+    print("\nsearch ranking (mean success of the last two tests over seeds):")
+    order = np.argsort([-s.mean() for s in per_setting])
+    for i in order:
+        print(f"  {per_setting[i].mean():.2f}  {settings[i]}")
+    return settings[order[0]]
 
 
 def main() -> None:
@@ -27,26 +103,21 @@ def main() -> None:
     p.add_argument("--n", type=int, default=50)
     p.add_argument("--episodes", type=int, default=8000)
     p.add_argument("--seeds", type=int, default=4)
+    p.add_argument("--seed", type=int, default=0, help="first seed of the check")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config field")
+    p.add_argument("--search", action="store_true", help="select a setting from SEARCH first, then check it")
+    p.add_argument("--search-seeds", type=int, default=2)
     p.add_argument("--out", default=None)
     args = p.parse_args()
-    grid = Grid(name=f"her_bitflip_{args.n}", description=f"HER vs no relabelling, {args.n} random bits",
-                base={"env": "bitflip", "algorithm": "ddqn", "reward": "nonshaped", "random_goal": True,
-                      "n": args.n, "steps_per_episode": args.n, "episodes": args.episodes,
-                      "eval_every": args.episodes // 20, "eval_episodes": 100, "batch_size": 128,
-                      "hidden": (256,), "chunk_episodes": args.episodes // 20},
-                axes={"hindsight": ["her", "goal"]}, seeds=args.seeds)
-    res = run_sweep(grid, out=args.out, progress=True)
-    success = res.curves["eval_solved"].mean(axis=-1)  # agents x evaluations
-    episodes = res.curves["eval_episode"][0]
-    print(f"\ngreedy success within n = {args.n} flips on 100 random goals, by episode:")
-    print("method  seed  " + " ".join(f"{e:>5}" for e in episodes))
-    for i, c in enumerate(res.configs):
-        print(f"{c.hindsight:<6} {c.seed:>5}  " + " ".join(f"{v:5.2f}" for v in success[i]))
-    her = success[[c.hindsight == "her" for c in res.configs], -1]
-    plain = success[[c.hindsight == "goal" for c in res.configs], -1]
-    verdict = "PASS" if her.mean() >= 0.9 and plain.mean() < 0.5 * her.mean() else "FAIL"
-    print(f"{verdict}: final success HER {her.mean():.2f} (seeds {np.round(her, 2).tolist()}), without HER "
-          f"{plain.mean():.2f} (seeds {np.round(plain, 2).tolist()}); {args.episodes} episodes x {args.n} steps")
+    try:
+        setting = dict(parse_set(item) for item in args.set)
+        seed = args.seed
+        if args.search:
+            setting = {**search(args.n, args.episodes, args.search_seeds, args.out), **setting}
+            seed = CONFIRM_SEED
+        check(args.n, args.episodes, args.seeds, seed, setting, args.out and f"{args.out}/check")
+    except ConfigError as err:
+        raise SystemExit(f"error: {err}") from None
 
 
 if __name__ == "__main__":

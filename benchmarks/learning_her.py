@@ -28,6 +28,7 @@ import numpy as np
 
 from sles_jax import Grid, run_sweep
 from sles_jax.config import ConfigError, parse_set
+from sles_jax.policy import load_policy
 
 SEARCH = {  # field: values; explore_frac = share of the run over which epsilon anneals to eps_end
     "lr": [1e-3, 3e-4],
@@ -72,12 +73,31 @@ def success_table(res, n: int) -> np.ndarray:
     return success
 
 
+def distance_by_step(run_dir, agent: int, pairs: int = 200, seed: int = 0) -> np.ndarray:
+    """Mean Hamming distance to the goal after each greedy flip (index 0 = start), on random pairs."""
+    policy = load_policy(run_dir, agent)
+    n = policy.config.n
+    rng = np.random.default_rng(seed)
+    bits, goal = rng.integers(0, 2, (2, pairs, n), dtype=np.uint8)
+    rows = np.arange(pairs)
+    out = [(bits != goal).sum(axis=1).mean()]
+    for _ in range(n):
+        bits[rows, np.asarray(policy(bits, goal=goal))] ^= 1
+        out.append((bits != goal).sum(axis=1).mean())
+    return np.array(out)
+
+
 def check(n: int, episodes: int, seeds: int, seed: int, setting: dict, out) -> bool:
     """Train HER and the no-relabelling baseline with ``setting``; print the curves and PASS/FAIL."""
     res = run_sweep(her_grid(n, episodes, seeds, seed=seed, settings=[setting]), out=out, progress=True)
     success = success_table(res, n)
     her = success[[c.hindsight == "her" for c in res.configs], -1]
     plain = success[[c.hindsight == "goal" for c in res.configs], -1]
+    print("\nmean distance to the goal under the greedy policy (200 random pairs), after k flips:")
+    ks = np.linspace(0, n, 6).astype(int)
+    for i, c in enumerate(res.configs):
+        d = distance_by_step(res.run_dir, i)
+        print(f"{c.hindsight:<6} {c.seed:>5}  " + "  ".join(f"k={k}: {d[k]:.1f}" for k in ks))
     passed = her.mean() >= 0.9 and plain.mean() < 0.5 * her.mean()
     print(f"{'PASS' if passed else 'FAIL'}: final success HER {her.mean():.2f} (seeds {np.round(her, 2).tolist()}), "
           f"without HER {plain.mean():.2f} (seeds {np.round(plain, 2).tolist()}); {episodes} episodes x {n} steps, "

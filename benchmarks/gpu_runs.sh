@@ -19,7 +19,9 @@ for stage in "$@"; do
       for grid in "${stage}_shaped" "${stage}_nonshaped"; do
         python3 -m sles_jax.sweep --grid "$grid" --out "$runs/$grid" --no-progress 2>&1 | tee -a "$log"
       done ;;
-    rover_speed) python3 benchmarks/rover_throughput.py --rovers 1024 8192 16384 2>&1 | tee -a "$log" ;;
+    rover_speed)
+      python3 benchmarks/rover_throughput.py --backend mjx --rovers 1024 8192 2>&1 | tee -a "$log"
+      python3 benchmarks/rover_throughput.py --backend kinematic --rovers 8192 65536 2>&1 | tee -a "$log" ;;
     rover_grid)  # the full grid's wall time, projected from its first 200 of 1500 episodes (config.json: train_s)
       python3 -m sles_jax.sweep --grid rover --set episodes=200 --checkpoint-every 1e9 --out "$runs/rover" \
         --no-progress 2>&1 | tee -a "$log" ;;

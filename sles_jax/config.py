@@ -74,6 +74,8 @@ class Config:
     eval_every: int = _field(1, "static", "greedy evaluation after every k-th episode", _positive)
     eval_episodes: int = _field(1, "static", "greedy episodes per evaluation", _positive)
     warmup_steps: int = _field(128, "static", "environment steps before the first gradient step", _nonneg)
+    train_every: int = _field(1, "static", "environment steps per gradient step (thesis: 1; HER paper: 20)",
+                              _positive)
     chunk_episodes: int = _field(1, "static", "episodes per compiled chunk call (must divide episodes)",
                                  _positive)
     # -- shapes --
@@ -258,6 +260,7 @@ class Static:
     rover_agent: str = "simple"
     rover_backend: str = "kinematic"
     rover_substeps: int = 5
+    train_every: int = 1
     prioritized: bool = False  # a sum-tree memory (some agent uses PPROP or PRANK)
     goal_input: bool = False  # networks see obs || goal (some agent uses goal, HER or HERGD)
 
@@ -301,7 +304,8 @@ def resolve_group(configs: list[Config]) -> tuple[Static, list[Config]]:
     static = Static(
         env=first.env, family=ALGORITHMS[first.algorithm], episodes=first.episodes, steps_per_episode=first.steps_per_episode,
         eval_every=first.eval_every, eval_episodes=first.eval_episodes, warmup_steps=first.warmup_steps,
-        chunk_episodes=first.chunk_episodes, hidden=tuple(first.hidden), discrete_actions=first.discrete_actions,
+        train_every=first.train_every, chunk_episodes=first.chunk_episodes, hidden=tuple(first.hidden),
+        discrete_actions=first.discrete_actions,
         slots=min(first.capacity, first.episodes * first.steps_per_episode),
         max_batch=max_batch, n_max=n_max, rover_agent=first.rover_agent, rover_backend=first.rover_backend,
         rover_substeps=first.rover_substeps, prioritized=any(c.replay != "expr" for c in configs),

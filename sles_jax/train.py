@@ -7,7 +7,7 @@
 * ``chunk(carry, hparams) -> (carry, metrics)``: advances every agent by
   ``static.chunk_episodes`` episodes.  Per step and agent: explore -> env step
   -> reward (the agent's RF, thesis 3.1) -> store -> one gradient step once
-  ``warmup_steps`` have passed.  After every ``eval_every``-th episode the
+  ``warmup_steps`` have passed (every ``train_every``-th step; the thesis: every step).  After every ``eval_every``-th episode the
   greedy policy runs ``eval_episodes`` episodes inside the graph.
 
 NaN isolation: an agent whose loss or parameters become non-finite keeps its
@@ -112,6 +112,10 @@ def make_train(static: Static) -> Train:
                           explore.init(actions.size), env_state, obs, jnp.int32(0), jnp.bool_(False),
                           jnp.int32(-1), key)
 
+    def learns(t):
+        """Whether global step ``t`` takes a gradient step: after warm-up, every ``train_every``-th step."""
+        return (t >= static.warmup_steps) & ((t - static.warmup_steps) % static.train_every == 0)
+
     def learn(agent: AgentState, replay_state, key, action_mask, hp, t):
         """One gradient step on a masked minibatch; returns what the replay's priority update needs."""
         params = env.params_from(static, hp)
@@ -142,7 +146,7 @@ def make_train(static: Static) -> Train:
         """
         new, (r, loss) = live_step(agent, hp, t)
         finite = jnp.isfinite(loss) & jnp.isfinite(sum(jnp.sum(x) for x in jax.tree.leaves(new.learner.params)))
-        bad = (agent.diverged_at < 0) & (t >= static.warmup_steps) & ~finite
+        bad = (agent.diverged_at < 0) & learns(t) & ~finite
         frozen = (agent.diverged_at >= 0) | bad
         agent = new._replace(learner=tree_where(frozen, agent.learner, new.learner),
                              diverged_at=jnp.where(bad, t, agent.diverged_at))
@@ -163,7 +167,7 @@ def make_train(static: Static) -> Train:
         replay_state = memory.add(agent.replay, transition, hp)
         # The replay memory stays outside the cond, so its (large) buffers are never copied between branches.
         learner_state, indices, td, used, loss = jax.lax.cond(
-            t >= static.warmup_steps, learn, skip_learning, agent._replace(discovered=discovered), replay_state,
+            learns(t), learn, skip_learning, agent._replace(discovered=discovered), replay_state,
             k_learn, mask, hp, t)
         replay_state = memory.update(replay_state, indices, td, used, hp)
         obs = next_obs

@@ -146,3 +146,25 @@ def test_random_search_runs_every_sample_in_one_graph(tmp_path, capsys):
     lrs = [c.actor_lr for c in res.configs]
     assert len(set(lrs)) == 6 and all(1e-5 <= x <= 1e-2 for x in lrs)
     assert "best 5 of 6" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("train_every", [1, 3])
+def test_train_every_sets_the_number_of_gradient_steps(train_every):
+    from sles_jax.config import hparams, resolve_group
+    from sles_jax.train import make_train
+
+    static, (cfg,) = resolve_group([bitflip_config(train_every=train_every)])
+    train = make_train(static)
+    hp = jax.tree.map(lambda x: jax.numpy.asarray(x)[None], hparams(cfg))
+    carry, _ = train.chunk(train.init(hp, jax.random.split(jax.random.PRNGKey(0), 1)), hp)
+    counts = {int(x[0]) for path, x in jax.tree_util.tree_leaves_with_path(carry.agents.learner.opt)
+              if "count" in jax.tree_util.keystr(path)}
+    steps = static.episodes * static.steps_per_episode
+    expected = len([t for t in range(steps) if t >= static.warmup_steps and (t - static.warmup_steps) % train_every == 0])
+    assert counts == {expected}
+
+
+def bitflip_config(**kw):
+    from sles_jax.config import Config
+
+    return Config(**{**TINY, "chunk_episodes": 3, **kw})

@@ -34,7 +34,7 @@ SEARCH = {  # field: values; explore_frac = share of the run over which epsilon 
     "lr": [1e-3, 3e-4],
     "tau": [1e-3, 1e-2],
     ("eps_end", "explore_frac"): [(0.1, 1.0), (0.02, 0.25)],
-    "her_k": [4, 8],
+    "gamma": [0.98, 0.99],
 }
 CONFIRM_SEED = 1000
 
@@ -68,7 +68,7 @@ def success_table(res, n: int) -> np.ndarray:
     print(f"\ngreedy success within n = {n} flips on 100 random goals, by episode:")
     print("method  seed  setting" + " " * 46 + " ".join(f"{e:>5}" for e in episodes))
     for i, c in enumerate(res.configs):
-        setting = f"lr {c.lr:.0e} tau {c.tau:.0e} eps_end {c.eps_end} explore {c.explore_steps} k {c.her_k}"
+        setting = f"lr {c.lr:.0e} tau {c.tau:.0e} eps_end {c.eps_end} explore {c.explore_steps} gamma {c.gamma}"
         print(f"{c.hindsight:<6} {c.seed:>5}  {setting:<52} " + " ".join(f"{v:5.2f}" for v in success[i]))
     return success
 

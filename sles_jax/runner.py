@@ -37,9 +37,7 @@ def prepare(index: int, static: Static, agents: list, configs: list[Config], pla
     train = make_train(static)
     hp = placement.abstract(stack_hparams(configs))
     keys = jax.ShapeDtypeStruct((len(configs), 2), np.uint32, sharding=placement.agents)
-    abstract = jax.eval_shape(train.init, hp, keys)
-    abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=placement.sharding_of(x)),
-                            abstract)
+    abstract = placement.abstract(jax.eval_shape(train.init, hp, keys))
     return Graph(index, static, agents, configs, train, None, abstract, 0.0)
 
 

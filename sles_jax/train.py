@@ -6,9 +6,10 @@
   exploration state and environment, from per-agent hyperparameters and keys.
 * ``chunk(carry, hparams) -> (carry, metrics)``: advances every agent by
   ``static.chunk_episodes`` episodes.  Per step and agent: explore -> env step
-  -> reward (the agent's RF, thesis 3.1) -> store -> one gradient step once
-  ``warmup_steps`` have passed (every ``train_every``-th step; the thesis: every step).  After every ``eval_every``-th episode the
-  greedy policy runs ``eval_episodes`` episodes inside the graph.
+  -> reward (the agent's RF, thesis 3.1) -> store -> a gradient step on every
+  ``train_every``-th step (the thesis: every step) once ``warmup_steps`` have
+  passed.  After every ``eval_every``-th episode the greedy policy runs
+  ``eval_episodes`` episodes inside the graph.
 
 NaN isolation: an agent whose loss or parameters become non-finite keeps its
 last finite state from that step on (``diverged_at`` records the step); the

@@ -75,12 +75,17 @@ def action_bounds(params: Params):
     return -1.0, 1.0
 
 
+def _mjx():
+    """The MJX backend, imported on first use (importing MuJoCo is slow; kinematic runs never need it)."""
+    from envs_mjx.rover import mjx_backend
+
+    return mjx_backend
+
+
 def _observe(params: Params, pose, velocity):
     body = geo.BODIES[params.agent]
     if params.backend == "mjx":
-        from envs_mjx.rover import mjx_backend
-
-        ranges = mjx_backend.ranges(params.agent, pose)
+        ranges = _mjx().ranges(params.agent, pose)
         return jnp.concatenate([ranges, sensors.observe(pose, velocity, body)[len(body.rangers):]])
     return sensors.observe(pose, velocity, body)
 
@@ -90,18 +95,14 @@ def reset(params: Params, key) -> tuple[State, jax.Array]:
     velocity = jnp.zeros(2, jnp.float32)
     physics = None
     if params.backend == "mjx":
-        from envs_mjx.rover import mjx_backend
-
-        physics = mjx_backend.reset(params.agent, pose)
+        physics = _mjx().reset(params.agent, pose)
     return State(pose, velocity, physics), _observe(params, pose, velocity)
 
 
 def step(params: Params, state: State, action, key):
     del key
     if params.backend == "mjx":
-        from envs_mjx.rover import mjx_backend
-
-        physics, pose, velocity = mjx_backend.step(params.agent, state.physics, action, params.substeps)
+        physics, pose, velocity = _mjx().step(params.agent, state.physics, action, params.substeps)
     else:
         physics = None
         pose, velocity = kinematic.step(state.pose, action, params.agent, params.slip, params.substeps)

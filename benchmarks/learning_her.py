@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import itertools
+import sys
 
 import numpy as np
 
@@ -131,6 +132,10 @@ def main() -> None:
     p.add_argument("--out", default=None)
     args = p.parse_args()
     try:
+        if args.n < 1:
+            raise ConfigError(f"invalid --n {args.n}: must be >= 1")
+        if args.episodes < 20:
+            raise ConfigError(f"invalid --episodes {args.episodes}: must be >= 20 (20 tests per run)")
         setting = dict(parse_set(item) for item in args.set)
         seed = args.seed
         if args.search:
@@ -138,7 +143,8 @@ def main() -> None:
             seed = CONFIRM_SEED
         check(args.n, args.episodes, args.seeds, seed, setting, args.out and f"{args.out}/check")
     except ConfigError as err:
-        raise SystemExit(f"error: {err}") from None
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)
 
 
 if __name__ == "__main__":

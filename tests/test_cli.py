@@ -64,3 +64,17 @@ def test_list_and_help_from_another_directory(tmp_path):
     assert listing.returncode == 0 and listing.stdout.startswith("batch_sizes ")
     help_ = run_cli("--help", cwd=tmp_path)
     assert help_.returncode == 0 and "batch_size" in help_.stdout and "--set KEY=VALUE" in help_.stdout
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--n", "0"], "invalid --n 0: must be >= 1"),
+    (["--episodes", "10"], "invalid --episodes 10: must be >= 20"),
+    (["--set", "train_every=0"], "invalid train_every 0: must be >= 1"),
+])
+def test_learning_her_bad_input_is_one_line_exit_2(args, needle, tmp_path):
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "JAX_PLATFORMS": "cpu"}
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "learning_her.py"), *args, "--out",
+                           str(tmp_path / "run")], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1 and proc.stderr.startswith("error: ") and needle in proc.stderr, proc.stderr
+    assert not (tmp_path / "run").exists()

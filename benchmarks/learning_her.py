@@ -1,7 +1,7 @@
 """Learning check: HER solves n-bit flipping where the same learner without relabelling does not.
 
     python benchmarks/learning_her.py [--n 50] [--episodes 8000] [--seeds 4] [--set KEY=VALUE ...] [--out DIR]
-    python benchmarks/learning_her.py --search [--n 50] [--episodes 16000] [--search-seeds 2] [--seeds 4]
+    python benchmarks/learning_her.py --search [--n 50] [--episodes 20000] [--search-seeds 2] [--seeds 4]
 
 The HER paper's setting (Andrychowicz et al. 2017, sec. 3.1/4.1): random start
 vector and random goal at every reset, n flips per episode, the goal given
@@ -14,10 +14,12 @@ within n flips) is measured on 100 random (start, goal) pairs after every
 ``--episodes / 20`` episodes.  Claim: HER reaches >= 90 % at the end; without
 HER success stays near 0 (the paper: plain DQN fails beyond about 13 bits).
 
-``--search`` first trains every combination of ``SEARCH`` (HER only, seeds
-0 .. search-seeds - 1, one graph), ranks them by the mean success of their
-last two tests, then runs the check above with the best one on fresh seeds
-(1000 ..), so the reported success is not the selection's.
+``--search`` trains every combination of ``SEARCH``, with and without HER, on
+``search-seeds + seeds`` seeds, all in one graph; it picks the setting whose HER
+agents on the first ``search-seeds`` seeds have the best mean success over their
+last two tests and applies the check to that setting's other seeds only, so the
+reported success is not the selection's.  It also reports the best success any
+setting reached without HER.
 """
 from __future__ import annotations
 
@@ -36,18 +38,21 @@ SEARCH = {  # field: values; explore_frac = share of the run over which epsilon 
     "tau": [1e-3, 1e-2],
     ("eps_end", "explore_frac"): [(0.1, 1.0), (0.02, 0.25)],
     "gamma": [0.98, 0.99],
+    ("input_scale", "input_shift"): [(1.0, 0.0), (2.0, -1.0)],  # bits as 0/1, or as -1/+1 (the paper normalises)
 }
-CONFIRM_SEED = 1000
 
 
-def her_grid(n: int, episodes: int, seeds: int, *, seed: int = 0, settings=None, hindsight=("her", "goal")) -> Grid:
-    """The check's grid: ``hindsight`` x ``settings`` (a list of field dicts) x seeds, one graph."""
+HINDSIGHT = ("her", "goal")  # HER, and the same agents fed the goal but never relabelled
+
+
+def her_grid(n: int, episodes: int, seeds: int, *, seed: int = 0, settings=None) -> Grid:
+    """The check's grid: ``HINDSIGHT`` x ``settings`` (a list of field dicts) x seeds, one graph."""
     return Grid(name=f"her_bitflip_{n}", description=f"HER vs no relabelling, {n} random bits",
                 base={"env": "bitflip", "algorithm": "ddqn", "reward": "nonshaped", "random_goal": True,
                       "n": n, "steps_per_episode": n, "episodes": episodes, "seed": seed,
                       "eval_every": episodes // 20, "eval_episodes": 100, "batch_size": 128,
                       "hidden": (256,), "chunk_episodes": episodes // 20},
-                axes={"hindsight": list(hindsight), "setting": settings or [{}]}, seeds=seeds)
+                axes={"hindsight": list(HINDSIGHT), "setting": settings or [{}]}, seeds=seeds)
 
 
 def search_settings(n: int, episodes: int) -> list[dict]:
@@ -67,10 +72,11 @@ def success_table(res, n: int) -> np.ndarray:
     success = res.curves["eval_solved"].mean(axis=-1)
     episodes = res.curves["eval_episode"][0]
     print(f"\ngreedy success within n = {n} flips on 100 random goals, by episode:")
-    print("method  seed  setting" + " " * 46 + " ".join(f"{e:>5}" for e in episodes))
+    print("method  seed  setting" + " " * 58 + " ".join(f"{e:>5}" for e in episodes))
     for i, c in enumerate(res.configs):
-        setting = f"lr {c.lr:.0e} tau {c.tau:.0e} eps_end {c.eps_end} explore {c.explore_steps} gamma {c.gamma}"
-        print(f"{c.hindsight:<6} {c.seed:>5}  {setting:<52} " + " ".join(f"{v:5.2f}" for v in success[i]))
+        setting = (f"lr {c.lr:.0e} tau {c.tau:.0e} eps_end {c.eps_end} explore {c.explore_steps} gamma {c.gamma}"
+                   f" input {c.input_scale:g}x{c.input_shift:+g}")
+        print(f"{c.hindsight:<6} {c.seed:>5}  {setting:<64} " + " ".join(f"{v:5.2f}" for v in success[i]))
     return success
 
 
@@ -88,36 +94,53 @@ def distance_by_step(run_dir, agent: int, pairs: int = 200, seed: int = 0) -> np
     return np.array(out)
 
 
+def verdict(res, success: np.ndarray, agents: list[int], n: int, episodes: int, setting: dict) -> bool:
+    """Print the greedy distance curves of ``agents`` and PASS/FAIL on their final success."""
+    configs = [res.configs[i] for i in agents]
+    her = np.array([success[i, -1] for i, c in zip(agents, configs) if c.hindsight == "her"])
+    plain = np.array([success[i, -1] for i, c in zip(agents, configs) if c.hindsight == "goal"])
+    print("\nmean distance to the goal under the greedy policy (200 random pairs), after k flips:")
+    ks = np.linspace(0, n, 6).astype(int)
+    for i, c in zip(agents, configs):
+        d = distance_by_step(res.run_dir, i)
+        print(f"{c.hindsight:<6} {c.seed:>5}  " + "  ".join(f"k={k}: {d[k]:.1f}" for k in ks))
+    passed = her.mean() >= 0.9 and plain.mean() < 0.5 * her.mean()
+    seeds = sorted({c.seed for c in configs})
+    print(f"{'PASS' if passed else 'FAIL'}: final success HER {her.mean():.2f} (seeds {np.round(her, 2).tolist()}), "
+          f"without HER {plain.mean():.2f} (seeds {np.round(plain, 2).tolist()}); {episodes} episodes x {n} steps, "
+          f"seeds {seeds}, setting {setting or 'defaults'}")
+    return passed
+
+
 def check(n: int, episodes: int, seeds: int, seed: int, setting: dict, out) -> bool:
     """Train HER and the no-relabelling baseline with ``setting``; print the curves and PASS/FAIL."""
     res = run_sweep(her_grid(n, episodes, seeds, seed=seed, settings=[setting]), out=out, progress=True)
     success = success_table(res, n)
-    her = success[[c.hindsight == "her" for c in res.configs], -1]
-    plain = success[[c.hindsight == "goal" for c in res.configs], -1]
-    print("\nmean distance to the goal under the greedy policy (200 random pairs), after k flips:")
-    ks = np.linspace(0, n, 6).astype(int)
-    for i, c in enumerate(res.configs):
-        d = distance_by_step(res.run_dir, i)
-        print(f"{c.hindsight:<6} {c.seed:>5}  " + "  ".join(f"k={k}: {d[k]:.1f}" for k in ks))
-    passed = her.mean() >= 0.9 and plain.mean() < 0.5 * her.mean()
-    print(f"{'PASS' if passed else 'FAIL'}: final success HER {her.mean():.2f} (seeds {np.round(her, 2).tolist()}), "
-          f"without HER {plain.mean():.2f} (seeds {np.round(plain, 2).tolist()}); {episodes} episodes x {n} steps, "
-          f"seeds {seed}..{seed + seeds - 1}, setting {setting or 'defaults'}")
-    return passed
+    return verdict(res, success, list(range(len(res.configs))), n, episodes, setting)
 
 
-def search(n: int, episodes: int, seeds: int, out) -> dict:
-    """Train every ``SEARCH`` setting with HER; return the best by mean success over its last two tests."""
-    settings = search_settings(n, episodes)
-    res = run_sweep(her_grid(n, episodes, seeds, settings=settings, hindsight=("her",)),
-                    out=out and f"{out}/search", progress=True)
-    score = success_table(res, n)[:, -2:].mean(axis=-1)
-    per_setting = [score[i * seeds:(i + 1) * seeds] for i in range(len(settings))]  # seeds innermost (grid.expand)
-    print("\nsearch ranking (mean success of the last two tests over seeds):")
-    order = np.argsort([-s.mean() for s in per_setting])
+def search(n: int, episodes: int, search_seeds: int, seeds: int, overrides: dict, out) -> bool:
+    """Every ``SEARCH`` setting with and without HER in one graph; select on the first seeds, check on the rest."""
+    settings = [{**s, **overrides} for s in search_settings(n, episodes)]
+    total = search_seeds + seeds
+    res = run_sweep(her_grid(n, episodes, total, settings=settings), out=out, progress=True)
+    success = success_table(res, n)
+    final = success[:, -2:].mean(axis=-1)
+
+    def agents(hindsight: str, setting: int, seed_range) -> list[int]:
+        """Agent indices in grid order: hindsight, then setting, then seed."""
+        return [(HINDSIGHT.index(hindsight) * len(settings) + setting) * total + k for k in seed_range]
+
+    selected = [final[agents("her", i, range(search_seeds))].mean() for i in range(len(settings))]
+    print(f"\nsearch ranking (HER, mean success of the last two tests over seeds 0..{search_seeds - 1}):")
+    order = np.argsort([-v for v in selected], kind="stable")
     for i in order:
-        print(f"  {per_setting[i].mean():.2f}  {settings[i]}")
-    return settings[order[0]]
+        print(f"  {selected[i]:.2f}  {settings[i]}")
+    plain = [final[agents("goal", i, range(total))].mean() for i in range(len(settings))]
+    print(f"best setting without HER: {max(plain):.2f} ({settings[int(np.argmax(plain))]})")
+    held_out = range(search_seeds, total)
+    return verdict(res, success, agents("her", order[0], held_out) + agents("goal", order[0], held_out), n,
+                   episodes, settings[order[0]])
 
 
 def main() -> None:
@@ -137,11 +160,10 @@ def main() -> None:
         if args.episodes < 20:
             raise ConfigError(f"invalid --episodes {args.episodes}: must be >= 20 (20 tests per run)")
         setting = dict(parse_set(item) for item in args.set)
-        seed = args.seed
         if args.search:
-            setting = {**search(args.n, args.episodes, args.search_seeds, args.out), **setting}
-            seed = CONFIRM_SEED
-        check(args.n, args.episodes, args.seeds, seed, setting, args.out and f"{args.out}/check")
+            search(args.n, args.episodes, args.search_seeds, args.seeds, setting, args.out)
+        else:
+            check(args.n, args.episodes, args.seeds, args.seed, setting, args.out)
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)

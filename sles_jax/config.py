@@ -102,6 +102,8 @@ class Config:
     per_alpha: float = _field(0.6, "dynamic", "PPROP/PRANK prioritization exponent alpha (table 3.1)", _nonneg)
     per_beta0: float = _field(0.4, "dynamic", "importance-sampling beta at the start (annealed to 1)", _unit)
     her_k: int = _field(4, "dynamic", "HER: relabelled goals per real one (strategy future, table 3.1)", _nonneg)
+    input_scale: float = _field(1.0, "dynamic", "network input x -> input_scale * x + input_shift (bits as +-1: 2, -1)")
+    input_shift: float = _field(0.0, "dynamic", "see input_scale")
     ou_theta: float = _field(0.15, "dynamic", "OU mean reversion theta (table 3.1)", _nonneg)
     ou_mu: float = _field(0.0, "dynamic", "OU mean mu")
     ou_sigma: float = _field(0.2, "dynamic", "OU volatility sigma", _nonneg)
@@ -346,6 +348,8 @@ class HParams(NamedTuple):
     per_alpha: np.ndarray  # 0 for EXPR agents: EXPR is PPROP with alpha 0
     per_beta0: np.ndarray
     her_k: np.ndarray
+    input_scale: np.ndarray
+    input_shift: np.ndarray
     ou_theta: np.ndarray
     ou_mu: np.ndarray
     ou_sigma: np.ndarray
@@ -369,7 +373,7 @@ def hparams(cfg: Config) -> HParams:
         eps_start=f32(cfg.eps_start), eps_end=f32(cfg.eps_end), explore_steps=f32(cfg.explore_steps),
         replay=np.int32(REPLAYS.index(cfg.replay)), hindsight=np.int32(HINDSIGHT.index(cfg.hindsight)),
         per_alpha=f32(0.0 if cfg.replay == "expr" else cfg.per_alpha), per_beta0=f32(cfg.per_beta0),
-        her_k=f32(cfg.her_k),
+        her_k=f32(cfg.her_k), input_scale=f32(cfg.input_scale), input_shift=f32(cfg.input_shift),
         ou_theta=f32(cfg.ou_theta), ou_mu=f32(cfg.ou_mu), ou_sigma=f32(cfg.ou_sigma),
         reward=np.int32(list(envs_mjx.get(cfg.env).REWARDS).index(cfg.reward)),
         n=np.int32(cfg.n), target_seed=np.uint32(cfg.target_seed),

@@ -26,6 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from algorithms.replay import hindsight
 from sles_jax import results
 from sles_jax.config import ConfigError, hparams
 from sles_jax.policy import load_policy
@@ -52,7 +53,7 @@ def exported(run_dir, index: int) -> Exported:
     static, config = policy.static, policy.config
     from sles_jax.train import components
 
-    env, actions, _, features = components(static)
+    env, actions, *_ = components(static)
     hp = jax.tree.map(jnp.asarray, hparams(config))
     env_params = env.params_from(static, hp)
     net = policy.params["actor"] if static.family == "ddpg" else policy.params
@@ -64,9 +65,12 @@ def exported(run_dir, index: int) -> Exported:
     if static.goal_input:
         if config.random_goal:
             raise ConfigError("this agent was trained on random goals; export bakes in a fixed goal")
-        probe = np.asarray(features(jnp.zeros(obs_size), jnp.asarray(policy.default_goal), hp,
-                                    jnp.bool_(policy.discovered)))
-        goal = probe[obs_size:].astype(np.float32)
+        goal = np.asarray(hindsight.goal_input(jnp.asarray(policy.default_goal), hp, jnp.bool_(policy.discovered)),
+                          np.float32)
+    # the input map x -> s x + c folded into the first layer: (s x + c) W + b = x (s W) + (b + c 1 W)
+    scale, shift = float(config.input_scale), float(config.input_shift)
+    biases[0] = (biases[0] + shift * kernels[0].sum(axis=0)).astype(np.float32)
+    kernels[0] = (scale * kernels[0]).astype(np.float32)
     valid = int(np.sum(np.asarray(actions.mask(env_params))))
     low, high = (float(v) for v in env.action_bounds(env_params)) if env.ACTION == "continuous" else (0.0, 0.0)
     if actions.discrete:

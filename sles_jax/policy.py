@@ -21,7 +21,7 @@ class Policy:
 
     def __init__(self, config: Config, static: Static, params, discovered: bool = False):
         self.config, self.static, self.discovered = config, static, discovered
-        env, actions, learner, features = components(static)
+        env, actions, learner, _, features = components(static)
         self.obs_size = env.obs_size(static)
         hp = jax.tree.map(jnp.asarray, hparams(config))
         env_params = env.params_from(static, hp)

@@ -69,7 +69,8 @@ class Components(NamedTuple):
     env: Any  # the environment module
     actions: actions_lib.Actions
     learner: Any
-    features: Any  # (obs, goal, hp, discovered) -> network input
+    net_input: Any  # (obs, goal_in or None, hp) -> network input
+    features: Any  # (obs, goal, hp, discovered) -> network input while acting
 
 
 def components(static: Static) -> Components:
@@ -78,16 +79,26 @@ def components(static: Static) -> Components:
     actions = actions_lib.make(env, static, static.discrete)
     make = {"dqn": dqn.make, "ddpg": ddpg.make}[static.family]
 
-    def features(obs, goal, hp, discovered):
-        if not static.goal_input:
-            return obs
-        return jnp.concatenate([obs.astype(jnp.float32), hindsight.goal_input(goal, hp, discovered)], axis=-1)
+    def net_input(obs, goal_in, hp):
+        """``obs`` (``|| goal_in`` with goal inputs) as ``input_scale * x + input_shift``.
 
-    return Components(env, actions, make(static.hidden, actions.size), features)
+        The HER paper normalises network inputs by running mean and standard
+        deviation; for uniformly random bits that converges to ``2 x - 1``
+        (``input_scale=2, input_shift=-1``), which this fixed, exportable map gives exactly.
+        """
+        x = obs.astype(jnp.float32)
+        if goal_in is not None:
+            x = jnp.concatenate([x, goal_in.astype(jnp.float32)], axis=-1)
+        return hp.input_scale * x + hp.input_shift
+
+    def features(obs, goal, hp, discovered):
+        return net_input(obs, hindsight.goal_input(goal, hp, discovered) if static.goal_input else None, hp)
+
+    return Components(env, actions, make(static.hidden, actions.size), net_input, features)
 
 
 def make_train(static: Static) -> Train:
-    env, actions, learner, features = components(static)
+    env, actions, learner, net_input, features = components(static)
     memory = replay_lib.get(static.prioritized)
     explore = exploration.for_learner(static.discrete)
     reward_fns = tuple(env.REWARDS.values())
@@ -127,9 +138,8 @@ def make_train(static: Static) -> Train:
             ring = replay_state.ring if static.prioritized else replay_state
             rf = lambda o, a, o2, g: reward(hp, params, o, actions.to_env(a, params), o2, g)
             batch = hindsight.relabel(ring, batch, indices, k_relabel, hp, agent.discovered, rf, steps)
-            # the goal is already the network's goal input here
-            batch = batch._replace(obs=jnp.concatenate([batch.obs.astype(jnp.float32), batch.goal], -1),
-                                   next_obs=jnp.concatenate([batch.next_obs.astype(jnp.float32), batch.goal], -1))
+        goal_in = batch.goal if static.goal_input else None  # relabelled: already the network's goal input
+        batch = batch._replace(obs=net_input(batch.obs, goal_in, hp), next_obs=net_input(batch.next_obs, goal_in, hp))
         mask = jnp.arange(static.max_batch) < hp.batch_size
         learner_state, td, loss = learner.update(agent.learner, batch, weights, mask, action_mask, hp)
         return learner_state, indices, td, mask, loss

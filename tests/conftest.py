@@ -6,6 +6,9 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 import pytest  # noqa: E402
 
 
+BIPOLAR = {"input_scale": 2.0, "input_shift": -1.0}  # bits as -1/+1: export must fold this map into layer 1
+
+
 @pytest.fixture(scope="session")
 def trained(tmp_path_factory):
     """Small trained agents of every learner/environment pairing: name -> (run_dir, agent index)."""
@@ -18,8 +21,10 @@ def trained(tmp_path_factory):
         out=root / "pend", progress=False, checkpoint_every=None)
     bits = run_sweep(Grid(name="bits", description="", base={
         "env": "bitflip", "n": 6, "n_max": 8, "episodes": 4, "steps_per_episode": 50, "warmup_steps": 32,
-        "hidden": (32, 32)}, axes={"method": [{"algorithm": "ddqn"}, {"algorithm": "ddpg"},
-                                              {"algorithm": "ddqn", "hindsight": "her"}]}, seeds=1),
+        "hidden": (32, 32)}, axes={"method": [{"algorithm": "ddqn"}, {"algorithm": "ddpg", **BIPOLAR},
+                                              {"algorithm": "ddqn", "hindsight": "her"},
+                                              {"algorithm": "ddqn", "hindsight": "her", **BIPOLAR}]}, seeds=1),
         out=root / "bits", progress=False, checkpoint_every=None)
     return {"ddpg_pendulum": (pend.run_dir, 0), "dqn_pendulum": (pend.run_dir, 1),
-            "ddqn_bitflip": (bits.run_dir, 0), "ddpg_bitflip": (bits.run_dir, 1), "her_bitflip": (bits.run_dir, 2)}
+            "ddqn_bitflip": (bits.run_dir, 0), "ddpg_bitflip": (bits.run_dir, 1), "her_bitflip": (bits.run_dir, 2),
+            "her_bitflip_bipolar": (bits.run_dir, 3)}

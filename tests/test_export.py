@@ -22,7 +22,7 @@ int main(void) {
     }
 }
 """
-AGENTS = ["ddpg_pendulum", "dqn_pendulum", "ddqn_bitflip", "ddpg_bitflip", "her_bitflip"]
+AGENTS = ["ddpg_pendulum", "dqn_pendulum", "ddqn_bitflip", "ddpg_bitflip", "her_bitflip", "her_bitflip_bipolar"]
 
 
 def states(policy, count=500, seed=0):

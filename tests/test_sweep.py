@@ -164,6 +164,31 @@ def test_train_every_sets_the_number_of_gradient_steps(train_every):
     assert counts == {expected}
 
 
+@pytest.mark.parametrize("algorithm", ["ddqn", "ddpg"])
+@pytest.mark.parametrize("hindsight", ["none", "her"])
+def test_learning_sees_the_input_map(algorithm, hindsight):
+    """With ``input_scale = input_shift = 0`` every network input is 0, so a learner that trains on the
+    mapped inputs never moves its first-layer kernel; with the identity map it does."""
+    from sles_jax.config import hparams, resolve_group
+    from sles_jax.train import make_train
+
+    def first_kernel_change(scale):
+        cfg = bitflip_config(algorithm=algorithm, hindsight=hindsight, input_scale=scale, input_shift=0.0,
+                             hidden=(16, 16))
+        static, (cfg,) = resolve_group([cfg])
+        train = make_train(static)
+        hp = jax.tree.map(lambda x: jax.numpy.asarray(x)[None], hparams(cfg))
+        start = train.init(hp, jax.random.split(jax.random.PRNGKey(0), 1))
+        kernel = lambda c: [np.asarray(x) for p, x in jax.tree_util.tree_leaves_with_path(c.agents.learner.params)
+                            if "Dense_0" in jax.tree_util.keystr(p) and "kernel" in jax.tree_util.keystr(p)]
+        before = kernel(start)
+        after = kernel(train.chunk(start, hp)[0])
+        return max(np.abs(a - b).max() for a, b in zip(after, before))
+
+    assert first_kernel_change(0.0) == 0.0
+    assert first_kernel_change(1.0) > 0.0
+
+
 def bitflip_config(**kw):
     from sles_jax.config import Config
 

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Every GPU measurement recorded in benchmarks/RESULTS.md, by stage:
 #   bash benchmarks/gpu_runs.sh OUT_DIR STAGE...
-# Stages: throughput anchors replay rover_speed rover_grid pendulum bitflip her.  Each writes OUT_DIR/<stage>.log and, for grids,
+# Stages: throughput anchors replay rover_speed rover_grid pendulum bitflip her (HER_DEADLINE: see her).  Each writes OUT_DIR/<stage>.log and, for grids,
 # OUT_DIR/<stage>.tar.gz with the run directories (without per-agent parameters).
 set -uo pipefail
 out=$1; shift
@@ -25,7 +25,16 @@ for stage in "$@"; do
     rover_grid)  # the full grid's wall time, projected from its first 200 of 1500 episodes (config.json: train_s)
       python3 -m sles_jax.sweep --grid rover --set episodes=200 --checkpoint-every 1e9 --out "$runs/rover" \
         --no-progress 2>&1 | tee -a "$log" ;;
-    her) python3 benchmarks/learning_her.py --search --n 50 --episodes 20000 --out "$runs/her" 2>&1 \
+    her)  # 20 000 episodes, or as many as fit before HER_DEADLINE (epoch seconds), timed on a 200-episode run
+      episodes=20000
+      if [ -n "${HER_DEADLINE:-}" ]; then
+        python3 benchmarks/learning_her.py --search --n 50 --episodes 200 --out "$runs/her_cal" > "$out/her_cal.log" 2>&1
+        episodes=$(python3 -c "import csv; r = next(csv.DictReader(open('$runs/her_cal/summary.csv')))
+per = float(r['wall_time_s']) / 200; left = $HER_DEADLINE - $(date +%s) - 2 * float(r['compile_s']) - 60
+print(max(200, min(20000, int(left / per) // 100 * 100)))")
+        echo "timed: $episodes episodes fit before the deadline" | tee -a "$log"
+      fi
+      python3 benchmarks/learning_her.py --search --n 50 --episodes "$episodes" --out "$runs/her" 2>&1 \
       | grep -v "chunk/s" | tee -a "$log" ;;
   esac
   if ls "$runs"/* >/dev/null 2>&1; then

@@ -34,10 +34,9 @@ from sles_jax.config import ConfigError, parse_set
 from sles_jax.policy import load_policy
 
 SEARCH = {  # field: values; explore_frac = share of the run over which epsilon anneals to eps_end
-    "lr": [1e-3, 3e-4],
+    "lr": [1e-3, 3e-4, 1e-4],
     "tau": [1e-3, 1e-2],
-    ("eps_end", "explore_frac"): [(0.1, 1.0), (0.02, 0.25)],
-    "gamma": [0.98, 0.99],
+    ("eps_end", "explore_frac"): [(0.1, 1.0), (0.5, 0.1)],  # the thesis's schedule; or exploring half the time
     ("input_scale", "input_shift"): [(1.0, 0.0), (2.0, -1.0)],  # bits as 0/1, or as -1/+1 (the paper normalises)
 }
 

@@ -41,17 +41,17 @@ SEARCH = {  # field: values; explore_frac = share of the run over which epsilon 
 }
 
 
-HINDSIGHT = ("her", "goal")  # HER, and the same agents fed the goal but never relabelled
+METHODS = ("her", "goal")  # HER, and the same agents fed the goal but never relabelled
 
 
 def her_grid(n: int, episodes: int, seeds: int, *, seed: int = 0, settings=None) -> Grid:
-    """The check's grid: ``HINDSIGHT`` x ``settings`` (a list of field dicts) x seeds, one graph."""
+    """The check's grid: ``METHODS`` x ``settings`` (a list of field dicts) x seeds, one graph."""
     return Grid(name=f"her_bitflip_{n}", description=f"HER vs no relabelling, {n} random bits",
                 base={"env": "bitflip", "algorithm": "ddqn", "reward": "nonshaped", "random_goal": True,
                       "n": n, "steps_per_episode": n, "episodes": episodes, "seed": seed,
                       "eval_every": episodes // 20, "eval_episodes": 100, "batch_size": 128,
                       "hidden": (256,), "chunk_episodes": episodes // 20},
-                axes={"hindsight": list(HINDSIGHT), "setting": settings or [{}]}, seeds=seeds)
+                axes={"hindsight": list(METHODS), "setting": settings or [{}]}, seeds=seeds)
 
 
 def search_settings(n: int, episodes: int) -> list[dict]:
@@ -128,7 +128,7 @@ def search(n: int, episodes: int, search_seeds: int, seeds: int, overrides: dict
 
     def agents(hindsight: str, setting: int, seed_range) -> list[int]:
         """Agent indices in grid order: hindsight, then setting, then seed."""
-        return [(HINDSIGHT.index(hindsight) * len(settings) + setting) * total + k for k in seed_range]
+        return [(METHODS.index(hindsight) * len(settings) + setting) * total + k for k in seed_range]
 
     selected = [final[agents("her", i, range(search_seeds))].mean() for i in range(len(settings))]
     print(f"\nsearch ranking (HER, mean success of the last two tests over seeds 0..{search_seeds - 1}):")
@@ -158,6 +158,9 @@ def main() -> None:
             raise ConfigError(f"invalid --n {args.n}: must be >= 1")
         if args.episodes < 20:
             raise ConfigError(f"invalid --episodes {args.episodes}: must be >= 20 (20 tests per run)")
+        for flag in ("seeds", "search_seeds"):
+            if getattr(args, flag) < 1:
+                raise ConfigError(f"invalid --{flag.replace('_', '-')} {getattr(args, flag)}: must be >= 1")
         setting = dict(parse_set(item) for item in args.set)
         if args.search:
             search(args.n, args.episodes, args.search_seeds, args.seeds, setting, args.out)

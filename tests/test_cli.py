@@ -70,6 +70,8 @@ def test_list_and_help_from_another_directory(tmp_path):
     (["--n", "0"], "invalid --n 0: must be >= 1"),
     (["--episodes", "10"], "invalid --episodes 10: must be >= 20"),
     (["--set", "train_every=0"], "invalid train_every 0: must be >= 1"),
+    (["--search", "--search-seeds", "0"], "invalid --search-seeds 0: must be >= 1"),
+    (["--search", "--seeds", "0"], "invalid --seeds 0: must be >= 1"),
 ])
 def test_learning_her_bad_input_is_one_line_exit_2(args, needle, tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT), "JAX_PLATFORMS": "cpu"}

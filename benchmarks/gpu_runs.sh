@@ -25,13 +25,13 @@ for stage in "$@"; do
     rover_grid)  # the full grid's wall time, projected from its first 200 of 1500 episodes (config.json: train_s)
       python3 -m sles_jax.sweep --grid rover --set episodes=200 --checkpoint-every 1e9 --out "$runs/rover" \
         --no-progress 2>&1 | tee -a "$log" ;;
-    her)  # 20 000 episodes, or as many as fit before HER_DEADLINE (epoch seconds), timed on a 200-episode run
-      episodes=20000; her=(benchmarks/learning_her.py --search --n 50 --set capacity=1000000)  # the paper's buffer
+    her)  # 60 000 episodes, or as many as fit before HER_DEADLINE (epoch seconds), timed on a 200-episode run
+      episodes=60000; her=(benchmarks/learning_her.py --search --n 50 --set capacity=1000000)  # the paper's buffer
       if [ -n "${HER_DEADLINE:-}" ]; then
         python3 "${her[@]}" --episodes 200 --out "$runs/her_cal" > "$out/her_cal.log" 2>&1
         episodes=$(python3 -c "import csv; r = next(csv.DictReader(open('$runs/her_cal/summary.csv')))
 per = float(r['wall_time_s']) / 200; left = $HER_DEADLINE - $(date +%s) - 2 * float(r['compile_s']) - 60
-print(max(200, min(20000, int(left / per) // 100 * 100)))")
+print(max(200, min(60000, int(left / per) // 100 * 100)))")
         echo "timed: $episodes episodes fit before the deadline" | tee -a "$log"
       fi
       python3 "${her[@]}" --episodes "$episodes" --out "$runs/her" 2>&1 \

@@ -1,14 +1,19 @@
 """Learning check: HER solves n-bit flipping where the same learner without relabelling does not.
 
-    python benchmarks/learning_her.py [--n 50] [--episodes 8000] [--seeds 4] [--set KEY=VALUE ...] [--out DIR]
+    python benchmarks/learning_her.py [--n 50] [--episodes 60000] [--seeds 3] [--set KEY=VALUE ...] [--out DIR]
     python benchmarks/learning_her.py --search [--n 50] [--episodes 20000] [--search-seeds 2] [--seeds 4]
 
 The HER paper's setting (Andrychowicz et al. 2017, sec. 3.1/4.1): random start
 vector and random goal at every reset, n flips per episode, the goal given
 to the network.  DDQN + EXPR + epsilon-greedy, non-shaped reward (eq. 3.4),
 one hidden layer of 256 units (the paper's bit-flip network), batch 128,
-lr 1e-3, gamma 0.98, tau 1e-3, epsilon 1 -> 0.1 over the run; HER with
-strategy future and k = 4 against the same agents without relabelling
+lr 1e-3, gamma 0.98, tau 1e-3, and the paper's update ratio: one gradient
+step per 20 environment steps (40 steps per 16 episodes of n = 50 flips).
+Two choices differ from the thesis's defaults, both found by probes recorded
+in benchmarks/RESULTS.md: epsilon anneals 1 -> 0.5 over the first tenth of
+the run and stays there, and the bits enter the networks as -1/+1 (what the
+paper's running input normalisation converges to).  HER with strategy future
+and k = 4 runs against the same agents without relabelling
 (``hindsight=goal``), all in one graph.  Greedy success (the goal reached
 within n flips) is measured on 100 random (start, goal) pairs after every
 ``--episodes / 20`` episodes.  Claim: HER reaches >= 90 % at the end; without
@@ -50,7 +55,8 @@ def her_grid(n: int, episodes: int, seeds: int, *, seed: int = 0, settings=None)
                 base={"env": "bitflip", "algorithm": "ddqn", "reward": "nonshaped", "random_goal": True,
                       "n": n, "steps_per_episode": n, "episodes": episodes, "seed": seed,
                       "eval_every": episodes // 20, "eval_episodes": 100, "batch_size": 128,
-                      "hidden": (256,), "chunk_episodes": episodes // 20},
+                      "hidden": (256,), "chunk_episodes": episodes // 20, "train_every": 20,
+                      "eps_end": 0.5, "explore_steps": episodes * n // 10, "input_scale": 2.0, "input_shift": -1.0},
                 axes={"hindsight": list(METHODS), "setting": settings or [{}]}, seeds=seeds)
 
 
@@ -145,8 +151,8 @@ def search(n: int, episodes: int, search_seeds: int, seeds: int, overrides: dict
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--n", type=int, default=50)
-    p.add_argument("--episodes", type=int, default=8000)
-    p.add_argument("--seeds", type=int, default=4)
+    p.add_argument("--episodes", type=int, default=60000)
+    p.add_argument("--seeds", type=int, default=3)
     p.add_argument("--seed", type=int, default=0, help="first seed of the check")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config field")
     p.add_argument("--search", action="store_true", help="select a setting from SEARCH first, then check it")

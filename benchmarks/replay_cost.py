@@ -1,6 +1,6 @@
 """Cost of the replay memories per learning step, side by side in one run: EXPR, PPROP, PRANK, HER.
 
-    python benchmarks/replay_cost.py [--agents 1024] [--steps 200]
+    python benchmarks/replay_cost.py [--agents 1024] [--repeats 3]
 
 Each memory runs in a graph of its own (``benchmarks/throughput.py``'s
 ``measure``; one env step + one gradient step per agent-step) with the replay

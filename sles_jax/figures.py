@@ -38,8 +38,16 @@ def panels_and_lines(meta: dict) -> tuple[str | None, list[str]]:
     return panel, [k for k in varied if k != panel]
 
 
-def curve_figure(meta: dict, curves: dict, value: str, ylabel: str, path: Path) -> Path:
-    """Mean +- std of ``curves[value]`` over seeds and test episodes, per panel and line."""
+def seed_band(y: np.ndarray, bounds=(-np.inf, np.inf)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(mean, low, high)`` per evaluation of ``y`` (seeds x evals x test episodes): each seed's test
+    episodes averaged first, the band +- one std over seeds, clipped to the value's ``bounds``."""
+    per_seed = np.nanmean(y.astype(np.float64), axis=-1)
+    mean, std = np.nanmean(per_seed, axis=0), np.nanstd(per_seed, axis=0)
+    return mean, np.maximum(mean - std, bounds[0]), np.minimum(mean + std, bounds[1])
+
+
+def curve_figure(meta: dict, curves: dict, value: str, ylabel: str, path: Path, bounds=(-np.inf, np.inf)) -> Path:
+    """Mean and :func:`seed_band` of ``curves[value]`` per panel and line (a rate's ``bounds``: 0, 1)."""
     agents = meta["agents"]
     panel_key, line_keys = panels_and_lines(meta)
     panel_values = sorted({a[panel_key] for a in agents}) if panel_key else [None]
@@ -53,11 +61,9 @@ def curve_figure(meta: dict, curves: dict, value: str, ylabel: str, path: Path) 
         for label, idx in lines.items():
             x = curves["eval_episode"][idx[0]]
             keep = x > 0
-            y = curves[value][idx][:, keep].astype(np.float64)  # agents x evals x test episodes
-            y = y.transpose(1, 0, 2).reshape(keep.sum(), -1)
-            mean, std = np.nanmean(y, axis=1), np.nanstd(y, axis=1)
+            mean, low, high = seed_band(curves[value][idx][:, keep], bounds)
             ax.plot(x[keep], mean, label=label or meta["grid"])
-            ax.fill_between(x[keep], mean - std, mean + std, alpha=0.2)
+            ax.fill_between(x[keep], low, high, alpha=0.2)
         ax.set_title(f"{panel_key} = {pv}" if panel_key else meta["grid"])
         ax.set_xlabel("episode")
         ax.grid(alpha=0.3)
@@ -88,7 +94,8 @@ def draw(run_dir: str | Path) -> list[Path]:
     out = [curve_figure(meta, curves, "eval_return", "greedy test return", run_dir / "eval_return.png")]
     if meta["agents"][0]["env"] == "bitflip":
         curves["eval_solved"] = curves["eval_solved"].astype(np.float32)
-        out.append(curve_figure(meta, curves, "eval_solved", "solved within n flips", run_dir / "eval_solved.png"))
+        out.append(curve_figure(meta, curves, "eval_solved", "solved within n flips", run_dir / "eval_solved.png",
+                                bounds=(0.0, 1.0)))
     if meta["agents"][0]["env"] == "rover":
         out += rover_figures_of(run_dir, meta)
     return out

@@ -125,6 +125,21 @@ def test_pendulum_grid_one_graph_per_family_and_figures(tmp_path):
     assert torques.shape == (5, 1) and set(np.round(torques.ravel() / 0.2, 6)) <= set(range(-10, 11))
 
 
+def test_seed_band_averages_test_episodes_first_and_respects_bounds():
+    from sles_jax.figures import seed_band
+
+    # 3 seeds x 1 evaluation x 4 test episodes: per-seed success 0, 0, 1 (hand-computed below)
+    solved = np.array([[[0, 0, 0, 0]], [[0, 0, 0, 0]], [[1, 1, 1, 1]]], np.float32)
+    mean, low, high = seed_band(solved, bounds=(0.0, 1.0))
+    std = np.sqrt((2 * (1 / 3) ** 2 + (2 / 3) ** 2) / 3)  # population std of (0, 0, 1)
+    np.testing.assert_allclose(mean, [1 / 3])
+    np.testing.assert_allclose(low, [0.0])  # 1/3 - 0.471 < 0: clipped to the rate's floor
+    np.testing.assert_allclose(high, [1 / 3 + std])
+    # seeds that agree have no band, however spread their test episodes are
+    _, low, high = seed_band(np.array([[[0.0, 1.0]], [[1.0, 0.0]]]))
+    np.testing.assert_allclose(low, high)
+
+
 def test_ou_study_reproduces_table_3_2(tmp_path, capsys):
     import sweeps
 

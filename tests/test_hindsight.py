@@ -97,3 +97,18 @@ def test_hergd_discovers_the_goal_in_training(tmp_path):
                                                               "warmup_steps": 0}, axes={"hindsight": ["hergd"]},
                            seeds=1), out=tmp_path / "gd0", progress=False)
     assert never.curves["goal_discovered"].tolist() == [False]
+
+
+def test_her_learns_random_goals_where_the_same_agent_without_relabelling_does_not(tmp_path):
+    """The learning check of ``benchmarks/learning_her.py`` at CI size: 12 random bits, 1 000 episodes.
+
+    The same agents (DDQN, goal input) with and without HER in one graph; HER must reach most random
+    goals within n flips, the agent that only sees the goal must stay near zero (the HER paper's fig. 1).
+    """
+    from benchmarks.learning_her import METHODS, her_grid
+    from sles_jax import run_sweep
+
+    res = run_sweep(her_grid(12, 1000, 1, settings=[{"train_every": 4}]), out=tmp_path / "her", progress=False)
+    final = res.curves["eval_solved"][:, -2:].mean(axis=(1, 2))  # last two tests, 100 random goals each
+    her, plain = (final[[c.hindsight == m for c in res.configs]][0] for m in METHODS)
+    assert her >= 0.8 and plain <= 0.1, (her, plain)

@@ -1,7 +1,7 @@
 """Learning check: HER solves n-bit flipping where the same learner without relabelling does not.
 
     python benchmarks/learning_her.py [--n 50] [--episodes 60000] [--seeds 3] [--set KEY=VALUE ...] [--out DIR]
-    python benchmarks/learning_her.py --search [--n 50] [--episodes 20000] [--search-seeds 2] [--seeds 4]
+    python benchmarks/learning_her.py --search [--n 50] [--episodes 60000] [--search-seeds 2] [--seeds 3]
 
 The HER paper's setting (Andrychowicz et al. 2017, sec. 3.1/4.1): random start
 vector and random goal at every reset, n flips per episode, the goal given

@@ -25,7 +25,7 @@ import time
 import jax
 
 from benchmarks.throughput import measure
-from sles_jax.results import device_description
+from sles_jax.engine.results import device_description
 
 
 def sb3_rate(steps: int) -> float:

@@ -35,8 +35,8 @@ import sys
 import numpy as np
 
 from sles_jax import Grid, run_sweep
-from sles_jax.config import ConfigError, parse_set
-from sles_jax.policy import load_policy
+from sles_jax.engine.config import ConfigError, parse_set
+from sles_jax.robot.policy import load_policy
 
 SEARCH = {  # field: values; explore_frac = share of the run over which epsilon anneals to eps_end
     "lr": [1e-3, 3e-4, 1e-4],

@@ -20,7 +20,7 @@ import gymnasium
 import numpy as np
 
 from sles_jax import Grid, load_policy, run_sweep
-from sles_jax.results import write_csv
+from sles_jax.engine.results import write_csv
 
 GRID = Grid(
     name="ddpg_pendulum_standard",

@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 
 from benchmarks.throughput import measure
-from sles_jax.results import device_description
+from sles_jax.engine.results import device_description
 
 MEMORIES = {"EXPR": {}, "PPROP": {"replay": "pprop"}, "PRANK": {"replay": "prank"},
             "HER": {"hindsight": "her"}, "HERGD(PPROP)": {"replay": "pprop", "hindsight": "hergd"}}

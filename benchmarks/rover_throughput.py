@@ -17,7 +17,7 @@ import time
 import jax
 
 import envs_mjx.rover as rover
-from sles_jax.results import device_description
+from sles_jax.engine.results import device_description
 
 
 def rate(agent: str, backend: str, rovers: int, steps: int, repeats: int) -> float:

@@ -20,9 +20,9 @@ import time
 import jax
 import numpy as np
 
-from sles_jax.config import Config, group_configs, parse_set, stack_hparams
-from sles_jax.results import device_description
-from sles_jax.train import make_train
+from sles_jax.engine.config import Config, group_configs, parse_set, stack_hparams
+from sles_jax.engine.results import device_description
+from sles_jax.engine.train import make_train
 
 
 TASKS = {

@@ -1,13 +1,19 @@
 """sles-jax: the thesis 'A Self Learning Embedded System' (Bechtold 2019) as vmapped JAX graphs.
 
-Python API: ``run_sweep(grid, ...)`` runs a grid (``sles_jax.grid.Grid``) and
-returns what it wrote; ``load_policy(run_dir, index)`` gives a saved agent's
-greedy policy as a NumPy callable.
+Three rooms: ``engine/`` (config, the training graph, runner, checkpoints,
+run directories), ``thesis/`` (the thesis's experiments and analyses:
+figures, protocols, the OU study) and ``robot/`` (the policy, the UDP server
+and robot side, the embedded export).  ``python -m sles_jax.sweep``,
+``serve``, ``robot_sim``, ``export`` and ``figures`` are the front doors.
+
+Python API: ``run_sweep(grid, ...)`` runs a grid (``sles_jax.engine.grid.Grid``)
+and returns what it wrote; ``load_policy(run_dir, index)`` gives a saved
+agent's greedy policy as a NumPy callable.
 """
 import importlib
 
-_EXPORTS = {"Config": "config", "ConfigError": "config", "Grid": "grid", "load_policy": "policy",
-            "run_sweep": "sweep", "SweepResult": "sweep"}
+_EXPORTS = {"Config": "engine.config", "ConfigError": "engine.config", "Grid": "engine.grid",
+            "load_policy": "robot.policy", "run_sweep": "sweep", "SweepResult": "sweep"}
 __all__ = sorted(_EXPORTS)
 
 

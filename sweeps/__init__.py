@@ -1,4 +1,4 @@
-"""Named grids, one module per grid, each defining ``GRID`` (a ``sles_jax.grid.Grid``),
+"""Named grids, one module per grid, each defining ``GRID`` (a ``sles_jax.engine.grid.Grid``),
 and search scripts (modules without ``GRID``, run as ``python -m sweeps.NAME``).
 
 Found through the installed package, so ``python -m sles_jax.sweep --grid NAME``
@@ -9,8 +9,8 @@ from __future__ import annotations
 import importlib
 import pkgutil
 
-from sles_jax.config import ConfigError
-from sles_jax.grid import Grid
+from sles_jax.engine.config import ConfigError
+from sles_jax.engine.grid import Grid
 
 
 def names() -> list[str]:

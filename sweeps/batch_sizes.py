@@ -4,7 +4,7 @@ DDQN + EXPR + EG + shaped reward (eq. 3.5) at a fixed n = 12, 50 episodes of
 200 flips (the thesis's per-attempt budget, 3.4.2), greedy test after every
 episode.  The full n = 1, 2, ... protocol is the bit-flip grids' job.
 """
-from sles_jax.grid import Grid
+from sles_jax.engine.grid import Grid
 
 GRID = Grid(
     name="batch_sizes",

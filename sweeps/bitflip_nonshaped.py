@@ -8,7 +8,7 @@ sections) x {EXPR, PPROP, HER, HERGD, HERGD(PPROP)} x batch 16/32/64/128
 every episode.  Two graphs (the DQN family and DDPG); every n, attempt,
 method and batch size is data.
 """
-from sles_jax.grid import Grid
+from sles_jax.engine.grid import Grid
 
 MEMORIES = [{"replay": "expr", "hindsight": "none"}, {"replay": "pprop", "hindsight": "none"},
             {"replay": "expr", "hindsight": "her"}, {"replay": "expr", "hindsight": "hergd"},

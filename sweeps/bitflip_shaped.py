@@ -1,5 +1,5 @@
 """Thesis fig. 3.6: the bit-flip protocol with the shaped reward (eq. 3.5); as ``bitflip_nonshaped``."""
-from sles_jax.grid import Grid
+from sles_jax.engine.grid import Grid
 from sweeps.bitflip_nonshaped import METHODS, PROTOCOL
 
 GRID = Grid(

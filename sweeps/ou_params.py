@@ -3,7 +3,7 @@
 The six (theta, sigma) settings the thesis shows, 50 runs each, noise only,
 10 000 steps (OUA anneals over all of them).
 """
-from sles_jax.grid import Grid
+from sles_jax.engine.grid import Grid
 
 GRID = Grid(
     name="ou_params",

@@ -3,7 +3,7 @@
 The methods and protocol of ``pendulum_shaped`` plus HERGD (over EXPR) for
 each learner: the goal is the first state reached within 1 degree of upright.
 """
-from sles_jax.grid import Grid
+from sles_jax.engine.grid import Grid
 from sweeps.pendulum_shaped import LEARNERS, PROTOCOL
 from sweeps.pendulum_shaped import METHODS as SHAPED_METHODS
 

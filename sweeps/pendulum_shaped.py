@@ -5,7 +5,7 @@ PPROP, x batch sizes 16/32/64/128; 250 episodes x 300 steps, greedy test of
 20 episodes after every 10th episode (thesis 3.4.3).  Two graphs: the DQN
 family and DDPG (PPROP and EXPR share them: EXPR is PPROP with alpha 0).
 """
-from sles_jax.grid import Grid
+from sles_jax.engine.grid import Grid
 
 LEARNERS = [
     {"algorithm": "ddpg", "exploration": "egc"},

@@ -7,7 +7,7 @@ sigma 0.3) + EXPR (10^6 slots) + the hybrid reward (eq. 4.2); training starts
 after 20 warm-up episodes; the greedy policy is tested for 10 episodes after
 every 50th.  GPU work: ``rover_quick`` is the CPU-sized version.
 """
-from sles_jax.grid import Grid
+from sles_jax.engine.grid import Grid
 
 TABLE_4_1 = {"env": "rover", "algorithm": "ddpg", "exploration": "ou", "replay": "expr", "reward": "hybrid",
              "actor_lr": 1e-4, "critic_lr": 1e-3, "tau": 0.001, "l2": 0.001, "gamma": 0.99, "hidden": (400, 300),

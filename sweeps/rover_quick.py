@@ -1,5 +1,5 @@
 """The rover experiment cut to CPU size: table 4.1's method, the kinematic backend, 60 episodes, 2 seeds."""
-from sles_jax.grid import Grid
+from sles_jax.engine.grid import Grid
 from sweeps.rover import TABLE_4_1
 
 GRID = Grid(

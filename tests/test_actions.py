@@ -5,7 +5,7 @@ import pytest
 
 from algorithms import actions
 from envs_mjx import bitflip, pendulum
-from sles_jax.config import Config, resolve_group
+from sles_jax.engine.config import Config, resolve_group
 
 
 def static_of(**kw):

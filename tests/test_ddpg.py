@@ -6,7 +6,7 @@ import pytest
 
 from algorithms import ddpg
 from algorithms.replay import Transition
-from sles_jax.config import Config, hparams
+from sles_jax.engine.config import Config, hparams
 
 
 def np_dense(p, x):

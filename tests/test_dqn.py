@@ -7,7 +7,7 @@ import pytest
 
 from algorithms import dqn
 from algorithms.replay import Transition, uniform
-from sles_jax.config import Config, hparams
+from sles_jax.engine.config import Config, hparams
 
 A = 5
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from algorithms import exploration
-from sles_jax.config import Config, hparams
+from sles_jax.engine.config import Config, hparams
 
 
 def hp(**kw):
@@ -18,7 +18,7 @@ def test_linear_schedule(t, eps):
 
 
 def test_auto_horizon_is_episodes_times_steps():
-    from sles_jax.config import resolve_group
+    from sles_jax.engine.config import resolve_group
 
     _, [cfg] = resolve_group([Config(episodes=7, steps_per_episode=30)])
     assert cfg.explore_steps == 210

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from sles_jax import load_policy
-from sles_jax.export import export, exported, footprint, numpy_act
+from sles_jax.robot.export import export, exported, footprint, numpy_act
 
 HARNESS = r"""
 #include <stdio.h>

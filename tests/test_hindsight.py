@@ -6,7 +6,7 @@ import pytest
 
 from algorithms.replay import Transition, hindsight, uniform
 from envs_mjx import bitflip
-from sles_jax.config import Config, hparams
+from sles_jax.engine.config import Config, hparams
 
 T = 10  # steps per episode
 

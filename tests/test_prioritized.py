@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from algorithms.replay import Transition, prioritized, sumtree, uniform
-from sles_jax.config import Config, hparams
+from sles_jax.engine.config import Config, hparams
 
 CHI2_P001 = {7: 24.3, 9: 27.9, 15: 37.7}  # chi-square critical values, p = 0.001
 

@@ -1,7 +1,7 @@
 """The bit-flip protocol (thesis 3.4.2): the vmapped grid + stopping rule equals the sequential loop."""
 from sles_jax import Grid, run_sweep
-from sles_jax.protocol import sequential_outcome
-from sles_jax.results import read_csv
+from sles_jax.thesis.protocol import sequential_outcome
+from sles_jax.engine.results import read_csv
 
 TINY = {"env": "bitflip", "algorithm": "ddqn", "reward": "shaped", "batch_size": 16, "episodes": 4,
         "steps_per_episode": 12, "eval_every": 1, "hidden": (16, 16), "warmup_steps": 8, "n_max": 5}

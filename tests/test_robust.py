@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from sles_jax import Grid, run_sweep
-from sles_jax.results import read_csv
+from sles_jax.engine.results import read_csv
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = ["--grid", "batch_sizes", "--seeds", "2", "--set", "n=5", "--set", "episodes=16", "--set",
@@ -102,9 +102,9 @@ def test_memory_precheck_refuses_before_writing_anything(tmp_path):
 
 
 def test_memory_estimate_counts_the_replay_exactly():
-    from sles_jax import runner
-    from sles_jax.config import Config, group_configs
-    from sles_jax.placement import Placement
+    from sles_jax.engine import runner
+    from sles_jax.engine.config import Config, group_configs
+    from sles_jax.engine.placement import Placement
 
     [(static, idx, configs)] = group_configs([Config(n=10, episodes=5, steps_per_episode=40, seed=s) for s in range(3)])
     graph = runner.prepare(0, static, idx, configs, Placement())

@@ -84,7 +84,7 @@ def test_hybrid_reward_values():
     receiver = geo.LED - 1.0 * geo.STATION_IN
     seeing = sensors.observe(pose_with_receiver_at(receiver, BEAM_YAW + np.pi, SIMPLE), jnp.zeros(2), SIMPLE)
     assert float(rover.reward_hybrid(params, None, None, seeing, None)) == pytest.approx(10 * (-1 + 0.9), abs=1e-4)
-    from sles_jax.rover_figures import reward_map
+    from sles_jax.thesis.rover_figures import reward_map
 
     towards, away_map = reward_map("simple", True), reward_map("simple", False)
     assert (away_map == -10).all() and towards.max() > -2 and (towards == -10).mean() > 0.5

@@ -5,9 +5,10 @@ import threading
 import numpy as np
 import pytest
 
-from sles_jax import load_policy, wire
-from sles_jax.robot_sim import RemotePolicy, run_episode
-from sles_jax.serve import PolicyServer
+from sles_jax import load_policy
+from sles_jax.robot import wire
+from sles_jax.robot.robot_sim import RemotePolicy, run_episode
+from sles_jax.robot.serve import PolicyServer
 
 
 @pytest.fixture

@@ -102,7 +102,7 @@ def test_ddqn_learns_shaped_bitflip_n8(tmp_path):
 
 
 def test_pendulum_grid_one_graph_per_family_and_figures(tmp_path):
-    from sles_jax import figures
+    from sles_jax.thesis import figures
     from sweeps.pendulum_shaped import METHODS
 
     base = {"env": "pendulum", "episodes": 4, "steps_per_episode": 20, "eval_every": 2, "eval_episodes": 3,
@@ -126,7 +126,7 @@ def test_pendulum_grid_one_graph_per_family_and_figures(tmp_path):
 
 
 def test_seed_band_averages_test_episodes_first_and_respects_bounds():
-    from sles_jax.figures import seed_band
+    from sles_jax.thesis.figures import seed_band
 
     # 3 seeds x 1 evaluation x 4 test episodes: per-seed success 0, 0, 1 (hand-computed below)
     solved = np.array([[[0, 0, 0, 0]], [[0, 0, 0, 0]], [[1, 1, 1, 1]]], np.float32)
@@ -165,8 +165,8 @@ def test_random_search_runs_every_sample_in_one_graph(tmp_path, capsys):
 
 @pytest.mark.parametrize("train_every", [1, 3])
 def test_train_every_sets_the_number_of_gradient_steps(train_every):
-    from sles_jax.config import hparams, resolve_group
-    from sles_jax.train import make_train
+    from sles_jax.engine.config import hparams, resolve_group
+    from sles_jax.engine.train import make_train
 
     static, (cfg,) = resolve_group([bitflip_config(train_every=train_every)])
     train = make_train(static)
@@ -184,8 +184,8 @@ def test_train_every_sets_the_number_of_gradient_steps(train_every):
 def test_learning_sees_the_input_map(algorithm, hindsight):
     """With ``input_scale = input_shift = 0`` every network input is 0, so a learner that trains on the
     mapped inputs never moves its first-layer kernel; with the identity map it does."""
-    from sles_jax.config import hparams, resolve_group
-    from sles_jax.train import make_train
+    from sles_jax.engine.config import hparams, resolve_group
+    from sles_jax.engine.train import make_train
 
     def first_kernel_change(scale):
         cfg = bitflip_config(algorithm=algorithm, hindsight=hindsight, input_scale=scale, input_shift=0.0,
@@ -205,6 +205,6 @@ def test_learning_sees_the_input_map(algorithm, hindsight):
 
 
 def bitflip_config(**kw):
-    from sles_jax.config import Config
+    from sles_jax.engine.config import Config
 
     return Config(**{**TINY, "chunk_episodes": 3, **kw})

@@ -5,7 +5,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sles_jax import wire
+from sles_jax.robot import wire
 
 values = st.lists(st.floats(min_value=-30000, max_value=30000, allow_nan=False), max_size=wire.MAX_ENTRIES)
 

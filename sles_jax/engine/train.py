@@ -34,7 +34,7 @@ import jax.numpy as jnp
 import envs_mjx
 from algorithms import actions as actions_lib, ddpg, dqn, exploration, replay as replay_lib
 from algorithms.replay import Transition, hindsight
-from sles_jax.config import Static
+from sles_jax.engine.config import Static
 
 TRACE_COUNT = {"chunk": 0}  # how many times the chunk graph was traced (= compiled)
 

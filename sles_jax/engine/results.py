@@ -24,7 +24,7 @@ import jax
 import numpy as np
 from flax import traverse_util
 
-from sles_jax.config import ConfigError
+from sles_jax.engine.config import ConfigError
 
 PACKAGES = ("jax", "jaxlib", "flax", "optax", "chex", "numpy", "mujoco", "mujoco-mjx")
 

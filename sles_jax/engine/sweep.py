@@ -1,14 +1,13 @@
-"""Sweep runner: ``python -m sles_jax.sweep --grid NAME`` and ``run_sweep(grid)``.
+"""Running a sweep: ``run_sweep(grid)`` and ``resume_sweep(run_dir)``.
 
 Expands a grid into agents, splits them into graphs by their static config
 (one compilation each; a grid that varies only dynamic fields compiles once),
 checks the memory they need, trains every graph with its agents vmapped and
 sharded over all devices, checkpoints as it goes (``--resume RUN_DIR``
-continues after a crash) and writes the run directory (``sles_jax.results``).
+continues after a crash) and writes the run directory (``sles_jax.engine.results``).
 """
 from __future__ import annotations
 
-import argparse
 import sys
 from dataclasses import dataclass
 from datetime import datetime
@@ -18,13 +17,12 @@ import jax
 import numpy as np
 from tqdm import tqdm
 
-import sweeps
-from sles_jax import figures, memory, ou_study, protocol, results, runner
-from sles_jax.checkpoint import Checkpoints, load_partial, partial_path, save_partial
-from sles_jax.config import Config, ConfigError, coerce, describe_fields, group_configs, parse_set
-from sles_jax.grid import Grid, expand, varied_fields
-from sles_jax.placement import Placement
-from sles_jax.train import TRACE_COUNT
+from sles_jax.engine import memory, results, runner, tasks
+from sles_jax.engine.checkpoint import Checkpoints, load_partial, partial_path, save_partial
+from sles_jax.engine.config import Config, ConfigError, coerce, group_configs
+from sles_jax.engine.grid import Grid, expand, varied_fields
+from sles_jax.engine.placement import Placement
+from sles_jax.engine.train import TRACE_COUNT
 
 CURVE_FILL = {np.dtype(np.float32): np.nan, np.dtype(np.int32): -1, np.dtype(np.bool_): False}
 CHECKPOINT_EVERY_S = 300.0
@@ -78,8 +76,9 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
 
     ``checkpoint_every``: seconds between checkpoints (0: after every chunk, None: never).
     """
-    if grid.task == "bitflip_protocol":
-        grid = protocol.with_n_axis(grid, overrides or {})
+    task = tasks.get(grid.task)
+    if task.prepare:
+        grid = task.prepare(grid, overrides or {})
     configs = expand(grid, overrides, seeds)
     groups = group_configs(configs)
     resolved = list(configs)
@@ -88,7 +87,7 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
             resolved[i] = c
     placement = Placement()
     graphs = [runner.prepare(g, static, indices, group, placement)
-              for g, (static, indices, group) in enumerate(groups)] if grid.task != "ou_study" else []
+              for g, (static, indices, group) in enumerate(groups)] if not task.run else []
     memory_line = memory.check([runner.estimate(g) for g in graphs], placement.devices, len(configs),
                                max(g.static.slots for g in graphs)) if graphs else None
     run_dir = results.make_run_dir(Path(out) if out else
@@ -102,9 +101,8 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
     results.write_json(run_dir / "config.json", meta)
     print(f"{grid.name}: {len(configs)} agents in {len(groups)} graph(s) on {meta['device']} -> {run_dir}",
           file=sys.stderr)
-    if grid.task == "ou_study":
-        rows = ou_study.run(resolved, run_dir)
-        figures.draw(run_dir)
+    if task.run:
+        rows = task.run(resolved, run_dir)
         return SweepResult(run_dir, resolved, rows, {}, 0)
     print(memory_line, file=sys.stderr)
     return _execute(run_dir, meta, resolved, graphs, placement, progress, checkpoint_every)
@@ -117,8 +115,9 @@ def resume_sweep(run_dir: str | Path, *, progress: bool = True,
     meta = results.read_config(run_dir)
     if (run_dir / "summary.csv").is_file():
         raise ConfigError(f"{str(run_dir)!r} is complete (summary.csv exists): nothing to resume")
-    if meta.get("task") == "ou_study":
-        raise ConfigError(f"{str(run_dir)!r} is an OU study: it has no checkpoints; run it again")
+    if tasks.get(meta.get("task", "train")).run:
+        raise ConfigError(f"{str(run_dir)!r} is a {meta['task']} run: it trains nothing and has no checkpoints; "
+                          "run it again")
     configs = [Config(**{k: coerce(k, v) for k, v in a.items()}) for a in meta["agents"]]
     groups = group_configs(configs)
     if [idx for _, idx, _ in groups] != [g["agents"] for g in meta["graphs"]]:
@@ -177,10 +176,10 @@ def _write_results(run_dir, meta, configs, graphs, parts, compile_count) -> Swee
     meta["graphs"] = [{"static": vars(g.static), "agents": g.agents, **p[2]} for g, p in zip(graphs, parts)]
     results.write_json(run_dir / "config.json", meta)
     results.write_csv(run_dir / "summary.csv", rows)  # last: its presence marks the run complete
-    if meta["task"] == "bitflip_protocol":
-        protocol.report(run_dir, configs, rows, meta)
-    else:
-        figures.draw(run_dir)
+    report = tasks.get(meta["task"]).report
+    if report:
+        report(run_dir, configs, rows, meta)
+    if meta["task"] == "train":
         print_summary(rows, [k for k in meta["varied"] if k != "seed"])
     diverged = sum(r["status"] == "diverged" for r in rows)
     print(f"training graph compiled {compile_count} time(s) for {len(configs)} agents"
@@ -206,68 +205,3 @@ def print_summary(rows: list[dict], keys: list[str], limit: int = 24) -> None:
     widths = [max(len(line[c]) for line in lines) for c in range(len(header))]
     for line in lines:
         print("  ".join(cell.rjust(w) for cell, w in zip(line, widths)))
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line, exit 2, no usage dump
-        raise ConfigError(message)
-
-
-def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="python -m sles_jax.sweep", formatter_class=argparse.RawDescriptionHelpFormatter,
-                description="Run a named grid of agents as one compiled, vmapped graph per static config.",
-                epilog="config keys for --set (kind: static fixes the graph, dynamic is vmapped data):\n"
-                + describe_fields())
-    p.add_argument("--grid", help="grid to run (see --list)")
-    p.add_argument("--list", action="store_true", help="list the grids with one-line descriptions")
-    p.add_argument("--seeds", type=str, default=None, help="seeds per grid point (default: the grid's)")
-    p.add_argument("--out", default=None, help="output directory (default: runs/<grid>-<timestamp>/)")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config field; repeatable")
-    p.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted sweep from its checkpoint")
-    p.add_argument("--checkpoint-every", type=float, default=CHECKPOINT_EVERY_S, metavar="SECONDS",
-                   help=f"seconds between checkpoints (default {CHECKPOINT_EVERY_S:g}; 0: every chunk; -1: never)")
-    p.add_argument("--distributed", action="store_true",
-                   help="multi-host: call jax.distributed.initialize() first (run the same command on every host)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    return p
-
-
-def main(argv=None) -> int:
-    try:
-        args = build_parser().parse_args(argv)
-        if args.distributed:
-            jax.distributed.initialize()
-        every = None if args.checkpoint_every < 0 else args.checkpoint_every
-        if args.resume:
-            if args.grid or args.set or args.seeds or args.out:
-                raise ConfigError("--resume takes no --grid, --set, --seeds or --out: the run directory has them")
-            resume_sweep(args.resume, progress=not args.no_progress, checkpoint_every=every)
-            return 0
-        if args.list:
-            for name in sweeps.names():
-                print(f"{name:<20} {sweeps.get(name).description}")
-            return 0
-        if not args.grid:
-            raise ConfigError("--grid is required (see --list for the grids)")
-        grid = sweeps.get(args.grid)
-        seeds = None
-        if args.seeds is not None:
-            try:
-                seeds = int(args.seeds)
-            except ValueError:
-                raise ConfigError(f"invalid --seeds {args.seeds!r}: must be an integer >= 1") from None
-        overrides = dict(parse_set(item) for item in args.set)
-        run_sweep(grid, out=args.out, seeds=seeds, overrides=overrides, progress=not args.no_progress,
-                  checkpoint_every=every)
-        return 0
-    except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,4 +1,4 @@
-"""The robot side: ``python -m sles_jax.robot_sim RUN_DIR --agent I [--port 5005] [--episodes 1]``.
+"""The robot side: ``python -m sles_jax.robot.robot_sim RUN_DIR --agent I [--port 5005] [--episodes 1]``.
 
 Runs the agent's environment (pendulum, bit-flip, ...) on the CPU as the robot
 would, and asks a policy server (``sles_jax.serve``) for every action over UDP:
@@ -23,10 +23,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sles_jax import wire
-from sles_jax.config import ConfigError, hparams
-from sles_jax.policy import saved_agent
-from sles_jax.train import components
+from sles_jax.robot import wire
+from sles_jax.engine.config import ConfigError, hparams
+from sles_jax.robot.policy import saved_agent
+from sles_jax.engine.train import components
 
 
 class LossyChannel:
@@ -110,7 +110,7 @@ def run_episode(run_dir, index: int, act, seed: int = 0) -> tuple[float, int, li
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m sles_jax.robot_sim", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(prog="python -m sles_jax.robot.robot_sim", description=__doc__.split("\n")[0])
     p.add_argument("run_dir")
     p.add_argument("--agent", type=int, required=True)
     p.add_argument("--host", default="127.0.0.1")

@@ -27,9 +27,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from algorithms.replay import hindsight
-from sles_jax import results
-from sles_jax.config import ConfigError, hparams
-from sles_jax.policy import load_policy
+from sles_jax.engine import results
+from sles_jax.engine.config import ConfigError, hparams
+from sles_jax.robot.policy import load_policy
 
 
 @dataclass
@@ -51,7 +51,7 @@ class Exported:
 def exported(run_dir, index: int) -> Exported:
     policy = load_policy(run_dir, index)
     static, config = policy.static, policy.config
-    from sles_jax.train import components
+    from sles_jax.engine.train import components
 
     env, actions, *_ = components(static)
     hp = jax.tree.map(jnp.asarray, hparams(config))

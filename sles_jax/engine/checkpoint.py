@@ -18,7 +18,7 @@ import numpy as np
 import orbax.checkpoint as ocp
 from flax import traverse_util
 
-from sles_jax import results
+from sles_jax.engine import results
 
 
 class Checkpoints:

@@ -1,6 +1,6 @@
 """Policy server: ``python -m sles_jax.serve RUN_DIR --agent I [--host 127.0.0.1] [--port 5005]``.
 
-Answers every state datagram (``sles_jax.wire``) with the greedy action of
+Answers every state datagram (``sles_jax.robot.wire``) with the greedy action of
 agent ``I`` of a finished sweep, echoing the request's sequence number, so a
 robot can match replies to requests and retransmit after a loss.  A malformed,
 truncated, oversized, wrong-version or wrong-size datagram is dropped and
@@ -17,9 +17,9 @@ from collections import Counter
 
 import numpy as np
 
-from sles_jax import wire
-from sles_jax.config import ConfigError
-from sles_jax.policy import Policy, load_policy
+from sles_jax.robot import wire
+from sles_jax.engine.config import ConfigError
+from sles_jax.robot.policy import Policy, load_policy
 
 
 class PolicyServer:

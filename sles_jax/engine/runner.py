@@ -9,11 +9,11 @@ import jax
 import numpy as np
 from tqdm import tqdm
 
-from sles_jax import memory
-from sles_jax.checkpoint import Checkpoints
-from sles_jax.config import Config, Static, stack_hparams
-from sles_jax.placement import Placement, pad_agents
-from sles_jax.train import Train, components, make_train
+from sles_jax.engine import memory
+from sles_jax.engine.checkpoint import Checkpoints
+from sles_jax.engine.config import Config, Static, stack_hparams
+from sles_jax.engine.placement import Placement, pad_agents
+from sles_jax.engine.train import Train, components, make_train
 
 
 @dataclass

@@ -23,8 +23,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from sles_jax import results  # noqa: E402
-from sles_jax.config import ConfigError  # noqa: E402
+from sles_jax.engine import results  # noqa: E402
+from sles_jax.engine.config import ConfigError  # noqa: E402
 
 
 def _label(agent: dict, keys: list[str]) -> str:
@@ -80,11 +80,11 @@ def draw(run_dir: str | Path) -> list[Path]:
     run_dir = Path(run_dir)
     meta = results.read_config(run_dir)
     if meta.get("task", "train") == "ou_study":
-        from sles_jax import ou_study
+        from sles_jax.thesis import ou_study
 
         return ou_study.draw(run_dir, meta)
     if meta.get("task") == "bitflip_protocol":
-        from sles_jax import protocol
+        from sles_jax.thesis import protocol
 
         return protocol.draw(run_dir, meta=meta)
     if not (run_dir / "curves.npz").is_file():
@@ -103,8 +103,8 @@ def draw(run_dir: str | Path) -> list[Path]:
 
 def rover_figures_of(run_dir: Path, meta: dict) -> list[Path]:
     """Figs 4.18 and 4.19: the best agent of each rover kind driving greedily, and the reward maps."""
-    from sles_jax import rover_figures
-    from sles_jax.policy import load_policy
+    from sles_jax.thesis import rover_figures
+    from sles_jax.robot.policy import load_policy
 
     rows = results.read_csv(run_dir / "summary.csv")
     runs = []
@@ -136,7 +136,7 @@ def method_scores(run_dir: Path) -> dict:
     test return of the last five tests over all batch sizes and seeds (the best
     exploration method counts).  Scores are tuples, compared in order.
     """
-    from sles_jax import protocol
+    from sles_jax.thesis import protocol
 
     meta = results.read_config(run_dir)
     scores: dict = {}

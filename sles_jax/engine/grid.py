@@ -14,7 +14,7 @@ import itertools
 from dataclasses import dataclass, field
 
 import envs_mjx
-from sles_jax.config import FIELDS, Config, ConfigError, coerce, validate
+from sles_jax.engine.config import FIELDS, Config, ConfigError, coerce, validate
 
 
 @dataclass(frozen=True)

@@ -26,8 +26,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from algorithms import exploration  # noqa: E402
-from sles_jax import results  # noqa: E402
-from sles_jax.config import stack_hparams  # noqa: E402
+from sles_jax.engine import results  # noqa: E402
+from sles_jax.engine.config import stack_hparams  # noqa: E402
 
 BINS = np.linspace(-1.0, 1.0, 2001)  # 2000 bins of 0.001
 

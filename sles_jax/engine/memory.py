@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import jax
 import numpy as np
 
-from sles_jax.config import ConfigError, Static
+from sles_jax.engine.config import ConfigError, Static
 
 GiB = 2**30
 PASSES = {"dqn": 8, "ddpg": 16}

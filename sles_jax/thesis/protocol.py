@@ -29,8 +29,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from sles_jax import results  # noqa: E402
-from sles_jax.config import Config, coerce  # noqa: E402
+from sles_jax.engine import results  # noqa: E402
+from sles_jax.engine.config import Config, coerce  # noqa: E402
 
 METHOD_KEYS = ("algorithm", "replay", "hindsight", "exploration")
 

@@ -7,9 +7,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sles_jax import results
-from sles_jax.config import Config, ConfigError, Static, coerce, hparams
-from sles_jax.train import components
+from sles_jax.engine import results
+from sles_jax.engine.config import Config, ConfigError, Static, coerce, hparams
+from sles_jax.engine.train import components
 
 
 class Policy:

@@ -8,8 +8,10 @@ Redraws a run directory's PNGs from ``curves.npz`` / ``summary.csv`` /
 ``config.json`` without rerunning anything; the sweep runner calls the same
 code when a grid finishes.  Layout as in the thesis (figs 3.8, 3.9, 4.17):
 one panel per batch size, one line per method, the mean greedy test return
-with a band of +- one standard deviation (pooled over seeds and test
-episodes; the thesis's band is over its 20 test episodes of one run).
+over seeds with a band of +- one standard deviation over seeds of each seed's
+test mean (the thesis's band is over its 20 test episodes of one run).  A
+directory that is not a finished run, or the wrong kind of run for
+``--best``, is refused in one line (exit 2).
 """
 from __future__ import annotations
 
@@ -35,7 +37,7 @@ def panels_and_lines(meta: dict) -> tuple[str | None, list[str]]:
     """Which varied field makes the panels (batch size, as in the thesis) and which make the lines."""
     varied = [k for k in meta["varied"] if k != "seed"]
     panel = "batch_size" if "batch_size" in varied else None
-    return panel, [k for k in varied if k != panel]
+    return panel, [k for k in varied if k not in (panel, "max_batch")]
 
 
 def seed_band(y: np.ndarray, bounds=(-np.inf, np.inf)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -46,12 +48,37 @@ def seed_band(y: np.ndarray, bounds=(-np.inf, np.inf)) -> tuple[np.ndarray, np.n
     return mean, np.maximum(mean - std, bounds[0]), np.minimum(mean + std, bounds[1])
 
 
+UNITS = {"bitflip": "flips", "pendulum": "steps", "rover": "steps"}
+
+
+def value_label(meta: dict, value: str) -> str:
+    """The y-axis label of a curve, with its unit."""
+    a = meta["agents"][0]
+    if value == "eval_solved":
+        return {"bitflip": "share of tests solved within n flips", "pendulum": "share of tests reaching upright",
+                "rover": "share of tests that charge"}[a["env"]]
+    return f"greedy test return\n(sum of {a['reward']} rewards over {a['steps_per_episode']} {UNITS[a['env']]})"
+
+
+def figure_title(meta: dict) -> str:
+    """Environment, reward, n, seeds and budget of a run, and what the band means."""
+    agents = meta["agents"]
+    a = agents[0]
+    what = {"bitflip": f"bit-flip, n = {'/'.join(map(str, sorted({x['n'] for x in agents})))}",
+            "pendulum": f"pendulum, torque +-{a['max_torque']:g} N m",
+            "rover": f"rover ({a['rover_backend']} backend)"}[a["env"]]
+    seeds = len({x["seed"] for x in agents})
+    return (f"{what}, {a['reward']} reward, {seeds} seed(s), {a['episodes']} episodes x {a['steps_per_episode']} "
+            f"{UNITS[a['env']]}, {a['eval_episodes']} greedy test episode(s) after every {a['eval_every']}. "
+            "Line: mean over seeds; band: +- 1 std over seeds of each seed's test mean")
+
+
 def curve_figure(meta: dict, curves: dict, value: str, ylabel: str, path: Path, bounds=(-np.inf, np.inf)) -> Path:
     """Mean and :func:`seed_band` of ``curves[value]`` per panel and line (a rate's ``bounds``: 0, 1)."""
     agents = meta["agents"]
     panel_key, line_keys = panels_and_lines(meta)
     panel_values = sorted({a[panel_key] for a in agents}) if panel_key else [None]
-    fig, axes = plt.subplots(1, len(panel_values), figsize=(4.2 * len(panel_values), 3.8), squeeze=False,
+    fig, axes = plt.subplots(1, len(panel_values), figsize=(4.6 * len(panel_values) + 1, 4.2), squeeze=False,
                              sharey=True, layout="constrained")
     for ax, pv in zip(axes[0], panel_values):
         members = [i for i, a in enumerate(agents) if panel_key is None or a[panel_key] == pv]
@@ -64,10 +91,11 @@ def curve_figure(meta: dict, curves: dict, value: str, ylabel: str, path: Path, 
             mean, low, high = seed_band(curves[value][idx][:, keep], bounds)
             ax.plot(x[keep], mean, label=label or meta["grid"])
             ax.fill_between(x[keep], low, high, alpha=0.2)
-        ax.set_title(f"{panel_key} = {pv}" if panel_key else meta["grid"])
-        ax.set_xlabel("episode")
+        ax.set_title(f"{panel_key} = {pv}" if panel_key else meta["grid"], fontsize=9)
+        ax.set_xlabel("training episode")
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel(ylabel)
+    fig.suptitle(figure_title(meta), fontsize=8)
     handles, labels = axes[0][0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside lower center", ncols=min(4, len(labels)), fontsize=8)
     fig.savefig(path, dpi=110)
@@ -75,33 +103,45 @@ def curve_figure(meta: dict, curves: dict, value: str, ylabel: str, path: Path, 
     return path
 
 
-def draw(run_dir: str | Path) -> list[Path]:
-    """(Re)draw every figure of a run directory; returns the files written."""
-    run_dir = Path(run_dir)
+def require_complete(run_dir: Path) -> dict:
+    """The run's config; ConfigError (one line, exit 2) for a directory that is not a finished run."""
     meta = results.read_config(run_dir)
+    if not (run_dir / "summary.csv").is_file():
+        raise ConfigError(f"{str(run_dir)!r} is incomplete (no summary.csv): the sweep did not finish; continue it "
+                          f"with python -m sles_jax.sweep --resume {run_dir}")
+    return meta
+
+
+def draw(run_dir: str | Path, out_dir: str | Path | None = None) -> list[Path]:
+    """(Re)draw every figure of a finished run directory into ``out_dir`` (default: itself); returns the files."""
+    run_dir = Path(run_dir)
+    out_dir = Path(out_dir or run_dir)
+    meta = require_complete(run_dir)
     if meta.get("task", "train") == "ou_study":
         from sles_jax.thesis import ou_study
 
-        return ou_study.draw(run_dir, meta)
+        return ou_study.draw(run_dir, out_dir)
     if meta.get("task") == "bitflip_protocol":
         from sles_jax.thesis import protocol
 
-        return protocol.draw(run_dir, meta=meta)
+        return protocol.draw(run_dir, meta=meta, out_dir=out_dir)
+    if meta.get("task", "train") != "train":
+        raise ConfigError(f"{str(run_dir)!r} is a {meta['task']} run: it has no figures of its own")
     if not (run_dir / "curves.npz").is_file():
         raise ConfigError(f"{str(run_dir)!r} has no curves.npz (the sweep did not finish)")
     with np.load(run_dir / "curves.npz") as f:
         curves = {k: f[k] for k in f.files}
-    out = [curve_figure(meta, curves, "eval_return", "greedy test return", run_dir / "eval_return.png")]
+    out = [curve_figure(meta, curves, "eval_return", value_label(meta, "eval_return"), out_dir / "eval_return.png")]
     if meta["agents"][0]["env"] == "bitflip":
         curves["eval_solved"] = curves["eval_solved"].astype(np.float32)
-        out.append(curve_figure(meta, curves, "eval_solved", "solved within n flips", run_dir / "eval_solved.png",
-                                bounds=(0.0, 1.0)))
+        out.append(curve_figure(meta, curves, "eval_solved", value_label(meta, "eval_solved"),
+                                out_dir / "eval_solved.png", bounds=(0.0, 1.0)))
     if meta["agents"][0]["env"] == "rover":
-        out += rover_figures_of(run_dir, meta)
+        out += rover_figures_of(run_dir, meta, out_dir)
     return out
 
 
-def rover_figures_of(run_dir: Path, meta: dict) -> list[Path]:
+def rover_figures_of(run_dir: Path, meta: dict, out_dir: Path | None = None) -> list[Path]:
     """Figs 4.18 and 4.19: the best agent of each rover kind driving greedily, and the reward maps."""
     from sles_jax.thesis import rover_figures
     from sles_jax.robot.policy import load_policy
@@ -114,8 +154,9 @@ def rover_figures_of(run_dir: Path, meta: dict) -> list[Path]:
         agent = meta["agents"][best]
         runs.append((f"{kind} rover (agent {best}, seed {agent['seed']})", load_policy(run_dir, best), kind,
                      agent["rover_backend"], agent["steps_per_episode"]))
-    return [rover_figures.draw_trajectories(run_dir / "fig_4_18_trajectory.png", runs),
-            rover_figures.draw_reward_maps(run_dir / "fig_4_19_reward_map.png")]
+    out_dir = Path(out_dir or run_dir)
+    return [rover_figures.draw_trajectories(out_dir / "fig_4_18_trajectory.png", runs),
+            rover_figures.draw_reward_maps(out_dir / "fig_4_19_reward_map.png")]
 
 
 THESIS_TABLE_3_3 = {  # (action space, state space, reward) -> best (algorithm, replay), thesis table 3.3
@@ -138,7 +179,10 @@ def method_scores(run_dir: Path) -> dict:
     """
     from sles_jax.thesis import protocol
 
-    meta = results.read_config(run_dir)
+    meta = require_complete(run_dir)
+    if meta.get("task", "train") not in ("train", "bitflip_protocol") or meta["agents"][0]["env"] not in STATE_SPACE:
+        kind = meta.get("task", "train") if meta.get("task", "train") != "train" else meta["agents"][0]["env"]
+        raise ConfigError(f"{str(run_dir)!r} is a {kind} run: table 3.3 needs bit-flip or pendulum training runs")
     scores: dict = {}
     if meta.get("task") == "bitflip_protocol":
         by_method: dict = {}

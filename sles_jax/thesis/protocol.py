@@ -30,7 +30,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from sles_jax.engine import results  # noqa: E402
-from sles_jax.engine.config import Config, coerce  # noqa: E402
+from sles_jax.engine.config import Config, ConfigError, coerce  # noqa: E402
+from sles_jax.thesis import stats  # noqa: E402
 
 METHOD_KEYS = ("algorithm", "replay", "hindsight", "exploration")
 
@@ -80,9 +81,12 @@ def report(run_dir: Path, configs: list[Config], summary: list[dict], meta: dict
         solved = [i for i in attempts if summary[i]["solved_episode"] != ""]
         episodes_used = [summary[i]["solved_episode"] or configs[i].episodes for i in attempts]
         times = [e * seconds_per_agent_episode[summary[i]["graph"]] for e, i in zip(episodes_used, attempts)]
+        low, high = success_interval(success, f"{method}/{batch}")
         rows.append({
             "method": method, "batch_size": batch, "success_rate": len(solved) / len(attempts),
+            "success_low": low, "success_high": high,
             "max_n_solved": max([configs[i].n for i in solved], default=0), "attempts": len(attempts),
+            "episodes_per_attempt": float(np.mean(episodes_used)),
             "train_time_s": float(np.mean(times)),
             "greedy_flips_to_solve": float(np.mean([summary[i]["flips_to_solve"] for i in solved])) if solved else "",
             "train_flips_to_solve": float(np.mean([summary[i]["solved_episode"] * configs[i].steps_per_episode
@@ -95,6 +99,19 @@ def report(run_dir: Path, configs: list[Config], summary: list[dict], meta: dict
     return rows
 
 
+def success_interval(success: dict, name: str) -> tuple[float, float]:
+    """Bootstrap 95 % interval of the protocol's success rate, resampling the attempts of every n
+    (``stats.protocol_statistic``); ``""`` where some n lacks an attempt of another."""
+    counts = {len(v) for v in success.values()}
+    if len(counts) != 1 or sorted(success) != list(range(1, len(success) + 1)):
+        return "", ""
+    array = np.array([[success[n] for n in sorted(success)]])
+    sample = stats.Sample(array.shape[1:], lambda idx: stats.protocol_statistic(array, idx, "success_rate"),
+                          ("attempt",), "")
+    iv = stats.interval(sample, None, stats.rng_for(name))
+    return iv.low, iv.high
+
+
 def print_table(rows: list[dict]) -> None:
     print(f"{'method':<22} {'batch':>5} {'success':>8} {'max n':>6} {'attempts':>8} {'time/attempt s':>14}")
     for r in rows:
@@ -105,27 +122,48 @@ def print_table(rows: list[dict]) -> None:
         print("+: still solving at n_max; raise n_max (--set n_max=...) to see where it stops")
 
 
-def draw(run_dir: Path, rows: list[dict] | None = None, meta: dict | None = None) -> list[Path]:
-    """Figs 3.4-3.6 layout: success rate and training time per method, one bar per batch size."""
-    rows = rows if rows is not None else results.read_csv(run_dir / "protocol.csv")
+def draw(run_dir: Path, rows: list[dict] | None = None, meta: dict | None = None, out_dir: Path | None = None,
+         names: dict | None = None) -> list[Path]:
+    """Figs 3.4-3.6 layout: success rate (whiskers: bootstrap 95 % interval over attempts) and training
+    time per method, one bar per batch size; into ``out_dir`` (default: the run directory) under
+    ``names`` (default ``{"success_rate": "success_rate.png", "train_time_s": "train_time.png"}``)."""
+    if rows is None:
+        if not (run_dir / "protocol.csv").is_file():
+            raise ConfigError(f"{str(run_dir)!r} has no protocol.csv (the protocol run did not finish)")
+        rows = results.read_csv(run_dir / "protocol.csv")
+    meta = meta or results.read_config(run_dir)
+    out_dir = Path(out_dir or run_dir)
     methods = list(dict.fromkeys(r["method"] for r in rows))
     batches = sorted({int(r["batch_size"]) for r in rows})
-    reward = (meta or results.read_config(run_dir))["agents"][0]["reward"]
+    first = meta["agents"][0]
+    attempts = len({a["seed"] for a in meta["agents"]})
+    title = (f"bit-flip, {first['reward']} reward, n = 1..{first['n_max']}, {attempts} attempts per n, "
+             f"{first['episodes']} episodes x {first['steps_per_episode']} flips per attempt")
+    names = names or {"success_rate": "success_rate.png", "train_time_s": "train_time.png"}
+    labels = {"success_rate": "success rate\n(solved attempts / attempts made)",
+              "train_time_s": "training time per attempt (s)\n(all methods of a graph pay alike)"}
     out = []
-    for key, label, name in (("success_rate", "success rate", "success_rate.png"),
-                             ("train_time_s", "training time per attempt (s)", "train_time.png")):
-        fig, ax = plt.subplots(figsize=(max(6, 1.1 * len(methods)), 3.6), layout="constrained")
+    for key, name in names.items():
+        label = labels[key]
+        fig, ax = plt.subplots(figsize=(max(6, 1.1 * len(methods)), 3.8), layout="constrained")
         width = 0.8 / len(batches)
         for j, b in enumerate(batches):
-            values = [next(float(r[key]) for r in rows if r["method"] == m and int(r["batch_size"]) == b)
-                      for m in methods]
-            ax.bar(np.arange(len(methods)) + (j - (len(batches) - 1) / 2) * width, values, width,
-                   label=f"batch {b}")
+            cells = [next(r for r in rows if r["method"] == m and int(r["batch_size"]) == b) for m in methods]
+            values = np.array([float(r[key]) for r in cells])
+            yerr = None
+            if key == "success_rate" and all(r.get("success_low", "") != "" for r in cells):
+                yerr = np.abs(np.array([[float(r["success_low"]), float(r["success_high"])] for r in cells]).T
+                              - values)
+            ax.bar(np.arange(len(methods)) + (j - (len(batches) - 1) / 2) * width, values, width, yerr=yerr,
+                   capsize=2, label=f"batch {b}")
         ax.set_xticks(np.arange(len(methods)), methods, rotation=30, ha="right", fontsize=8)
-        ax.set_ylabel(label)
-        ax.set_title(f"bit-flip, {reward} reward")
+        ax.set_xlabel("method (algorithm, replay memory)")
+        ax.set_ylabel(label, fontsize=9)
+        ax.set_title(title + ("; whiskers: bootstrap 95 % over attempts" if key == "success_rate" else ""),
+                     fontsize=9)
         ax.legend(fontsize=8)
-        fig.savefig(run_dir / name, dpi=110)
+        ax.grid(axis="y", alpha=0.3)
+        fig.savefig(out_dir / name, dpi=110)
         plt.close(fig)
-        out.append(run_dir / name)
+        out.append(out_dir / name)
     return out

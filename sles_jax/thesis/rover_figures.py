@@ -31,6 +31,8 @@ def draw_arena(ax) -> None:
     ax.set_xlim(-0.1, geo.ARENA + 0.1)
     ax.set_ylim(-0.1, geo.ARENA + 0.1)
     ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
 
 
 def reward_map(agent: str, towards: bool, cell: float = 0.1) -> np.ndarray:
@@ -48,15 +50,35 @@ def reward_map(agent: str, towards: bool, cell: float = 0.1) -> np.ndarray:
     return np.asarray(jax.jit(jax.vmap(at))(jnp.asarray(xs.ravel()), jnp.asarray(ys.ravel()))).reshape(xs.shape)
 
 
+def ideal_reward_map(cell: float = 0.3) -> np.ndarray:
+    """Fig. 4.19(c), the reward the thesis calls ideal: 100 at the station, else minus the distance to it in
+    cells (the Chebyshev distance, as the thesis's table counts it), on cells of ``cell`` metres."""
+    centres = np.arange(cell / 2, geo.ARENA, cell)
+    xs, ys = np.meshgrid(centres, centres)
+    station = geo.STATION_OPENING + 0.1 * geo.STATION_IN  # the pads' middle
+    cells = np.maximum(np.abs(xs - station[0]), np.abs(ys - station[1])) / cell
+    return np.where(cells < 0.5, 100.0, -np.maximum(1.0, np.round(cells)))
+
+
 def draw_reward_maps(path: Path, agent: str = "simple") -> Path:
-    """Fig. 4.19: reward over the arena pointing away from / towards the station."""
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4.6), layout="constrained")
-    for ax, towards in zip(axes, (False, True)):
+    """Fig. 4.19: the hybrid reward (eq. 4.2) over the arena pointing away from (a) and towards (b) the
+    station, and (c) the distance-based reward the thesis calls ideal."""
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.8), layout="constrained")
+    for ax, towards, letter in zip(axes, (False, True), "ab"):
         image = ax.imshow(reward_map(agent, towards), origin="lower", extent=(0, geo.ARENA, 0, geo.ARENA),
                           vmin=-10, vmax=0, cmap="viridis")
         draw_arena(ax)
-        ax.set_title(f"{agent} rover heading {'towards' if towards else 'away from'} the LED", fontsize=9)
-    fig.colorbar(image, ax=axes, label="reward (100 on the pads)")
+        ax.set_title(f"({letter}) hybrid reward, {agent} rover at rest heading "
+                     f"{'towards' if towards else 'away from'} the LED", fontsize=9)
+    fig.colorbar(image, ax=axes[:2], label="reward per step (eq. 4.2; +100 on the pads)", shrink=0.85)
+    ideal = ideal_reward_map()
+    image = axes[2].imshow(np.where(ideal > 0, np.nan, ideal), origin="lower", extent=(0, geo.ARENA, 0, geo.ARENA),
+                           cmap="viridis")
+    draw_arena(axes[2])
+    axes[2].set_title("(c) ideal: minus the distance to the station in 0.3 m cells, +100 there", fontsize=9)
+    fig.colorbar(image, ax=axes[2], label="reward per step (+100 at the station)", shrink=0.85)
+    fig.suptitle("fig 4.19: reward over the arena (0.1 m cells in (a), (b)); station in the top-right corner, "
+                 "dashed: the LED's beam axis", fontsize=9)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
@@ -84,7 +106,8 @@ def draw_trajectories(path: Path, runs: list) -> Path:
         ax.plot(poses[:, 0], poses[:, 1], "-", lw=1.0)
         ax.plot(*poses[0, :2], "go", ms=5)
         ax.plot(*poses[-1, :2], "kx", ms=6)
-        ax.set_title(f"{label}: return {total:.0f}", fontsize=9)
+        ax.set_title(f"{label}: return {total:.0f} over {steps} steps", fontsize=9)
+    fig.suptitle("fig 4.18: one greedy episode from the reset pose of seed 0 (green: start, x: end)", fontsize=9)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

@@ -1,0 +1,443 @@
+"""The thesis's findings as data: each claim is the thesis's words, their section and figure, and the
+tests over our runs that decide it (thesis 3.4.1-3.4.3, 3.5, table 3.3, 4.4).
+
+A test is a :class:`Compare` -- an arm against another arm (``a - b``, paired
+over shared seeds) or against a threshold -- or a :class:`Best` -- the
+thesis's pick of a class beats every other candidate of the class (table
+3.3).  ``evaluate`` computes every interval (``stats.interval``) and verdict
+(``stats.verdict``); nothing here is typed as a result.  Where the thesis's
+words need a number to become a predicate ("near the boundaries", "a lot
+more", "very similar"), the claim's ``reading`` says which.
+
+Arms select agents by config field (``measures.Arm``): ``hindsight="none"``
+is plain EXPR/PPROP, ``hindsight="her"`` with ``replay="expr"`` is HER,
+``hindsight="hergd"`` with ``replay="pprop"`` is HERGD(PPROP).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+from sles_jax.thesis import stats
+from sles_jax.thesis.measures import Arm, RunData, Unmeasurable, sample
+from sles_jax.thesis.protocol import method_name
+
+BF_NS, BF_S, PEND_S, PEND_NS = "bitflip_nonshaped", "bitflip_shaped", "pendulum_shaped", "pendulum_nonshaped"
+OU, TIMING, ROVER = "ou_params", "timing", "rover"
+VALUE = ("dqn", "ddqn")
+PLAIN = {"hindsight": "none"}
+HER = {"hindsight": "her", "replay": "expr"}
+HERGD = {"hindsight": "hergd", "replay": "expr"}
+HERGD_PPROP = {"hindsight": "hergd", "replay": "pprop"}
+EXPR = {"hindsight": "none", "replay": "expr"}
+PPROP = {"hindsight": "none", "replay": "pprop"}
+SMALL_BATCH, LARGE_BATCH = "small", "large"  # resolved to the run's smallest / largest batch size
+
+
+@dataclass(frozen=True)
+class Compare:
+    a: Arm
+    b: Arm | None = None  # None: a against the threshold
+    relation: str = ">"  # the thesis's direction: ">", "<", or "~" (similar within margin)
+    threshold: float = 0.0
+    margin: float = 0.0
+    ratio: bool = False  # arms are logs: show exp of the difference (a time ratio)
+
+
+@dataclass(frozen=True)
+class Best:
+    """Table 3.3: the thesis's ``expected`` candidate beats every other candidate of the class ``where``."""
+
+    run: str
+    metric: str
+    where: dict
+    expected: dict
+    by: tuple = ("algorithm", "replay", "hindsight")  # what makes a candidate
+    within: str | None = None  # a field whose best value (by point estimate) each candidate uses
+
+
+@dataclass(frozen=True)
+class Claim:
+    id: str
+    section: str
+    figure: str
+    quote: str  # the thesis's words
+    tests: tuple
+    reading: str = ""  # how the words became the tests
+
+    @property
+    def runs(self) -> tuple:
+        out = []
+        for t in self.tests:
+            arms = [t.a, t.b] if isinstance(t, Compare) else [Arm(t.run, t.metric)]
+            for arm in arms:
+                while arm is not None:
+                    out.append(arm.run)
+                    arm = arm.minus
+        return tuple(dict.fromkeys(out))
+
+
+def _ou(metric, process, theta, sigma):
+    return Arm(OU, metric, {"process": process, "theta": theta, "sigma": sigma})
+
+
+def _bf(run, metric="success_rate", **where):
+    return Arm(run, metric, where)
+
+
+def _time(**where):
+    return Arm(TIMING, "log_seconds", where)
+
+
+def _pend(run, metric="test_return", **where):
+    return Arm(run, metric, where)
+
+
+A_LOT = math.log(1.5)  # "a lot more" / "drastically" read as at least 1.5x
+
+CLAIMS = (
+    # -- 3.4.1, OU and OUA (figs 3.2, 3.3, table 3.2) --
+    Claim("ou_abrupt", "3.4.1", "fig 3.2(a, b), table 3.2",
+          "setting θ smaller than σ will cause the process to output a lot of values near to the range boundries",
+          (Compare(_ou("near_bounds", "ou", 0.15, 0.3), _ou("near_bounds", "ou", 0.3, 0.3)),
+           Compare(_ou("near_bounds", "ou", 0.15, 0.3), _ou("near_bounds", "ou", 0.3, 0.2))),
+          "share of |x| >= 0.9 of OU(0.15, 0.3) above both other OU settings"),
+    Claim("ou_fine", "3.4.1", "fig 3.2(c, d), table 3.2",
+          "Here θ is set to be greater than σ. This results in many output values being close to zero.",
+          (Compare(_ou("near_zero", "ou", 0.3, 0.2), _ou("near_zero", "ou", 0.3, 0.3)),
+           Compare(_ou("near_zero", "ou", 0.3, 0.2), _ou("near_zero", "ou", 0.15, 0.3))),
+          "share of |x| <= 0.1 of OU(0.3, 0.2) above both other OU settings"),
+    Claim("ou_entire", "3.4.1", "fig 3.2(e, f), table 3.2",
+          "the output values are concentrated close to zero and at the boundaries of the range. This setting may "
+          "be useful for environments where the entire output range must be approached.",
+          (Compare(_ou("near_bounds", "ou", 0.3, 0.3), _ou("near_bounds", "ou", 0.3, 0.2)),
+           Compare(_ou("near_zero", "ou", 0.3, 0.3), _ou("near_zero", "ou", 0.15, 0.3))),
+          "OU(0.3, 0.3) has more values near the bounds than the fine setting and more near zero than the abrupt one"),
+    Claim("oua_decreases", "3.4.1", "fig 3.3(c-f)",
+          "Especially in the second (θ = 1.0 and σ = 0.5) and third evaluation (θ = 0.5 and σ = 1.0) a linear "
+          "decreasing of the output values can be observed.",
+          (Compare(_ou("abs_change", "oua", 1.0, 0.5), relation="<"),
+           Compare(_ou("abs_change", "oua", 0.5, 1.0), relation="<")),
+          "mean |x| of the last quarter of the run below that of the first quarter (OUA as trained, eq. 3.2)"),
+    Claim("oua_late_rise", "3.4.1", "fig 3.3(f)",
+          "Unfortunately, since an OU process uses the previous outputted value, the output value increases over "
+          "some time again. [...] can be recognized best in the third evaluation (θ = 0.5 and σ = 1.0).",
+          (Compare(_ou("late_rise", "oua", 0.5, 1.0), threshold=0.1),),
+          "OUA as trained (eq. 3.2 as printed): the mean |x| curve (20 windows, mean of the runs) rises above its "
+          "running minimum by more than 10 % of its starting level"),
+    Claim("oua_feedback_late_rise", "3.4.1", "fig 3.3(f)",
+          "since an OU process uses the previous outputted value, the output value increases over some time again",
+          (Compare(_ou("late_rise", "oua_feedback", 0.5, 1.0), threshold=0.1),),
+          "the reading this project suspected: the annealed, clipped value fed back as the process's state; "
+          "same predicate as oua_late_rise"),
+    Claim("oua_overrun_late_rise", "3.4.1", "fig 3.3(f)",
+          "the output value increases over some time again",
+          (Compare(_ou("late_rise", "oua_overrun", 0.5, 1.0), threshold=0.1),),
+          "a reading that would explain the rise: f(t) = 1 - t/T left running past its horizon T (half the run), "
+          "so f turns negative; same predicate as oua_late_rise"),
+    # -- 3.4.2, bit-flip, non-shaped (fig 3.4) --
+    Claim("bf_ns_her_beats_plain", "3.4.2", "fig 3.4",
+          "Only HER has the advantage that the Q-network knows the goal state of the environment right from the "
+          "beginning.",
+          (Compare(_bf(BF_NS, **HER), _bf(BF_NS, **PLAIN)),),
+          "success rate of HER above that of EXPR and PPROP, over all learners and batch sizes"),
+    Claim("bf_ns_hergd_beats_plain", "3.5", "fig 3.4, table 3.3",
+          "for discrete state space environments, where a non shaped reward function is used, it is recommended to "
+          "use HERGD in combination with PPROP. This will help to successfully solve sparse reward environments.",
+          (Compare(_bf(BF_NS, hindsight="hergd"), _bf(BF_NS, **PLAIN)),),
+          "success rate of HERGD and HERGD(PPROP) above that of EXPR and PPROP, over all learners and batch sizes"),
+    Claim("bf_ns_her_beats_hergd", "3.4.2", "fig 3.4",
+          "HERGD first has the same discovery issue as PPROP and EXPR until the goal is experienced once.",
+          (Compare(_bf(BF_NS, **HER), _bf(BF_NS, **HERGD)),),
+          "HER's success rate above HERGD's (same memory, EXPR): HERGD pays for discovering the goal"),
+    *(Claim(f"bf_ns_batch_helps_{name}", "3.4.2", "fig 3.4",
+            "using larger batch sizes in combination with HER, HERGD or PPROP really helps when dealing with sparse "
+            "rewards",
+            (Compare(_bf(BF_NS, **memory, batch_size=LARGE_BATCH), _bf(BF_NS, **memory, batch_size=SMALL_BATCH)),),
+            f"{label}'s success rate at the largest batch size above that at the smallest, over all learners")
+      for name, label, memory in (("her", "HER", HER), ("hergd", "HERGD", HERGD), ("pprop", "PPROP", PPROP))),
+    Claim("bf_ns_ddqn_consistent", "3.4.2", "fig 3.4",
+          "Comparing DQN with DDQN, it can be observed that DDQN solves more consistently a bit vector length n, "
+          "even with smaller batch sizes.",
+          (Compare(_bf(BF_NS, algorithm="ddqn"), _bf(BF_NS, algorithm="dqn")),
+           Compare(_bf(BF_NS, algorithm="ddqn", batch_size=SMALL_BATCH),
+                   _bf(BF_NS, algorithm="dqn", batch_size=SMALL_BATCH))),
+          "DDQN's success rate above DQN's over all memories and batch sizes, and at the smallest batch size"),
+    Claim("bf_ns_ddpg_harder", "3.4.2", "fig 3.4",
+          "For DDGP, the environment was even more difficult to solve because a continuous action space has to "
+          "be searched, while DQN and DDQN only have to search a discrete action space with length n.",
+          (Compare(_bf(BF_NS, "max_n", algorithm="ddpg"), _bf(BF_NS, "max_n", algorithm=VALUE), relation="<"),),
+          "DDPG's largest n solved below DQN's and DDQN's, over all memories and batch sizes"),
+    # -- 3.4.2, training time (fig 3.5): seconds per training episode, each program in a graph of its own --
+    Claim("time_batch", "3.4.2", "fig 3.5",
+          "Considering the average training time, observable in figure 3.5, it can be said, that higher batch sizes "
+          "require more training time.",
+          (Compare(_time(env="bitflip", batch_size=LARGE_BATCH), _time(env="bitflip", batch_size=SMALL_BATCH),
+                   ratio=True),),
+          "seconds per training episode at the largest batch size over those at the smallest (geometric mean over "
+          "methods) above 1"),
+    Claim("time_pprop", "3.4.2", "fig 3.5",
+          "In addition, methods using PPROP or DDPG require a lot more training time. [...] PPROP internally uses a "
+          "sum-tree to store transitions, which lengthens training times.",
+          (Compare(_time(env="bitflip", memory="pprop"), _time(env="bitflip", memory="expr"), threshold=A_LOT,
+                   ratio=True),),
+          "PPROP's seconds per episode over EXPR's (same learners and batch sizes) at least 1.5x ('a lot more')"),
+    Claim("time_ddpg", "3.4.2", "fig 3.5",
+          "methods using PPROP or DDPG require a lot more training time. One reason is that the DDPG Q-network "
+          "architecture is more complex than the others since it consists in total of four neural nets.",
+          (Compare(_time(env="bitflip", family="ddpg"), _time(env="bitflip", family="dqn"), threshold=A_LOT,
+                   ratio=True),),
+          "DDPG's seconds per episode over DQN/DDQN's (same memories and batch sizes) at least 1.5x"),
+    Claim("time_pprop_pendulum", "3.4.3", "fig 3.8 (training time)",
+          "considering the average training time diagrams, it can be said, that PPROP increases the training times "
+          "drastically",
+          (Compare(_time(env="pendulum", memory="pprop"), _time(env="pendulum", memory="expr"), threshold=A_LOT,
+                   ratio=True),),
+          "PPROP's seconds per pendulum episode over EXPR's at least 1.5x ('drastically')"),
+    # -- 3.4.2, bit-flip, shaped (fig 3.6) --
+    Claim("bf_shaping_helps_value_learners", "3.4.2", "figs 3.4, 3.6",
+          "First, it can be noticed that DQN and DDQN were [...] able to solve a much larger number of bit "
+          "vector lengths n. Reward shaping drastically improved the task solving performance.",
+          (Compare(_bf(BF_S, "max_n", algorithm=VALUE, batch_size=LARGE_BATCH),
+                   _bf(BF_NS, "max_n", algorithm=VALUE, batch_size=LARGE_BATCH)),),
+          "DQN's and DDQN's largest n solved with the shaped reward above that with the non-shaped one, at the "
+          "largest batch size (paired by attempt)"),
+    Claim("bf_ddpg_shaping_gain_small", "3.4.2", "figs 3.4, 3.6",
+          "Only DDPG performed not much better with non shaped rewards.",
+          (Compare(Arm(BF_S, "max_n", {"algorithm": "ddpg", "batch_size": LARGE_BATCH},
+                       minus=Arm(BF_NS, "max_n", {"algorithm": "ddpg", "batch_size": LARGE_BATCH})),
+                   Arm(BF_S, "max_n", {"algorithm": VALUE, "batch_size": LARGE_BATCH},
+                       minus=Arm(BF_NS, "max_n", {"algorithm": VALUE, "batch_size": LARGE_BATCH})),
+                   relation="<"),),
+          "DDPG's gain in largest n solved from shaping below DQN's and DDQN's gain, at the largest batch size"),
+    Claim("bf_s_value_beats_ddpg", "3.4.2", "fig 3.6",
+          "DQN and DDQN were [...] able to solve a much larger number of bit vector lengths n. [...] Only DDPG "
+          "performed not much better",
+          (Compare(_bf(BF_S, "max_n", algorithm=VALUE), _bf(BF_S, "max_n", algorithm="ddpg")),),
+          "with the shaped reward, DQN's and DDQN's largest n solved above DDPG's"),
+    Claim("bf_s_ddqn_consistent", "3.4.2", "fig 3.6",
+          "Comparing DQN with DDQN, it can be seen that DDQN solves more consistently a bit vector length, even "
+          "with smaller batch sizes, as it was the case with the non shaped reward function.",
+          (Compare(_bf(BF_S, algorithm="ddqn"), _bf(BF_S, algorithm="dqn")),
+           Compare(_bf(BF_S, algorithm="ddqn", batch_size=SMALL_BATCH),
+                   _bf(BF_S, algorithm="dqn", batch_size=SMALL_BATCH))),
+          "DDQN's success rate above DQN's, overall and at the smallest batch size"),
+    Claim("bf_s_her_worse", "3.4.2", "fig 3.6",
+          "HER and HERGD performed very similar, but worse than the EXPR or PPROP.",
+          (Compare(_bf(BF_S, **HER), _bf(BF_S, **PLAIN), relation="<"),
+           Compare(_bf(BF_S, **HERGD), _bf(BF_S, **PLAIN), relation="<")),
+          "with the shaped reward, HER's and HERGD's success rates below EXPR's and PPROP's, over all learners"),
+    Claim("bf_s_her_hergd_similar", "3.4.2", "fig 3.6",
+          "HER and HERGD performed very similar",
+          (Compare(_bf(BF_S, **HER), _bf(BF_S, **HERGD), relation="~", margin=0.05),),
+          "HER's and HERGD's success rates within 0.05 of each other"),
+    Claim("bf_s_pprop_slightly_better", "3.4.2", "fig 3.6",
+          "PPROP performed a little bit better than EXPR.",
+          (Compare(_bf(BF_S, **PPROP), _bf(BF_S, **EXPR)),),
+          "with the shaped reward, PPROP's success rate above EXPR's, over all learners and batch sizes"),
+    Claim("ddqn_for_discrete_actions", "3.5", "figs 3.4, 3.6",
+          "For discrete action spaces, it is strongly recommended to use DDQN, as it works better in such "
+          "environments than DQN and DDPG.",
+          (Compare(_bf(BF_NS, algorithm="ddqn"), _bf(BF_NS, algorithm="dqn")),
+           Compare(_bf(BF_NS, algorithm="ddqn"), _bf(BF_NS, algorithm="ddpg")),
+           Compare(_bf(BF_S, algorithm="ddqn"), _bf(BF_S, algorithm="dqn")),
+           Compare(_bf(BF_S, algorithm="ddqn"), _bf(BF_S, algorithm="ddpg"))),
+          "on bit-flip (discrete actions), DDQN's success rate above DQN's and DDPG's with either reward"),
+    # -- 3.4.3, pendulum, shaped (fig 3.8): mean greedy test return of the last tests --
+    Claim("pend_s_ddpg_best", "3.4.3", "fig 3.8",
+          "DDPG performed very well, while DQN and DDQN did very poorly in comparison.",
+          (Compare(_pend(PEND_S, algorithm="ddpg"), _pend(PEND_S, algorithm="ddqn")),
+           Compare(_pend(PEND_S, algorithm="ddpg"), _pend(PEND_S, algorithm="dqn"))),
+          "DDPG's test return above DDQN's and above DQN's (all explorations, memories, batch sizes)"),
+    Claim("pend_s_expr_beats_pprop", "3.4.3", "fig 3.8",
+          "Surprisingly, EXPR delivered a little bit better results than PPROP.",
+          (Compare(_pend(PEND_S, **EXPR), _pend(PEND_S, **PPROP)),),
+          "EXPR's test return above PPROP's, over all learners, explorations and batch sizes"),
+    Claim("pend_s_pprop_small_batches", "3.4.3", "fig 3.8",
+          "PPROP prioritizes the transitions that are new or surprising. For continuous state spaces, this almost "
+          "applies to every transition. Especially this affects the learning performance for small batch sizes.",
+          (Compare(Arm(PEND_S, "test_return", {**EXPR, "batch_size": SMALL_BATCH},
+                       minus=Arm(PEND_S, "test_return", {**PPROP, "batch_size": SMALL_BATCH})),
+                   Arm(PEND_S, "test_return", {**EXPR, "batch_size": LARGE_BATCH},
+                       minus=Arm(PEND_S, "test_return", {**PPROP, "batch_size": LARGE_BATCH}))),),
+          "EXPR's lead over PPROP in test return larger at the smallest batch size than at the largest"),
+    Claim("pend_s_egc_beats_ou", "3.4.3", "fig 3.8",
+          "For the exploration methods it can be said that EGC performed better than OU.",
+          (Compare(_pend(PEND_S, algorithm="ddpg", exploration="egc"),
+                   _pend(PEND_S, algorithm="ddpg", exploration="ou")),),
+          "DDPG with EGC: test return above DDPG with OU (both memories, all batch sizes)"),
+    # -- 3.4.3, pendulum, non-shaped (fig 3.9) --
+    Claim("pend_ns_quite_bad", "3.4.3", "fig 3.9",
+          "In general it can be said that the task solving performance was quite bad.",
+          (Compare(_pend(PEND_NS), relation="<"),),
+          "mean non-shaped test return over all methods below 0: upright (within 1 degree) less than half the time"),
+    Claim("pend_ns_harder", "3.4.3", "figs 3.8, 3.9",
+          "Again, as it was the case in the bit-flip environment 3.4.2, it can be seen that with non shaped rewards "
+          "the task is much harder to solve.",
+          (Compare(_pend(PEND_S, "test_reached", **PLAIN), _pend(PEND_NS, "test_reached", **PLAIN)),),
+          "share of test episodes that reach upright (the one measure both rewards share) higher when trained "
+          "with the shaped reward, same methods, paired by seed"),
+    Claim("pend_ns_hergd_fails", "3.4.3", "fig 3.9",
+          "HERGD was not able to solve the environment at all.",
+          (Compare(_pend(PEND_NS, hindsight="hergd"), relation="<"),
+           Compare(_pend(PEND_NS, hindsight="hergd"), _pend(PEND_NS, **EXPR), relation="<")),
+          "HERGD's non-shaped test return below 0 (upright less than half the time) and below EXPR's"),
+    Claim("pend_ns_only_expr_eg_acceptable", "3.4.3", "fig 3.9",
+          "Only, DDQN and DDPG in combination with EXPR as replay memory and EG or EGC as exploration method somehow "
+          "managed to [...] perform acceptable.",
+          (Compare(_pend(PEND_NS, algorithm="ddqn", **EXPR), _pend(PEND_NS, algorithm="dqn", **EXPR)),
+           Compare(_pend(PEND_NS, algorithm="ddqn", **EXPR), _pend(PEND_NS, algorithm="ddqn", **PPROP)),
+           Compare(_pend(PEND_NS, algorithm="ddpg", exploration="egc", **EXPR),
+                   _pend(PEND_NS, algorithm="ddpg", exploration="ou", **EXPR)),
+           Compare(_pend(PEND_NS, algorithm="ddpg", exploration="egc", **EXPR),
+                   _pend(PEND_NS, algorithm="ddpg", exploration="egc", **PPROP))),
+          "DDQN+EXPR above DQN+EXPR and DDQN+PPROP; DDPG+EGC+EXPR above DDPG+OU+EXPR and DDPG+EGC+PPROP"),
+    Claim("pend_ns_batch_helps", "3.4.3", "fig 3.9",
+          "In the other cases, where HERGD is not used, it can be seen that larger batch sizes will help to solve "
+          "the task",
+          (Compare(_pend(PEND_NS, **PLAIN, batch_size=LARGE_BATCH), _pend(PEND_NS, **PLAIN, batch_size=SMALL_BATCH)),),
+          "non-shaped test return at the largest batch size above that at the smallest, methods without HERGD"),
+    # -- table 3.3: each cell's pick beats every other candidate of its class --
+    *(Claim(f"table_3_3_{cell}", "3.5", "table 3.3", f"{label}: {pick}",
+            (Best(run, metric, {"algorithm": algorithms}, expected, within=within),),
+            f"{'success rate of the protocol' if metric == 'success_rate' else 'test return'} of {pick} above "
+            f"every other (algorithm, memory) of the class" + (", each with its best exploration" if within else ""))
+      for cell, label, run, metric, algorithms, expected, pick, within in (
+          ("cont_cont_nonshaped", "cont. action space, cont. state space, non shaped", PEND_NS, "test_return",
+           ("ddpg",), {"algorithm": "ddpg", **EXPR}, "DDPG, EXPR", "exploration"),
+          ("dis_cont_nonshaped", "dis. action space, cont. state space, non shaped", PEND_NS, "test_return", VALUE,
+           {"algorithm": "ddqn", **EXPR}, "DDQN, EXPR", None),
+          ("cont_dis_nonshaped", "cont. action space, dis. state space, non shaped", BF_NS, "success_rate",
+           ("ddpg",), {"algorithm": "ddpg", **HERGD_PPROP}, "DDPG, HERGD(PPROP)", None),
+          ("dis_dis_nonshaped", "dis. action space, dis. state space, non shaped", BF_NS, "success_rate", VALUE,
+           {"algorithm": "ddqn", **HERGD_PPROP}, "DDQN, HERGD(PPROP)", None),
+          ("cont_cont_shaped", "cont. action space, cont. state space, shaped", PEND_S, "test_return", ("ddpg",),
+           {"algorithm": "ddpg", **EXPR}, "DDPG, EXPR", "exploration"),
+          ("dis_cont_shaped", "dis. action space, cont. state space, shaped", PEND_S, "test_return", VALUE,
+           {"algorithm": "ddqn", **EXPR}, "DDQN, EXPR", None),
+          ("cont_dis_shaped", "cont. action space, dis. state space, shaped", BF_S, "success_rate", ("ddpg",),
+           {"algorithm": "ddpg", **EXPR}, "DDPG, EXPR", None),
+          ("dis_dis_shaped", "dis. action space, dis. state space, shaped", BF_S, "success_rate", VALUE,
+           {"algorithm": "ddqn", **PPROP}, "DDQN, PPROP", None))),
+    # -- 4.4, the rover (fig 4.17) --
+    Claim("rover_simple_positive_by_400", "4.4", "fig 4.17",
+          "Considering the simple agent, whose line is drawn in red, it can be observed that after ≈ 400 episodes "
+          "the average reward becomes positive.",
+          (Compare(Arm(ROVER, "test_return", {"rover_agent": "simple"}, episode=400, early=True)),),
+          "the simple agent's mean test return over its last tests up to episode 400 above 0 (a test episode "
+          "scores -5 000 when the LED is never seen); a shorter run can confirm this, not refute it"),
+    Claim("rover_simple_stops_improving", "4.4", "fig 4.17",
+          "After ≈ 1000 episodes the improvement stops.",
+          (Compare(Arm(ROVER, "test_return", {"rover_agent": "simple"}, episode=1500,
+                       minus=Arm(ROVER, "test_return", {"rover_agent": "simple"}, episode=1000)),
+                   relation="~", margin=2500.0),),
+          "the simple agent's test return at episode 1 500 within 2 500 (5 % of the range) of that at episode 1 000"),
+    Claim("rover_real_never_learns", "4.4", "fig 4.17",
+          "However, looking at the real agent model, drawn in blue, it can be said that no learning success was made.",
+          (Compare(Arm(ROVER, "test_reached", {"rover_agent": "real"}), relation="<", threshold=0.1),
+           Compare(Arm(ROVER, "test_reached", {"rover_agent": "simple"}),
+                   Arm(ROVER, "test_reached", {"rover_agent": "real"}))),
+          "the real agent charges in fewer than 10 % of its last test episodes, and in fewer than the simple agent"),
+)
+
+
+# ---------------------------------------------------------------------------------------------- evaluation
+
+@dataclass
+class TestResult:
+    label: str  # what was compared
+    verdict: str
+    a: float | None = None
+    b: float | None = None
+    interval: stats.Interval | None = None
+    count: str = ""
+    relation: str = ">"
+    threshold: float = 0.0
+    margin: float = 0.0
+    ratio: bool = False
+    reason: str = ""  # why a test could not be measured
+    names: tuple = ()  # table 3.3 tests: the two candidates' labels
+
+
+@dataclass
+class ClaimResult:
+    claim: Claim
+    verdict: str
+    tests: list = field(default_factory=list)
+
+
+def resolve_batches(arm: Arm | None, runs: dict[str, RunData]) -> Arm | None:
+    """``batch_size="small"/"large"`` as the run's smallest / largest batch size."""
+    if arm is None:
+        return None
+    where = dict(arm.where)
+    if where.get("batch_size") in (SMALL_BATCH, LARGE_BATCH):
+        if arm.run not in runs:
+            raise Unmeasurable(f"run {arm.run!r} is not available")
+        run = runs[arm.run]
+        sizes = sorted({int(r["batch_size"]) for r in run.timing} if run.task == "timing"
+                       else {a["batch_size"] for a in run.agents})
+        where["batch_size"] = sizes[0] if where["batch_size"] == SMALL_BATCH else sizes[-1]
+    return dataclasses.replace(arm, where=where, minus=resolve_batches(arm.minus, runs))
+
+
+def _compare(test: Compare, runs, rng) -> TestResult:
+    label = test.a.label() + (f" vs {test.b.label()}" if test.b else f" vs {test.threshold:g}")
+    try:
+        a, b = resolve_batches(test.a, runs), resolve_batches(test.b, runs)
+        if a == b:
+            raise Unmeasurable(f"both arms are {a.label()}: the run has one batch size")
+        label = a.label() + (f" vs {b.label()}" if b else "")
+        sa, sb = sample(runs, a), (sample(runs, b) if b else None)
+    except Unmeasurable as e:
+        return TestResult(label, stats.UNDECIDED, relation=test.relation, threshold=test.threshold, reason=str(e))
+    iv = stats.interval(sa, sb, rng)
+    verdict = stats.verdict(iv, test.relation, test.threshold, test.margin)
+    short = sa.short_of or (sb.short_of if sb else "")
+    if verdict == stats.DISAGREES and short:
+        verdict = stats.UNDECIDED  # not yet is not never
+    return TestResult(label, verdict, sa.point(), sb.point() if sb else None, iv, sa.count, test.relation,
+                      test.threshold, test.margin, test.ratio, reason=short)
+
+
+def candidates(run: RunData, best: Best) -> list[dict]:
+    """The class's candidates, each as the selector of its agents (with its best ``within`` value)."""
+    out = []
+    for key in dict.fromkeys(tuple(run.agents[i][k] for k in best.by) for i in run.select(best.where)):
+        where = {**best.where, **dict(zip(best.by, key))}
+        if best.within:
+            options = sorted({run.agents[i][best.within] for i in run.select(where)})
+            where[best.within] = max(options, key=lambda o: sample({run.name: run}, Arm(
+                run.name, best.metric, {**where, best.within: o})).point())
+        out.append(where)
+    return out
+
+
+def _best(test: Best, runs, rng) -> list[TestResult]:
+    try:
+        if test.run not in runs:
+            raise Unmeasurable(f"run {test.run!r} is not available")
+        run = runs[test.run]
+        options = candidates(run, test)
+        [mine] = [w for w in options if all(w[k] == v for k, v in test.expected.items())]
+    except (Unmeasurable, ValueError) as e:
+        return [TestResult(f"best of {test.where}", stats.UNDECIDED, reason=str(e))]
+    out = []
+    for other in options:
+        if other is mine:
+            continue
+        r = _compare(Compare(Arm(test.run, test.metric, mine), Arm(test.run, test.metric, other)), runs, rng)
+        names = tuple(method_name(w) + (f" ({w[test.within].upper()})" if test.within else "") for w in (mine, other))
+        r.label, r.names = f"{names[0]} vs {names[1]}", names
+        out.append(r)
+    return out
+
+
+def evaluate(claim: Claim, runs: dict[str, RunData]) -> ClaimResult:
+    """Every test of the claim with its interval and verdict, and the claim's verdict (``stats.overall``)."""
+    rng = stats.rng_for(claim.id)
+    tests = []
+    for t in claim.tests:
+        tests += _best(t, runs, rng) if isinstance(t, Best) else [_compare(t, runs, rng)]
+    return ClaimResult(claim, stats.overall([t.verdict for t in tests]), tests)

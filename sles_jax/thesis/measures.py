@@ -1,0 +1,228 @@
+"""Measurements over finished run directories, as resamplable samples (``stats.Sample``) for the claims.
+
+An *arm* is a run, a metric and a selector ``where = {config field: value or
+tuple of values}`` over the run's agents (OU study: over its processes;
+timing: over its timed graphs).  The metrics:
+
+* bit-flip protocol runs (3.4.2): ``success_rate`` and ``max_n`` of the
+  sequential protocol (``stats.protocol_statistic``), averaged over the
+  selected (method, batch size) cells; units are the attempts of every n.
+* curve runs (pendulum 3.4.3, rover 4.4): ``test_return`` -- the mean greedy
+  test return of the last ``LAST_TESTS`` tests (or of the tests up to
+  ``episode``), and ``test_reached`` -- the share of those test episodes that
+  reach the goal (pendulum within 1 degree of upright, rover charging);
+  per seed, averaged over the selected agents of that seed; units are seeds.
+* OU study (3.4.1): ``near_zero``, ``near_bounds`` (shares of |x| <= 0.1,
+  >= 0.9), ``abs_change`` (mean |x| of the last quarter of the run minus the
+  first), per run; ``late_rise`` -- the largest rise of the mean-over-runs |x|
+  curve above its running minimum, relative to its first value.
+* timing runs (fig. 3.5): ``log_seconds`` -- the log of seconds per training
+  episode of each selected graph, per timed repeat, averaged over graphs
+  (a difference of two arms is the log of their time ratio); unpaired.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from sles_jax.engine import results
+from sles_jax.engine.config import ConfigError
+from sles_jax.thesis import stats
+from sles_jax.thesis.protocol import METHOD_KEYS
+
+LAST_TESTS = 3
+
+
+class Unmeasurable(Exception):
+    """The run cannot decide this test (e.g. too short a horizon); the verdict is undecided, with the reason."""
+
+
+@dataclass(frozen=True)
+class Arm:
+    run: str
+    metric: str
+    where: dict = field(default_factory=dict)
+    episode: int | None = None  # curve metrics: the tests up to this episode instead of the last ones
+    early: bool = False  # a run ending before ``episode`` may confirm the test (it held by then), never refute it
+    minus: "Arm | None" = None  # a paired difference of two arms as one arm (an interaction)
+
+    def label(self) -> str:
+        parts = [f"{k}={'/'.join(map(str, v)) if isinstance(v, tuple) else v}" for k, v in self.where.items()]
+        text = f"{self.metric}[{', '.join(parts) or 'all'}]" + (f" @ episode {self.episode}" if self.episode else "")
+        return f"{text} - {self.minus.label()}" if self.minus else text
+
+
+def matches(record: dict, where: dict) -> bool:
+    return all(record.get(k) in (v if isinstance(v, tuple) else (v,)) for k, v in where.items())
+
+
+class RunData:
+    """One finished run directory, read lazily."""
+
+    def __init__(self, name: str, run_dir: str | Path):
+        self.name, self.dir = name, Path(run_dir)
+        self.meta = results.read_config(self.dir)
+        if not (self.dir / "summary.csv").is_file():
+            raise ConfigError(f"{str(self.dir)!r} is incomplete (no summary.csv): resume it first")
+        self.task = self.meta.get("task", "train")
+        self.agents = self.meta["agents"]
+
+    @cached_property
+    def summary(self) -> list[dict]:
+        return results.read_csv(self.dir / "summary.csv")
+
+    @cached_property
+    def curves(self) -> dict:
+        with np.load(self.dir / "curves.npz") as f:
+            return {k: f[k] for k in f.files}
+
+    @cached_property
+    def ou(self) -> dict:
+        with np.load(self.dir / "ou.npz") as f:
+            return {k: f[k] for k in f.files}
+
+    @cached_property
+    def timing(self) -> list[dict]:
+        return results.read_csv(self.dir / "timing.csv")
+
+    def select(self, where: dict) -> list[int]:
+        chosen = [i for i, a in enumerate(self.agents) if matches(a, where)]
+        if not chosen:
+            raise Unmeasurable(f"no agent of run {self.name} matches {where}")
+        return chosen
+
+
+def sample(runs: dict[str, RunData], arm: Arm) -> stats.Sample:
+    """The arm's measurement as a resamplable sample."""
+    if arm.run not in runs:
+        raise Unmeasurable(f"run {arm.run!r} is not available")
+    run = runs[arm.run]
+    s = METRICS[arm.metric](run, arm)
+    if arm.minus is not None:
+        other = sample(runs, arm.minus)
+        if not stats.paired(s, other):
+            raise Unmeasurable(f"{arm.label()}: the two arms of the difference are not over the same units")
+        s = stats.combine(s, other, np.subtract)
+    return s
+
+
+def _protocol(run: RunData, arm: Arm) -> stats.Sample:
+    if run.task != "bitflip_protocol":
+        raise Unmeasurable(f"{arm.metric} needs a bit-flip protocol run; {run.name} is a {run.task} run")
+    chosen = run.select(arm.where)
+    cells: dict[tuple, dict[int, dict[int, bool]]] = {}
+    for i in chosen:
+        a = run.agents[i]
+        key = tuple(a[k] for k in METHOD_KEYS) + (a["batch_size"],)
+        cells.setdefault(key, {}).setdefault(a["n"], {})[a["seed"]] = run.summary[i]["solved_episode"] != ""
+    n_values = sorted({n for c in cells.values() for n in c})
+    seeds = sorted({s for c in cells.values() for by_seed in c.values() for s in by_seed})
+    if n_values != list(range(1, len(n_values) + 1)):
+        raise Unmeasurable(f"run {run.name} does not cover n = 1 .. {max(n_values)}")
+    try:
+        success = np.array([[[c[n][s] for s in seeds] for n in n_values] for c in cells.values()])
+    except KeyError:
+        raise Unmeasurable(f"run {run.name}: not every cell has every n and attempt") from None
+    statistic = arm.metric
+    return stats.Sample((len(n_values), len(seeds)),
+                        lambda idx: stats.protocol_statistic(success, idx, statistic),
+                        ("attempt", tuple(seeds), "n", len(n_values)),
+                        f"{len(seeds)} attempts per n, n = 1..{len(n_values)}, {len(cells)} cell(s)")
+
+
+def _tests(run: RunData, arm: Arm, chosen: list[int], value: str) -> np.ndarray:
+    """Per agent: the metric over its selected tests (the last ones, or those up to ``arm.episode``)."""
+    episodes = run.curves["eval_episode"][chosen[0]]
+    valid = episodes > 0
+    if arm.episode is not None:
+        if episodes[valid].max() < arm.episode and not arm.early:
+            raise Unmeasurable(f"needs tests up to episode {arm.episode}; run {run.name} ends at "
+                               f"episode {episodes[valid].max()}")
+        keep = valid & (episodes <= arm.episode)
+        keep &= np.cumsum(keep[::-1])[::-1] <= LAST_TESTS  # the last LAST_TESTS tests up to that episode
+    else:
+        keep = valid & (np.cumsum(valid[::-1])[::-1] <= LAST_TESTS)
+    y = run.curves[value][chosen][:, keep].astype(np.float64)
+    return y.mean(axis=(1, 2))
+
+
+def _per_seed(run: RunData, arm: Arm, value: str) -> stats.Sample:
+    if run.task != "train":
+        raise Unmeasurable(f"{arm.metric} needs a training run; {run.name} is a {run.task} run")
+    chosen = run.select(arm.where)
+    per_agent = _tests(run, arm, chosen, value)
+    by_seed: dict[int, list[float]] = {}
+    for i, v in zip(chosen, per_agent):
+        by_seed.setdefault(run.agents[i]["seed"], []).append(v)
+    seeds = sorted(by_seed)
+    what = "seeds" + (f", {len(chosen) // len(seeds)} agents each" if len(chosen) > len(seeds) else "")
+    out = stats.mean_sample([np.mean(by_seed[seed]) for seed in seeds], ("seed", tuple(seeds)), what)
+    end = int(run.curves["eval_episode"][chosen[0]].max())
+    if arm.episode is not None and end < arm.episode:
+        short = f"the run ends at episode {end}, before the thesis's {arm.episode}"
+        out = dataclasses.replace(out, count=f"{out.count}; {short}", short_of=short)
+    return out
+
+
+def _ou_rows(run: RunData, arm: Arm) -> np.ndarray:
+    if run.task != "ou_study":
+        raise Unmeasurable(f"{arm.metric} needs the OU study; {run.name} is a {run.task} run")
+    d = run.ou
+    records = [{"process": str(p), "theta": float(t), "sigma": float(s)}
+               for p, t, s in zip(d["exploration"], d["theta"], d["sigma"])]
+    rows = [k for k, r in enumerate(records) if matches(r, arm.where)]
+    if len(rows) != 1:
+        raise Unmeasurable(f"OU study {run.name}: {arm.where} selects {len(rows)} settings, not one")
+    return rows[0]
+
+
+def _ou_share(key: str):
+    def metric(run: RunData, arm: Arm) -> stats.Sample:
+        v = run.ou[key][_ou_rows(run, arm)]
+        return stats.mean_sample(v, ("run", len(v)), "runs")
+    return metric
+
+
+def _ou_abs_change(run: RunData, arm: Arm) -> stats.Sample:
+    w = run.ou["window_abs"][_ou_rows(run, arm)]
+    quarter = max(1, w.shape[1] // 4)
+    return stats.mean_sample(w[:, -quarter:].mean(axis=1) - w[:, :quarter].mean(axis=1), ("run", len(w)), "runs")
+
+
+def _ou_late_rise(run: RunData, arm: Arm) -> stats.Sample:
+    w = run.ou["window_abs"][_ou_rows(run, arm)]
+
+    def rise(idx):
+        curve = w[idx].mean(axis=-2)  # [B, windows]: mean over the resampled runs
+        return (curve - np.minimum.accumulate(curve, axis=-1)).max(axis=-1) / curve[:, 0]
+
+    return stats.Sample((len(w),), rise, ("run", len(w)), f"{len(w)} runs")
+
+
+def _log_seconds(run: RunData, arm: Arm) -> stats.Sample:
+    if run.task != "timing":
+        raise Unmeasurable(f"{arm.metric} needs a timing run; {run.name} is a {run.task} run")
+    rows = [r for r in run.timing if matches({**r, "batch_size": int(r["batch_size"])}, arm.where)]
+    if not rows:
+        raise Unmeasurable(f"no timed graph of {run.name} matches {arm.where}")
+    graphs: dict[str, list[float]] = {}
+    for r in rows:
+        graphs.setdefault(r["graph"], []).append(np.log(float(r["seconds_per_episode"])))
+    repeats = min(len(v) for v in graphs.values())
+    values = np.mean([v[:repeats] for v in graphs.values()], axis=0)
+    return stats.Sample((repeats,), lambda idx: values[idx].mean(axis=-1), ("repeats of", tuple(sorted(graphs))),
+                        f"{repeats} timed repeats x {len(graphs)} graph(s)")
+
+
+METRICS = {
+    "success_rate": _protocol, "max_n": _protocol,
+    "test_return": lambda run, arm: _per_seed(run, arm, "eval_return"),
+    "test_reached": lambda run, arm: _per_seed(run, arm, "eval_solved"),
+    "near_zero": _ou_share("near_zero_runs"), "near_bounds": _ou_share("at_bounds_runs"),
+    "abs_change": _ou_abs_change, "late_rise": _ou_late_rise,
+    "log_seconds": _log_seconds,
+}

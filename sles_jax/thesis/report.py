@@ -1,0 +1,216 @@
+"""``REPORT.md`` of a reproduction: every claim of ``claims.py`` with the thesis's words, our measurement
+(values, difference, bootstrap 95 % interval, seeds or attempts) and the computed verdict; table 3.3 beside
+the thesis's; the figures under the thesis's figure numbers; and, where we disagree, what was checked to rule
+out a bug of ours.  ``claims.csv`` holds the same verdicts, one row per test.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from sles_jax.engine import results
+from sles_jax.thesis import claims as claims_lib, figures, protocol, rover_figures, stats, timing
+from sles_jax.thesis.measures import LAST_TESTS, RunData
+
+# What was checked to rule out a bug of ours, per run a claim needs: (what, command).
+CHECKS = {
+    "ou_params": [("OUA equals OU x f(t) = 1 - t/T on the same keys (to 1e-5); OU's stationary variance and mean "
+                   "reversion match the closed form; the output is clipped to [-1, 1]",
+                   "python -m pytest tests/test_exploration.py -q -k ou")],
+    "timing": [("each program is timed alone, one agent in a graph of its own, in interleaved rounds; DQN/DDQN and "
+                "HER/HERGD are one program each (the switches are data)", "python -m sles_jax.reproduce --scale "
+                "quick --dry-run"),
+               ("the replay memories' cost per learning step, measured separately",
+                "python benchmarks/replay_cost.py --agents 64")],
+    "bitflip": [("the vmapped protocol (every n and attempt one agent, the stopping rule applied afterwards) gives "
+                 "exactly the thesis's sequential loop", "python -m pytest tests/test_protocol.py -q"),
+                ("HER learns random goals where the same agent without relabelling does not",
+                 "python -m pytest tests/test_hindsight.py -q"),
+                ("PPROP samples P(i) = p_i^alpha / sum p^alpha and updates priorities; the sum tree does not drift",
+                 "python -m pytest tests/test_prioritized.py -q"),
+                ("DQN (alg. 3) and DDQN (alg. 4) targets against hand-computed values",
+                 "python -m pytest tests/test_dqn.py -q")],
+    "pendulum": [("the pendulum's dynamics equal Gymnasium's Pendulum-v1 for the same torques",
+                  "python -m pytest tests/test_pendulum.py -q"),
+                 ("our DDPG solves Gymnasium's own Pendulum-v1 (mean -143 over 8 seeds, RL-Zoo: -152)",
+                  "python benchmarks/learning_pendulum.py"),
+                 ("DDPG's critic and actor updates against hand-computed values", "python -m pytest tests/test_ddpg.py -q")],
+    "rover": [("the kinematic and MJX rovers agree for the same actions; sensors and reward as eq. 4.1/4.2",
+               "python -m pytest tests/test_rover.py -q")],
+}
+FIGURES = [  # (file, thesis figure, caption)
+    ("fig_3_2_ou.png", "Fig. 3.2", "OU noise: counted values and value over time for the three settings of table 3.2"),
+    ("fig_3_3_oua.png", "Fig. 3.3", "OUA noise, with the mean |noise| over time of the three readings of eq. 3.2"),
+    ("fig_3_4_success_nonshaped.png", "Fig. 3.4", "bit-flip protocol, non-shaped reward: success rate"),
+    ("fig_3_5_training_time.png", "Fig. 3.5", "training time per method and batch size, each program timed alone"),
+    ("fig_3_6_success_shaped.png", "Fig. 3.6", "bit-flip protocol, shaped reward: success rate"),
+    ("fig_3_8_pendulum_shaped.png", "Fig. 3.8", "pendulum, shaped reward: greedy test return"),
+    ("fig_3_9_pendulum_nonshaped.png", "Fig. 3.9", "pendulum, non-shaped reward: greedy test return"),
+    ("fig_4_17_rover.png", "Fig. 4.17", "rover, simple and real agent: greedy test return"),
+    ("fig_4_18_trajectory.png", "Fig. 4.18", "rover: a greedy episode of the best agent of each kind"),
+    ("fig_4_19_reward_map.png", "Fig. 4.19", "rover: the hybrid reward over the arena, and (c) the ideal one"),
+]
+
+
+def _run_family(name: str) -> str:
+    return name.split("_")[0] if name.startswith(("bitflip", "pendulum")) else name
+
+
+def draw_figures(out: Path, runs: dict[str, RunData]) -> list[str]:
+    """Every figure the runs allow, into ``out/figures``; returns the files written."""
+    figs = out / "figures"
+    figs.mkdir(exist_ok=True)
+    written = []
+    if "ou_params" in runs:
+        written += [p.name for p in figures.draw(runs["ou_params"].dir, figs)]
+    for name, number in (("bitflip_nonshaped", "3_4"), ("bitflip_shaped", "3_6")):
+        if name in runs:
+            reward = name.split("_")[1]
+            written += [p.name for p in protocol.draw(runs[name].dir, out_dir=figs, names={
+                "success_rate": f"fig_{number}_success_{reward}.png"})]
+    if "timing" in runs:
+        rows = runs["bitflip_nonshaped"].dir / "protocol.csv" if "bitflip_nonshaped" in runs else None
+        device = runs["timing"].meta["device"]
+        written.append(timing.draw_fig_3_5(figs / "fig_3_5_training_time.png", runs["timing"].timing,
+                                           results.read_csv(rows) if rows else None,
+                                           f"fig 3.5, bit-flip non-shaped, {device}").name)
+    for name, file in (("pendulum_shaped", "fig_3_8_pendulum_shaped.png"),
+                       ("pendulum_nonshaped", "fig_3_9_pendulum_nonshaped.png"), ("rover", "fig_4_17_rover.png")):
+        if name in runs:
+            run = runs[name]
+            written.append(figures.curve_figure(run.meta, run.curves, "eval_return",
+                                                figures.value_label(run.meta, "eval_return"), figs / file).name)
+    if "rover" in runs:
+        written += [p.name for p in figures.rover_figures_of(runs["rover"].dir, runs["rover"].meta, figs)]
+    elif written:
+        written.append(rover_figures.draw_reward_maps(figs / "fig_4_19_reward_map.png").name)
+    return written
+
+
+def fmt(x: float | None) -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "-"
+    if x == 0 or 1e-3 <= abs(x) < 1e5:
+        return f"{x:.3g}" if abs(x) < 1000 else f"{x:,.0f}"
+    return f"{x:.2e}"
+
+
+def measured(t: claims_lib.TestResult) -> tuple[str, str, str]:
+    """(A, B, difference [interval]) of a test as text."""
+    if t.interval is None:
+        return "-", "-", f"not measured: {t.reason}"
+    iv = t.interval
+    if t.ratio:
+        return (f"{math.exp(t.a) * 1e3:.3g} ms", f"{math.exp(t.b) * 1e3:.3g} ms",
+                f"ratio {math.exp(iv.value):.3g} [{math.exp(iv.low):.3g}, {math.exp(iv.high):.3g}]")
+    b = fmt(t.b) if t.b is not None else f"threshold {fmt(t.threshold)}"
+    what = "A - B" if t.b is not None else "A"
+    return fmt(t.a), b, f"{what} = {fmt(iv.value)} [{fmt(iv.low)}, {fmt(iv.high)}]" + (" paired" if iv.paired else "")
+
+
+def expectation(t: claims_lib.TestResult) -> str:
+    if t.relation == "~":
+        return f"|A - B| <= {fmt(t.margin)}"
+    value = f"{math.exp(t.threshold):.3g}x" if t.ratio else fmt(t.threshold)
+    side = "A / B" if t.ratio else ("A - B" if t.b is not None else "A")
+    return f"{side} {t.relation} {value}"
+
+
+def table_3_3(evaluated: list[claims_lib.ClaimResult]) -> list[str]:
+    lines = ["| reward | class | thesis | ours (highest point value) | verdict |", "|---|---|---|---|---|"]
+    for r in evaluated:
+        if not r.claim.id.startswith("table_3_3_"):
+            continue
+        values = {}
+        for t in r.tests:
+            if t.names and t.interval is not None:
+                values[t.names[0]], values[t.names[1]] = t.a, t.b
+        ours = max(values, key=values.get) if values else "(not measured)"
+        cls, pick = r.claim.quote.split(": ")
+        reward = cls.rsplit(", ", 1)[1]
+        lines.append(f"| {reward} | {cls.rsplit(', ', 1)[0]} | {pick} | {ours} | {r.verdict} |")
+    return lines
+
+
+def _runs_table(runs: dict[str, RunData], log: dict) -> list[str]:
+    lines = ["| stage | what ran | wall time here | run directory |", "|---|---|---:|---|"]
+    for name, run in runs.items():
+        entry = log["stages"].get(name, {})
+        seconds = entry.get("seconds")
+        lines.append(f"| {name} | {entry.get('what', run.meta.get('description', ''))} | "
+                     f"{f'{seconds / 60:.1f} min' if seconds else 'reused'} | `{run.dir}` |")
+    return lines
+
+
+def _sessions(log: dict) -> list[str]:
+    load = lambda avg: "/".join(f"{x:.2f}" for x in avg)  # noqa: E731
+    total = sum(e["seconds"] for e in log["stages"].values())
+    lines = [f"The stages took **{total / 60:.1f} min** in all. Invocations (load average over 1/5/15 min before "
+             "and after; other work shares these cores, so where the load exceeds their number the times are upper "
+             "bounds):", ""]
+    for s in log["sessions"]:
+        lines.append(f"* `{' '.join(['python -m sles_jax.reproduce', *s['command'][1:]])}` on {s['device']}, "
+                     f"finished {s['finished']}: {s['wall_s'] / 60:.1f} min, load {load(s['load_before'])} before, "
+                     f"{load(s['load_after'])} after; stages {', '.join(s['stages'])}")
+    return lines
+
+
+def render(scale: str, evaluated: list, runs: dict[str, RunData], log: dict, written: list[str]) -> str:
+    tally = {v: sum(r.verdict == v for r in evaluated) for v in (stats.AGREES, stats.DISAGREES, stats.UNDECIDED)}
+    out = [f"# The thesis's findings, checked (`--scale {scale}`)", "", *_sessions(log), "",
+           f"**{len(evaluated)} claims: {tally['agrees']} agree, {tally['disagrees']} disagree, "
+           f"{tally['undecided']} undecided.** Every verdict is computed by `sles_jax/thesis/claims.py` from the run "
+           "directories below; none is typed by hand.", "",
+           "How to read a test: A and B are the two arms' values (a bit-flip arm: the protocol's success rate or "
+           f"largest n solved, averaged over its (method, batch size) cells; a pendulum or rover arm: the mean greedy "
+           f"test return of the last {LAST_TESTS} tests, per seed averaged over the arm's agents). The bracket is a "
+           f"percentile bootstrap {int(stats.LEVEL * 100)} % interval ({stats.N_BOOT:,} draws from a generator "
+           "seeded by the claim's id) of A - B, paired where both arms share seeds or attempts (the bit-flip "
+           "protocol resamples the attempts of every n and reapplies its stopping rule). A test **agrees** when the "
+           "interval lies wholly on the thesis's side of its threshold, **disagrees** when wholly on the other, and "
+           "is **undecided** when it straddles; a claim agrees when all its tests agree and disagrees when any "
+           "disagrees.", "", "## Verdicts", "", "| # | claim | section | verdict | first test: measured |",
+           "|---:|---|---|---|---|"]
+    for k, r in enumerate(evaluated, 1):
+        first = r.tests[0]
+        out.append(f"| {k} | [{r.claim.id}](#{k}-{r.claim.id.replace('_', '-')}) | {r.claim.section} | "
+                   f"**{r.verdict}** | {measured(first)[2]} |")
+    out += ["", "## Runs", "", *_runs_table(runs, log), "",
+            "## Table 3.3 beside the thesis's", "", *table_3_3(evaluated), "", "## Claims", ""]
+    for k, r in enumerate(evaluated, 1):
+        c = r.claim
+        out += [f"### {k}. {c.id.replace('_', '-')}: {r.verdict}", "", f"> {c.quote}", "",
+                f"Thesis {c.section}, {c.figure}. Test: {c.reading}.", "",
+                "| test | A | B | measured [95 %] | thesis expects | units | verdict |", "|---|---|---|---|---|---|---|"]
+        for t in r.tests:
+            a, b, diff = measured(t)
+            out.append(f"| {t.label} | {a} | {b} | {diff} | {expectation(t)} | {t.count} | {t.verdict} |")
+        if r.verdict == stats.DISAGREES:
+            out += ["", "What we checked to rule out a bug of ours:", ""]
+            for run in c.runs:
+                for what, command in CHECKS.get(_run_family(run), []):
+                    out.append(f"* {what}: `{command}`")
+            out.append(f"* the budget: this is `--scale {scale}` (see Runs); "
+                       "`python -m sles_jax.reproduce --scale thesis` runs the thesis's protocol in full")
+        out.append("")
+    out += ["## Figures", ""]
+    for file, number, caption in FIGURES:
+        if file in written:
+            out += [f"### {number}", "", f"![{number}](figures/{file})", "", caption + ".", ""]
+    return "\n".join(out)
+
+
+def write(out: Path, scale: str, run_dirs: dict[str, Path], log: dict) -> Path:
+    runs = {name: RunData(name, d) for name, d in run_dirs.items()}
+    evaluated = [claims_lib.evaluate(c, runs) for c in claims_lib.CLAIMS]
+    written = draw_figures(out, runs)
+    rows = [{"claim": r.claim.id, "section": r.claim.section, "claim_verdict": r.verdict, "test": t.label,
+             "a": t.a, "b": t.b, "value": t.interval.value if t.interval else "",
+             "low": t.interval.low if t.interval else "", "high": t.interval.high if t.interval else "",
+             "relation": t.relation, "threshold": t.threshold, "margin": t.margin, "units": t.count,
+             "verdict": t.verdict, "reason": t.reason} for r in evaluated for t in r.tests]
+    results.write_csv(out / "claims.csv", rows)
+    path = out / "REPORT.md"
+    path.write_text(render(scale, evaluated, runs, log, written) + "\n")
+    return path
+

@@ -1,0 +1,152 @@
+"""Training time per method and batch size (thesis fig. 3.5), each training program timed in a graph of its own.
+
+Agents that share a graph pay the same per step (under ``vmap`` every branch
+runs for every agent), so a sweep's wall time cannot tell methods apart.  Here
+each distinct program -- learner family (DQN and DDQN are one program: the
+double-Q switch is data and both targets are computed) x memory program (EXPR;
+PPROP; HER and HERGD are one program: goal inputs and relabelling;
+HERGD(PPROP)) x batch size -- is compiled for one agent (the thesis trained one
+at a time) and timed over whole chunks of ``eval_every`` training episodes
+(each with its greedy test), after the warm-up.  The timed repeats run in
+interleaved rounds, every program once per round, so a change in the machine's
+load falls on all programs alike.  ``timing.csv`` is rewritten after every
+round; a rerun keeps the finished rounds.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import jax
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from tqdm import tqdm  # noqa: E402
+
+from sles_jax.engine import results  # noqa: E402
+from sles_jax.engine.config import Config, group_configs, stack_hparams  # noqa: E402
+from sles_jax.engine.train import make_train  # noqa: E402
+
+MEMORIES = {"expr": {"replay": "expr", "hindsight": "none"}, "pprop": {"replay": "pprop", "hindsight": "none"},
+            "her": {"replay": "expr", "hindsight": "her"}, "hergd_pprop": {"replay": "pprop", "hindsight": "hergd"}}
+FAMILY_ALGORITHM = {"dqn": "ddqn", "ddpg": "ddpg"}
+# thesis method -> (family, memory program) it runs
+PROGRAM_OF = {"EXPR": "expr", "PPROP": "pprop", "HER": "her", "HERGD": "her", "HERGD(PPROP)": "hergd_pprop"}
+
+
+def cases(env: str, base: dict, families, memories, batches) -> list[dict]:
+    """The programs to time: one per (family, memory program, batch size) on ``base`` (a config dict)."""
+    return [{"env": env, "family": f, "memory": m, "batch_size": b, "base": base}
+            for f in families for m in memories for b in batches]
+
+
+def chunk_episodes(case: dict) -> int:
+    """Episodes per timed chunk: whole test periods (``eval_every``), at least about 1 000 steps."""
+    every = case["base"].get("eval_every", 1)
+    return every * max(1, -(-1000 // (every * case["base"]["steps_per_episode"])))
+
+
+def _config(case: dict, episodes: int) -> Config:
+    chunk = chunk_episodes(case)
+    return Config(**{**case["base"], "env": case["env"], "algorithm": FAMILY_ALGORITHM[case["family"]],
+                     **MEMORIES[case["memory"]], "batch_size": case["batch_size"], "max_batch": case["batch_size"],
+                     "episodes": episodes, "chunk_episodes": chunk, "seed": 0})
+
+
+def _graph_name(case: dict) -> str:
+    return f"{case['env']}/{case['family']}/{case['memory']}/{case['batch_size']}"
+
+
+def run(run_dir: Path, todo: list[dict], repeats: int, progress: bool = True) -> list[dict]:
+    """Time every case ``repeats`` times into ``run_dir/timing.csv`` (a new run directory, or one to finish)."""
+    run_dir = Path(run_dir)
+    done = results.read_csv(run_dir / "timing.csv") if (run_dir / "timing.csv").is_file() else []
+    if not (run_dir / "config.json").is_file():
+        run_dir.mkdir(parents=True, exist_ok=True)
+        results.write_json(run_dir / "config.json", {
+            "grid": "timing", "task": "timing", "device": results.device_description(), "versions": results.versions(),
+            "cases": [{k: v for k, v in c.items()} for c in todo], "repeats": repeats, "agents": []})
+    rounds_done = min([sum(r["graph"] == _graph_name(c) for r in done) for c in todo] or [0])
+    rows = [r for r in done if int(r["repeat"]) < rounds_done]
+    if rounds_done >= repeats and (run_dir / "summary.csv").is_file():
+        return rows
+    if rounds_done < repeats:
+        graphs = []
+        for case in tqdm(todo, desc="compiling timed graphs", disable=not progress, file=sys.stderr):
+            chunk_eps = chunk_episodes(case)
+            warm = -(-case["base"].get("warmup_steps", 128) // (chunk_eps * case["base"]["steps_per_episode"])) + 1
+            cfg = _config(case, episodes=chunk_eps * (warm + repeats))
+            [(static, _, configs)] = group_configs([cfg])
+            train = make_train(static)
+            hp = jax.device_put(stack_hparams(configs))
+            carry = train.init(hp, jax.vmap(jax.random.PRNGKey)(hp.seed))
+            chunk = train.chunk.lower(carry, hp).compile()
+            for _ in range(warm + rounds_done):  # past the warm-up (and the rounds already timed)
+                carry, m = chunk(carry, hp)
+            jax.block_until_ready(m)
+            graphs.append([case, chunk, carry, hp, chunk_eps])
+        device = results.device_description()
+        for r in tqdm(range(rounds_done, repeats), desc="timing rounds", disable=not progress, file=sys.stderr):
+            for g in graphs:
+                case, chunk, carry, hp, chunk_eps = g
+                start = time.perf_counter()
+                carry, m = chunk(carry, hp)
+                jax.block_until_ready(m)
+                g[2] = carry
+                rows.append({"graph": _graph_name(case), "env": case["env"], "family": case["family"],
+                             "memory": case["memory"], "batch_size": case["batch_size"], "repeat": r,
+                             "seconds_per_episode": (time.perf_counter() - start) / chunk_eps, "device": device})
+            results.write_csv(run_dir / "timing.csv", rows)
+    results.write_csv(run_dir / "summary.csv", rows)  # its presence marks the run complete
+    return rows
+
+
+def seconds_per_episode(rows: list[dict], env: str) -> dict[tuple, np.ndarray]:
+    """``{(family, memory program, batch size): seconds per episode of each repeat}`` of one environment."""
+    out: dict[tuple, list[float]] = {}
+    for r in rows:
+        if r["env"] == env:
+            out.setdefault((r["family"], r["memory"], int(r["batch_size"])), []).append(float(r["seconds_per_episode"]))
+    return {k: np.array(v) for k, v in out.items()}
+
+
+def draw_fig_3_5(path: Path, rows: list[dict], protocol_rows: list[dict] | None, title: str) -> Path:
+    """Fig. 3.5: seconds per training episode per thesis method and batch size (mean and std over timed
+    repeats) and, from the protocol's ``protocol.csv``, the training time per attempt (episodes used x that)."""
+    per = seconds_per_episode(rows, "bitflip")
+    batches = sorted({k[2] for k in per})
+    methods = [f"{a}, {m}" for a in ("DQN", "DDQN", "DDPG") for m in PROGRAM_OF]
+    panels = 2 if protocol_rows else 1
+    fig, axes = plt.subplots(panels, 1, figsize=(11, 3.4 * panels), squeeze=False, layout="constrained")
+    width = 0.8 / len(batches)
+    x = np.arange(len(methods))
+    for j, b in enumerate(batches):
+        offset = (j - (len(batches) - 1) / 2) * width
+        times = [per.get(("ddpg" if m.startswith("DDPG") else "dqn", PROGRAM_OF[m.split(", ")[1]], b)) for m in methods]
+        mean = [t.mean() * 1e3 if t is not None else np.nan for t in times]
+        std = [t.std() * 1e3 if t is not None else 0 for t in times]
+        axes[0][0].bar(x + offset, mean, width, yerr=std, label=f"batch {b}")
+        if protocol_rows:
+            attempt = []
+            for m, t in zip(methods, times):
+                row = next((r for r in protocol_rows if r["method"] == m and int(r["batch_size"]) == b), None)
+                attempt.append(float(row["episodes_per_attempt"]) * t.mean() if row and t is not None else np.nan)
+            axes[1][0].bar(x + offset, attempt, width, label=f"batch {b}")
+    axes[0][0].set_ylabel("ms per training episode\n(200 flips + greedy test)")
+    axes[0][0].set_title(f"{title}: cost of each program, one agent in a graph of its own "
+                         "(bars: mean, whiskers: +- 1 std over timed repeats)", fontsize=9)
+    if protocol_rows:
+        axes[1][0].set_ylabel("training time per attempt (s)")
+        axes[1][0].set_title("average training time per attempt = episodes used (until solved, at most the "
+                             "budget) x ms per episode above", fontsize=9)
+    for ax in axes[:, 0]:
+        ax.set_xticks(x, methods, rotation=30, ha="right", fontsize=8)
+        ax.set_xlabel("method (DQN and DDQN, HER and HERGD run the same program)")
+        ax.legend(fontsize=8, ncols=len(batches))
+        ax.grid(axis="y", alpha=0.3)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

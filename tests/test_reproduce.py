@@ -1,0 +1,94 @@
+"""``python -m sles_jax.reproduce``: the plan, bad input, and the report end to end on a tiny run."""
+import dataclasses
+import json
+
+import pytest
+
+import sweeps
+from sles_jax.engine import results
+from sles_jax.thesis import claims, reproduce, timing
+from sles_jax.thesis.reproduce import Stage, main, per_batch_graphs
+
+TINY = {"hidden": (16, 16), "warmup_steps": 8}
+
+
+def tiny_stages():
+    """Every stage the report reads, at a few seconds of training each."""
+    def only(grid, keep):
+        return dataclasses.replace(grid, axes={**grid.axes, "method": [m for m in grid.axes["method"] if keep(m)]})
+
+    bitflip = per_batch_graphs(only(sweeps.get("bitflip_shaped"), lambda m: m["algorithm"] == "ddqn"
+                                    and m["hindsight"] in ("none", "her")), (16,))
+    pendulum = per_batch_graphs(only(sweeps.get("pendulum_shaped"), lambda m: m["algorithm"] == "ddpg"), (16,))
+    base = {**TINY, "env": "bitflip", "n": 3, "n_max": 3, "steps_per_episode": 20, "eval_every": 1,
+            "reward": "nonshaped"}
+    return [
+        Stage("ou_params", "tiny OU study", sweeps.get("ou_params"), {"steps_per_episode": 400}, 5),
+        Stage("timing", "tiny timing", timing_cases=tuple(timing.cases("bitflip", base, ("dqn",), ("expr", "pprop"),
+                                                                       (16, 32))), timing_repeats=2),
+        Stage("bitflip_shaped", "tiny protocol", bitflip, {**TINY, "n_max": 3, "episodes": 2, "steps_per_episode": 20},
+              5),
+        Stage("pendulum_shaped", "tiny pendulum", pendulum, {**TINY, "episodes": 2, "steps_per_episode": 30,
+                                                             "eval_every": 1, "eval_episodes": 2}, 2),
+        Stage("rover", "tiny rover", sweeps.get("rover_quick"), {**TINY, "episodes": 2, "steps_per_episode": 20,
+                                                                 "eval_every": 1, "eval_episodes": 1,
+                                                                 "warmup_steps": 10, "chunk_episodes": 1}, 1),
+    ]
+
+
+def test_quick_scale_compares_methods_on_five_seeds_or_attempts():
+    for stage in reproduce.stages("quick"):
+        if stage.grid is not None and stage.name != "rover":
+            assert (stage.seeds or stage.grid.seeds) >= 5, stage.name
+
+
+def test_dry_run_prints_every_stage_with_agents_memory_and_projected_time(capsys):
+    assert main(["--scale", "thesis", "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    for stage in reproduce.stages("thesis"):
+        assert f"] {stage.name}: " in out
+    assert "9,600 agents" in out and "largest graph" in out and "projected in all" in out
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--scale", "huge"], "invalid --scale 'huge': allowed are quick, thesis"),
+    (["--dry-run"], "the following arguments are required: --scale"),
+    (["--scale", "quick", "--from", "/nonexistent"], "is not a run directory"),
+])
+def test_bad_input_is_one_line_exit_2(argv, needle, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("error: ") and needle in err, err
+
+
+def test_from_refuses_a_run_no_stage_needs(tmp_path, capsys):
+    run = tmp_path / "other"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps({"grid": "batch_sizes"}))
+    assert main(["--scale", "quick", "--from", str(run), "--dry-run"]) == 2
+    assert "is a 'batch_sizes' run: no stage needs it" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_report_end_to_end_on_a_tiny_run_and_a_rerun_reuses_it(tmp_path, capsys):
+    out = tmp_path / "rep"
+    path = reproduce.reproduce("quick", out, only=tiny_stages(), progress=False)
+    text = path.read_text()
+    assert f"**{len(claims.CLAIMS)} claims: " in text
+    for c in claims.CLAIMS:
+        assert f". {c.id.replace('_', '-')}: " in text
+    for fig in ("fig_3_2_ou.png", "fig_3_3_oua.png", "fig_3_5_training_time.png", "fig_3_6_success_shaped.png",
+                "fig_3_8_pendulum_shaped.png", "fig_4_17_rover.png", "fig_4_18_trajectory.png",
+                "fig_4_19_reward_map.png"):
+        assert (out / "figures" / fig).is_file() and f"(figures/{fig})" in text
+    rows = results.read_csv(out / "claims.csv")
+    assert {r["claim"] for r in rows} == {c.id for c in claims.CLAIMS}
+    assert any(r["verdict"] != "undecided" for r in rows)  # the OU study decides at any size
+    # a rerun trains nothing: every stage's run directory is reused, and the report is the same
+    before = {p: p.stat().st_mtime for p in (out / "runs").rglob("summary.csv")}
+    again = reproduce.reproduce("quick", out, only=tiny_stages(), progress=False)
+    assert {p: p.stat().st_mtime for p in (out / "runs").rglob("summary.csv")} == before
+    strip = lambda t: [line for line in t.splitlines() if "wall time" not in line and " min |" not in line]  # noqa
+    assert strip(again.read_text())[2:] == strip(text)[2:]
+    # --from puts a finished run in a stage's place
+    assert reproduce.read_from([out / "runs" / "rover"]) == {"rover": out / "runs" / "rover"}

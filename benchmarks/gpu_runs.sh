@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # Every GPU measurement recorded in benchmarks/RESULTS.md, by stage:
 #   bash benchmarks/gpu_runs.sh OUT_DIR STAGE...
-# Stages: throughput anchors replay rover_speed rover_grid pendulum bitflip her (HER_DEADLINE: see her).  Each writes OUT_DIR/<stage>.log and, for grids,
-# OUT_DIR/<stage>.tar.gz with the run directories (without per-agent parameters).
+# Stages: throughput anchors replay rover_speed rover_grid pendulum bitflip her (HER_DEADLINE: see her)
+# reproduce (REPRODUCE_STAGES: which stages of `python -m sles_jax.reproduce --scale thesis`, default all but the rover).
+# Each writes OUT_DIR/<stage>.log and, for grids, OUT_DIR/<stage>.tar.gz with the run directories (without per-agent
+# parameters, finished-graph partials or checkpoints).
 set -uo pipefail
 out=$1; shift
 mkdir -p "$out"
@@ -19,6 +21,10 @@ for stage in "$@"; do
       for grid in "${stage}_shaped" "${stage}_nonshaped"; do
         python3 -m sles_jax.sweep --grid "$grid" --out "$runs/$grid" --no-progress 2>&1 | tee -a "$log"
       done ;;
+    reproduce)  # the thesis's protocol for its claims, stage by stage (each prints its projected time first)
+      python3 -m sles_jax.reproduce --scale thesis --out "$runs/reproduce_thesis" --no-progress \
+        --stages ${REPRODUCE_STAGES:-ou_params timing bitflip_shaped pendulum_shaped pendulum_nonshaped bitflip_nonshaped} \
+        2>&1 | tee -a "$log" ;;
     rover_speed)
       python3 benchmarks/rover_throughput.py --backend mjx --rovers 1024 8192 2>&1 | tee -a "$log"
       python3 benchmarks/rover_throughput.py --backend kinematic --rovers 8192 65536 2>&1 | tee -a "$log" ;;
@@ -38,6 +44,7 @@ print(max(200, min(60000, int(left / per) // 100 * 100)))")
       | grep -v "chunk/s" | tee -a "$log" ;;
   esac
   if ls "$runs"/* >/dev/null 2>&1; then
-    tar -czf "$out/$stage.tar.gz" -C "$runs" --exclude=params . && rm -rf "${runs:?}"/*
+    tar -czf "$out/$stage.tar.gz" -C "$runs" --exclude=params --exclude=partial --exclude=checkpoints . \
+      && rm -rf "${runs:?}"/*
   fi
 done

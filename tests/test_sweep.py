@@ -149,8 +149,10 @@ def test_ou_study_reproduces_table_3_2(tmp_path, capsys):
     assert [r["measured"] for r in ou] == [r["table_3_2"] for r in ou]
     assert "table 3.2 reproduced for 3/3 OU settings" in capsys.readouterr().out
     assert (res.run_dir / "fig_3_2_ou.png").is_file() and (res.run_dir / "fig_3_3_oua.png").is_file()
-    with np.load(res.run_dir / "ou.npz") as f:
-        assert f["hist"].shape == (6, 2000) and f["hist"][0].sum() == pytest.approx(4000)
+    with np.load(res.run_dir / "ou.npz") as f:  # 3 OU settings, 3 OUA settings x 3 readings of eq. 3.2
+        assert f["hist"].shape == (12, 2000) and f["hist"][0].sum() == pytest.approx(4000)
+        assert list(f["exploration"]) == ["ou"] * 3 + ["oua", "oua_feedback", "oua_overrun"] * 3
+        assert f["window_abs"].shape == (12, 5, 20) and f["near_zero_runs"].shape == (12, 5)
 
 
 def test_random_search_runs_every_sample_in_one_graph(tmp_path, capsys):

@@ -65,6 +65,7 @@ class Claim:
     quote: str  # the thesis's words
     tests: tuple
     reading: str = ""  # how the words became the tests
+    checks: tuple = ()  # (what, command): checked against a bug of ours, shown where we disagree
 
     @property
     def runs(self) -> tuple:
@@ -95,6 +96,9 @@ def _pend(run, metric="test_return", **where):
 
 
 A_LOT = math.log(1.5)  # "a lot more" / "drastically" read as at least 1.5x
+TIMED_ALONE = (("each program timed alone, one agent per graph, 5 rounds interleaved so load changes hit all "
+                "programs alike; the replay memories' own cost per learning step, separately",
+                "python benchmarks/replay_cost.py --agents 64"),)
 
 CLAIMS = (
     # -- 3.4.1, OU and OUA (figs 3.2, 3.3, table 3.2) --
@@ -125,12 +129,18 @@ CLAIMS = (
           "some time again. [...] can be recognized best in the third evaluation (θ = 0.5 and σ = 1.0).",
           (Compare(_ou("late_rise", "oua", 0.5, 1.0), threshold=0.1),),
           "OUA as trained (eq. 3.2 as printed): the mean |x| curve (20 windows, mean of the runs) rises above its "
-          "running minimum by more than 10 % of its starting level"),
+          "running minimum by more than 10 % of its starting level",
+          checks=(("eq. 3.2 as printed scales a stationary OU process by a falling f(t), so its mean |x| can only "
+                   "fall; the same study with f run past its horizon (oua_overrun_late_rise) does show a rise",
+                   "python -m sles_jax.sweep --grid ou_params"),)),
     Claim("oua_feedback_late_rise", "3.4.1", "fig 3.3(f)",
           "since an OU process uses the previous outputted value, the output value increases over some time again",
           (Compare(_ou("late_rise", "oua_feedback", 0.5, 1.0), threshold=0.1),),
           "the reading this project suspected: the annealed, clipped value fed back as the process's state; "
-          "same predicate as oua_late_rise"),
+          "same predicate as oua_late_rise",
+          checks=(("fed back, the process's state is the annealed value, whose scale falls with f(t) like the "
+                   "output's: nothing rises; the recursion is checked against NumPy on the same draws",
+                   "python -m pytest tests/test_ou_study.py -q"),)),
     Claim("oua_overrun_late_rise", "3.4.1", "fig 3.3(f)",
           "the output value increases over some time again",
           (Compare(_ou("late_rise", "oua_overrun", 0.5, 1.0), threshold=0.1),),
@@ -176,25 +186,28 @@ CLAIMS = (
           (Compare(_time(env="bitflip", batch_size=LARGE_BATCH), _time(env="bitflip", batch_size=SMALL_BATCH),
                    ratio=True),),
           "seconds per training episode at the largest batch size over those at the smallest (geometric mean over "
-          "methods) above 1"),
+          "methods) above 1", checks=TIMED_ALONE),
     Claim("time_pprop", "3.4.2", "fig 3.5",
           "In addition, methods using PPROP or DDPG require a lot more training time. [...] PPROP internally uses a "
           "sum-tree to store transitions, which lengthens training times.",
           (Compare(_time(env="bitflip", memory="pprop"), _time(env="bitflip", memory="expr"), threshold=A_LOT,
                    ratio=True),),
-          "PPROP's seconds per episode over EXPR's (same learners and batch sizes) at least 1.5x ('a lot more')"),
+          "PPROP's seconds per episode over EXPR's (same learners and batch sizes) at least 1.5x ('a lot more')",
+          checks=TIMED_ALONE),
     Claim("time_ddpg", "3.4.2", "fig 3.5",
           "methods using PPROP or DDPG require a lot more training time. One reason is that the DDPG Q-network "
           "architecture is more complex than the others since it consists in total of four neural nets.",
           (Compare(_time(env="bitflip", family="ddpg"), _time(env="bitflip", family="dqn"), threshold=A_LOT,
                    ratio=True),),
-          "DDPG's seconds per episode over DQN/DDQN's (same memories and batch sizes) at least 1.5x"),
+          "DDPG's seconds per episode over DQN/DDQN's (same memories and batch sizes) at least 1.5x",
+          checks=TIMED_ALONE),
     Claim("time_pprop_pendulum", "3.4.3", "fig 3.8 (training time)",
           "considering the average training time diagrams, it can be said, that PPROP increases the training times "
           "drastically",
           (Compare(_time(env="pendulum", memory="pprop"), _time(env="pendulum", memory="expr"), threshold=A_LOT,
                    ratio=True),),
-          "PPROP's seconds per pendulum episode over EXPR's at least 1.5x ('drastically')"),
+          "PPROP's seconds per pendulum episode over EXPR's at least 1.5x ('drastically')",
+          checks=TIMED_ALONE),
     # -- 3.4.2, bit-flip, shaped (fig 3.6) --
     Claim("bf_shaping_helps_value_learners", "3.4.2", "figs 3.4, 3.6",
           "First, it can be noticed that DQN and DDQN were [...] able to solve a much larger number of bit "

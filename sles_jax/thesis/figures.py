@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import textwrap
 from pathlib import Path
 
 import matplotlib
@@ -73,13 +74,19 @@ def figure_title(meta: dict) -> str:
             "Line: mean over seeds; band: +- 1 std over seeds of each seed's test mean")
 
 
+def wrap(text: str, width_in: float, fontsize: float = 8) -> str:
+    """``text`` broken into lines that fit a figure ``width_in`` inches wide at ``fontsize`` points."""
+    return textwrap.fill(text, max(40, int(width_in * 72 / (0.55 * fontsize))))
+
+
 def curve_figure(meta: dict, curves: dict, value: str, ylabel: str, path: Path, bounds=(-np.inf, np.inf)) -> Path:
     """Mean and :func:`seed_band` of ``curves[value]`` per panel and line (a rate's ``bounds``: 0, 1)."""
     agents = meta["agents"]
     panel_key, line_keys = panels_and_lines(meta)
     panel_values = sorted({a[panel_key] for a in agents}) if panel_key else [None]
-    fig, axes = plt.subplots(1, len(panel_values), figsize=(4.6 * len(panel_values) + 1, 4.2), squeeze=False,
-                             sharey=True, layout="constrained")
+    width = max(8.0, 4.6 * len(panel_values) + 1)
+    fig, axes = plt.subplots(1, len(panel_values), figsize=(width, 4.6), squeeze=False, sharey=True,
+                             layout="constrained")
     for ax, pv in zip(axes[0], panel_values):
         members = [i for i, a in enumerate(agents) if panel_key is None or a[panel_key] == pv]
         lines: dict[str, list[int]] = {}
@@ -95,7 +102,7 @@ def curve_figure(meta: dict, curves: dict, value: str, ylabel: str, path: Path, 
         ax.set_xlabel("training episode")
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel(ylabel)
-    fig.suptitle(figure_title(meta), fontsize=8)
+    fig.suptitle(wrap(figure_title(meta), width), fontsize=8)
     handles, labels = axes[0][0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside lower center", ncols=min(4, len(labels)), fontsize=8)
     fig.savefig(path, dpi=110)

@@ -32,6 +32,7 @@ import numpy as np  # noqa: E402
 from sles_jax.engine import results  # noqa: E402
 from sles_jax.engine.config import Config, ConfigError, coerce  # noqa: E402
 from sles_jax.thesis import stats  # noqa: E402
+from sles_jax.thesis.figures import wrap  # noqa: E402
 
 METHOD_KEYS = ("algorithm", "replay", "hindsight", "exploration")
 
@@ -159,8 +160,8 @@ def draw(run_dir: Path, rows: list[dict] | None = None, meta: dict | None = None
         ax.set_xticks(np.arange(len(methods)), methods, rotation=30, ha="right", fontsize=8)
         ax.set_xlabel("method (algorithm, replay memory)")
         ax.set_ylabel(label, fontsize=9)
-        ax.set_title(title + ("; whiskers: bootstrap 95 % over attempts" if key == "success_rate" else ""),
-                     fontsize=9)
+        ax.set_title(wrap(title + ("; whiskers: bootstrap 95 % over attempts" if key == "success_rate" else ""),
+                          max(6, 1.1 * len(methods)), 9), fontsize=9)
         ax.legend(fontsize=8)
         ax.grid(axis="y", alpha=0.3)
         fig.savefig(out_dir / name, dpi=110)

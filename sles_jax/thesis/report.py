@@ -16,7 +16,9 @@ from sles_jax.thesis.measures import LAST_TESTS, RunData
 CHECKS = {
     "ou_params": [("OUA equals OU x f(t) = 1 - t/T on the same keys (to 1e-5); OU's stationary variance and mean "
                    "reversion match the closed form; the output is clipped to [-1, 1]",
-                   "python -m pytest tests/test_exploration.py -q -k ou")],
+                   "python -m pytest tests/test_exploration.py -q -k ou"),
+                  ("the two other readings of eq. 3.2 (fed back; past its horizon) equal NumPy recursions on the "
+                   "same normal draws", "python -m pytest tests/test_ou_study.py -q")],
     "timing": [("each program is timed alone, one agent in a graph of its own, in interleaved rounds; DQN/DDQN and "
                 "HER/HERGD are one program each (the switches are data)", "python -m sles_jax.reproduce --scale "
                 "quick --dry-run"),
@@ -145,13 +147,15 @@ def _runs_table(runs: dict[str, RunData], log: dict) -> list[str]:
 def _sessions(log: dict) -> list[str]:
     load = lambda avg: "/".join(f"{x:.2f}" for x in avg)  # noqa: E731
     total = sum(e["seconds"] for e in log["stages"].values())
-    lines = [f"The stages took **{total / 60:.1f} min** in all. Invocations (load average over 1/5/15 min before "
-             "and after; other work shares these cores, so where the load exceeds their number the times are upper "
-             "bounds):", ""]
+    lines = [f"The stages took **{total / 60:.1f} min** of wall time in all. Invocations (wall time; the process's "
+             "CPU time, all threads, which is about what it takes on an idle machine; load average over 1/5/15 min "
+             "before and after -- other work shares these cores, so where the load exceeds their number the wall "
+             "times are upper bounds):", ""]
     for s in log["sessions"]:
+        cpu = f", {s['cpu_s'] / 60:.1f} min of CPU" if s.get("cpu_s") is not None else ""
         lines.append(f"* `{' '.join(['python -m sles_jax.reproduce', *s['command'][1:]])}` on {s['device']}, "
-                     f"finished {s['finished']}: {s['wall_s'] / 60:.1f} min, load {load(s['load_before'])} before, "
-                     f"{load(s['load_after'])} after; stages {', '.join(s['stages'])}")
+                     f"finished {s['finished']}: {s['wall_s'] / 60:.1f} min{cpu}, load {load(s['load_before'])} "
+                     f"before, {load(s['load_after'])} after; stages {', '.join(s['stages'])}")
     return lines
 
 
@@ -175,7 +179,13 @@ def render(scale: str, evaluated: list, runs: dict[str, RunData], log: dict, wri
         first = r.tests[0]
         out.append(f"| {k} | [{r.claim.id}](#{k}-{r.claim.id.replace('_', '-')}) | {r.claim.section} | "
                    f"**{r.verdict}** | {measured(first)[2]} |")
-    out += ["", "## Runs", "", *_runs_table(runs, log), "",
+    scale_note = ("These runs are cut to fit an hour on two CPU cores: every comparison keeps 5 seeds (bit-flip: 5 "
+                  "attempts per n), while episodes, the n range, the batch sizes and the rover's horizon shrink (the "
+                  "thesis: 50 episodes per attempt, n up to 32, batch 16/32/64/128, pendulum 250 episodes x 300 steps, "
+                  "rover 1 500 episodes with 64 seeds); a verdict here is a verdict at this budget. "
+                  "`python -m sles_jax.reproduce --scale thesis --dry-run` lists the full protocol's stages."
+                  if scale == "quick" else "These are the thesis's protocol in full.")
+    out += ["", "## Runs", "", *_runs_table(runs, log), "", scale_note, "",
             "## Table 3.3 beside the thesis's", "", *table_3_3(evaluated), "", "## Claims", ""]
     for k, r in enumerate(evaluated, 1):
         c = r.claim
@@ -187,6 +197,8 @@ def render(scale: str, evaluated: list, runs: dict[str, RunData], log: dict, wri
             out.append(f"| {t.label} | {a} | {b} | {diff} | {expectation(t)} | {t.count} | {t.verdict} |")
         if r.verdict == stats.DISAGREES:
             out += ["", "What we checked to rule out a bug of ours:", ""]
+            for what, command in c.checks:
+                out.append(f"* {what}: `{command}`")
             for run in c.runs:
                 for what, command in CHECKS.get(_run_family(run), []):
                     out.append(f"* {what}: `{command}`")

@@ -191,8 +191,8 @@ def describe(p: Plan, kind: str) -> str:
     agents = sum(a for a, _ in p.graphs)
     parts = [p.stage.what]
     if p.graphs:
-        parts.append(f"{agents:,} agents in {len(p.graphs)} graph(s), {p.agent_steps / 1e6:,.1f} M agent-steps, "
-                     f"largest graph {memory.size(p.memory_bytes)}")
+        parts.append(f"{agents:,} agents in {len(p.graphs)} graph(s), {p.agent_steps / 1e6:,.1f} M agent-steps"
+                     + (f", largest graph {memory.size(p.memory_bytes)}" if p.memory_bytes else ""))
     parts.append(f"projected {minutes(p.projected_s[kind])} on this {kind}" +
                  (f" ({minutes(p.projected_s['gpu'])} on one H100)" if kind == "cpu" else ""))
     return "; ".join(parts)
@@ -268,7 +268,7 @@ def reproduce(scale: str, out: Path, from_dirs=(), checkpoint_every: float | Non
     _check_out(out, scale)
     kind = device_kind()
     todo = only if only is not None else stages(scale)
-    load_before, started = os.getloadavg(), time.perf_counter()
+    load_before, started, cpu_started = os.getloadavg(), time.perf_counter(), time.process_time()
     log_path = out / "stages.json"
     log = json.loads(log_path.read_text()) if log_path.is_file() else {"stages": {}, "sessions": []}
     given = {name: Path(e["dir"]) for name, e in log["stages"].items()  # an earlier --from stays in its place
@@ -289,6 +289,7 @@ def reproduce(scale: str, out: Path, from_dirs=(), checkpoint_every: float | Non
         print(f"[{k}/{len(todo)}] {stage.name} done in {minutes(spent)} "
               f"(projected {minutes(p.projected_s[kind])})", file=sys.stderr, flush=True)
     log["sessions"].append({"device": results.device_description(), "wall_s": time.perf_counter() - started,
+                            "cpu_s": time.process_time() - cpu_started,
                             "load_before": load_before, "load_after": os.getloadavg(), "command": sys.argv,
                             "finished": time.strftime("%Y-%m-%d %H:%M:%S"), "stages": [s.name for s in todo]})
     results.write_json(log_path, log)

@@ -29,6 +29,7 @@ from tqdm import tqdm  # noqa: E402
 from sles_jax.engine import results  # noqa: E402
 from sles_jax.engine.config import Config, group_configs, stack_hparams  # noqa: E402
 from sles_jax.engine.train import make_train  # noqa: E402
+from sles_jax.thesis.figures import wrap  # noqa: E402
 
 MEMORIES = {"expr": {"replay": "expr", "hindsight": "none"}, "pprop": {"replay": "pprop", "hindsight": "none"},
             "her": {"replay": "expr", "hindsight": "her"}, "hergd_pprop": {"replay": "pprop", "hindsight": "hergd"}}
@@ -136,8 +137,8 @@ def draw_fig_3_5(path: Path, rows: list[dict], protocol_rows: list[dict] | None,
                 attempt.append(float(row["episodes_per_attempt"]) * t.mean() if row and t is not None else np.nan)
             axes[1][0].bar(x + offset, attempt, width, label=f"batch {b}")
     axes[0][0].set_ylabel("ms per training episode\n(200 flips + greedy test)")
-    axes[0][0].set_title(f"{title}: cost of each program, one agent in a graph of its own "
-                         "(bars: mean, whiskers: +- 1 std over timed repeats)", fontsize=9)
+    axes[0][0].set_title(wrap(f"{title}: cost of each program, one agent in a graph of its own (bars: mean, "
+                              "whiskers: +- 1 std over timed repeats)", 11, 9), fontsize=9)
     if protocol_rows:
         axes[1][0].set_ylabel("training time per attempt (s)")
         axes[1][0].set_title("average training time per attempt = episodes used (until solved, at most the "

@@ -23,8 +23,25 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from algorithms.learner import Learner, adam_step, masked_mean, soft_update
+from algorithms.declare import Field, nonneg
+from algorithms.learner import Learner, adam_step, deterministic, masked_mean, soft_update
 from algorithms.networks import MLP, dense
+
+ALGORITHMS = ("ddpg",)
+DISCRETE = False
+PASSES = 16  # network passes per minibatch row of one update (memory estimate)
+FIELDS = (  # the actor-critic learners' (TD3 and SAC share them)
+    Field("actor_lr", 1e-3, "actor learning rate (DDPG, TD3, SAC)", check=nonneg),
+    Field("critic_lr", 1e-3, "critic learning rate (DDPG, TD3, SAC)", check=nonneg),
+    Field("l2", 0.0, "L2 weight decay on the critics' kernels (table 4.1: 0.001)", check=nonneg),
+)
+
+
+def check(cfg):
+    """The action joins the critic at its second hidden layer (Lillicrap et al., sec. 7)."""
+    if len(cfg.hidden) < 2:
+        return f"invalid hidden {cfg.hidden!r} for {cfg.algorithm}: needs >= 2 layers (the action joins the 2nd)"
+    return None
 
 
 class Critic(nn.Module):
@@ -71,8 +88,8 @@ def make(hidden, action_size: int) -> Learner:
         del action_mask
         return actor.apply(params["actor"], obs)
 
-    def update(state: State, batch, weights, mask, action_mask, hp):
-        del action_mask
+    def update(state: State, batch, weights, mask, action_mask, hp, key):
+        del action_mask, key
         next_q = critic.apply(state.target["critic"], batch.next_obs,
                               actor.apply(state.target["actor"], batch.next_obs))
         y = jax.lax.stop_gradient(batch.reward + hp.gamma * (1.0 - batch.terminal.astype(jnp.float32)) * next_q)
@@ -93,4 +110,9 @@ def make(hidden, action_size: int) -> Learner:
         params = {"actor": actor_params, "critic": critic_params}
         return State(params, soft_update(state.target, params, hp.tau), actor_opt, critic_opt), td, loss
 
-    return Learner(init, greedy, update)
+    return Learner(init, greedy, deterministic(greedy), update)
+
+
+def acting_network(params):
+    """The actor (tanh output)."""
+    return params["actor"]

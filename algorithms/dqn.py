@@ -18,10 +18,18 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 
-from algorithms.learner import Learner, adam_step, masked_mean, soft_update
+from algorithms.declare import Derived, Field, nonneg
+from algorithms.learner import Learner, adam_step, deterministic, masked_mean, soft_update
 from algorithms.networks import MLP
+
+ALGORITHMS = ("dqn", "ddqn")
+DISCRETE = True
+PASSES = 8  # network passes per minibatch row of one update (memory estimate)
+FIELDS = (Field("lr", 1e-3, "Adam learning rate (DQN/DDQN)", check=nonneg),)
+DERIVED = (Derived("double", np.float32, lambda cfg: cfg.algorithm == "ddqn"),)  # DDQN: 1, DQN: 0
 
 
 class State(NamedTuple):
@@ -58,7 +66,8 @@ def make(hidden, num_actions: int) -> Learner:
     def greedy(params, obs, action_mask):
         return jnp.argmax(masked_q(net.apply(params, obs), action_mask), axis=-1)
 
-    def update(state: State, batch, weights, mask, action_mask, hp):
+    def update(state: State, batch, weights, mask, action_mask, hp, key):
+        del key
         q_next_online = net.apply(state.params, batch.next_obs)
         q_next_target = net.apply(state.target, batch.next_obs)
         y = td_targets(q_next_online, q_next_target, batch.reward, batch.terminal,
@@ -76,4 +85,9 @@ def make(hidden, num_actions: int) -> Learner:
         target = soft_update(state.target, params, hp.tau)
         return State(params, target, opt), td, loss
 
-    return Learner(init, greedy, update)
+    return Learner(init, greedy, deterministic(greedy), update)
+
+
+def acting_network(params):
+    """The Q-network: its greedy action is the argmax over the valid actions."""
+    return params

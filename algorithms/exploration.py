@@ -1,40 +1,63 @@
 """Exploration methods, the thesis's E (2.1.10, 3.2.2-3.2.3).
 
-An exploration method is a bundle of pure functions over its own state:
-``init(action_size) -> state``, ``reset(state) -> state`` at every episode
-start, and ``act(state, key, greedy_action, action_mask, hp, t) -> (action,
-state)``.  Within a learner kind the method itself is data (``hp.exploration``
-indexes the kind's tuple of names), so e.g. EGC and OU agents share a graph.
+Each method is a pure function ``(key, action, action_mask, noise, hp, t) ->
+action`` on the learner's behaviour action, registered in ``METHODS`` with
+the kind of learner it serves.  Within a kind the method is data
+(``hp.exploration`` indexes the kind's names), so e.g. EGC and OU agents
+share one graph; a kind's bundle (:func:`for_learner`) carries the state all
+its methods share: ``init(action_size) -> state``, ``reset(state) -> state`` at
+every episode start, ``act(state, key, action, action_mask, hp, t) -> (action, state)``.
 
 * discrete learners: ``eg`` -- epsilon-greedy (eq. 2.20).
-* continuous learners (actions in ``[-1, 1]^d``):
+* continuous learners (actions in ``[-1, 1]^d``; the state is one OU process
+  that advances every step whichever method an agent uses):
   ``egc`` -- epsilon-greedy continuous (eq. 3.1): with probability epsilon
   every dimension is replaced by a uniform draw from ``[-1, 1]``;
   ``ou`` -- Ornstein-Uhlenbeck noise added to the action (eq. 2.21/2.22),
   Euler-Maruyama with dt = 1 (SPEC decision), ``X_0 = 0`` at every episode
-  start, result clipped to ``[-1, 1]``; not annealed (thesis 3.3);
+  start, result clipped to ``[-1, 1]``; not annealed (thesis 3.3); with
+  ``ou_theta = 1`` it is i.i.d. Gaussian noise of std ``ou_sigma`` (TD3's);
   ``oua`` -- OU annealed (eq. 3.2): the noise times ``f(t)``, linear 1 -> 0
-  over ``explore_steps``.
+  over ``explore_steps``;
+  ``none`` -- the behaviour action as it is (SAC explores by sampling its own policy).
 
 epsilon anneals linearly ``eps_start -> eps_end`` over ``explore_steps``
 (thesis 3.3: e = episodes x steps per episode).
 """
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-DISCRETE = ("eg",)
-CONTINUOUS = ("egc", "ou", "oua")
+from algorithms.declare import Field, nonneg, positive_or_auto, unit
+
+
+class Method(NamedTuple):
+    name: str
+    discrete: bool  # for learners that act by an index (DQN/DDQN) or by a vector (DDPG, TD3, SAC)
+    act: Callable  # (key, action, action_mask, noise, hp, t) -> action
 
 
 class Exploration(NamedTuple):
-    names: tuple  # the methods hp.exploration indexes
+    """The methods of one learner kind as one bundle (``hp.exploration`` indexes ``names``)."""
+
+    names: tuple
     init: Any
     reset: Any
     act: Any
+
+
+FIELDS = (
+    Field("eps_start", 1.0, "epsilon at step 0", check=unit),
+    Field("eps_end", 0.1, "epsilon after explore_steps", check=unit),
+    Field("explore_steps", None, "annealing horizon ('auto' = episodes x steps)", type=int, dtype="float32",
+          check=positive_or_auto, resolve=lambda cfg: cfg.episodes * cfg.steps_per_episode),
+    Field("ou_theta", 0.15, "OU mean reversion theta (table 3.1)", check=nonneg),
+    Field("ou_mu", 0.0, "OU mean mu"),
+    Field("ou_sigma", 0.2, "OU volatility sigma", check=nonneg),
+)
 
 
 def linear_schedule(start, end, horizon, t):
@@ -63,28 +86,61 @@ def random_action(key, action_mask):
     return jax.random.categorical(key, jnp.where(action_mask, 0.0, -jnp.inf))
 
 
-def _eg_act(state, key, greedy_action, action_mask, hp, t):
+def eg(key, action, action_mask, noise, hp, t):
     """epsilon-greedy (eq. 2.20): a random valid action with probability epsilon."""
     k_coin, k_action = jax.random.split(key)
     explore = jax.random.uniform(k_coin) < epsilon(hp, t)
-    return jnp.where(explore, random_action(k_action, action_mask), greedy_action), state
+    return jnp.where(explore, random_action(k_action, action_mask), action)
 
 
-def _continuous_act(noise, key, greedy_action, action_mask, hp, t):
-    """EGC, OU or OUA by ``hp.exploration``; the OU state advances every step whichever is used."""
-    del action_mask
-    k_coin, k_uniform, k_noise = jax.random.split(key, 3)
-    noise = ou_step(noise, k_noise, hp.ou_theta, hp.ou_mu, hp.ou_sigma)
-    egc = jnp.where(jax.random.uniform(k_coin) < epsilon(hp, t),
-                    jax.random.uniform(k_uniform, greedy_action.shape, minval=-1.0, maxval=1.0), greedy_action)
-    ou = jnp.clip(greedy_action + noise, -1.0, 1.0)
-    oua = jnp.clip(greedy_action + noise * annealing(hp, t), -1.0, 1.0)
-    return jnp.select([hp.exploration == 0, hp.exploration == 1], [egc, ou], oua), noise
+def egc(key, action, action_mask, noise, hp, t):
+    """epsilon-greedy continuous (eq. 3.1): every dimension uniform in [-1, 1] with probability epsilon."""
+    k_coin, k_uniform, _ = jax.random.split(key, 3)  # the third key drives the OU process
+    uniform = jax.random.uniform(k_uniform, action.shape, minval=-1.0, maxval=1.0)
+    return jnp.where(jax.random.uniform(k_coin) < epsilon(hp, t), uniform, action)
 
 
-EPSILON_GREEDY = Exploration(DISCRETE, init=lambda size: (), reset=lambda state: state, act=_eg_act)
-CONTINUOUS_NOISE = Exploration(CONTINUOUS, init=lambda size: jnp.zeros((size,), jnp.float32),
-                               reset=jnp.zeros_like, act=_continuous_act)
+def ou(key, action, action_mask, noise, hp, t):
+    return jnp.clip(action + noise, -1.0, 1.0)
+
+
+def oua(key, action, action_mask, noise, hp, t):
+    return jnp.clip(action + noise * annealing(hp, t), -1.0, 1.0)
+
+
+def none(key, action, action_mask, noise, hp, t):
+    return action
+
+
+METHODS = (
+    Method("eg", True, eg),
+    Method("egc", False, egc),
+    Method("ou", False, ou),
+    Method("oua", False, oua),
+    Method("none", False, none),
+)
+
+
+def _kind(discrete: bool) -> Exploration:
+    methods = [m for m in METHODS if m.discrete == discrete]
+    fns = [m.act for m in methods]
+
+    def act(noise, key, action, action_mask, hp, t):
+        if not discrete:  # one OU process per agent, advanced every step (split(key, 3)[2], as egc leaves it)
+            noise = ou_step(noise, jax.random.split(key, 3)[2], hp.ou_theta, hp.ou_mu, hp.ou_sigma)
+        if len(fns) == 1:
+            return fns[0](key, action, action_mask, noise, hp, t), noise
+        outs = [f(key, action, action_mask, noise, hp, t) for f in fns]
+        return jnp.select([hp.exploration == i for i in range(len(outs) - 1)], outs[:-1], outs[-1]), noise
+
+    if discrete:
+        return Exploration(tuple(m.name for m in methods), lambda size: (), lambda state: state, act)
+    return Exploration(tuple(m.name for m in methods), lambda size: jnp.zeros((size,), jnp.float32),
+                       jnp.zeros_like, act)
+
+
+EPSILON_GREEDY = _kind(True)
+CONTINUOUS_NOISE = _kind(False)
 
 
 def for_learner(discrete: bool) -> Exploration:

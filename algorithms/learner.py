@@ -1,4 +1,4 @@
-"""What every learner (the thesis's M) shares: its interface and the update pieces."""
+"""What every learner (the thesis's M) shares: its interface, its common fields and the update pieces."""
 from __future__ import annotations
 
 from typing import Any, NamedTuple
@@ -6,13 +6,30 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from algorithms.declare import Field, positive, unit
+
 
 class Learner(NamedTuple):
     """A learner as a bundle of pure functions."""
 
     init: Any  # (key, obs_example, hp) -> state
-    greedy: Any  # (params, obs, action_mask) -> action
-    update: Any  # (state, batch, weights, mask, action_mask, hp) -> (state, td_error, loss)
+    greedy: Any  # (params, obs, action_mask) -> action: the greedy policy (tests, export, serving)
+    act: Any  # (params, obs, action_mask, key) -> the behaviour action exploration starts from
+    update: Any  # (state, batch, weights, mask, action_mask, hp, key) -> (state, td_error, loss)
+
+
+def deterministic(greedy):
+    """``act`` of a learner whose behaviour policy is its greedy one (exploration adds the randomness)."""
+    return lambda params, obs, action_mask, key: greedy(params, obs, action_mask)
+
+
+FIELDS = (  # every learner's (table 3.1)
+    Field("hidden", (64, 128), "hidden layer sizes, e.g. 64,128 (table 3.1)", static=True, type=tuple,
+          check=lambda v: None if all(h >= 1 for h in v) else "every layer needs >= 1 unit"),
+    Field("batch_size", 64, "minibatch size (masked inside max_batch)", check=positive),
+    Field("gamma", 0.98, "discount factor", check=unit),
+    Field("tau", 1e-3, "soft target update factor (DDQN, DDPG)", check=unit),
+)
 
 
 def masked_mean(x: jax.Array, mask: jax.Array) -> jax.Array:

@@ -10,6 +10,19 @@ from typing import Sequence
 import flax.linen as nn
 import jax.numpy as jnp
 
+from algorithms.declare import Field
+
+FIELDS = (  # the map every network input goes through (obs || goal)
+    Field("input_scale", 1.0, "network input x -> input_scale * x + input_shift (bits as +-1: 2, -1)"),
+    Field("input_shift", 0.0, "see input_scale"),
+)
+
+
+def input_map(x, hp):
+    """``input_scale * x + input_shift``: the HER paper normalises inputs by running mean and std; for
+    uniformly random bits that converges to ``2 x - 1``, which this fixed, exportable map gives exactly."""
+    return hp.input_scale * x.astype(jnp.float32) + hp.input_shift
+
 
 def dense(size: int) -> nn.Dense:
     """A Keras-initialised dense layer."""

@@ -29,6 +29,23 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
+
+from algorithms.declare import Field, nonneg, positive, positive_or_auto
+
+FIELDS = (
+    Field("n", 8, "bit-flip vector length", check=positive),
+    Field("n_max", None, "bit-flip padding length ('auto' = largest n)", static=True, type=int,
+          check=positive_or_auto, resolve_group=lambda configs: max(c.n for c in configs)),
+    Field("target_seed", 0, "bit-flip target table seed", dtype=np.uint32, check=nonneg),
+    Field("random_goal", False, "bit-flip: random start and goal each episode (HER paper setting)"),
+)
+
+
+def check(cfg):
+    if cfg.n_max is not None and cfg.n > cfg.n_max:
+        return f"invalid n {cfg.n}: must be <= n_max ({cfg.n_max})"
+    return None
 
 
 class Params(NamedTuple):
@@ -118,6 +135,11 @@ def step(params: Params, state: State, action: jax.Array, key: jax.Array):
     flip = ((jnp.arange(state.bits.shape[0]) == action) & (action < params.n)).astype(jnp.uint8)
     bits = state.bits ^ flip
     return State(bits, state.goal), bits, jnp.bool_(False)
+
+
+def goal_is_fixed(params: Params) -> jax.Array:
+    """The table target unless random goals are drawn (then a policy needs its goal given)."""
+    return ~params.random_goal
 
 
 def goal(params: Params, state: State) -> jax.Array:

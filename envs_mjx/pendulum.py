@@ -20,10 +20,15 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from algorithms.declare import Field, above_zero
+
 G, M, L, DT, MAX_SPEED = 10.0, 1.0, 1.0, 0.05, 8.0
 OBS_DTYPE = jnp.float32
 HAS_TERMINAL = False  # episodes end by time limit only; the loop skips reset-on-terminal
 ACTION = "continuous"
+
+
+FIELDS = (Field("max_torque", 1.0, "pendulum torque limit, N*m (thesis 1.0, Gymnasium 2.0)", check=above_zero),)
 
 
 class Params(NamedTuple):
@@ -90,6 +95,10 @@ def step(params: Params, state: State, action: jax.Array, key: jax.Array):
 def angle(obs: jax.Array) -> jax.Array:
     """phi normalised to (-pi, pi] from the sensed (cos phi, sin phi)."""
     return jnp.arctan2(obs[1], obs[0])
+
+
+def goal_is_fixed(params: Params) -> bool:
+    return True
 
 
 def goal(params: Params, state: State) -> jax.Array:

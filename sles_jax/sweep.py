@@ -14,7 +14,7 @@ import jax
 
 import sles_jax.thesis  # noqa: F401  (registers the thesis's task hooks: figures, protocol, OU study)
 import sweeps
-from sles_jax.engine.config import ConfigError, describe_fields, parse_set
+from sles_jax.engine.config import ConfigError, describe_components, describe_fields, parse_set
 from sles_jax.engine.sweep import CHECKPOINT_EVERY_S, SweepResult, resume_sweep, run_sweep
 
 __all__ = ["SweepResult", "build_parser", "main", "resume_sweep", "run_sweep"]
@@ -31,7 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
                 epilog="config keys for --set (kind: static fixes the graph, dynamic is vmapped data):\n"
                 + describe_fields())
     p.add_argument("--grid", help="grid to run (see --list)")
-    p.add_argument("--list", action="store_true", help="list the grids with one-line descriptions")
+    p.add_argument("--list", action="store_true", help="list the grids and the registered components")
     p.add_argument("--seeds", type=str, default=None, help="seeds per grid point (default: the grid's)")
     p.add_argument("--out", default=None, help="output directory (default: runs/<grid>-<timestamp>/)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -59,6 +59,7 @@ def main(argv=None) -> int:
         if args.list:
             for name in sweeps.names():
                 print(f"{name:<20} {sweeps.get(name).description}")
+            print(f"\nregistered components (--help lists their fields):\n{describe_components()}")
             return 0
         if not args.grid:
             raise ConfigError("--grid is required (see --list for the grids)")

@@ -11,6 +11,8 @@ from sles_jax.engine.config import Config, hparams
 
 A = 5
 
+KEY = jax.random.PRNGKey(9)  # the learners' update key (DQN and DDPG draw nothing from it)
+
 
 def np_targets(q_next_online, q_next_target, r, term, mask, gamma, double):
     """Algorithms 3/4 written out per sample in NumPy."""
@@ -77,7 +79,7 @@ def test_update_equals_plain_adam_on_mean_squared_td(algorithm):
     state = state._replace(target=jax.tree.map(lambda x: x * 0.5, state.params))  # make theta- differ
     batch = random_batch(jax.random.PRNGKey(1), 32)
     mask = jnp.arange(32) < 12
-    new, td, loss = learner.update(state, batch, jnp.ones(32), mask, jnp.ones(A, bool), hp)
+    new, td, loss = learner.update(state, batch, jnp.ones(32), mask, jnp.ones(A, bool), hp, KEY)
 
     first = jax.tree.map(lambda x: x[:12], batch)
     y = np_targets(np.asarray(mlp_forward(state.params, first.next_obs)),
@@ -116,8 +118,8 @@ def test_masked_batch_equals_graph_compiled_for_that_batch(batch_size):
     batch_max, _, w_max = uniform.sample(memory, key, 64)
     batch_b, _, w_b = uniform.sample(memory, key, batch_size)
     update = jax.jit(learner.update)
-    masked, _, loss_masked = update(state, batch_max, w_max, jnp.arange(64) < batch_size, jnp.ones(A, bool), hp)
-    exact, _, loss_exact = update(state, batch_b, w_b, jnp.ones(batch_size, bool), jnp.ones(A, bool), hp)
+    masked, _, loss_masked = update(state, batch_max, w_max, jnp.arange(64) < batch_size, jnp.ones(A, bool), hp, KEY)
+    exact, _, loss_exact = update(state, batch_b, w_b, jnp.ones(batch_size, bool), jnp.ones(A, bool), hp, KEY)
     assert float(loss_masked) == pytest.approx(float(loss_exact), rel=1e-5)
     assert_tree_close(masked, exact)
 

@@ -87,14 +87,14 @@ def test_hergd_discovers_the_goal_in_training(tmp_path):
     from sles_jax import Grid, run_sweep
 
     grid = Grid(name="gd", description="", base={"n": 2, "episodes": 2, "steps_per_episode": 30,
-                                                 "reward": "nonshaped", "hidden": (16, 16)},
+                                                 "reward": "nonshaped", "hidden": (16, 16), "batch_size": 16},
                 axes={"hindsight": ["hergd", "none"]}, seeds=1)
     res = run_sweep(grid, out=tmp_path / "gd", progress=False)
     assert res.curves["goal_discovered"].tolist() == [True, True]  # tracked for every agent, used by HERGD
     # target 11 (table seed 4) and one flip per episode from 00: the goal can never be reached
     assert bitflip.target_bits(2, 4, 2).tolist() == [1, 1]
     never = run_sweep(Grid(name="gd0", description="", base={**grid.base, "target_seed": 4, "steps_per_episode": 1,
-                                                              "warmup_steps": 0}, axes={"hindsight": ["hergd"]},
+                                                              "warmup_steps": 0, "batch_size": 2}, axes={"hindsight": ["hergd"]},
                            seeds=1), out=tmp_path / "gd0", progress=False)
     assert never.curves["goal_discovered"].tolist() == [False]
 

@@ -67,7 +67,7 @@ def test_sigkill_at_any_moment_then_resume_equals_uninterrupted(tmp_path):
 
 
 def test_resume_of_a_finished_run_is_refused(tmp_path):
-    done = cli(*SMALL, "--out", str(tmp_path / "done"), "--set", "episodes=2", "--checkpoint-every", "-1")
+    done = cli(*SMALL, "--out", str(tmp_path / "done"), "--set", "episodes=4", "--checkpoint-every", "-1")
     assert done.returncode == 0
     again = cli("--resume", str(tmp_path / "done"))
     assert again.returncode == 2 and again.stderr.strip().endswith("is complete (summary.csv exists): nothing to resume")
@@ -75,7 +75,7 @@ def test_resume_of_a_finished_run_is_refused(tmp_path):
 
 
 def test_a_diverging_agent_is_frozen_and_the_others_are_untouched(tmp_path):
-    base = {"n": 4, "episodes": 3, "steps_per_episode": 20, "warmup_steps": 8, "hidden": (16, 16)}
+    base = {"n": 4, "episodes": 3, "steps_per_episode": 20, "warmup_steps": 8, "hidden": (16, 16), "batch_size": 16}
     bad = run_sweep(Grid(name="bad", description="", base=base, axes={"lr": [1e-3, 1e30, 3e-4]}, seeds=1),
                     out=tmp_path / "bad", progress=False)
     good = run_sweep(Grid(name="good", description="", base=base, axes={"lr": [1e-3, 1e-3, 3e-4]}, seeds=1),

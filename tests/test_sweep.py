@@ -9,7 +9,7 @@ import pytest
 from envs_mjx import bitflip
 from sles_jax import Grid, load_policy, run_sweep
 
-TINY = {"n": 4, "episodes": 3, "steps_per_episode": 20, "warmup_steps": 8, "hidden": (16, 16)}
+TINY = {"n": 4, "episodes": 3, "steps_per_episode": 20, "warmup_steps": 8, "hidden": (16, 16), "batch_size": 16}
 METRICS = ("final_return", "best_return", "final_solved", "solved_episode", "train_return", "loss")
 
 

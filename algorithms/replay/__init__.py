@@ -8,10 +8,13 @@
 
 ``progress`` is the run's fraction done (PPROP anneals beta with it).  EXPR is
 ``uniform.py``; PPROP and PRANK are ``prioritized.py``; HER and HERGD relabel
-goals of whichever memory's samples (``hindsight.py``).
+goals of whichever memory's samples (``hindsight.py``).  The memory an agent
+uses is data within its graph's structure: a sum tree if any agent of the
+graph prioritizes (EXPR is PPROP with alpha 0), else the plain ring.
 """
 from __future__ import annotations
 
+import importlib
 from typing import Any, NamedTuple
 
 import jax
@@ -33,6 +36,18 @@ class Replay(NamedTuple):
     sample: Any
     update: Any
     end_episode: Any
+
+
+STRUCTURES = ("uniform", "prioritized")  # modules of this package, each naming the memories it provides (NAMES)
+
+
+def structure(name: str):
+    return importlib.import_module(f"algorithms.replay.{name}")
+
+
+def names() -> tuple:
+    """Every memory an agent can choose (``replay=``): expr, pprop, prank."""
+    return tuple(n for s in STRUCTURES for n in structure(s).NAMES)
 
 
 def get(prioritized: bool) -> Replay:

@@ -30,10 +30,17 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from algorithms.declare import Derived, Field, nonneg
 from algorithms.replay import uniform
 
-NONE, GOAL, HER, HERGD = 0, 1, 2, 3  # hp.hindsight: indices of config HINDSIGHT
+MODES = ("none", "goal", "her", "hergd")  # hindsight=; hp.hindsight is the index
+NONE, GOAL, HER, HERGD = range(len(MODES))
 PLACEHOLDER = -1.0
+FIELDS = (Field("her_k", 4, "HER: relabelled goals per real one (strategy future, table 3.1)", dtype="float32",
+                check=nonneg),)
+DERIVED = (  # networks see obs || goal if any agent of the graph has a goal input
+    Derived("goal_input", bool, lambda configs: any(c.hindsight != "none" for c in configs), group=True),
+)
 
 
 def goal_input(goal: jax.Array, hp, discovered) -> jax.Array:

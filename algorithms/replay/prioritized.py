@@ -19,7 +19,7 @@ every learning step the sampled slots' ``p`` is set from their TD errors.
 Importance weights ``w_i = (N P(i))^-beta / max_k w_k = (q_min / q_i)^beta``
 with ``beta`` annealed linearly ``beta0 -> 1`` over the run (SPEC decision:
 0.4 -> 1).  ``alpha``, ``beta0`` and the PPROP/PRANK switch are data
-(``hp.per_alpha``, ``hp.per_beta0``, ``hp.replay``).
+(``hp.per_alpha``, ``hp.per_beta0``, ``hp.rank_based``).
 """
 from __future__ import annotations
 
@@ -28,11 +28,21 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from algorithms.declare import Derived, Field, nonneg, unit
 from algorithms.replay import Replay, uniform
 from algorithms.replay import sumtree
 
 EPS = 1e-6
-PRANK = 2  # hp.replay index of "prank" (config REPLAYS = expr, pprop, prank)
+NAMES = ("pprop", "prank")
+FIELDS = (
+    Field("per_alpha", 0.6, "PPROP/PRANK prioritization exponent alpha (table 3.1)", check=nonneg,
+          data=lambda cfg: cfg.per_alpha if cfg.replay in NAMES else 0.0),  # EXPR is PPROP with alpha 0
+    Field("per_beta0", 0.4, "importance-sampling beta at the start (annealed to 1)", check=unit),
+)
+DERIVED = (
+    Derived("rank_based", bool, lambda cfg: cfg.replay == "prank"),
+    Derived("prioritized", bool, lambda configs: any(c.replay in NAMES for c in configs), group=True),
+)
 
 
 class State(NamedTuple):
@@ -54,7 +64,7 @@ def _weight(p, hp):
 
 def add(state: State, transition, hp) -> State:
     pos = state.ring.pos
-    q = jnp.where(hp.replay == PRANK, 1.0, _weight(state.max_priority, hp))
+    q = jnp.where(hp.rank_based, 1.0, _weight(state.max_priority, hp))
     return State(uniform.add(state.ring, transition, hp), sumtree.set_leaves(state.trees, pos[None], q[None]),
                  state.priority.at[pos].set(state.max_priority), state.max_priority)
 
@@ -77,7 +87,7 @@ def update(state: State, indices, td_error, mask, hp) -> State:
     """Priorities of the used samples from their TD errors (PRANK: only ``p``; weights at the next re-rank)."""
     p = jnp.abs(td_error) + EPS
     current = sumtree.leaves(state.trees)[indices]
-    q = jnp.where(mask & (hp.replay != PRANK), _weight(p, hp), current)
+    q = jnp.where(mask & (~hp.rank_based), _weight(p, hp), current)
     priority = state.priority.at[indices].set(jnp.where(mask, p, state.priority[indices]))
     max_priority = jnp.maximum(state.max_priority, jnp.max(jnp.where(mask, p, 0.0)))
     return State(state.ring, sumtree.set_leaves(state.trees, indices, q), priority, max_priority)
@@ -92,7 +102,7 @@ def end_episode(state: State, hp) -> State:
     leaves = sumtree.leaves(state.trees)
     q = jnp.zeros_like(leaves).at[: q.shape[0]].set(q)
     rebuilt = sumtree.from_leaves(q)
-    return state._replace(trees=jax.tree.map(lambda a, b: jnp.where(hp.replay == PRANK, a, b), rebuilt, state.trees))
+    return state._replace(trees=jax.tree.map(lambda a, b: jnp.where(hp.rank_based, a, b), rebuilt, state.trees))
 
 
 PRIORITIZED = Replay(init=init, add=add, sample=sample, update=update, end_episode=end_episode)

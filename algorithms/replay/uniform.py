@@ -11,7 +11,29 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from algorithms.declare import Derived, Field, positive, positive_or_auto
 from algorithms.replay import Replay
+
+NAMES = ("expr",)
+FIELDS = (
+    Field("capacity", 500_000, "replay capacity (never more slots than steps)", static=True, check=positive),
+    Field("max_batch", None, "slots sampled per step ('auto' = largest batch)", static=True, type=int,
+          check=positive_or_auto, resolve_group=lambda configs: max(c.batch_size for c in configs)),
+)
+DERIVED = (  # replay slots actually allocated: never more than the run has steps
+    Derived("slots", int, lambda configs: min(configs[0].capacity, configs[0].episodes * configs[0].steps_per_episode),
+            group=True),
+)
+
+
+def check(cfg):
+    slots = min(cfg.capacity, cfg.episodes * cfg.steps_per_episode)
+    if cfg.batch_size > slots:
+        return (f"invalid batch_size {cfg.batch_size}: must be <= the replay slots ({slots:,} = min(capacity "
+                f"{cfg.capacity:,}, episodes x steps_per_episode {cfg.episodes * cfg.steps_per_episode:,}))")
+    if cfg.max_batch is not None and cfg.batch_size > cfg.max_batch:
+        return f"invalid batch_size {cfg.batch_size}: must be <= max_batch ({cfg.max_batch})"
+    return None
 
 
 class State(NamedTuple):

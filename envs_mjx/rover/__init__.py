@@ -26,6 +26,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from algorithms.declare import Field, positive, unit
 from envs_mjx.rover import geometry as geo
 from envs_mjx.rover import kinematic, sensors
 
@@ -34,6 +35,14 @@ HAS_TERMINAL = False  # episodes end by time limit only; the loop skips reset-on
 ACTION = "continuous"
 AGENTS = ("simple", "real")
 BACKENDS = ("kinematic", "mjx")
+FIELDS = (
+    Field("rover_agent", "simple", "rover: simple (round, 4 range finders) | real (two offset wheels)", static=True,
+          choices=lambda cfg: AGENTS),
+    Field("rover_backend", "kinematic", "rover physics: kinematic (planar, fast) | mjx (MuJoCo MJX)", static=True,
+          choices=lambda cfg: BACKENDS),
+    Field("rover_substeps", 5, "rover physics steps per 0.1 s control step", static=True, check=positive),
+    Field("rover_slip", 0.8, "kinematic real rover: share of the turn lost to wheel slip", check=unit),
+)
 
 
 @struct.dataclass
@@ -111,6 +120,10 @@ def step(params: Params, state: State, action, key):
 
 def charging_of(obs) -> jax.Array:
     return obs[-1] > 0.5
+
+
+def goal_is_fixed(params: Params) -> bool:
+    return True
 
 
 def goal(params: Params, state: State) -> jax.Array:

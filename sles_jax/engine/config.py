@@ -1,152 +1,205 @@
-"""Run configuration: one flat, validated ``Config`` per agent, split into
-``Static`` (decides the compiled graph) and ``HParams`` (vmapped data).
+"""Run configuration, built from the components' own declarations (``algorithms.declare``).
 
 A run is the thesis's 4-tuple ``(M, E, RM, RF)`` (eq. 3.3) plus schedule and
-hyperparameters.  Every field is marked ``static`` (it fixes array shapes or
-the program) or ``dynamic`` (an array per agent, so agents that differ in it
-share one graph).  ``None`` means *auto* and is resolved per graph:
-``max_batch`` = the largest ``batch_size``, ``n_max`` = the largest ``n``,
-``explore_steps`` = episodes x steps per episode (thesis 3.3), ``exploration``
-= ``eg`` for DQN/DDQN and ``egc`` for DDPG (thesis 3.4.2).
+hyperparameters.  The engine declares the selectors of that tuple and the
+schedule (:data:`CORE`); every registered component -- learners
+(``algorithms.LEARNERS``), exploration, replay memories, environments
+(``envs_mjx.ENVS``) -- declares its own fields next to the code that reads
+them.  From those declarations this module builds, once:
+
+* ``Config``: one flat, frozen dataclass per agent (``--set key=value`` sets any field);
+* ``Static``: the shape-fixing part of a graph (static fields, 'auto' ones
+  resolved over the graph's agents, and per-graph derived values);
+* ``HParams``: the dynamic part as one array entry per agent (vmapped);
+
+and validation, type coercion and the ``--help`` table.  ``None`` means
+*auto*, resolved per agent (``explore_steps`` = episodes x steps, thesis 3.3;
+``exploration`` = the learner's default) or per graph (``max_batch`` = the
+largest ``batch_size``, ``n_max`` = the largest ``n``).
 """
 from __future__ import annotations
 
 import dataclasses
 import difflib
-import typing
-from dataclasses import dataclass, field
+import sys
 from typing import NamedTuple
 
 import numpy as np
 
+import algorithms
 import envs_mjx
-from algorithms import exploration as exploration_lib
-
-ALGORITHMS = {"dqn": "dqn", "ddqn": "dqn", "ddpg": "ddpg"}  # algorithm -> learner family (static)
-DISCRETE_FAMILIES = ("dqn",)
-REPLAYS = ("expr", "pprop", "prank")  # the memory; indices as in algorithms/replay/prioritized.py
-HINDSIGHT = ("none", "goal", "her", "hergd")  # goal relabelling; indices as in algorithms/replay/hindsight.py
-
-
-def explorations(algorithm: str) -> tuple:
-    """The exploration methods an algorithm's family can use (its learner acts discretely or not)."""
-    return exploration_lib.for_learner(ALGORITHMS.get(algorithm) in DISCRETE_FAMILIES).names
+from algorithms import actions, exploration, learner, networks
+from algorithms import replay as replay_lib
+from algorithms.declare import Derived, Field, nonneg, positive
+from algorithms.replay import hindsight
 
 
 class ConfigError(ValueError):
     """Bad user input; the CLI prints it as one line and exits with status 2."""
 
 
-def _field(default, kind: str, help: str, check=None):
-    return field(default=default, metadata={"kind": kind, "help": help, "check": check})
+def _family(cfg):
+    return algorithms.get(algorithms.family_of(cfg.algorithm))
 
 
-def _positive(v):
-    return None if v >= 1 else "must be >= 1"
+def explorations(algorithm: str) -> tuple:
+    """The exploration methods an algorithm's learner can use (it acts discretely or not)."""
+    return exploration.for_learner(algorithms.get(algorithms.family_of(algorithm)).DISCRETE).names
 
 
-def _nonneg(v):
-    return None if v >= 0 else "must be >= 0"
+def _default_exploration(cfg) -> str:
+    return getattr(_family(cfg), "DEFAULT_EXPLORATION", explorations(cfg.algorithm)[0])
 
 
-def _unit(v):
-    return None if 0.0 <= v <= 1.0 else "must be in [0, 1]"
+CORE = (  # the method RL = (M, E, RM, RF), thesis eq. 3.3, and the schedule
+    Field("env", "bitflip", f"environment: {', '.join(envs_mjx.ENVS)}", static=True,
+          choices=lambda cfg: envs_mjx.ENVS),
+    Field("algorithm", "ddqn", "M: " + " | ".join(algorithms.algorithm_names())
+          + " (one graph per learner family; DQN/DDQN share one, double is data)", dtype=None,
+          choices=lambda cfg: algorithms.algorithm_names()),
+    Field("exploration", None, "E: eg (DQN/DDQN); egc | ou | oua | none (actor-critic); 'auto': the learner's",
+          type=str, dtype=np.int32, choices=lambda cfg: explorations(cfg.algorithm),
+          data=lambda cfg: explorations(cfg.algorithm).index(cfg.exploration), resolve=_default_exploration),
+    Field("replay", "expr", "RM memory: " + " | ".join(replay_lib.names())
+          + " (a sum tree if any agent prioritizes)", dtype=None, choices=lambda cfg: replay_lib.names()),
+    Field("hindsight", "none", "RM relabelling: none | goal (goal input only) | her | hergd", dtype=np.int32,
+          choices=lambda cfg: hindsight.MODES, data=lambda cfg: hindsight.MODES.index(cfg.hindsight)),
+    Field("reward", "shaped", "RF: a reward function of the environment", dtype=np.int32,
+          choices=lambda cfg: tuple(envs_mjx.get(cfg.env).REWARDS),
+          data=lambda cfg: list(envs_mjx.get(cfg.env).REWARDS).index(cfg.reward)),
+    Field("episodes", 50, "training episodes", static=True, check=positive),
+    Field("steps_per_episode", 200, "environment steps per episode", static=True, check=positive),
+    Field("eval_every", 1, "greedy evaluation after every k-th episode", static=True, check=positive),
+    Field("eval_episodes", 1, "greedy episodes per evaluation", static=True, check=positive),
+    Field("warmup_steps", 128, "environment steps before the first gradient step", static=True, check=nonneg),
+    Field("train_every", 1, "environment steps per gradient step (thesis: 1; HER paper: 20)", static=True,
+          check=positive),
+    Field("chunk_episodes", 1, "episodes per compiled chunk call (must divide episodes)", static=True,
+          check=positive),
+    Field("seed", 0, "random seed (grids add 0..seeds-1)", dtype=np.uint32, check=nonneg),
+)
+FAMILY = Derived("family", str, lambda configs: algorithms.family_of(configs[0].algorithm), group=True)
 
 
-def _auto_positive(v):
-    return None if v is None or v >= 1 else "must be >= 1 or 'auto'"
+def check(cfg):
+    if cfg.eval_every > cfg.episodes:
+        return f"invalid eval_every {cfg.eval_every}: must be <= episodes ({cfg.episodes})"
+    if cfg.episodes % cfg.chunk_episodes:
+        return f"invalid chunk_episodes {cfg.chunk_episodes}: must divide episodes ({cfg.episodes})"
+    return None
 
 
-@dataclass(frozen=True)
-class Config:
-    """Everything one agent's run needs.  ``--set key=value`` overrides any field."""
-
-    # -- the method RL = (M, E, RM, RF), thesis eq. 3.3 --
-    env: str = _field("bitflip", "static", f"environment: {', '.join(envs_mjx.ENVS)}")
-    algorithm: str = _field("ddqn", "static*", "M: dqn | ddqn | ddpg (DQN/DDQN share a graph: double is data)")
-    exploration: typing.Optional[str] = _field(None, "dynamic", "E: eg (DQN/DDQN); egc | ou | oua (DDPG)")
-    replay: str = _field("expr", "dynamic", "RM memory: expr | pprop | prank (a sum tree if any agent prioritizes)")
-    hindsight: str = _field("none", "dynamic", "RM relabelling: none | goal (goal input only) | her | hergd")
-    reward: str = _field("shaped", "dynamic", "RF: a reward function of the environment")
-    # -- schedule --
-    episodes: int = _field(50, "static", "training episodes", _positive)
-    steps_per_episode: int = _field(200, "static", "environment steps per episode", _positive)
-    eval_every: int = _field(1, "static", "greedy evaluation after every k-th episode", _positive)
-    eval_episodes: int = _field(1, "static", "greedy episodes per evaluation", _positive)
-    warmup_steps: int = _field(128, "static", "environment steps before the first gradient step", _nonneg)
-    train_every: int = _field(1, "static", "environment steps per gradient step (thesis: 1; HER paper: 20)",
-                              _positive)
-    chunk_episodes: int = _field(1, "static", "episodes per compiled chunk call (must divide episodes)",
-                                 _positive)
-    # -- shapes --
-    hidden: tuple = _field((64, 128), "static", "hidden layer sizes, e.g. 64,128 (table 3.1)")
-    discrete_actions: int = _field(21, "static", "DQN/DDQN outputs on a continuous env (3.4.3: 21 torques)")
-    capacity: int = _field(500_000, "static", "replay capacity (never more slots than steps)", _positive)
-    max_batch: typing.Optional[int] = _field(None, "static", "slots sampled per step ('auto' = largest batch)",
-                                             _auto_positive)
-    n_max: typing.Optional[int] = _field(None, "static", "bit-flip padding length ('auto' = largest n)",
-                                         _auto_positive)
-    # -- dynamic hyperparameters --
-    seed: int = _field(0, "dynamic", "random seed (grids add 0..seeds-1)", _nonneg)
-    lr: float = _field(1e-3, "dynamic", "Adam learning rate (DQN/DDQN)", _nonneg)
-    actor_lr: float = _field(1e-3, "dynamic", "DDPG actor learning rate", _nonneg)
-    critic_lr: float = _field(1e-3, "dynamic", "DDPG critic learning rate", _nonneg)
-    l2: float = _field(0.0, "dynamic", "L2 weight decay on the DDPG critic's kernels", _nonneg)
-    gamma: float = _field(0.98, "dynamic", "discount factor", _unit)
-    tau: float = _field(1e-3, "dynamic", "soft target update factor (DDQN, DDPG)", _unit)
-    batch_size: int = _field(64, "dynamic", "minibatch size (masked inside max_batch)", _positive)
-    eps_start: float = _field(1.0, "dynamic", "epsilon at step 0", _unit)
-    eps_end: float = _field(0.1, "dynamic", "epsilon after explore_steps", _unit)
-    explore_steps: typing.Optional[int] = _field(None, "dynamic",
-                                                 "annealing horizon ('auto' = episodes x steps)", _auto_positive)
-    per_alpha: float = _field(0.6, "dynamic", "PPROP/PRANK prioritization exponent alpha (table 3.1)", _nonneg)
-    per_beta0: float = _field(0.4, "dynamic", "importance-sampling beta at the start (annealed to 1)", _unit)
-    her_k: int = _field(4, "dynamic", "HER: relabelled goals per real one (strategy future, table 3.1)", _nonneg)
-    input_scale: float = _field(1.0, "dynamic", "network input x -> input_scale * x + input_shift (bits as +-1: 2, -1)")
-    input_shift: float = _field(0.0, "dynamic", "see input_scale")
-    ou_theta: float = _field(0.15, "dynamic", "OU mean reversion theta (table 3.1)", _nonneg)
-    ou_mu: float = _field(0.0, "dynamic", "OU mean mu")
-    ou_sigma: float = _field(0.2, "dynamic", "OU volatility sigma", _nonneg)
-    max_torque: float = _field(1.0, "dynamic", "pendulum torque limit, N*m (thesis 1.0, Gymnasium 2.0)",
-                               lambda v: None if v > 0 else "must be > 0")
-    n: int = _field(8, "dynamic", "bit-flip vector length", _positive)
-    target_seed: int = _field(0, "dynamic", "bit-flip target table seed", _nonneg)
-    random_goal: bool = _field(False, "dynamic", "bit-flip: random start and goal each episode (HER paper setting)")
-    rover_agent: str = _field("simple", "static", "rover: simple (round, 4 range finders) | real (two offset wheels)")
-    rover_backend: str = _field("kinematic", "static", "rover physics: kinematic (planar, fast) | mjx (MuJoCo MJX)")
-    rover_substeps: int = _field(5, "static", "rover physics steps per 0.1 s control step", _positive)
-    rover_slip: float = _field(0.8, "dynamic", "kinematic real rover: share of the turn lost to wheel slip", _unit)
-
-    def replace(self, **changes) -> "Config":
-        return dataclasses.replace(self, **changes)
-
-    def to_dict(self) -> dict:
-        return {f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v)
-                for f in dataclasses.fields(self)}
+def components() -> list[tuple[str, object]]:
+    """``(where, module)`` of everything that declares fields, in ``--help`` order."""
+    out = [("engine", sys.modules[__name__]), ("learners", learner), ("networks", networks),
+           ("actions", actions)]
+    out += [(f"learner {m.__name__.split('.')[-1]}", m) for m in algorithms.learners()]
+    out += [("exploration", exploration)]
+    out += [(f"replay {name}", replay_lib.structure(name)) for name in replay_lib.STRUCTURES]
+    out += [("hindsight", hindsight)]
+    out += [(f"env {name}", envs_mjx.get(name)) for name in envs_mjx.ENVS]
+    return out
 
 
-FIELDS = {f.name: f for f in dataclasses.fields(Config)}
-_TYPES = typing.get_type_hints(Config)
-STATIC_FIELDS = tuple(n for n, f in FIELDS.items() if f.metadata["kind"].startswith("static"))
+def _declared():
+    """Every field once (components may share a declaration), every derived value, every check."""
+    fields, owner, derived, checks = {}, {}, [FAMILY], []
+    for where, module in components():
+        for f in CORE if module.__name__ == __name__ else getattr(module, "FIELDS", ()):
+            if f.name in fields and fields[f.name] != f:
+                raise TypeError(f"config field {f.name!r} is declared differently by {owner[f.name]} and {where}")
+            fields.setdefault(f.name, f)
+            owner.setdefault(f.name, where)
+        derived += [d for d in getattr(module, "DERIVED", ()) if d not in derived]
+        if hasattr(module, "check"):
+            checks.append((where, module))
+    return fields, owner, derived, checks
+
+
+FIELDS, OWNER, DERIVED, _CHECKS = _declared()
+STATIC_FIELDS = tuple(n for n, f in FIELDS.items() if f.static)
+
+
+def _replace(self, **changes):
+    return dataclasses.replace(self, **changes)
+
+
+def _to_dict(self) -> dict:
+    return {f: (list(v) if isinstance(v := getattr(self, f), tuple) else v) for f in FIELDS}
+
+
+Config = dataclasses.make_dataclass(
+    "Config", [(n, object, dataclasses.field(default=f.default)) for n, f in FIELDS.items()], frozen=True,
+    namespace={"replace": _replace, "to_dict": _to_dict,
+               "__doc__": "Everything one agent's run needs; ``--set key=value`` overrides any field."})
+Config.__module__ = __name__
+
+
+class _StaticProperties:
+    @property
+    def learner(self):
+        """The learner module of this graph (``algorithms/<family>.py``)."""
+        return algorithms.get(self.family)
+
+    @property
+    def discrete(self) -> bool:
+        """Whether the learner acts discretely (DQN/DDQN) or continuously (DDPG, ...)."""
+        return self.learner.DISCRETE
+
+    @property
+    def total_steps(self) -> int:
+        return self.episodes * self.steps_per_episode
+
+    @property
+    def num_evals(self) -> int:
+        return self.episodes // self.eval_every
+
+    @property
+    def num_chunks(self) -> int:
+        return self.episodes // self.chunk_episodes
+
+
+_GROUP_DERIVED = [d for d in DERIVED if d.group]
+# Defaults let a run directory written before a field existed still load (``Static(**saved)``).
+Static = dataclasses.make_dataclass(
+    "Static", [(n, object, dataclasses.field(default=FIELDS[n].default)) for n in STATIC_FIELDS]
+    + [(d.name, object, dataclasses.field(default=False if d.dtype is bool else None)) for d in _GROUP_DERIVED],
+    bases=(_StaticProperties,), frozen=True,
+    namespace={"__doc__": "The shape-fixing part of a config: one compiled graph per distinct value."})
+Static.__module__ = __name__
+
+_AGENT_DATA = [(n, f.array_dtype) for n, f in FIELDS.items() if f.array_dtype is not None]
+_AGENT_DATA += [(d.name, np.dtype(d.dtype)) for d in DERIVED if not d.group]
+HParams = NamedTuple("HParams", [(n, np.ndarray) for n, _ in _AGENT_DATA])
+HParams.__doc__ = "The dynamic part of a config as arrays (one row per agent once stacked)."
+HParams.__module__ = __name__
 
 
 def describe_fields() -> str:
-    """A table of every config field, its kind, default and meaning (for ``--help``)."""
+    """A table of every config field, where it is declared, its kind, default and meaning (for ``--help``)."""
     rows = []
     for name, f in FIELDS.items():
-        default = f.default if f.default is not None else "auto"
-        if isinstance(default, tuple):
-            default = ",".join(map(str, default))
-        rows.append(f"  {name:<18} {f.metadata['kind']:<8} {str(default):<10} {f.metadata['help']}")
+        default = "auto" if f.default is None else ",".join(map(str, f.default)) if isinstance(f.default, tuple) \
+            else f.default
+        kind = "static" if f.static else "dynamic"
+        rows.append(f"  {name:<18} {kind:<8} {str(default):<10} {f.help}  [{OWNER[name]}]")
     return "\n".join(rows)
 
 
-def _type_name(tp) -> str:
-    if tp is tuple:
-        return "a comma-separated list of integers"
-    base = [a for a in typing.get_args(tp) if a is not type(None)] or [tp]
-    name = {int: "an integer", float: "a number", str: "a string", bool: "true or false"}[base[0]]
-    return name + (" or 'auto'" if type(None) in typing.get_args(tp) else "")
+def describe_components() -> str:
+    """The registered components of each kind (for ``--list``)."""
+    learners = ", ".join(f"{m.__name__.split('.')[-1]} ({'/'.join(m.ALGORITHMS)})" for m in algorithms.learners())
+    return "\n".join([f"learners (M)        {learners}",
+                      f"exploration (E)     {', '.join(m.name for m in exploration.METHODS)}",
+                      f"replay (RM)         {', '.join(replay_lib.names())}; hindsight {', '.join(hindsight.MODES)}",
+                      "environments (RF)   " + "; ".join(f"{e} ({', '.join(envs_mjx.get(e).REWARDS)})"
+                                                          for e in envs_mjx.ENVS)])
+
+
+def _type_name(f: Field) -> str:
+    name = {int: "an integer", float: "a number", str: "a string", bool: "true or false",
+            tuple: "a comma-separated list of integers"}[f.value_type]
+    return name + (" or 'auto'" if f.auto else "")
 
 
 def coerce(key: str, value):
@@ -155,11 +208,10 @@ def coerce(key: str, value):
         near = difflib.get_close_matches(key, FIELDS, n=1)
         hint = f" (did you mean '{near[0]}'?)" if near else ""
         raise ConfigError(f"unknown config key '{key}'{hint}; see --help for the list of keys")
-    tp = _TYPES[key]
-    optional = type(None) in typing.get_args(tp)
-    base = next((a for a in typing.get_args(tp) if a is not type(None)), tp)
-    bad = ConfigError(f"invalid value {value!r} for {key}: expected {_type_name(tp)}")
-    if optional and (value is None or (isinstance(value, str) and value.lower() in ("auto", "none"))):
+    f = FIELDS[key]
+    base = f.value_type
+    bad = ConfigError(f"invalid value {value!r} for {key}: expected {_type_name(f)}")
+    if f.auto and (value is None or (isinstance(value, str) and value.strip().lower() in ("auto", "none"))):
         return None
     try:
         if base is tuple:
@@ -188,7 +240,7 @@ def coerce(key: str, value):
         if not isinstance(value, str):
             raise ValueError
         return value
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise bad from None
 
 
@@ -201,121 +253,59 @@ def parse_set(item: str) -> tuple[str, object]:
     return key, coerce(key, value)
 
 
-def validate(cfg: Config) -> None:
+def _range_error(f: Field, value) -> str | None:
+    """Why ``value`` does not fit the field's per-agent array (uint32 seeds, int32 counts), or None."""
+    dtype = f.array_dtype
+    if value is None or dtype is None or f.data is not None:
+        return None
+    if dtype.kind in "iu":
+        info = np.iinfo(dtype)
+        if not info.min <= value <= info.max:
+            return f"must be in [{info.min}, {info.max:,}] (stored as {dtype.name})"
+    elif dtype.kind == "f" and abs(value) > float(np.finfo(dtype).max):
+        return f"must be within +-{float(np.finfo(dtype).max):.3g} (stored as {dtype.name})"
+    return None
+
+
+def validate(cfg) -> None:
     """Raise ``ConfigError`` naming the first out-of-range value and what is allowed."""
-
-    def choice(key, allowed):
-        if getattr(cfg, key) not in allowed:
-            raise ConfigError(f"invalid {key} {getattr(cfg, key)!r}: allowed are {', '.join(allowed)}")
-
-    choice("env", envs_mjx.ENVS)
-    choice("algorithm", tuple(ALGORITHMS))
-    if cfg.exploration is not None and cfg.exploration not in explorations(cfg.algorithm):
-        raise ConfigError(f"invalid exploration {cfg.exploration!r} for {cfg.algorithm}: allowed are "
-                          f"{', '.join(explorations(cfg.algorithm))}")
-    choice("replay", REPLAYS)
-    choice("hindsight", HINDSIGHT)
-    choice("rover_agent", ("simple", "real"))
-    choice("rover_backend", ("kinematic", "mjx"))
-    choice("reward", tuple(envs_mjx.get(cfg.env).REWARDS))
     for name, f in FIELDS.items():
-        check = f.metadata["check"]
-        if check is not None and (msg := check(getattr(cfg, name))):
-            raise ConfigError(f"invalid {name} {getattr(cfg, name)!r}: {msg}")
-    if any(h < 1 for h in cfg.hidden):
-        raise ConfigError(f"invalid hidden {cfg.hidden!r}: every layer needs >= 1 unit")
-    if cfg.algorithm == "ddpg" and len(cfg.hidden) < 2:
-        raise ConfigError(f"invalid hidden {cfg.hidden!r} for ddpg: needs >= 2 layers (the action joins the 2nd)")
-    if cfg.env == "rover" and ALGORITHMS[cfg.algorithm] in DISCRETE_FAMILIES:
-        raise ConfigError(f"invalid algorithm {cfg.algorithm!r} for the rover: its two actuators need ddpg")
-    if cfg.discrete_actions < 2:
-        raise ConfigError(f"invalid discrete_actions {cfg.discrete_actions}: must be >= 2")
-    if cfg.batch_size > cfg.capacity:
-        raise ConfigError(f"invalid batch_size {cfg.batch_size}: must be <= capacity ({cfg.capacity})")
-    if cfg.max_batch is not None and cfg.batch_size > cfg.max_batch:
-        raise ConfigError(f"invalid batch_size {cfg.batch_size}: must be <= max_batch ({cfg.max_batch})")
-    if cfg.n_max is not None and cfg.n > cfg.n_max:
-        raise ConfigError(f"invalid n {cfg.n}: must be <= n_max ({cfg.n_max})")
-    if cfg.eval_every > cfg.episodes:
-        raise ConfigError(f"invalid eval_every {cfg.eval_every}: must be <= episodes ({cfg.episodes})")
-    if cfg.episodes % cfg.chunk_episodes:
-        raise ConfigError(f"invalid chunk_episodes {cfg.chunk_episodes}: must divide episodes ({cfg.episodes})")
+        value = getattr(cfg, name)
+        if f.choices is not None and value is not None and value not in (allowed := f.choices(cfg)):
+            scope = f" for {cfg.algorithm}" if name == "exploration" else ""
+            raise ConfigError(f"invalid {name} {value!r}{scope}: allowed are {', '.join(allowed)}")
+        if value is not None and ((f.check and (msg := f.check(value))) or (msg := _range_error(f, value))):
+            raise ConfigError(f"invalid {name} {value!r}: {msg}")
+    env, learner_module = envs_mjx.get(cfg.env), _family(cfg)
+    for where, module in _CHECKS:
+        applies = (not where.startswith(("learner ", "env ")) or module in (learner_module, env))
+        if applies and (msg := module.check(cfg)):
+            raise ConfigError(msg)
 
 
-@dataclass(frozen=True)
-class Static:
-    """The shape-fixing part of a config: one compiled graph per distinct value."""
-
-    env: str
-    family: str
-    episodes: int
-    steps_per_episode: int
-    eval_every: int
-    eval_episodes: int
-    warmup_steps: int
-    chunk_episodes: int
-    hidden: tuple
-    discrete_actions: int
-    slots: int  # replay slots actually allocated: min(capacity, episodes x steps)
-    max_batch: int
-    n_max: int
-    rover_agent: str = "simple"
-    rover_backend: str = "kinematic"
-    rover_substeps: int = 5
-    train_every: int = 1
-    prioritized: bool = False  # a sum-tree memory (some agent uses PPROP or PRANK)
-    goal_input: bool = False  # networks see obs || goal (some agent uses goal, HER or HERGD)
-
-    @property
-    def discrete(self) -> bool:
-        """Whether the learner acts discretely (DQN/DDQN) or continuously (DDPG)."""
-        return self.family in DISCRETE_FAMILIES
-
-    @property
-    def total_steps(self) -> int:
-        return self.episodes * self.steps_per_episode
-
-    @property
-    def num_evals(self) -> int:
-        return self.episodes // self.eval_every
-
-    @property
-    def num_chunks(self) -> int:
-        return self.episodes // self.chunk_episodes
+def group_key(cfg) -> tuple:
+    """Configs with equal keys share a graph: their static fields and learner family agree."""
+    return (algorithms.family_of(cfg.algorithm),) + tuple(getattr(cfg, k) for k in STATIC_FIELDS)
 
 
-def group_key(cfg: Config) -> tuple:
-    """Configs with equal keys share a graph (``algorithm`` counts through its family)."""
-    return tuple(ALGORITHMS[cfg.algorithm] if k == "algorithm" else getattr(cfg, k) for k in STATIC_FIELDS)
+def resolve_agent(cfg):
+    """Fill the per-agent 'auto' fields (the annealing horizon, the exploration method)."""
+    return cfg.replace(**{n: f.resolve(cfg) for n, f in FIELDS.items() if f.resolve and getattr(cfg, n) is None})
 
 
-def resolve_agent(cfg: Config) -> Config:
-    """Fill the per-agent 'auto' fields: the annealing horizon and the exploration method."""
-    return cfg.replace(explore_steps=cfg.explore_steps or cfg.episodes * cfg.steps_per_episode,
-                       exploration=cfg.exploration or explorations(cfg.algorithm)[0])
-
-
-def resolve_group(configs: list[Config]) -> tuple[Static, list[Config]]:
+def resolve_group(configs: list) -> tuple:
     """Fill the 'auto' fields of configs that share a graph; return its ``Static`` and the resolved configs."""
-    first = configs[0]
-    max_batch = first.max_batch or max(c.batch_size for c in configs)
-    n_max = first.n_max or max(c.n for c in configs)
-    resolved = [resolve_agent(c).replace(max_batch=max_batch, n_max=n_max) for c in configs]
+    shared = {n: f.resolve_group(configs) for n, f in FIELDS.items()
+              if f.resolve_group and getattr(configs[0], n) is None}
+    resolved = [resolve_agent(c).replace(**shared) for c in configs]
     for c in resolved:
         validate(c)
-    static = Static(
-        env=first.env, family=ALGORITHMS[first.algorithm], episodes=first.episodes, steps_per_episode=first.steps_per_episode,
-        eval_every=first.eval_every, eval_episodes=first.eval_episodes, warmup_steps=first.warmup_steps,
-        train_every=first.train_every, chunk_episodes=first.chunk_episodes, hidden=tuple(first.hidden),
-        discrete_actions=first.discrete_actions,
-        slots=min(first.capacity, first.episodes * first.steps_per_episode),
-        max_batch=max_batch, n_max=n_max, rover_agent=first.rover_agent, rover_backend=first.rover_backend,
-        rover_substeps=first.rover_substeps, prioritized=any(c.replay != "expr" for c in configs),
-        goal_input=any(c.hindsight != "none" for c in configs))
-    return static, resolved
+    first = resolved[0]
+    values = {n: (tuple(v) if isinstance(v := getattr(first, n), list) else v) for n in STATIC_FIELDS}
+    return Static(**values, **{d.name: d.of(resolved) for d in _GROUP_DERIVED}), resolved
 
 
-def group_configs(configs: list[Config]) -> list[tuple[Static, list[int], list[Config]]]:
+def group_configs(configs: list) -> list[tuple]:
     """Split agents into graphs: ``[(static, agent_indices, resolved_configs), ...]`` in first-seen order."""
     groups: dict[tuple, list[int]] = {}
     for i, c in enumerate(configs):
@@ -327,59 +317,21 @@ def group_configs(configs: list[Config]) -> list[tuple[Static, list[int], list[C
     return out
 
 
-class HParams(NamedTuple):
-    """The dynamic part of a config as arrays (one row per agent once stacked)."""
-
-    seed: np.ndarray  # uint32
-    lr: np.ndarray
-    actor_lr: np.ndarray
-    critic_lr: np.ndarray
-    l2: np.ndarray
-    gamma: np.ndarray
-    tau: np.ndarray
-    double: np.ndarray  # 1.0 for DDQN, 0.0 for DQN
-    batch_size: np.ndarray  # int32
-    exploration: np.ndarray  # int32 index into the learner kind's exploration names
-    eps_start: np.ndarray
-    eps_end: np.ndarray
-    explore_steps: np.ndarray
-    replay: np.ndarray  # int32 index into REPLAYS
-    hindsight: np.ndarray  # int32 index into HINDSIGHT
-    per_alpha: np.ndarray  # 0 for EXPR agents: EXPR is PPROP with alpha 0
-    per_beta0: np.ndarray
-    her_k: np.ndarray
-    input_scale: np.ndarray
-    input_shift: np.ndarray
-    ou_theta: np.ndarray
-    ou_mu: np.ndarray
-    ou_sigma: np.ndarray
-    reward: np.ndarray  # int32 index into the environment's REWARDS
-    n: np.ndarray  # int32
-    target_seed: np.ndarray  # uint32
-    random_goal: np.ndarray  # bool
-    rover_slip: np.ndarray
-    max_torque: np.ndarray
-
-
-def hparams(cfg: Config) -> HParams:
+def hparams(cfg) -> HParams:
     """One config's dynamic values as typed scalars."""
     cfg = resolve_agent(cfg)
-    f32 = np.float32
-    return HParams(
-        seed=np.uint32(cfg.seed), lr=f32(cfg.lr), actor_lr=f32(cfg.actor_lr), critic_lr=f32(cfg.critic_lr),
-        l2=f32(cfg.l2), gamma=f32(cfg.gamma), tau=f32(cfg.tau), double=f32(cfg.algorithm == "ddqn"),
-        batch_size=np.int32(cfg.batch_size),
-        exploration=np.int32(explorations(cfg.algorithm).index(cfg.exploration)),
-        eps_start=f32(cfg.eps_start), eps_end=f32(cfg.eps_end), explore_steps=f32(cfg.explore_steps),
-        replay=np.int32(REPLAYS.index(cfg.replay)), hindsight=np.int32(HINDSIGHT.index(cfg.hindsight)),
-        per_alpha=f32(0.0 if cfg.replay == "expr" else cfg.per_alpha), per_beta0=f32(cfg.per_beta0),
-        her_k=f32(cfg.her_k), input_scale=f32(cfg.input_scale), input_shift=f32(cfg.input_shift),
-        ou_theta=f32(cfg.ou_theta), ou_mu=f32(cfg.ou_mu), ou_sigma=f32(cfg.ou_sigma),
-        reward=np.int32(list(envs_mjx.get(cfg.env).REWARDS).index(cfg.reward)),
-        n=np.int32(cfg.n), target_seed=np.uint32(cfg.target_seed),
-        random_goal=np.bool_(cfg.random_goal), rover_slip=f32(cfg.rover_slip), max_torque=f32(cfg.max_torque))
+    derived = {d.name: d.of for d in DERIVED if not d.group}
+    values = []
+    for name, dtype in _AGENT_DATA:
+        if name in derived:
+            value = derived[name](cfg)
+        else:
+            f = FIELDS[name]
+            value = f.data(cfg) if f.data else getattr(cfg, name)
+        values.append(np.asarray(value, dtype)[()])
+    return HParams(*values)
 
 
-def stack_hparams(configs: list[Config]) -> HParams:
+def stack_hparams(configs: list) -> HParams:
     rows = [hparams(c) for c in configs]
     return HParams(*(np.stack(col) for col in zip(*rows)))

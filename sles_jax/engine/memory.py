@@ -4,7 +4,7 @@ Per graph, the estimate is its carried state -- replay memories, network
 parameters, optimizer and exploration states, environment states, computed
 exactly from ``jax.eval_shape`` of ``init`` -- plus a working set for one
 step's minibatch activations and gradients (every agent, ``max_batch`` rows,
-every layer's width, for each network pass: 8 for DQN/DDQN, 16 for DDPG) and
+every layer's width, for each network pass the learner declares: 8 for DQN/DDQN, 16 for DDPG) and
 for the greedy test episodes.  The chunk donates its state, so the state is
 counted once.  Graphs run one after another, so the largest one decides;
 with the agent axis sharded, each device holds its share.
@@ -20,7 +20,6 @@ import numpy as np
 from sles_jax.engine.config import ConfigError, Static
 
 GiB = 2**30
-PASSES = {"dqn": 8, "ddpg": 16}
 
 
 @dataclass
@@ -51,7 +50,7 @@ def estimate(static: Static, abstract_carry, agents: int, obs_size: int) -> Esti
     replay = nbytes(abstract_carry.agents.replay)
     other = nbytes(abstract_carry) - replay
     width = sum(static.hidden) + 4 * obs_size  # hidden layers plus inputs (obs, goal) and outputs
-    per_row = width * 4 * PASSES[static.family]
+    per_row = width * 4 * static.learner.PASSES
     working = agents * (static.max_batch * per_row + static.eval_episodes * width * 4 * 4)
     return Estimate(replay, other, working)
 

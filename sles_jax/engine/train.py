@@ -32,7 +32,7 @@ import jax
 import jax.numpy as jnp
 
 import envs_mjx
-from algorithms import actions as actions_lib, ddpg, dqn, exploration, replay as replay_lib
+from algorithms import actions as actions_lib, exploration, networks, replay as replay_lib
 from algorithms.replay import Transition, hindsight
 from sles_jax.engine.config import Static
 
@@ -77,24 +77,18 @@ def components(static: Static) -> Components:
     """The environment, action mapping, learner (M) and network input of a static config."""
     env = envs_mjx.get(static.env)
     actions = actions_lib.make(env, static, static.discrete)
-    make = {"dqn": dqn.make, "ddpg": ddpg.make}[static.family]
 
     def net_input(obs, goal_in, hp):
-        """``obs`` (``|| goal_in`` with goal inputs) as ``input_scale * x + input_shift``.
-
-        The HER paper normalises network inputs by running mean and standard
-        deviation; for uniformly random bits that converges to ``2 x - 1``
-        (``input_scale=2, input_shift=-1``), which this fixed, exportable map gives exactly.
-        """
+        """``obs`` (``|| goal_in`` with goal inputs) through the input map (``networks.input_map``)."""
         x = obs.astype(jnp.float32)
         if goal_in is not None:
             x = jnp.concatenate([x, goal_in.astype(jnp.float32)], axis=-1)
-        return hp.input_scale * x + hp.input_shift
+        return networks.input_map(x, hp)
 
     def features(obs, goal, hp, discovered):
         return net_input(obs, hindsight.goal_input(goal, hp, discovered) if static.goal_input else None, hp)
 
-    return Components(env, actions, make(static.hidden, actions.size), net_input, features)
+    return Components(env, actions, static.learner.make(static.hidden, actions.size), net_input, features)
 
 
 def make_train(static: Static) -> Train:
@@ -141,7 +135,8 @@ def make_train(static: Static) -> Train:
         goal_in = batch.goal if static.goal_input else None  # relabelled: already the network's goal input
         batch = batch._replace(obs=net_input(batch.obs, goal_in, hp), next_obs=net_input(batch.next_obs, goal_in, hp))
         mask = jnp.arange(static.max_batch) < hp.batch_size
-        learner_state, td, loss = learner.update(agent.learner, batch, weights, mask, action_mask, hp)
+        learner_state, td, loss = learner.update(agent.learner, batch, weights, mask, action_mask, hp,
+                                                 jax.random.fold_in(key, 2))
         return learner_state, indices, td, mask, loss
 
     def skip_learning(agent, replay_state, key, action_mask, hp, t):
@@ -168,8 +163,9 @@ def make_train(static: Static) -> Train:
         mask = actions.mask(params)
         key, k_act, k_env, k_reset, k_learn = jax.random.split(agent.key, 5)
         goal = goal_of(params, agent.env_state)
-        greedy = learner.greedy(agent.learner.params, features(agent.obs, goal, hp, agent.discovered), mask)
-        action, explore_state = explore.act(agent.explore, k_act, greedy, mask, hp, t)
+        x = features(agent.obs, goal, hp, agent.discovered)
+        behaviour = learner.act(agent.learner.params, x, mask, jax.random.fold_in(k_act, 1))
+        action, explore_state = explore.act(agent.explore, k_act, behaviour, mask, hp, t)
         env_action = actions.to_env(action, params)
         env_state, next_obs, terminal = env.step(params, agent.env_state, env_action, k_env)
         r = reward(hp, params, agent.obs, env_action, next_obs, env.goal(params, agent.env_state))

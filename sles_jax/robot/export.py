@@ -56,14 +56,14 @@ def exported(run_dir, index: int) -> Exported:
     env, actions, *_ = components(static)
     hp = jax.tree.map(jnp.asarray, hparams(config))
     env_params = env.params_from(static, hp)
-    net = policy.params["actor"] if static.family == "ddpg" else policy.params
+    net = static.learner.acting_network(policy.params)
     layers = sorted(net["params"], key=lambda name: int(name.split("_")[1]))
     kernels = [np.asarray(net["params"][n]["kernel"], np.float32) for n in layers]
     biases = [np.asarray(net["params"][n]["bias"], np.float32) for n in layers]
     obs_size = env.obs_size(static)
     goal = np.zeros(0, np.float32)
     if static.goal_input:
-        if config.random_goal:
+        if policy.default_goal is None:
             raise ConfigError("this agent was trained on random goals; export bakes in a fixed goal")
         goal = np.asarray(hindsight.goal_input(jnp.asarray(policy.default_goal), hp, jnp.bool_(policy.discovered)),
                           np.float32)

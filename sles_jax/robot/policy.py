@@ -26,8 +26,9 @@ class Policy:
         hp = jax.tree.map(jnp.asarray, hparams(config))
         env_params = env.params_from(static, hp)
         mask = actions.mask(env_params)
-        self.default_goal = None if config.random_goal else np.asarray(env.goal(env_params, env.reset(
-            env_params, jax.random.PRNGKey(0))[0]))
+        fixed = bool(env.goal_is_fixed(env_params))
+        self.default_goal = np.asarray(env.goal(env_params, env.reset(env_params, jax.random.PRNGKey(0))[0])) \
+            if fixed else None
 
         def act(p, obs, goal):
             x = features(obs, goal, hp, jnp.bool_(discovered))

@@ -1,0 +1,165 @@
+"""What a component declares about itself, and the typed interfaces of the four kinds (thesis eq. 3.3).
+
+A component -- a learner (M), an exploration method (E), a replay memory (RM)
+or an environment with its reward functions (RF) -- lists its hyperparameters
+as :class:`Field` s in its own module (``FIELDS``), the per-agent values it
+derives from a config as :class:`Derived` (``DERIVED``), and optionally a
+``check(cfg) -> message | None`` for rules across fields.  The engine builds
+the run configuration, its static part, the per-agent arrays, validation and
+``--help`` from these declarations, so a new hyperparameter is written once,
+next to the code that reads it.
+
+*Static* fields fix array shapes or the program (agents that differ in one
+compile separately); *dynamic* ones become one array entry per agent, so
+agents that differ only in them share one compiled graph.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable, Optional, Protocol, runtime_checkable
+
+import numpy as np
+
+ArrayFn = Callable[[Any], Any]
+
+
+@dataclass(frozen=True)
+class Field:
+    """One config field: ``--set name=value`` sets it, ``--help`` shows it."""
+
+    name: str
+    default: Any
+    help: str
+    static: bool = False  # fixes shapes/the program; else per-agent data
+    type: Optional[type] = None  # int | float | str | bool | tuple (of ints); None: the default's type
+    dtype: Any = "auto"  # the per-agent array's dtype; None: no array (a selector other fields derive from)
+    check: Optional[Callable[[Any], Optional[str]]] = None  # value -> why it is invalid, or None
+    choices: Optional[Callable[[Any], tuple]] = None  # config -> the allowed values
+    data: Optional[ArrayFn] = None  # config -> the agent's array value, if not the field's own value
+    resolve: Optional[ArrayFn] = None  # 'auto' (None) per agent: config -> value
+    resolve_group: Optional[Callable[[list], Any]] = None  # 'auto' over a graph's configs -> value
+
+    @property
+    def value_type(self) -> type:
+        return self.type or type(self.default)
+
+    @property
+    def auto(self) -> bool:
+        return self.resolve is not None or self.resolve_group is not None
+
+    @property
+    def array_dtype(self):
+        """The dtype of this field's per-agent array, or None if it has none."""
+        if self.static or self.dtype is None:
+            return None
+        if self.dtype != "auto":
+            return np.dtype(self.dtype)
+        return np.dtype({float: np.float32, int: np.int32, bool: np.bool_}[self.value_type])
+
+
+@dataclass(frozen=True)
+class Derived:
+    """A value computed from the config, not set by the user.
+
+    Per agent (``group=False``): ``of(config)``, an array entry of ``dtype``
+    (DDQN's ``double`` flag).  Per graph (``group=True``): ``of(configs)``,
+    part of the graph's static config (``prioritized``: a sum tree if any agent
+    prioritizes).
+    """
+
+    name: str
+    dtype: Any
+    of: Callable
+    group: bool = False
+
+
+@runtime_checkable
+class LearnerModule(Protocol):
+    """M: a learner module (``algorithms/dqn.py``) registered in ``algorithms.LEARNERS``.
+
+    ``make(hidden, action_size) -> Learner`` gives the pure functions
+    (``algorithms.learner.Learner``); ``acting_network(params)`` the flax
+    parameters of the acting MLP (export, serving); ``PASSES`` the network
+    passes per minibatch row of one update (the memory estimate).
+    """
+
+    ALGORITHMS: tuple  # the names ``algorithm=`` takes (DQN and DDQN share one learner)
+    DISCRETE: bool  # acts by an index into Q-values, or by a vector in [-1, 1]^d
+    PASSES: int
+    FIELDS: tuple
+
+    def make(self, hidden: tuple, action_size: int) -> Any: ...
+
+    def acting_network(self, params) -> Any: ...
+
+
+@runtime_checkable
+class ExplorationMethod(Protocol):
+    """E: ``act(state, key, action, action_mask, hp, t) -> (action, state)`` on the learner's behaviour action."""
+
+    name: str
+    discrete: bool
+    act: Callable
+
+
+@runtime_checkable
+class ReplayMemory(Protocol):
+    """RM: a Flashbax-style bundle over a state pytree (``algorithms/replay/__init__.py`` lists the calls)."""
+
+    init: Callable
+    add: Callable
+    sample: Callable
+    update: Callable
+    end_episode: Callable
+
+
+@runtime_checkable
+class EnvironmentModule(Protocol):
+    """An environment with its reward functions (RF, thesis 3.1), registered in ``envs_mjx.ENVS``.
+
+    ``envs_mjx/__init__.py`` describes each call.
+    """
+
+    FIELDS: tuple
+    REWARDS: dict
+    OBS_DTYPE: Any
+    HAS_TERMINAL: bool
+    ACTION: str
+
+    def default_config(self) -> dict: ...
+
+    def params_from(self, static, hp) -> Any: ...
+
+    def obs_size(self, static) -> int: ...
+
+    def reset(self, params, key) -> tuple: ...
+
+    def step(self, params, state, action, key) -> tuple: ...
+
+    def goal(self, params, state) -> Any: ...
+
+    def goal_is_fixed(self, params) -> Any: ...
+
+    def success(self, params, achieved, goal) -> Any: ...
+
+    def solved(self, params, steps_to_success) -> Any: ...
+
+
+def positive(v):
+    return None if v >= 1 else "must be >= 1"
+
+
+def nonneg(v):
+    return None if v >= 0 else "must be >= 0"
+
+
+def unit(v):
+    return None if 0.0 <= v <= 1.0 else "must be in [0, 1]"
+
+
+def above_zero(v):
+    return None if v > 0 else "must be > 0"
+
+
+def positive_or_auto(v):
+    return None if v is None or v >= 1 else "must be >= 1 or 'auto'"

@@ -1,14 +1,17 @@
 """Environments as pure functions over pytrees (thesis 3.4, chapter 4).
 
-Every environment module exposes the same small interface, so the training
-loop never special-cases one:
+Every environment module exposes the same small interface
+(``algorithms.declare.EnvironmentModule``), so the training loop never
+special-cases one, and registers with one line in ``ENVS``:
 
+``FIELDS``, ``check(cfg)``      its own config fields (``algorithms.declare.Field``) and cross-field rule
 ``default_config()``            config defaults for runs on it (steps per episode, ...)
 ``default_params(...)``         parameters of one task instance
 ``params_from(static, hp)``     the same from a run's static config and dynamic hparams
 ``reset(params, key)``          -> ``(state, obs)``
 ``step(params, state, a, key)`` -> ``(state, obs, done)``; ``done`` = terminal
 ``goal / success / solved``     what the reward functions and the evaluation test
+``goal_is_fixed(params)``       whether the goal is the task's own (else a policy needs its goal given)
 ``REWARDS``                     name -> reward function (thesis 3.1: the agent's side)
 ``OBS_DTYPE, obs_size``          observations
 ``HAS_TERMINAL``                whether ``step`` can report a terminal state (then the loop resets there)
@@ -20,7 +23,12 @@ from __future__ import annotations
 import importlib
 from types import ModuleType
 
-ENVS = ("bitflip", "pendulum", "rover")
+ENVS = (
+    "bitflip",
+    "pendulum",
+    "rover",
+    "chain",
+)
 
 
 def get(name: str) -> ModuleType:

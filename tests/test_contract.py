@@ -1,0 +1,126 @@
+"""The component contract: every registered environment, learner and memory satisfies its typed protocol,
+and every environment runs through the training loop -- the one with terminal states included."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import algorithms
+import envs_mjx
+from algorithms import exploration
+from algorithms.declare import EnvironmentModule, ExplorationMethod, LearnerModule, ReplayMemory
+from algorithms.replay import get as replay_get
+from sles_jax.engine.config import FIELDS, Config, group_configs, stack_hparams
+from sles_jax.engine.train import make_train
+
+# Each registered environment with a config that runs it small, and a learner that fits its actions.
+CASES = {
+    "bitflip": {"n": 5, "algorithm": "ddqn"},
+    "pendulum": {"algorithm": "ddpg"},
+    "rover": {"algorithm": "ddpg", "rover_agent": "real"},
+    "chain": {"chain_length": 4, "algorithm": "ddqn"},
+}
+
+
+def test_every_registered_environment_has_a_case():
+    assert set(CASES) == set(envs_mjx.ENVS)
+
+
+def static_and_hp(env: str, **extra):
+    cfg = Config(**{**envs_mjx.get(env).default_config(), "env": env, **CASES[env], "episodes": 2,
+                    "steps_per_episode": 12, "warmup_steps": 4, "batch_size": 8, "hidden": (8, 8), **extra})
+    (static, _, resolved), = group_configs([cfg])
+    return static, resolved[0]
+
+
+@pytest.mark.parametrize("env", envs_mjx.ENVS)
+def test_environment_follows_the_contract(env):
+    module = envs_mjx.get(env)
+    assert isinstance(module, EnvironmentModule)
+    assert {f.name for f in module.FIELDS} <= set(FIELDS) and set(module.default_config()) <= set(FIELDS)
+    static, cfg = static_and_hp(env)
+    hp = jax.tree.map(jnp.asarray, stack_hparams([cfg]))
+    hp = jax.tree.map(lambda x: x[0], hp)
+    params = module.params_from(static, hp)
+    size = module.obs_size(static)
+    if module.ACTION == "discrete":
+        valid = np.flatnonzero(np.asarray(module.action_mask(params)))
+        draw = lambda k: jax.random.choice(k, jnp.asarray(valid))
+    else:
+        low, high = module.action_bounds(params)
+        draw = lambda k: jax.random.uniform(k, (module.action_size(static),), minval=low, maxval=high)
+
+    def rollout(key):
+        k_reset, k_steps = jax.random.split(key)
+        state, obs = module.reset(params, k_reset)
+
+        def step(carry, k):
+            state, obs = carry
+            k_a, k_env = jax.random.split(k)
+            action = draw(k_a)
+            goal = module.goal(params, state)
+            state2, obs2, done = module.step(params, state, action, k_env)
+            rewards = jnp.stack([fn(params, obs, action, obs2, goal) for fn in module.REWARDS.values()])
+            return (state2, obs2), (obs2, done, rewards, module.success(params, goal, goal))
+
+        return obs, jax.lax.scan(step, (state, obs), jax.random.split(k_steps, 30))[1]
+
+    obs0, (obs, done, rewards, goal_reached) = jax.jit(jax.vmap(rollout))(jax.random.split(jax.random.PRNGKey(0), 3))
+    assert obs0.shape == (3, size) and obs0.dtype == module.OBS_DTYPE
+    assert obs.shape == (3, 30, size) and obs.dtype == module.OBS_DTYPE
+    assert done.shape == (3, 30) and done.dtype == jnp.bool_
+    assert rewards.dtype == jnp.float32 and rewards.shape == (3, 30, len(module.REWARDS))
+    assert bool(jnp.all(jnp.isfinite(rewards)))
+    assert bool(jnp.all(goal_reached)), "an achieved goal equal to the goal must count as success"
+    if not module.HAS_TERMINAL:
+        assert not bool(done.any())
+    again = jax.jit(jax.vmap(rollout))(jax.random.split(jax.random.PRNGKey(0), 3))
+    np.testing.assert_array_equal(np.asarray(again[1][0]), np.asarray(obs))  # same key, same rollout
+
+
+@pytest.mark.parametrize("env", envs_mjx.ENVS)
+def test_environment_trains_in_the_loop(env):
+    static, cfg = static_and_hp(env)
+    train = make_train(static)
+    hp = stack_hparams([cfg, cfg.replace(seed=1)])
+    carry = train.init(hp, jax.vmap(jax.random.PRNGKey)(jnp.arange(2)))
+    for _ in range(static.num_chunks):
+        carry, metrics = train.chunk(carry, hp)
+    assert metrics["train_return"].shape == (1, 2) and bool(jnp.all(jnp.isfinite(metrics["train_return"])))
+    assert bool(jnp.all(jnp.isfinite(metrics["loss"]))) and not bool(metrics["diverged"].any())
+
+
+def test_terminal_state_restarts_the_task_within_the_episode():
+    """Chain of 3 cells, random actions: after every terminal transition the next stored one starts at cell 0,
+    and a terminal's stored target bootstraps nothing (the learner sees ``terminal``)."""
+    static, cfg = static_and_hp("chain", chain_length=3, eps_start=1.0, eps_end=1.0, steps_per_episode=60,
+                                episodes=1, warmup_steps=1000)
+    train = make_train(static)
+    hp = stack_hparams([cfg])
+    carry = train.init(hp, jax.random.PRNGKey(3)[None])
+    carry, _ = train.chunk(carry, hp)
+    ring = carry.agents.replay
+    data = jax.tree.map(lambda x: np.asarray(x[0]), ring.data)
+    size = int(ring.size[0])
+    terminal = np.flatnonzero(data.terminal[:size])
+    assert len(terminal) >= 3, "a random walk on 3 cells reaches the end many times in 60 steps"
+    start = np.array([1, 0, 0], np.uint8)
+    for i in terminal:
+        np.testing.assert_array_equal(data.next_obs[i], [0, 0, 1])  # the terminal state is stored as reached
+        assert data.reward[i] == 1.0
+        if i + 1 < size:
+            np.testing.assert_array_equal(data.obs[i + 1], start)  # then the task restarts
+    assert set(np.flatnonzero(data.reward[:size] == 1.0)) == set(terminal)
+
+
+@pytest.mark.parametrize("family", algorithms.LEARNERS)
+def test_every_learner_follows_the_contract(family):
+    module = algorithms.get(family)
+    assert isinstance(module, LearnerModule)
+    assert {f.name for f in module.FIELDS} <= set(FIELDS)
+
+
+def test_every_exploration_method_and_memory_follows_the_contract():
+    assert all(isinstance(m, ExplorationMethod) for m in exploration.METHODS)
+    assert all(isinstance(replay_get(p), ReplayMemory) for p in (False, True))
+    assert not isinstance(object(), ReplayMemory)  # the protocol check can fail

@@ -13,6 +13,7 @@ from types import ModuleType
 LEARNERS = (
     "dqn",
     "ddpg",
+    "td3",
 )
 
 

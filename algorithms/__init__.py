@@ -14,6 +14,7 @@ LEARNERS = (
     "dqn",
     "ddpg",
     "td3",
+    "sac",
 )
 
 

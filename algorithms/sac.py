@@ -71,13 +71,12 @@ def squashed_gaussian(out: jax.Array, key: jax.Array):
 def make(hidden, action_size: int) -> Learner:
     """SAC learner with ``hidden`` layers in all networks and an ``action_size``-dim action."""
     actor = MLP(hidden=tuple(hidden), out=2 * action_size)
-    critic = ddpg.Critic(hidden=tuple(hidden))
-    critics = jax.vmap(critic.apply, in_axes=(0, None, None))  # -> [2, batch]
+    critics = td3.twins(hidden)
     optimizer = optax.scale_by_adam()
 
     def init(key, obs_example, hp) -> State:
         k_actor, k_critic = jax.random.split(key)
-        twins = jax.vmap(lambda k: critic.init(k, obs_example, jnp.zeros((action_size,))))(jax.random.split(k_critic))
+        twins = critics.init(k_critic, obs_example, action_size)
         params = {"actor": actor.init(k_actor, obs_example), "critic": twins}
         log_alpha = jnp.log(jnp.asarray(hp.init_alpha, jnp.float32))
         return State(params, {"critic": twins}, optimizer.init(params["actor"]), optimizer.init(twins), log_alpha,
@@ -96,21 +95,14 @@ def make(hidden, action_size: int) -> Learner:
         k_next, k_now = jax.random.split(key)
         alpha = jnp.exp(state.log_alpha)
         next_action, next_logp = squashed_gaussian(actor.apply(state.params["actor"], batch.next_obs), k_next)
-        next_q = jnp.min(critics(state.target["critic"], batch.next_obs, next_action), axis=0) - alpha * next_logp
+        next_q = jnp.min(critics.apply(state.target["critic"], batch.next_obs, next_action), axis=0) - alpha * next_logp
         y = jax.lax.stop_gradient(batch.reward + hp.gamma * (1.0 - batch.terminal.astype(jnp.float32)) * next_q)
-
-        def critic_loss(p):
-            td = y - critics(p, batch.obs, batch.action)
-            loss = sum(masked_mean(weights * td[i] ** 2, mask) for i in range(2))
-            return loss + hp.l2 * ddpg.l2_penalty(p), td[0]
-
-        (loss, td), grads = jax.value_and_grad(critic_loss, has_aux=True)(state.params["critic"])
-        critic_params, critic_opt = adam_step(optimizer, state.params["critic"], grads, state.critic_opt,
-                                              hp.critic_lr)
+        critic_params, critic_opt, td, loss = critics.step(optimizer, state.params["critic"], state.critic_opt, batch,
+                                                           y, weights, mask, hp)
 
         def actor_loss(p):
             action, logp = squashed_gaussian(actor.apply(p, batch.obs), k_now)
-            q = jnp.min(critics(critic_params, batch.obs, action), axis=0)
+            q = jnp.min(critics.apply(critic_params, batch.obs, action), axis=0)
             return masked_mean(alpha * logp - q, mask), logp
 
         (_, logp), grads = jax.value_and_grad(actor_loss, has_aux=True)(state.params["actor"])

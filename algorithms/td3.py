@@ -52,19 +52,48 @@ class State(NamedTuple):
     updates: jax.Array  # int32, gradient steps taken (the actor moves when updates % policy_delay == 0)
 
 
+class Twins(NamedTuple):
+    """Two of DDPG's critics stacked on a leading axis (TD3, SAC)."""
+
+    critic: ddpg.Critic
+    init: Any  # (key, obs_example, action_size) -> stacked params
+    apply: Any  # (stacked params, obs, action) -> [2, batch]
+    step: Any  # (optimizer, params, opt_state, batch, y, weights, mask, hp) -> (params, opt_state, td of Q1, loss)
+
+
+def twins(hidden) -> Twins:
+    critic = ddpg.Critic(hidden=tuple(hidden))
+    apply = jax.vmap(critic.apply, in_axes=(0, None, None))
+
+    def init(key, obs_example, action_size):
+        return jax.vmap(lambda k: critic.init(k, obs_example, jnp.zeros((action_size,))))(jax.random.split(key))
+
+    def step(optimizer, params, opt_state, batch, y, weights, mask, hp):
+        """Both critics descend ``mean w (y - Qi(s, a))^2 + l2 sum ||W||^2``."""
+        def loss_fn(p):
+            td = y - apply(p, batch.obs, batch.action)
+            loss = sum(masked_mean(weights * td[i] ** 2, mask) for i in range(2))
+            return loss + hp.l2 * ddpg.l2_penalty(p), td[0]
+
+        (loss, td), grads = jax.value_and_grad(loss_fn, has_aux=True)(params)
+        params, opt_state = adam_step(optimizer, params, grads, opt_state, hp.critic_lr)
+        return params, opt_state, td, loss
+
+    return Twins(critic, init, apply, step)
+
+
 def make(hidden, action_size: int) -> Learner:
     """TD3 learner with ``hidden`` layers in all networks and an ``action_size``-dim action."""
     actor = MLP(hidden=tuple(hidden), out=action_size, tanh_output=True)
-    critic = ddpg.Critic(hidden=tuple(hidden))
-    critics = jax.vmap(critic.apply, in_axes=(0, None, None))  # -> [2, batch]
+    critics = twins(hidden)
     optimizer = optax.scale_by_adam()
 
     def init(key, obs_example, hp) -> State:
         del hp
         k_actor, k_critic = jax.random.split(key)
-        twins = jax.vmap(lambda k: critic.init(k, obs_example, jnp.zeros((action_size,))))(jax.random.split(k_critic))
-        params = {"actor": actor.init(k_actor, obs_example), "critic": twins}
-        return State(params, params, optimizer.init(params["actor"]), optimizer.init(twins), jnp.int32(0))
+        twin_params = critics.init(k_critic, obs_example, action_size)
+        params = {"actor": actor.init(k_actor, obs_example), "critic": twin_params}
+        return State(params, params, optimizer.init(params["actor"]), optimizer.init(twin_params), jnp.int32(0))
 
     def greedy(params, obs, action_mask):
         del action_mask
@@ -74,22 +103,15 @@ def make(hidden, action_size: int) -> Learner:
         del action_mask
         noise = jnp.clip(hp.target_noise * jax.random.normal(key, batch.action.shape), -hp.noise_clip, hp.noise_clip)
         next_action = jnp.clip(actor.apply(state.target["actor"], batch.next_obs) + noise, -1.0, 1.0)
-        next_q = critics(state.target["critic"], batch.next_obs, next_action)
+        next_q = critics.apply(state.target["critic"], batch.next_obs, next_action)
         next_q = jnp.where(hp.twin_q, jnp.min(next_q, axis=0), next_q[0])
         y = jax.lax.stop_gradient(batch.reward + hp.gamma * (1.0 - batch.terminal.astype(jnp.float32)) * next_q)
-
-        def critic_loss(p):
-            td = y - critics(p, batch.obs, batch.action)
-            loss = sum(masked_mean(weights * td[i] ** 2, mask) for i in range(2))
-            return loss + hp.l2 * ddpg.l2_penalty(p), td[0]
-
-        (loss, td), grads = jax.value_and_grad(critic_loss, has_aux=True)(state.params["critic"])
-        critic_params, critic_opt = adam_step(optimizer, state.params["critic"], grads, state.critic_opt,
-                                              hp.critic_lr)
+        critic_params, critic_opt, td, loss = critics.step(optimizer, state.params["critic"], state.critic_opt, batch,
+                                                           y, weights, mask, hp)
         first = jax.tree.map(lambda x: x[0], critic_params)
 
         def actor_loss(p):
-            return -masked_mean(critic.apply(first, batch.obs, actor.apply(p, batch.obs)), mask)
+            return -masked_mean(critics.critic.apply(first, batch.obs, actor.apply(p, batch.obs)), mask)
 
         grads = jax.grad(actor_loss)(state.params["actor"])
         actor_params, actor_opt = adam_step(optimizer, state.params["actor"], grads, state.actor_opt, hp.actor_lr)

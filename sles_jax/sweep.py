@@ -14,69 +14,77 @@ import jax
 
 import sles_jax.thesis  # noqa: F401  (registers the thesis's task hooks: figures, protocol, OU study)
 import sweeps
+from sles_jax.engine import cli
 from sles_jax.engine.config import ConfigError, describe_fields, parse_set
+from sles_jax.engine.interrupt import Interrupted
 from sles_jax.engine.sweep import CHECKPOINT_EVERY_S, SweepResult, resume_sweep, run_sweep
 
 __all__ = ["SweepResult", "build_parser", "main", "resume_sweep", "run_sweep"]
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line, exit 2, no usage dump
-        raise ConfigError(message)
-
-
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="python -m sles_jax.sweep", formatter_class=argparse.RawDescriptionHelpFormatter,
-                description="Run a named grid of agents as one compiled, vmapped graph per static config.",
-                epilog="config keys for --set (kind: static fixes the graph, dynamic is vmapped data):\n"
-                + describe_fields())
+    p = cli.Parser(prog="python -m sles_jax.sweep", formatter_class=argparse.RawDescriptionHelpFormatter,
+                   description="Run a named grid of agents as one compiled, vmapped graph per static config.",
+                   epilog="config keys for --set (kind: static fixes the graph, dynamic is vmapped data):\n"
+                   + describe_fields())
     p.add_argument("--grid", help="grid to run (see --list)")
     p.add_argument("--list", action="store_true", help="list the grids with one-line descriptions")
     p.add_argument("--seeds", type=str, default=None, help="seeds per grid point (default: the grid's)")
-    p.add_argument("--out", default=None, help="output directory (default: runs/<grid>-<timestamp>/)")
+    p.add_argument("--out", default=None, type=cli.out_dir,
+                   help="output directory (default: runs/<grid>-<timestamp>/)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config field; repeatable")
     p.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted sweep from its checkpoint")
-    p.add_argument("--checkpoint-every", type=float, default=CHECKPOINT_EVERY_S, metavar="SECONDS",
-                   help=f"seconds between checkpoints (default {CHECKPOINT_EVERY_S:g}; 0: every chunk; -1: never)")
+    p.add_argument("--checkpoint-every", default=CHECKPOINT_EVERY_S, metavar="SECONDS",
+                   type=cli.checked(float, lambda v: True, "a number of seconds (0: after every chunk; "
+                                    "negative: only when interrupted)"),
+                   help=f"seconds between checkpoints (default {CHECKPOINT_EVERY_S:g}; 0: every chunk; "
+                   "-1: only when interrupted, as Ctrl-C and SIGTERM always save one)")
+    p.add_argument("--tensorboard", action="store_true",
+                   help="also write the live progress as TensorBoard event files in RUN_DIR/tensorboard/")
     p.add_argument("--distributed", action="store_true",
                    help="multi-host: call jax.distributed.initialize() first (run the same command on every host)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
 
+def _main(argv) -> int:
+    args = build_parser().parse_args(argv)
+    if args.distributed:
+        jax.distributed.initialize()
+    every = None if args.checkpoint_every < 0 else args.checkpoint_every
+    if args.resume:
+        if args.grid or args.set or args.seeds or args.out:
+            raise ConfigError("--resume takes no --grid, --set, --seeds or --out: the run directory has them")
+        resume_sweep(args.resume, progress=not args.no_progress, checkpoint_every=every,
+                     tensorboard=args.tensorboard)
+        return 0
+    if args.list:
+        for name in sweeps.names():
+            print(f"{name:<20} {sweeps.get(name).description}")
+        return 0
+    if not args.grid:
+        raise ConfigError("--grid is required (see --list for the grids)")
+    grid = sweeps.get(args.grid)
+    seeds = None
+    if args.seeds is not None:
+        try:
+            seeds = int(args.seeds)
+        except ValueError:
+            raise ConfigError(f"invalid --seeds {args.seeds!r}: must be an integer >= 1") from None
+    overrides = dict(parse_set(item) for item in args.set)
+    run_sweep(grid, out=args.out, seeds=seeds, overrides=overrides, progress=not args.no_progress,
+              checkpoint_every=every, tensorboard=args.tensorboard)
+    return 0
+
+
 def main(argv=None) -> int:
     try:
-        args = build_parser().parse_args(argv)
-        if args.distributed:
-            jax.distributed.initialize()
-        every = None if args.checkpoint_every < 0 else args.checkpoint_every
-        if args.resume:
-            if args.grid or args.set or args.seeds or args.out:
-                raise ConfigError("--resume takes no --grid, --set, --seeds or --out: the run directory has them")
-            resume_sweep(args.resume, progress=not args.no_progress, checkpoint_every=every)
-            return 0
-        if args.list:
-            for name in sweeps.names():
-                print(f"{name:<20} {sweeps.get(name).description}")
-            return 0
-        if not args.grid:
-            raise ConfigError("--grid is required (see --list for the grids)")
-        grid = sweeps.get(args.grid)
-        seeds = None
-        if args.seeds is not None:
-            try:
-                seeds = int(args.seeds)
-            except ValueError:
-                raise ConfigError(f"invalid --seeds {args.seeds!r}: must be an integer >= 1") from None
-        overrides = dict(parse_set(item) for item in args.set)
-        run_sweep(grid, out=args.out, seeds=seeds, overrides=overrides, progress=not args.no_progress,
-                  checkpoint_every=every)
-        return 0
-    except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
+        return cli.run(lambda: _main(argv))
+    except Interrupted as e:
+        print(str(e), file=sys.stderr)
+        return 130
+    except KeyboardInterrupt:  # outside the training loop (expanding the grid, writing results)
         print("interrupted", file=sys.stderr)
         return 130
 

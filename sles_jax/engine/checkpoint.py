@@ -4,13 +4,16 @@
 (learners, optimizers, replay memories, exploration and environment states,
 keys) and its per-episode metrics so far, plus a JSON record of where it
 stands.  Orbax writes a step to a temporary directory and renames it when
-complete, so a kill during a save leaves the previous checkpoint intact; only
-the newest complete one is kept.  Finished graphs are written once, to
+complete, so a kill during a save leaves the previous checkpoint intact.  The
+newest two are kept: a resume reads the newest in full and, if it is damaged
+(a truncated file, a disk error), falls back to the one before.  Finished graphs are written once, to
 ``RUN_DIR/partial/graph_<g>.npz``, and never change again.
 """
 from __future__ import annotations
 
 import json
+import shutil
+from dataclasses import dataclass
 from pathlib import Path
 
 import jax
@@ -19,14 +22,35 @@ import orbax.checkpoint as ocp
 from flax import traverse_util
 
 from sles_jax.engine import results
+from sles_jax.engine.config import ConfigError
+
+
+KEEP = 2  # the newest and the one before it, so a checkpoint damaged after its save has a fallback
+
+
+@dataclass
+class Resume:
+    """Where a resumed graph starts: the checkpoint's record, carry and metrics so far (None: from chunk 0)."""
+
+    info: dict | None = None
+    carry: object = None
+    history: dict | None = None
+    notes: tuple = ()  # what the search for it found (damaged checkpoints it passed over)
 
 
 class Checkpoints:
     def __init__(self, run_dir: Path):
         self.dir = (Path(run_dir) / "checkpoints").absolute()
-        options = ocp.CheckpointManagerOptions(max_to_keep=1, enable_async_checkpointing=False,
-                                               cleanup_tmp_directories=True)
-        self.manager = ocp.CheckpointManager(self.dir, options=options)
+        self._manager = None
+
+    @property
+    def manager(self) -> ocp.CheckpointManager:
+        """Made on first use, so a run that never saves has no ``checkpoints/``."""
+        if self._manager is None:
+            options = ocp.CheckpointManagerOptions(max_to_keep=KEEP, enable_async_checkpointing=False,
+                                                   cleanup_tmp_directories=True)
+            self._manager = ocp.CheckpointManager(self.dir, options=options)
+        return self._manager
 
     def save(self, step: int, carry, metrics: dict, info: dict) -> int:
         """Save; returns the checkpoint's size in bytes."""
@@ -37,20 +61,56 @@ class Checkpoints:
         self.manager.wait_until_finished()
         return sum(f.stat().st_size for f in (self.dir / str(step)).rglob("*") if f.is_file())
 
-    def latest_info(self) -> dict | None:
-        step = self.manager.latest_step()
-        if step is None:
-            return None
-        return {**self.manager.restore(step, args=ocp.args.Composite(info=ocp.args.JsonRestore()))["info"],
-                "step": step}
+    def steps(self) -> list[int]:
+        """The complete checkpoints' steps, newest first (Orbax's unfinished temporaries are not steps)."""
+        if not self.dir.is_dir():
+            return []
+        return sorted((int(p.name) for p in self.dir.iterdir() if p.is_dir() and p.name.isdigit()), reverse=True)
 
-    def restore(self, info: dict, abstract_carry):
-        """The carry (placed as ``abstract_carry``'s shardings say) and the metrics of checkpoint ``info``."""
+    def restore(self, step: int, abstract_carries: dict) -> Resume:
+        """Checkpoint ``step`` read in full, its carry placed as ``abstract_carries[graph]`` says."""
+        info = self.manager.restore(step, args=ocp.args.Composite(info=ocp.args.JsonRestore()))["info"]
         abstract_metrics = {k: jax.ShapeDtypeStruct(tuple(shape), np.dtype(dtype))
                             for k, (shape, dtype) in info["metric_shapes"].items()}
-        restored = self.manager.restore(info["step"], args=ocp.args.Composite(
-            carry=ocp.args.StandardRestore(abstract_carry), history=ocp.args.StandardRestore(abstract_metrics)))
-        return restored["carry"], {k: np.asarray(v) for k, v in restored["history"].items()}
+        restored = self.manager.restore(step, args=ocp.args.Composite(
+            carry=ocp.args.StandardRestore(abstract_carries[info["graph"]]),
+            history=ocp.args.StandardRestore(abstract_metrics)))
+        return Resume({**info, "step": step}, restored["carry"],
+                      {k: np.asarray(v) for k, v in restored["history"].items()})
+
+    def graph_of(self, step: int) -> int:
+        return json.loads((self.dir / str(step) / "info" / "metadata").read_text())["graph"]
+
+    def newest_intact(self, abstract_carries: dict) -> Resume:
+        """The newest checkpoint of an unfinished graph (``abstract_carries``' keys) that reads back in full.
+
+        Damaged newer ones are passed over (and removed, so new checkpoints can take their steps); if
+        every checkpoint of the unfinished graph is damaged, a ``ConfigError`` says so and nothing is removed.
+        """
+        damaged = []
+        for step in self.steps():
+            try:
+                if self.graph_of(step) not in abstract_carries:
+                    break  # this and older ones belong to finished graphs
+                found = self.restore(step, abstract_carries)
+            except Exception as e:  # noqa: BLE001 -- whatever fails to read back, the checkpoint is unusable
+                damaged.append((step, _reason(e)))
+                continue
+            for bad, _ in damaged:
+                shutil.rmtree(self.dir / str(bad))
+            found.notes = tuple(f"checkpoint {bad} is damaged ({why}); removed it" for bad, why in damaged)
+            return found
+        if damaged:
+            listing = "; ".join(f"checkpoint {s}: {why}" for s, why in damaged)
+            raise ConfigError(f"cannot resume {str(self.dir.parent)!r}: no intact checkpoint of the graph in "
+                              f"progress ({listing}); delete {self.dir} to train that graph again from its start")
+        return Resume()
+
+
+def _reason(e: Exception) -> str:
+    """The first line of an exception, short enough for one line of output."""
+    text = str(e).strip().splitlines()[0].split(". See full TensorStore details")[0] if str(e).strip() else ""
+    return f"{type(e).__name__}: {text[:120]}" if text else type(e).__name__
 
 
 def partial_path(run_dir: Path, graph: int) -> Path:
@@ -67,8 +127,8 @@ def save_partial(run_dir: Path, graph: int, curves: dict, params, info: dict) ->
 
 
 def load_partial(run_dir: Path, graph: int):
-    with np.load(partial_path(run_dir, graph)) as f:
-        curves = {k[len("curve/"):]: f[k] for k in f.files if k.startswith("curve/")}
-        params = traverse_util.unflatten_dict({k[len("param/"):]: f[k] for k in f.files if k.startswith("param/")},
-                                              sep="/")
-        return curves, params, json.loads(str(f["info"]))
+    f = results.read_npz(partial_path(run_dir, graph))
+    curves = {k[len("curve/"):]: v for k, v in f.items() if k.startswith("curve/")}
+    params = traverse_util.unflatten_dict({k[len("param/"):]: v for k, v in f.items() if k.startswith("param/")},
+                                          sep="/")
+    return curves, params, json.loads(str(f["info"]))

@@ -17,6 +17,7 @@ import json
 import os
 import platform
 import sys
+import zipfile
 from importlib import metadata
 from pathlib import Path
 
@@ -24,7 +25,7 @@ import jax
 import numpy as np
 from flax import traverse_util
 
-from sles_jax.engine.config import ConfigError
+from sles_jax.engine.config import Config, ConfigError, coerce
 
 PACKAGES = ("jax", "jaxlib", "flax", "optax", "chex", "numpy", "mujoco", "mujoco-mjx")
 
@@ -116,15 +117,58 @@ def save_params(run_dir: Path, index: int, params) -> None:
 
 
 def load_params(run_dir: Path, index: int):
-    with np.load(params_path(run_dir, index)) as f:
-        return traverse_util.unflatten_dict({k: f[k] for k in f.files}, sep="/")
+    return traverse_util.unflatten_dict(read_npz(params_path(run_dir, index)), sep="/")
+
+
+def damaged(path: Path, why: str) -> ConfigError:
+    """The one-line error for a file of a run directory that cannot be read."""
+    run_dir = path.parent.parent if path.parent.name in ("params", "partial") else path.parent
+    unfinished = not (run_dir / "summary.csv").is_file() and (run_dir / "config.json").is_file()
+    hint = (f"the run has not finished: continue it with python -m sles_jax.sweep --resume {run_dir}"
+            if unfinished and why == "missing" else "restore the file or run the grid again")
+    return ConfigError(f"{path} is {why}: {hint}")
+
+
+def read_npz(path: Path) -> dict:
+    """Every array of an ``.npz`` file, or a ``ConfigError`` saying it is missing or damaged."""
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            return {k: f[k] for k in f.files}
+    except FileNotFoundError:
+        raise damaged(path, "missing") from None
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as e:
+        raise damaged(path, f"damaged ({type(e).__name__}: {e})") from None
 
 
 def read_config(run_dir: Path) -> dict:
+    """``RUN_DIR/config.json``, checked to hold the agents and graphs every reader relies on."""
     path = Path(run_dir) / "config.json"
     if not path.is_file():
         raise ConfigError(f"{str(run_dir)!r} is not a run directory (no config.json)")
-    return json.loads(path.read_text())
+    try:
+        meta = json.loads(path.read_bytes().decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise damaged(path, f"not valid JSON ({e})") from None
+    if not isinstance(meta, dict):
+        raise damaged(path, "not a JSON object")
+    agents, graphs = meta.get("agents"), meta.get("graphs")
+    if not isinstance(agents, list) or not agents or not all(isinstance(a, dict) for a in agents):
+        raise damaged(path, "without its list of agents")
+    if not isinstance(graphs, list) or not all(
+            isinstance(g, dict) and isinstance(g.get("static"), dict) and isinstance(g.get("agents"), list)
+            for g in graphs):
+        raise damaged(path, "without its list of graphs")
+    if not isinstance(meta.get("grid"), str):
+        raise damaged(path, "without its grid name")
+    return meta
+
+
+def agent_configs(meta: dict) -> list[Config]:
+    """The resolved ``Config`` of every agent recorded in a run's ``config.json``."""
+    try:
+        return [Config(**{k: coerce(k, v) for k, v in a.items()}) for a in meta["agents"]]
+    except ConfigError as e:
+        raise ConfigError(f"config.json: {e}") from None
 
 
 def read_csv(path: Path) -> list[dict]:

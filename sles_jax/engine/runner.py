@@ -10,9 +10,11 @@ import numpy as np
 from tqdm import tqdm
 
 from sles_jax.engine import memory
-from sles_jax.engine.checkpoint import Checkpoints
+from sles_jax.engine.checkpoint import Checkpoints, Resume
 from sles_jax.engine.config import Config, Static, stack_hparams
+from sles_jax.engine.interrupt import Interrupted, Interrupts
 from sles_jax.engine.placement import Placement, pad_agents
+from sles_jax.engine.progress import ProgressLog
 from sles_jax.engine.train import Train, components, make_train
 
 
@@ -74,32 +76,44 @@ def curves_of(static: Static, per_episode: dict) -> dict:
     return out
 
 
-def train(graph: Graph, placement: Placement, bar: tqdm, checkpoints: Checkpoints | None, every_s: float | None,
-          step_offset: int):
-    """Train a graph to the end, resuming from the newest checkpoint of this graph if there is one.
+@dataclass
+class Session:
+    """What the host loop shares across a sweep's graphs: progress bar, checkpoints, signals, progress log."""
 
-    Returns the real agents' curves, final parameters and training seconds (all sessions together).
+    run_dir: object
+    bar: tqdm
+    checkpoints: Checkpoints
+    every_s: float | None  # seconds between checkpoints; None: only when interrupted
+    offsets: list  # chunks of the sweep before each graph
+    total: int  # chunks of the whole sweep
+    interrupts: Interrupts
+    log: ProgressLog
+
+
+def train(graph: Graph, placement: Placement, session: Session, start: Resume):
+    """Train a graph to the end, from ``start`` (a checkpoint of this graph) or from its beginning.
+
+    A signal (``session.interrupts``) lets the chunk in flight finish, saves a checkpoint and raises
+    ``Interrupted``.  Returns the real agents' curves, final parameters and training seconds (all sessions).
     """
     static, n = graph.static, len(graph.agents)
+    offset = int(session.offsets[graph.index])
     hp = placement.put(stack_hparams(graph.configs))
-    info = checkpoints.latest_info() if checkpoints else None
-    if info is not None and info["graph"] == graph.index:
-        carry, so_far = checkpoints.restore(info, graph.abstract_carry)
-        done, train_s = info["chunks_done"], info["train_s"]
-        chunks = [so_far]
-        bar.update(done)
+    if start.info is not None:
+        carry, done, train_s, chunks = start.carry, start.info["chunks_done"], start.info["train_s"], [start.history]
     else:
         seeds = np.array([c.seed for c in graph.configs], np.uint32)
         init = jax.jit(graph.train.init, out_shardings=jax.tree.map(lambda x: x.sharding, graph.abstract_carry))
         carry = init(hp, placement.put(np.asarray(jax.vmap(jax.random.PRNGKey)(seeds))))
         done, train_s, chunks = 0, 0.0, []
-    start = last_save = time.perf_counter()
+    start_t = last_save = time.perf_counter()
     steps_per_chunk = len(graph.configs) * static.chunk_episodes * static.steps_per_episode
-    pending = None
+    bar, pending = session.bar, None
 
-    def collect(metrics):
+    def collect(c, metrics):
         chunks.append({k: np.asarray(v) for k, v in placement.get(metrics).items()})
-        rate = (bar.n - done_at_start + 1) * steps_per_chunk / max(time.perf_counter() - start, 1e-9)
+        session.log.chunk(graph, offset + c + 1, c * static.chunk_episodes + 1, chunks[-1])
+        rate = (c + 1 - done) * steps_per_chunk / max(time.perf_counter() - start_t, 1e-9)
         diverged = int(chunks[-1]["diverged"][-1][:n].sum())
         evals = chunks[-1]["eval_return"][:, :n]
         postfix = f"agents {n}, diverged {diverged}"
@@ -109,26 +123,29 @@ def train(graph: Graph, placement: Placement, bar: tqdm, checkpoints: Checkpoint
         bar.set_postfix_str(postfix, refresh=False)
         bar.update(1)
 
-    done_at_start = bar.n
     for c in range(done, static.num_chunks):
         carry, metrics = graph.chunk(carry, hp)  # dispatched asynchronously
         if pending is not None:
-            collect(pending)
-        pending = metrics
-        if every_s is not None and c + 1 < static.num_chunks and time.perf_counter() - last_save >= every_s:
-            collect(pending)
+            collect(*pending)
+        pending = (c, metrics)
+        stop = session.interrupts.requested is not None
+        due = session.every_s is not None and time.perf_counter() - last_save >= session.every_s
+        if (stop or due) and c + 1 < static.num_chunks:
+            collect(*pending)
             pending = None
             so_far = {k: np.concatenate([ch[k] for ch in chunks]) for k in chunks[0]}
-            elapsed = train_s + time.perf_counter() - start
-            size = checkpoints.save(step_offset + c + 1, carry, so_far,
-                                    {"graph": graph.index, "chunks_done": c + 1, "train_s": elapsed})
-            if c + 1 - done == 1 or c + 1 == static.num_chunks - 1:
-                print(f"checkpoint: graph {graph.index}, chunk {c + 1}/{static.num_chunks}, "
-                      f"{size / 2**20:.1f} MiB in {checkpoints.dir}", file=sys.stderr)
+            elapsed = train_s + time.perf_counter() - start_t
+            size = session.checkpoints.save(offset + c + 1, carry, so_far,
+                                            {"graph": graph.index, "chunks_done": c + 1, "train_s": elapsed})
+            if stop or c + 1 - done == 1 or c + 1 == static.num_chunks - 1:
+                bar.write(f"checkpoint: graph {graph.index}, chunk {offset + c + 1}/{session.total}, "
+                          f"{size / 2**20:.1f} MiB in {session.checkpoints.dir}", file=sys.stderr)
+            if stop:
+                raise Interrupted(offset + c + 1, session.total, session.run_dir)
             last_save = time.perf_counter()
     if pending is not None:
-        collect(pending)
-    train_s += time.perf_counter() - start
+        collect(*pending)
+    train_s += time.perf_counter() - start_t
     per_episode = {k: np.concatenate([ch[k] for ch in chunks]).swapaxes(0, 1)[:n] for k in chunks[0]}
     curves = curves_of(static, per_episode)
     final = placement.get({"discovered": carry.agents.discovered, "diverged_at": carry.agents.diverged_at,

@@ -3,8 +3,10 @@
 Expands a grid into agents, splits them into graphs by their static config
 (one compilation each; a grid that varies only dynamic fields compiles once),
 checks the memory they need, trains every graph with its agents vmapped and
-sharded over all devices, checkpoints as it goes (``--resume RUN_DIR``
-continues after a crash) and writes the run directory (``sles_jax.engine.results``).
+sharded over all devices, checkpoints as it goes and when interrupted
+(``--resume RUN_DIR`` continues after a crash or a Ctrl-C), logs each chunk's
+metrics (``sles_jax.engine.progress``) and writes the run directory
+(``sles_jax.engine.results``).
 """
 from __future__ import annotations
 
@@ -18,9 +20,11 @@ import numpy as np
 from tqdm import tqdm
 
 from sles_jax.engine import memory, results, runner, tasks
-from sles_jax.engine.checkpoint import Checkpoints, load_partial, partial_path, save_partial
-from sles_jax.engine.config import Config, ConfigError, coerce, group_configs
+from sles_jax.engine.checkpoint import Checkpoints, Resume, load_partial, partial_path, save_partial
+from sles_jax.engine.config import ConfigError, group_configs
+from sles_jax.engine.progress import ProgressLog, tensorboard_writer_class
 from sles_jax.engine.grid import Grid, expand, varied_fields
+from sles_jax.engine.interrupt import Interrupted, Interrupts
 from sles_jax.engine.placement import Placement
 from sles_jax.engine.train import TRACE_COUNT
 
@@ -71,11 +75,16 @@ def agent_summary(curves: dict, i: int, episodes: int) -> dict:
 
 def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = None,
               overrides: dict | None = None, progress: bool = True, root: str | Path = "runs",
-              checkpoint_every: float | None = CHECKPOINT_EVERY_S) -> SweepResult:
+              checkpoint_every: float | None = CHECKPOINT_EVERY_S, tensorboard: bool = False) -> SweepResult:
     """Run every agent of ``grid`` and write its run directory; returns what was written.
 
-    ``checkpoint_every``: seconds between checkpoints (0: after every chunk, None: never).
+    ``checkpoint_every``: seconds between checkpoints (0: after every chunk, None: only when interrupted).
+    ``tensorboard``: also write the live progress as TensorBoard event files (``sles_jax.engine.progress``).
     """
+    if out is not None and not str(out).strip():
+        raise ConfigError(f"invalid output directory {str(out)!r}: must be a directory path")
+    if tensorboard:
+        tensorboard_writer_class()  # refuse before anything is written if tensorboardX is missing
     task = tasks.get(grid.task)
     if task.prepare:
         grid = task.prepare(grid, overrides or {})
@@ -90,13 +99,13 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
               for g, (static, indices, group) in enumerate(groups)] if not task.run else []
     memory_line = memory.check([runner.estimate(g) for g in graphs], placement.devices, len(configs),
                                max(g.static.slots for g in graphs)) if graphs else None
-    run_dir = results.make_run_dir(Path(out) if out else
+    run_dir = results.make_run_dir(Path(out) if out is not None else
                                    Path(root) / f"{grid.name}-{datetime.now():%Y%m%d-%H%M%S}")
     meta = {"grid": grid.name, "description": grid.description, "task": grid.task,
             "varied": varied_fields(grid, overrides), "overrides": {k: str(v) for k, v in (overrides or {}).items()},
             "command": sys.argv if progress else None, "started": datetime.now().isoformat(timespec="seconds"),
             "device": results.device_description(), "versions": results.versions(),
-            "graphs": [{"static": vars(s), "agents": idx} for s, idx, _ in groups],
+            "tensorboard": tensorboard, "graphs": [{"static": vars(s), "agents": idx} for s, idx, _ in groups],
             "agents": [c.to_dict() for c in resolved]}
     results.write_json(run_dir / "config.json", meta)
     print(f"{grid.name}: {len(configs)} agents in {len(groups)} graph(s) on {meta['device']} -> {run_dir}",
@@ -105,12 +114,12 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
         rows = task.run(resolved, run_dir)
         return SweepResult(run_dir, resolved, rows, {}, 0)
     print(memory_line, file=sys.stderr)
-    return _execute(run_dir, meta, resolved, graphs, placement, progress, checkpoint_every)
+    return _execute(run_dir, meta, resolved, graphs, placement, progress, checkpoint_every, tensorboard)
 
 
 def resume_sweep(run_dir: str | Path, *, progress: bool = True,
-                 checkpoint_every: float | None = CHECKPOINT_EVERY_S) -> SweepResult:
-    """Continue a sweep that was interrupted, from its newest checkpoint and finished graphs."""
+                 checkpoint_every: float | None = CHECKPOINT_EVERY_S, tensorboard: bool = False) -> SweepResult:
+    """Continue a sweep that was interrupted, from its newest intact checkpoint and finished graphs."""
     run_dir = Path(run_dir)
     meta = results.read_config(run_dir)
     if (run_dir / "summary.csv").is_file():
@@ -118,7 +127,7 @@ def resume_sweep(run_dir: str | Path, *, progress: bool = True,
     if tasks.get(meta.get("task", "train")).run:
         raise ConfigError(f"{str(run_dir)!r} is a {meta['task']} run: it trains nothing and has no checkpoints; "
                           "run it again")
-    configs = [Config(**{k: coerce(k, v) for k, v in a.items()}) for a in meta["agents"]]
+    configs = results.agent_configs(meta)
     groups = group_configs(configs)
     if [idx for _, idx, _ in groups] != [g["agents"] for g in meta["graphs"]]:
         raise ConfigError(f"{str(run_dir)!r}: its graphs do not match its agents (config.json was edited?)")
@@ -126,36 +135,81 @@ def resume_sweep(run_dir: str | Path, *, progress: bool = True,
     graphs = [runner.prepare(g, static, indices, group, placement)
               for g, (static, indices, group) in enumerate(groups)]
     print(f"resuming {meta['grid']} in {run_dir}", file=sys.stderr)
-    return _execute(run_dir, meta, configs, graphs, placement, progress, checkpoint_every)
+    return _execute(run_dir, meta, configs, graphs, placement, progress, checkpoint_every,
+                    tensorboard or meta.get("tensorboard", False), resuming=True)
 
 
 def _execute(run_dir: Path, meta: dict, configs: list, graphs: list, placement: Placement, progress: bool,
-             checkpoint_every: float | None) -> SweepResult:
-    """Compile and train every graph not finished yet, then write the results."""
-    checkpoints = Checkpoints(run_dir) if checkpoint_every is not None else None
-    if checkpoints:
-        print(f"checkpoints: {checkpoints.dir} (the newest only)", file=sys.stderr)
-    traces_before = TRACE_COUNT["chunk"]
+             checkpoint_every: float | None, tensorboard: bool, resuming: bool = False) -> SweepResult:
+    """Compile and train every graph not finished yet, then write the results.
+
+    SIGINT/SIGTERM stop it at the next chunk's end with a checkpoint (``Interrupted``, exit 130 in the CLI).
+    """
+    checkpoints = Checkpoints(run_dir)
     todo = [g for g in graphs if not partial_path(run_dir, g.index).is_file()]
-    for g in todo:
-        print(f"compiling graph {g.index + 1}/{len(graphs)} ({len(g.agents)} agents) ...", file=sys.stderr)
-        runner.compile_graph(g, placement)
-    compile_count = TRACE_COUNT["chunk"] - traces_before
-    offsets = np.cumsum([0] + [g.static.num_chunks for g in graphs])
-    with tqdm(total=sum(g.static.num_chunks for g in todo), unit="chunk", disable=not progress, file=sys.stderr,
-              dynamic_ncols=True) as bar:
+    offsets = [int(x) for x in np.cumsum([0] + [g.static.num_chunks for g in graphs])]
+    total = offsets[-1]
+    start = checkpoints.newest_intact({g.index: g.abstract_carry for g in todo}) if todo else Resume()
+    log = ProgressLog(run_dir, meta["varied"], configs, graphs, tensorboard)
+    done = offsets[todo[0].index] if todo else total
+    if start.info is not None:
+        done = offsets[start.info["graph"]] + start.info["chunks_done"]
+    if resuming:
+        _say_where(graphs, todo, start, offsets, done)
+        log.resume(done, {g.index: (done - offsets[g.index]) * g.static.chunk_episodes + 1 if g is todo[0] else 1
+                          for g in todo})
+    if checkpoint_every is not None:
+        print(f"checkpoints: {checkpoints.dir} (the newest two, every {checkpoint_every:g} s and when "
+              "interrupted)", file=sys.stderr)
+    traces_before = TRACE_COUNT["chunk"]
+    with Interrupts() as interrupts:
         for g in todo:
-            curves, params, train_s = runner.train(g, placement, bar, checkpoints, checkpoint_every,
-                                                   int(offsets[g.index]))
-            peak = runner.device_peak_bytes(placement)
-            used = {"estimated_bytes": runner.estimate(g).total, "xla_plan_bytes": g.xla_bytes,
-                    "device_peak_bytes": peak}
-            bar.write(f"graph {g.index}: memory estimated {memory.size(used['estimated_bytes'])}, XLA plan "
-                      f"{memory.size(g.xla_bytes)}" + (f", device peak so far {memory.size(peak)}" if peak else ""),
-                      file=sys.stderr)
-            save_partial(run_dir, g.index, curves, params, {"compile_s": g.compile_s, "train_s": train_s, **used})
-    parts = [load_partial(run_dir, g.index) for g in graphs]
-    return _write_results(run_dir, meta, configs, graphs, parts, compile_count)
+            print(f"compiling graph {g.index + 1}/{len(graphs)} ({len(g.agents)} agents) ...", file=sys.stderr)
+            runner.compile_graph(g, placement)
+            if interrupts.requested:
+                raise Interrupted(done, total, run_dir)
+        compile_count = TRACE_COUNT["chunk"] - traces_before
+        # the bar starts at the chunks already done, so its rate and ETA count only the chunks run from here
+        bar = tqdm(total=total, initial=done, unit="chunk", disable=not progress, file=sys.stderr,
+                   dynamic_ncols=True)
+        session = runner.Session(run_dir, bar, checkpoints, checkpoint_every, offsets, total, interrupts, log)
+        try:
+            for g in todo:
+                begin = start if start.info is not None and start.info["graph"] == g.index else Resume()
+                curves, params, train_s = runner.train(g, placement, session, begin)
+                peak = runner.device_peak_bytes(placement)
+                used = {"estimated_bytes": runner.estimate(g).total, "xla_plan_bytes": g.xla_bytes,
+                        "device_peak_bytes": peak}
+                bar.write(f"graph {g.index}: memory estimated {memory.size(used['estimated_bytes'])}, XLA plan "
+                          f"{memory.size(g.xla_bytes)}" + (f", device peak so far {memory.size(peak)}" if peak else ""),
+                          file=sys.stderr)
+                save_partial(run_dir, g.index, curves, params, {"compile_s": g.compile_s, "train_s": train_s, **used})
+                if interrupts.requested and g is not todo[-1]:
+                    raise Interrupted(offsets[g.index + 1], total, run_dir)
+        finally:
+            bar.close()
+            log.close()
+        parts = [load_partial(run_dir, g.index) for g in graphs]
+        return _write_results(run_dir, meta, configs, graphs, parts, compile_count)
+
+
+def _say_where(graphs: list, todo: list, start: Resume, offsets: list, done: int) -> None:
+    """Tell where a resumed sweep continues: finished graphs, damaged checkpoints passed over, the chunk."""
+    total = offsets[-1]
+    finished = len(graphs) - len(todo)
+    if finished:
+        print(f"graphs 1..{finished} of {len(graphs)} finished before (kept in partial/)", file=sys.stderr)
+    for note in start.notes:
+        print(note, file=sys.stderr)
+    if not todo:
+        print("every graph has finished: writing the results", file=sys.stderr)
+    elif start.info is not None:
+        g = start.info["graph"]
+        print(f"continuing graph {g + 1}/{len(graphs)} from its checkpoint at chunk {done}/{total}"
+              + (" (the newest intact one)" if start.notes else ""), file=sys.stderr)
+    else:
+        print(f"starting graph {todo[0].index + 1}/{len(graphs)} over at chunk {done}/{total}: no checkpoint of "
+              "it was saved before the sweep stopped", file=sys.stderr)
 
 
 def _write_results(run_dir, meta, configs, graphs, parts, compile_count) -> SweepResult:

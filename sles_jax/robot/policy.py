@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from sles_jax.engine import results
-from sles_jax.engine.config import Config, ConfigError, Static, coerce, hparams
+from sles_jax.engine.config import Config, ConfigError, Static, hparams
 from sles_jax.engine.train import components
 
 
@@ -55,16 +55,20 @@ def saved_agent(run_dir: str | Path, index: int) -> tuple[Config, Static]:
     meta = results.read_config(Path(run_dir))
     if not 0 <= index < len(meta["agents"]):
         raise ConfigError(f"invalid agent index {index}: {run_dir} has agents 0..{len(meta['agents']) - 1}")
-    config = Config(**{k: coerce(k, v) for k, v in meta["agents"][index].items()})
-    graph = next(g for g in meta["graphs"] if index in g["agents"])
-    static = Static(**{k: tuple(v) if isinstance(v, list) else v for k, v in graph["static"].items()
-                       if k in Static.__dataclass_fields__})
+    config = results.agent_configs(meta)[index]
+    graph = next((g for g in meta["graphs"] if index in g["agents"]), None)
+    if graph is None:
+        raise results.damaged(Path(run_dir) / "config.json", f"without a graph for agent {index}")
+    try:
+        static = Static(**{k: tuple(v) if isinstance(v, list) else v for k, v in graph["static"].items()
+                           if k in Static.__dataclass_fields__})
+    except TypeError as e:
+        raise results.damaged(Path(run_dir) / "config.json", f"with a broken graph ({e})") from None
     return config, static
 
 
 def load_policy(run_dir: str | Path, index: int) -> Policy:
     """The greedy policy of agent ``index`` of a finished sweep in ``run_dir``."""
     config, static = saved_agent(run_dir, index)
-    with np.load(Path(run_dir) / "curves.npz") as f:
-        discovered = bool(f["goal_discovered"][index])
+    discovered = bool(results.read_npz(Path(run_dir) / "curves.npz")["goal_discovered"][index])
     return Policy(config, static, results.load_params(Path(run_dir), index), discovered)

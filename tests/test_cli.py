@@ -32,14 +32,90 @@ ROOT = Path(__file__).resolve().parents[1]
     (["--grid", "batch_sizes", "--seeds", "-2"], "invalid seeds -2: must be an integer >= 1"),
     (["--grid", "batch_sizes", "--seeds", "two"], "invalid --seeds 'two': must be an integer >= 1"),
     (["--bogus"], "unrecognized arguments: --bogus"),
+    (["--grid", "batch_sizes", "--checkpoint-every", "nan"],
+     "argument --checkpoint-every: invalid value 'nan': must be a number of seconds"),
+    (["--grid", "batch_sizes", "--checkpoint-every", "inf"], "argument --checkpoint-every: invalid value 'inf'"),
+    (["--grid", "batch_sizes", "--tensorboard", "--out", ""], "argument --out: invalid value '': must be a directory"),
     ([], "--grid is required"),
 ])
-def test_bad_input_is_one_line_exit_2(argv, needle, capsys, tmp_path):
+def test_bad_input_is_one_line_exit_2(argv, needle, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # an --out '' run would land in ./runs/
     out = tmp_path / "run"
-    assert main([*argv, "--out", str(out), "--no-progress"]) == 2
+    assert main([*argv, *([] if "--out" in argv else ["--out", str(out)]), "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("error: ") and needle in err, err
-    assert not out.exists()
+    assert not out.exists() and not (tmp_path / "runs").exists()
+
+
+def test_empty_out_is_refused_by_the_python_api_too(tmp_path, monkeypatch):
+    from sles_jax import ConfigError, run_sweep
+    import sweeps
+
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ConfigError, match="invalid output directory '': must be a directory path"):
+        run_sweep(sweeps.get("batch_sizes"), out="", progress=False)
+    assert os.listdir(tmp_path) == []
+
+
+class Validated(Exception):
+    """What the stand-in for run_sweep raises once the CLI's values passed validation."""
+
+
+def validate_only(grid, *, out, seeds, overrides, **kw):
+    """Everything run_sweep checks before it writes anything: expansion, graphs, the vmapped data's dtypes."""
+    from sles_jax.engine.config import group_configs, stack_hparams
+    from sles_jax.engine.grid import expand
+
+    for _, _, group in group_configs(expand(grid, overrides, seeds)):
+        stack_hparams(group)
+    raise Validated
+
+
+def set_values():
+    from hypothesis import strategies as st
+
+    words = st.sampled_from(["auto", "none", "true", "false", "", " ", "nan", "inf", "-inf", "1e400", "-0", "0x10",
+                             "1,2", "64,128", "3,", ",", "-1,4", "ddpg", "ou", "her", "pendulum", "rover", "mjx"])
+    plausible = st.one_of(st.integers(0, 256), st.floats(0, 1))  # most fields take these
+    numbers = st.one_of(st.integers(-2**31, 2**31 - 1), st.floats(allow_nan=True, allow_infinity=True))
+    return st.one_of(words, plausible.map(str), plausible.map(str), numbers.map(str), st.text(max_size=12))
+
+
+def test_set_property_validates_or_exits_2_in_one_line(monkeypatch):
+    """Generated ``--set`` keys and values: each either validates or is one line, exit 2, never a traceback.
+    (Integers within int32: values past the vmapped dtypes are the config refactor's to refuse.)"""
+    import contextlib
+    import io
+
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    import sles_jax.sweep
+    from sles_jax.engine.config import FIELDS
+
+    monkeypatch.setattr(sles_jax.sweep, "run_sweep", validate_only)
+    keys = st.one_of(st.sampled_from(sorted(FIELDS)), st.sampled_from(sorted(FIELDS)), st.text(max_size=10))
+    outcomes = {"validated": 0, "refused": 0}
+
+    @settings(derandomize=True, database=None, max_examples=400, deadline=None,
+              suppress_health_check=[HealthCheck.too_slow])
+    @given(sets=st.lists(st.tuples(keys, set_values()), min_size=1, max_size=2),
+           grid=st.sampled_from(["batch_sizes", "pendulum_shaped", "bitflip_shaped"]))
+    def check(sets, grid):
+        err = io.StringIO()
+        argv = ["--grid", grid, "--no-progress"] + [a for k, v in sets for a in ("--set", f"{k}={v}")]
+        with contextlib.redirect_stderr(err):
+            try:
+                code = main(argv)
+            except Validated:
+                outcomes["validated"] += 1
+                return
+        assert code == 2 and err.getvalue().count("\n") == 1 and err.getvalue().startswith("error: "), \
+            (argv, err.getvalue())
+        outcomes["refused"] += 1
+
+    check()
+    assert outcomes["validated"] >= 20 and outcomes["refused"] >= 20, outcomes  # both sides were explored
 
 
 def run_cli(*args, cwd):

@@ -1,5 +1,9 @@
-"""Sweeps that survive: SIGKILL + resume, NaN isolation, the memory pre-check, sharding over devices."""
+"""Sweeps that survive: SIGKILL, SIGINT, SIGTERM + resume, damaged checkpoints, NaN isolation, the memory
+pre-check, sharding over devices."""
+import hashlib
 import os
+import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -8,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+import pytest
+
 from sles_jax import Grid, run_sweep
 from sles_jax.engine.results import read_csv
 
@@ -15,6 +21,9 @@ ROOT = Path(__file__).resolve().parents[1]
 SMALL = ["--grid", "batch_sizes", "--seeds", "2", "--set", "n=5", "--set", "episodes=16", "--set",
          "steps_per_episode=40", "--set", "hidden=16,16", "--set", "warmup_steps=16", "--no-progress"]
 TIMING = ("compile_s", "wall_time_s")
+
+
+AGENTS, CHUNKS = 8, 16  # of SMALL
 
 
 def cli(*args, env=None, wait=True):
@@ -38,9 +47,194 @@ def same_results(a: Path, b: Path, params_rtol=0.0):
                 np.testing.assert_allclose(pa[k], pb[k], rtol=params_rtol, atol=params_rtol * 1e-2)
 
 
-def test_sigkill_at_any_moment_then_resume_equals_uninterrupted(tmp_path):
-    reference = cli(*SMALL, "--out", str(tmp_path / "ref"), "--checkpoint-every", "-1")
-    assert reference.returncode == 0, reference.stderr
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """SMALL run without interruption: what every interrupted and resumed run must reproduce."""
+    out = tmp_path_factory.mktemp("reference") / "ref"
+    done = cli(*SMALL, "--out", str(out), "--checkpoint-every", "-1")
+    assert done.returncode == 0, done.stderr
+    return out
+
+
+def progress_rows(run: Path) -> list:
+    """progress.csv without its wall-clock column."""
+    return [{k: v for k, v in r.items() if k != "elapsed_s"} for r in read_csv(run / "progress.csv")]
+
+
+def wait_for_chunks(run: Path, chunks: int, proc, timeout=180):
+    """Until progress.csv shows ``chunks`` chunks of SMALL (or the process ended)."""
+    deadline = time.time() + timeout
+    while time.time() < deadline and proc.poll() is None:
+        path = run / "progress.csv"
+        if path.is_file() and len(path.read_text().splitlines()) - 1 >= chunks * AGENTS:
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"{run}: {chunks} chunks not logged (exit status {proc.poll()})")
+
+
+def stopped_at(proc, run: Path) -> tuple[int, str]:
+    """The chunk an interrupted sweep says it stopped at (it must say so last, and exit 130)."""
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130, err
+    last = err.decode().strip().splitlines()[-1]
+    match = re.fullmatch(rf"interrupted at chunk (\d+)/{CHUNKS}; continue with: python -m sles_jax.sweep "
+                         rf"--resume {re.escape(str(run))}", last)
+    assert match, last
+    return int(match[1]), err.decode()
+
+
+def steps(run: Path) -> list:
+    return sorted(int(p.name) for p in (run / "checkpoints").iterdir() if p.name.isdigit())
+
+
+def test_sigint_and_sigterm_checkpoint_and_resume_equals_uninterrupted(tmp_path, reference):
+    """Only interrupts save here (--checkpoint-every -1): Ctrl-C, then SIGTERM during the resumed run, then the
+    rest; the results are bit for bit the uninterrupted run's, and the resumed bar's ETA counts only new chunks."""
+    run = tmp_path / "run"
+    proc = cli(*SMALL, "--out", str(run), "--checkpoint-every", "-1", wait=False)
+    wait_for_chunks(run, 2, proc)
+    proc.send_signal(signal.SIGINT)
+    first, err = stopped_at(proc, run)
+    assert 2 <= first < CHUNKS and steps(run) == [first]
+    assert "SIGINT: finishing the chunk in flight, then saving a checkpoint" in err
+    assert not (run / "summary.csv").exists()
+    proc = cli("--resume", str(run), "--checkpoint-every", "-1", "--no-progress", wait=False)
+    wait_for_chunks(run, first + 1, proc)
+    proc.send_signal(signal.SIGTERM)
+    second, err = stopped_at(proc, run)
+    assert f"continuing graph 1/1 from its checkpoint at chunk {first}/{CHUNKS}" in err
+    assert "SIGTERM: finishing the chunk in flight" in err and first < second < CHUNKS
+    assert steps(run) == [first, second]  # the newest two are kept
+    bar = {"TQDM_BAR_FORMAT": "<{n}|{elapsed_s:.4f}|{remaining_s:.4f}>", "TQDM_MININTERVAL": "0"}
+    done = cli("--resume", str(run), "--checkpoint-every", "-1", env=bar)
+    assert done.returncode == 0, done.stderr
+    assert f"continuing graph 1/1 from its checkpoint at chunk {second}/{CHUNKS}" in done.stderr
+    same_results(reference, run)
+    assert progress_rows(run) == progress_rows(reference)  # the rows of re-run chunks were dropped first
+    shown = [tuple(map(float, m)) for m in re.findall(r"<(\d+)\|([\d.]+)\|([\d.]+)>", done.stderr)]
+    assert shown[0][0] == second  # the bar starts at the chunks already done
+    n, elapsed, remaining = next(s for s in shown if s[0] == second + 2)
+    per_chunk = elapsed / (n - second)  # the chunks run in this session only
+    assert 0.25 * per_chunk * (CHUNKS - n) <= remaining <= 4 * per_chunk * (CHUNKS - n), shown
+
+
+def test_a_second_sigint_exits_at_once(tmp_path):
+    """Chunks of several seconds here: the second Ctrl-C does not wait for the one in flight."""
+    run = tmp_path / "run"
+    proc = cli(*SMALL, "--set", "steps_per_episode=400", "--set", "chunk_episodes=4", "--out", str(run),
+               "--checkpoint-every", "-1", wait=False)
+    deadline = time.time() + 180
+    while not (run / "progress.csv").is_file() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.02)  # the first chunk is done and the second in flight
+    proc.send_signal(signal.SIGINT)
+    time.sleep(0.3)
+    proc.send_signal(signal.SIGINT)
+    sent = time.time()
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and time.time() - sent < 1.0, err
+    assert "second SIGINT: stopping at once; the newest complete checkpoint is kept" in err.decode()
+    assert not (run / "checkpoints").exists() and len(read_csv(run / "progress.csv")) == 4 * AGENTS
+
+
+@pytest.fixture(scope="module")
+def two_checkpoints(tmp_path_factory):
+    """SMALL stopped by SIGINT with a checkpoint after every chunk: the newest two are on disk."""
+    run = tmp_path_factory.mktemp("two") / "run"
+    proc = cli(*SMALL, "--out", str(run), "--checkpoint-every", "0", wait=False)
+    wait_for_chunks(run, 4, proc)
+    proc.send_signal(signal.SIGINT)
+    last, _ = stopped_at(proc, run)
+    assert steps(run) == [last - 1, last]
+    return run, last
+
+
+def damage(run: Path, step: int, how: str) -> None:
+    root = run / "checkpoints" / str(step)
+    if how in ("data truncated", "data empty"):
+        for f in (root / "carry" / "ocdbt.process_0" / "d").iterdir():
+            f.write_bytes(b"" if how == "data empty" else f.read_bytes()[: f.stat().st_size // 2])
+    else:
+        f = root / {"info truncated": "info/metadata", "_METADATA truncated": "carry/_METADATA"}[how]
+        f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
+
+
+@pytest.mark.parametrize("how", ["data truncated", "data empty", "info truncated", "_METADATA truncated"])
+def test_a_damaged_newest_checkpoint_falls_back_to_the_one_before(two_checkpoints, tmp_path, how):
+    from sles_jax.engine import results, runner
+    from sles_jax.engine.checkpoint import Checkpoints
+    from sles_jax.engine.config import group_configs
+    from sles_jax.engine.placement import Placement
+
+    source, last = two_checkpoints
+    run = tmp_path / "run"
+    shutil.copytree(source, run)
+    damage(run, last, how)
+    [(static, idx, configs)] = group_configs(results.agent_configs(results.read_config(run)))
+    graph = runner.prepare(0, static, idx, configs, Placement())
+    found = Checkpoints(run).newest_intact({0: graph.abstract_carry})
+    assert found.info["step"] == last - 1 and found.info["chunks_done"] == last - 1
+    [note] = found.notes
+    assert note.startswith(f"checkpoint {last} is damaged (") and note.endswith("); removed it")
+    assert steps(run) == [last - 1]
+
+
+def tree_digest(path: Path) -> str:
+    h = hashlib.sha256()
+    for f in sorted(p for p in path.rglob("*") if p.is_file()):
+        h.update(str(f.relative_to(path)).encode() + f.read_bytes())
+    return h.hexdigest()
+
+
+def test_resume_after_a_damaged_checkpoint_equals_uninterrupted(two_checkpoints, tmp_path, reference):
+    source, last = two_checkpoints
+    run = tmp_path / "run"
+    shutil.copytree(source, run)
+    damage(run, last, "data empty")
+    done = cli("--resume", str(run), "--no-progress", "--checkpoint-every", "-1")
+    assert done.returncode == 0, done.stderr
+    assert f"checkpoint {last} is damaged (" in done.stderr
+    assert f"continuing graph 1/1 from its checkpoint at chunk {last - 1}/{CHUNKS} (the newest intact one)" \
+        in done.stderr
+    same_results(reference, run)
+
+
+def test_resume_refuses_when_no_checkpoint_reads_back_and_changes_nothing(two_checkpoints, tmp_path):
+    source, last = two_checkpoints
+    run = tmp_path / "run"
+    shutil.copytree(source, run)
+    damage(run, last, "data truncated")
+    damage(run, last - 1, "info truncated")
+    before = tree_digest(run)
+    proc = cli("--resume", str(run), "--no-progress")
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    line = proc.stderr.strip().splitlines()[-1]
+    assert line.startswith(f"error: cannot resume '{run}': no intact checkpoint of the graph in progress "
+                           f"(checkpoint {last}: ") and line.endswith(f"delete {run}/checkpoints to train that graph "
+                                                                       "again from its start"), line
+    assert tree_digest(run) == before
+
+
+@pytest.mark.parametrize("content, needle", [
+    (lambda text: text[: len(text) // 2], "config.json is not valid JSON"),
+    (lambda text: "{}", "config.json is without its list of agents"),
+    (lambda text: b"\x00\xff\xfe binary", "config.json is not valid JSON"),
+])
+def test_resume_of_a_damaged_config_json_is_one_line(two_checkpoints, tmp_path, capsys, content, needle):
+    from sles_jax.sweep import main
+
+    source, _ = two_checkpoints
+    run = tmp_path / "run"
+    shutil.copytree(source, run)
+    new = content((run / "config.json").read_text())
+    (run / "config.json").write_bytes(new if isinstance(new, bytes) else new.encode())
+    before = tree_digest(run)
+    assert main(["--resume", str(run), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith(f"error: {run}/config.json is ") and needle in err, err
+    assert tree_digest(run) == before
+
+
+def test_sigkill_at_any_moment_then_resume_equals_uninterrupted(tmp_path, reference):
     run = tmp_path / "killed"
     rng = np.random.default_rng(0)
     proc = cli(*SMALL, "--out", str(run), "--checkpoint-every", "0", wait=False)
@@ -61,9 +255,9 @@ def test_sigkill_at_any_moment_then_resume_equals_uninterrupted(tmp_path):
     out, err = proc.communicate(timeout=600)
     assert proc.returncode == 0, err
     assert kills >= 1
-    same_results(tmp_path / "ref", run)
-    # disk stays bounded: one checkpoint kept
-    assert len([p for p in (run / "checkpoints").iterdir() if p.name.isdigit()]) <= 1
+    same_results(reference, run)
+    # disk stays bounded: the newest two checkpoints kept
+    assert len(steps(run)) <= 2
 
 
 def test_resume_of_a_finished_run_is_refused(tmp_path):

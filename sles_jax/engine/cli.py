@@ -51,5 +51,6 @@ def run(body: Callable[[], int]) -> int:
     try:
         return body()
     except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
+        one_line = str(e).replace("\r", "\\r").replace("\n", "\\n")  # a value may hold a newline
+        print(f"error: {one_line}", file=sys.stderr)
         return 2

@@ -101,10 +101,14 @@ def write_csv(path: Path, rows: list[dict]) -> None:
     atomic_write(path, buf.getvalue().encode())
 
 
-def write_npz(path: Path, arrays: dict) -> None:
+def npz_bytes(arrays: dict) -> bytes:
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
-    atomic_write(path, buf.getvalue())
+    return buf.getvalue()
+
+
+def write_npz(path: Path, arrays: dict) -> None:
+    atomic_write(path, npz_bytes(arrays))
 
 
 def params_path(run_dir: Path, index: int) -> Path:

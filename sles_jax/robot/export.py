@@ -1,25 +1,33 @@
-"""Embedded export of a trained policy: ``python -m sles_jax.export RUN_DIR --agent I [--out DIR]``.
+"""Embedded export of a trained policy: ``python -m sles_jax.export RUN_DIR --agent I [--precision P] [--out DIR]``.
 
 Thesis 5.1 wants the policy to shrink until it fits the robot's processor.
-This writes, for the acting network (DDPG's actor, DQN's Q-network):
+This writes, for the acting network (DDPG's actor, DQN's Q-network) and the
+precisions asked for (``--precision float32|int8|both``, default both):
 
 * ``policy_float32.npz`` -- the weights as float32;
 * ``policy_int8.npz`` -- int8 weights with one float32 scale per output unit
-  (symmetric, ``W ~ q * scale``, ``q`` in [-127, 127]) and float32 biases;
-* ``sles_policy.h`` / ``sles_policy.c`` -- self-contained C99 with both weight
-  sets and ``sles_policy_act`` (float32) / ``sles_policy_act_int8`` computing
-  the environment action from an observation exactly as ``load_policy`` does:
-  ReLU layers, then tanh (DDPG) or the argmax over the valid actions (DQN),
-  then the learner-to-environment action map (``algorithms/actions.py``).
+  (``W ~ q * scale``, ``q`` in [-127, 127]) and float32 biases, calibrated on
+  inputs of the agent's environment (``sles_jax.robot.quantize``);
+* ``sles_policy.h`` / ``sles_policy.c`` -- self-contained C99 with only the
+  chosen precisions' weights and entry points, ``sles_policy_act`` (float32)
+  and ``sles_policy_act_int8``, computing the environment action from an
+  observation exactly as ``load_policy`` does: ReLU layers, then tanh (DDPG)
+  or the argmax over the valid actions (DQN), then the learner-to-environment
+  action map (``algorithms/actions.py``).
 
-and prints each weight set's memory footprint.  A goal-conditioned agent's
-goal input (its fixed task goal or HERGD's placeholder) is baked in.
+and prints each precision's footprint: bytes of weights, and bytes of code
+and read-only data of the compiled C (``cc -Os``, this machine's instruction
+set, so indicative for a microcontroller) when a C compiler is there.  A
+goal-conditioned agent's goal input (its fixed task goal or HERGD's
+placeholder) is baked in.
 """
 from __future__ import annotations
 
-import argparse
+import shutil
+import subprocess
 import sys
-from dataclasses import dataclass
+import tempfile
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import jax
@@ -27,9 +35,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from algorithms.replay import hindsight
-from sles_jax.engine import results
+from sles_jax.engine import cli, results
 from sles_jax.engine.config import ConfigError, hparams
+from sles_jax.robot import quantize
 from sles_jax.robot.policy import load_policy
+
+PRECISIONS = {"float32": ("float32",), "int8": ("int8",), "both": ("float32", "int8")}
+CALIBRATION_STATES, CALIBRATION_SEED = 8192, 1  # int8 calibration inputs (tests and benchmarks use other seeds)
 
 
 @dataclass
@@ -46,6 +58,29 @@ class Exported:
     low: float
     high: float
     count: int  # bins (DQN on a continuous env) or sections (DDPG on a discrete env)
+    env: str = ""
+    bits: int = 0  # bit-flip: the agent's n (the rest of the observation is padding)
+    int8: list = field(default_factory=list)  # quantize.Int8Layer per layer
+
+    def inputs(self, obs: np.ndarray) -> np.ndarray:
+        """Network inputs: observations with the goal input appended."""
+        obs = np.asarray(obs, np.float32)
+        goal = np.broadcast_to(self.goal_input, obs.shape[:-1] + self.goal_input.shape)
+        return np.concatenate([obs, goal], -1).astype(np.float32)
+
+
+def random_observations(e: Exported, count: int, seed: int) -> np.ndarray:
+    """Observations drawn over the environment's whole range: random bits (bit-flip; padding 0), or a
+    uniform angle and angular velocity in [-8, 8] rad/s (the pendulum, as Gymnasium bounds it)."""
+    rng = np.random.default_rng(seed)
+    if e.env == "bitflip":
+        obs = (rng.random((count, e.obs_size)) < 0.5).astype(np.float32)
+        obs[:, e.bits:] = 0
+        return obs
+    if e.env == "pendulum":
+        theta, dot = rng.uniform(-np.pi, np.pi, count), rng.uniform(-8, 8, count)
+        return np.stack([np.cos(theta), np.sin(theta), dot], 1).astype(np.float32)
+    raise ConfigError(f"no observation sampler for {e.env!r}: int8 calibration covers bitflip and pendulum")
 
 
 def exported(run_dir, index: int) -> Exported:
@@ -77,32 +112,21 @@ def exported(run_dir, index: int) -> Exported:
         mode, count = ("index", valid) if env.ACTION == "discrete" else ("bins", actions.size)
     else:
         mode, count = ("section", valid_env_actions(env, env_params)) if env.ACTION == "discrete" else ("scale", 0)
-    return Exported(kernels, biases, not actions.discrete, obs_size, goal, valid, mode, low, high, count)
+    e = Exported(kernels, biases, not actions.discrete, obs_size, goal, valid, mode, low, high, count, static.env,
+                 int(config.n))
+    e.int8 = quantize.calibrated(kernels, biases, e.inputs(random_observations(e, CALIBRATION_STATES,
+                                                                                CALIBRATION_SEED)))
+    return e
 
 
 def valid_env_actions(env, env_params) -> int:
     return int(np.sum(np.asarray(env.action_mask(env_params))))
 
 
-def quantize(kernel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Symmetric int8 per output unit: ``kernel ~ q * scale``."""
-    scale = np.abs(kernel).max(axis=0) / 127.0
-    scale = np.where(scale > 0, scale, 1.0).astype(np.float32)
-    return np.clip(np.round(kernel / scale), -127, 127).astype(np.int8), scale
-
-
 def numpy_act(e: Exported, obs: np.ndarray, int8: bool = False) -> np.ndarray:
     """The exported policy in NumPy float32 (the reference the C code is checked against)."""
-    x = np.concatenate([np.asarray(obs, np.float32), np.broadcast_to(e.goal_input, obs.shape[:-1] + e.goal_input.shape)],
-                       -1).astype(np.float32)
-    for i, (w, b) in enumerate(zip(e.kernels, e.biases)):
-        if int8:
-            q, scale = quantize(w)
-            x = (x @ q.astype(np.float32)) * scale + b
-        else:
-            x = x @ w + b
-        if i < len(e.kernels) - 1:
-            x = np.maximum(x, 0)
+    x = quantize.forward(e.int8, e.inputs(obs)) if int8 else quantize.forward_float(e.kernels, e.biases,
+                                                                                     e.inputs(obs))
     if e.tanh_output:
         a = np.tanh(x)
         if e.mode == "scale":
@@ -114,11 +138,11 @@ def numpy_act(e: Exported, obs: np.ndarray, int8: bool = False) -> np.ndarray:
     return k
 
 
-def footprint(e: Exported) -> tuple[int, int]:
-    weights = sum(w.size for w in e.kernels)
-    biases = sum(b.size for b in e.biases)
-    scales = sum(w.shape[1] for w in e.kernels)
-    return 4 * (weights + biases), weights + 4 * (biases + scales)
+def weight_bytes(e: Exported, precision: str) -> int:
+    """Bytes of one precision's weights: float32 kernels and biases, or int8 kernels + float32 scales, biases."""
+    if precision == "float32":
+        return sum(4 * (w.size + b.size) for w, b in zip(e.kernels, e.biases))
+    return sum(layer.q.size + 4 * (layer.scale.size + layer.bias.size) for layer in e.int8)
 
 
 def cfloat(v: float) -> str:
@@ -132,8 +156,29 @@ def _c_array(ctype: str, name: str, values: np.ndarray) -> str:
     return f"static const {ctype} {name}[{values.size}] = {{{body}}};\n"
 
 
-def c_sources(e: Exported) -> tuple[str, str]:
-    """``(header, source)`` of the C99 policy."""
+ENTRY = {"float32": "sles_policy_act", "int8": "sles_policy_act_int8"}
+DENSE = {
+    "float32": ("static void dense_float32(const float *x, int n_in, int n_out, const float *w, const float *b,\n"
+                "                          int relu, float *y) {\n"
+                "    for (int j = 0; j < n_out; ++j) {\n"
+                "        float acc = 0.0f;\n"
+                "        for (int i = 0; i < n_in; ++i) acc += x[i] * w[j * n_in + i];\n"
+                "        acc += b[j];\n"
+                "        y[j] = (relu && acc < 0.0f) ? 0.0f : acc;\n"
+                "    }\n}\n\n"),
+    "int8": ("static void dense_int8(const float *x, int n_in, int n_out, const signed char *q, const float *s,\n"
+             "                       const float *b, int relu, float *y) {\n"
+             "    for (int j = 0; j < n_out; ++j) {\n"
+             "        float acc = 0.0f;\n"
+             "        for (int i = 0; i < n_in; ++i) acc += x[i] * (float)q[j * n_in + i];\n"
+             "        acc = acc * s[j] + b[j];\n"
+             "        y[j] = (relu && acc < 0.0f) ? 0.0f : acc;\n"
+             "    }\n}\n\n"),
+}
+
+
+def c_sources(e: Exported, precisions=PRECISIONS["both"]) -> tuple[str, str]:
+    """``(header, source)`` of the C99 policy with the weights and entry points of ``precisions`` only."""
     n_in = e.obs_size + e.goal_input.size
     sizes = [n_in] + [w.shape[1] for w in e.kernels]
     act_size = 1 if (not e.tanh_output or e.mode == "section") else e.kernels[-1].shape[1]
@@ -142,86 +187,123 @@ def c_sources(e: Exported) -> tuple[str, str]:
         "#ifndef SLES_POLICY_H\n#define SLES_POLICY_H\n\n"
         f"#define SLES_OBS_SIZE {e.obs_size}\n#define SLES_ACTION_SIZE {act_size}\n\n"
         "/* obs: SLES_OBS_SIZE floats as the environment senses them; action: SLES_ACTION_SIZE floats\n"
-        "   (a bit index, or a torque in N*m). Float32 weights, and int8 weights with float scales. */\n"
-        "void sles_policy_act(const float *obs, float *action);\n"
-        "void sles_policy_act_int8(const float *obs, float *action);\n\n#endif\n")
+        f"   (a bit index, or a torque in N*m). Weights: {' and '.join(precisions)}"
+        f"{' (int8 with a float scale per output unit)' if 'int8' in precisions else ''}. */\n"
+        + "".join(f"void {ENTRY[p]}(const float *obs, float *action);\n" for p in precisions) + "\n#endif\n")
     parts = ["/* Generated by sles_jax.export. C99, no dependencies beyond <math.h>. */\n",
              '#include <math.h>\n#include "sles_policy.h"\n\n', f"#define MAX_WIDTH {max(sizes)}\n",
              _c_array("float", "GOAL_INPUT", e.goal_input) if e.goal_input.size else ""]
-    for i, (w, b) in enumerate(zip(e.kernels, e.biases)):
-        q, scale = quantize(w)
-        parts += [_c_array("float", f"W{i}", w.T.copy()), _c_array("float", f"B{i}", b),
-                  _c_array("signed char", f"Q{i}", q.T.copy()), _c_array("float", f"S{i}", scale)]
-    parts.append(
-        "static void dense(const float *x, int n_in, int n_out, const float *w, const signed char *q,\n"
-        "                  const float *s, const float *b, int relu, float *y) {\n"
-        "    for (int j = 0; j < n_out; ++j) {\n"
-        "        float acc = 0.0f;\n"
-        "        if (w) { for (int i = 0; i < n_in; ++i) acc += x[i] * w[j * n_in + i]; }\n"
-        "        else { for (int i = 0; i < n_in; ++i) acc += x[i] * (float)q[j * n_in + i]; acc *= s[j]; }\n"
-        "        acc += b[j];\n"
-        "        y[j] = (relu && acc < 0.0f) ? 0.0f : acc;\n"
-        "    }\n}\n\n")
-    parts.append("static void act(const float *obs, float *action, int int8) {\n"
-                 "    float a[MAX_WIDTH], c[MAX_WIDTH];\n    float *x = a, *y = c, *t;\n")
-    parts.append(f"    for (int i = 0; i < {e.obs_size}; ++i) x[i] = obs[i];\n")
-    if e.goal_input.size:
-        parts.append(f"    for (int i = 0; i < {e.goal_input.size}; ++i) x[{e.obs_size} + i] = GOAL_INPUT[i];\n")
-    for i in range(len(e.kernels)):
-        relu = int(i < len(e.kernels) - 1)
-        parts.append(f"    dense(x, {sizes[i]}, {sizes[i + 1]}, int8 ? 0 : W{i}, Q{i}, S{i}, B{i}, {relu}, y); "
-                     "t = x; x = y; y = t;\n")
-    if e.tanh_output and e.mode == "scale":
-        parts.append(f"    for (int j = 0; j < {sizes[-1]}; ++j)\n"
-                     f"        action[j] = {cfloat(e.low)} + (tanhf(x[j]) + 1.0f) * 0.5f * "
-                     f"({cfloat(e.high)} - {cfloat(e.low)});\n")
-    elif e.tanh_output:
-        parts.append(f"    float k = floorf((tanhf(x[0]) + 1.0f) * 0.5f * {e.count}.0f);\n"
-                     f"    action[0] = k < 0.0f ? 0.0f : (k > {e.count - 1}.0f ? {e.count - 1}.0f : k);\n")
-    else:
-        parts.append(f"    int best = 0;\n    for (int j = 1; j < {e.valid}; ++j) if (x[j] > x[best]) best = j;\n")
-        if e.mode == "bins":
-            parts.append(f"    action[0] = {cfloat(e.low)} + (float)best * ({cfloat(e.high)} - {cfloat(e.low)}) / "
-                         f"{e.count - 1}.0f;\n")
-        else:
-            parts.append("    action[0] = (float)best;\n")
-    parts.append("}\n\nvoid sles_policy_act(const float *obs, float *action) { act(obs, action, 0); }\n"
-                 "void sles_policy_act_int8(const float *obs, float *action) { act(obs, action, 1); }\n")
+    for p in precisions:
+        for i in range(len(e.kernels)):
+            if p == "float32":
+                parts += [_c_array("float", f"W{i}", e.kernels[i].T.copy()), _c_array("float", f"B{i}", e.biases[i])]
+            else:
+                layer = e.int8[i]
+                parts += [_c_array("signed char", f"Q{i}", layer.q.T.copy()), _c_array("float", f"S{i}", layer.scale),
+                          _c_array("float", f"QB{i}", layer.bias)]
+        parts.append(DENSE[p])
+    parts.append("static void load(const float *obs, float *x) {\n"
+                 f"    for (int i = 0; i < {e.obs_size}; ++i) x[i] = obs[i];\n"
+                 + (f"    for (int i = 0; i < {e.goal_input.size}; ++i) x[{e.obs_size} + i] = GOAL_INPUT[i];\n"
+                    if e.goal_input.size else "") + "}\n\n")
+    parts.append("static void finish(const float *x, float *action) {\n" + _c_output(e, sizes) + "}\n\n")
+    for p in precisions:
+        parts.append(f"void {ENTRY[p]}(const float *obs, float *action) {{\n"
+                     "    float a[MAX_WIDTH], c[MAX_WIDTH];\n    float *x = a, *y = c, *t;\n    load(obs, x);\n")
+        for i in range(len(e.kernels)):
+            relu = int(i < len(e.kernels) - 1)
+            weights = f"W{i}, B{i}" if p == "float32" else f"Q{i}, S{i}, QB{i}"
+            parts.append(f"    dense_{p}(x, {sizes[i]}, {sizes[i + 1]}, {weights}, {relu}, y); t = x; x = y; y = t;\n")
+        parts.append("    finish(x, action);\n}\n\n")
     return header, "".join(parts)
 
 
-def export(run_dir, index: int, out: Path) -> list[Path]:
+def _c_output(e: Exported, sizes: list) -> str:
+    """C statements turning the last layer's outputs ``x`` into the environment action."""
+    if e.tanh_output and e.mode == "scale":
+        return (f"    for (int j = 0; j < {sizes[-1]}; ++j)\n"
+                f"        action[j] = {cfloat(e.low)} + (tanhf(x[j]) + 1.0f) * 0.5f * "
+                f"({cfloat(e.high)} - {cfloat(e.low)});\n")
+    if e.tanh_output:
+        return (f"    float k = floorf((tanhf(x[0]) + 1.0f) * 0.5f * {e.count}.0f);\n"
+                f"    action[0] = k < 0.0f ? 0.0f : (k > {e.count - 1}.0f ? {e.count - 1}.0f : k);\n")
+    out = f"    int best = 0;\n    for (int j = 1; j < {e.valid}; ++j) if (x[j] > x[best]) best = j;\n"
+    if e.mode == "bins":
+        return out + (f"    action[0] = {cfloat(e.low)} + (float)best * ({cfloat(e.high)} - {cfloat(e.low)}) / "
+                      f"{e.count - 1}.0f;\n")
+    return out + "    action[0] = (float)best;\n"
+
+
+def code_bytes(source: str, header: str) -> dict | None:
+    """Sizes of the compiled source's sections (``cc -Os -c``, read by ``size -A``): text (code) and
+    rodata (weights and constants); None without a C compiler and ``size``."""
+    cc, size = shutil.which("cc"), shutil.which("size")
+    if not cc or not size:
+        return None
+    with tempfile.TemporaryDirectory() as tmp:
+        (Path(tmp) / "sles_policy.h").write_text(header)
+        (Path(tmp) / "sles_policy.c").write_text(source)
+        obj = Path(tmp) / "sles_policy.o"
+        built = subprocess.run([cc, "-std=c99", "-Os", "-c", "-o", str(obj), str(Path(tmp) / "sles_policy.c")],
+                               capture_output=True, text=True)
+        if built.returncode:
+            return None
+        listing = subprocess.run([size, "-A", str(obj)], capture_output=True, text=True).stdout
+    sections = {}
+    for line in listing.splitlines():
+        parts = line.split()
+        if len(parts) >= 2 and parts[0].startswith(".") and parts[1].isdigit():
+            kind = "text" if parts[0].startswith(".text") else "rodata" if parts[0].startswith(".rodata") else None
+            if kind:
+                sections[kind] = sections.get(kind, 0) + int(parts[1])
+    return sections
+
+
+def export(run_dir, index: int, out: Path, precision: str = "both") -> list[Path]:
+    """Write the files for ``precision`` (float32, int8 or both) into ``out``; print the footprints."""
     e = exported(run_dir, index)
-    out.mkdir(parents=True, exist_ok=True)
-    results.write_npz(out / "policy_float32.npz",
-                      {**{f"kernel_{i}": w for i, w in enumerate(e.kernels)},
-                       **{f"bias_{i}": b for i, b in enumerate(e.biases)}})
-    int8 = {}
-    for i, w in enumerate(e.kernels):
-        int8[f"kernel_{i}"], int8[f"scale_{i}"] = quantize(w)
-        int8[f"bias_{i}"] = e.biases[i]
-    results.write_npz(out / "policy_int8.npz", int8)
-    header, source = c_sources(e)
-    results.atomic_write(out / "sles_policy.h", header.encode())
-    results.atomic_write(out / "sles_policy.c", source.encode())
-    f32, i8 = footprint(e)
-    print(f"float32 weights: {f32:,} bytes; int8 weights + scales: {i8:,} bytes ({f32 / i8:.1f}x smaller)")
-    return [out / n for n in ("policy_float32.npz", "policy_int8.npz", "sles_policy.h", "sles_policy.c")]
+    chosen = PRECISIONS[precision]
+    files = {}
+    if "float32" in chosen:
+        files["policy_float32.npz"] = results.npz_bytes({**{f"kernel_{i}": w for i, w in enumerate(e.kernels)},
+                                                         **{f"bias_{i}": b for i, b in enumerate(e.biases)}})
+    if "int8" in chosen:
+        files["policy_int8.npz"] = results.npz_bytes(
+            {f"{k}_{i}": v for i, layer in enumerate(e.int8)
+             for k, v in (("kernel", layer.q), ("scale", layer.scale), ("bias", layer.bias))})
+    header, source = c_sources(e, chosen)
+    files["sles_policy.h"], files["sles_policy.c"] = header.encode(), source.encode()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        for name, data in files.items():
+            results.atomic_write(out / name, data)
+    except OSError as err:
+        raise ConfigError(f"cannot write the export to {str(out)!r}: {err.strerror or err}; choose another --out") \
+            from None
+    for p in chosen:
+        sections = code_bytes(*reversed(c_sources(e, (p,))))
+        code = (f"; compiled (cc -Os, this machine): code {sections.get('text', 0):,} B, read-only data "
+                f"{sections.get('rodata', 0):,} B" if sections else "; code not measured (no C compiler)")
+        print(f"{p}: weights {weight_bytes(e, p):,} B{code}")
+    return [out / name for name in files]
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m sles_jax.export", description=__doc__.split("\n")[0])
+    return cli.run(lambda: _main(argv))
+
+
+def _main(argv) -> int:
+    p = cli.Parser(prog="python -m sles_jax.export", description=__doc__.split("\n")[0])
     p.add_argument("run_dir")
-    p.add_argument("--agent", type=int, required=True)
-    p.add_argument("--out", default=None, help="output directory (default RUN_DIR/export/agent_NNNNN)")
+    p.add_argument("--agent", type=cli.AGENT, required=True)
+    p.add_argument("--precision", choices=tuple(PRECISIONS), default="both",
+                   help="weights to export: float32, int8 or both (default)")
+    p.add_argument("--out", default=None, type=cli.out_dir,
+                   help="output directory (default RUN_DIR/export/agent_NNNNN)")
     args = p.parse_args(argv)
-    out = Path(args.out) if args.out else Path(args.run_dir) / "export" / f"agent_{args.agent:05d}"
-    try:
-        for path in export(args.run_dir, args.agent, out):
-            print(path)
-    except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    out = Path(args.out) if args.out is not None else Path(args.run_dir) / "export" / f"agent_{args.agent:05d}"
+    for path in export(args.run_dir, args.agent, out, args.precision):
+        print(path)
     return 0
 
 

@@ -10,6 +10,7 @@ import numpy as np
 from sles_jax.engine import results
 from sles_jax.engine.config import Config, ConfigError, Static, hparams
 from sles_jax.engine.train import components
+from sles_jax.robot import wire
 
 
 class Policy:
@@ -19,8 +20,11 @@ class Policy:
     (HER, HERGD, goal) also takes ``goal=``; by default the task's fixed goal.
     """
 
-    def __init__(self, config: Config, static: Static, params, discovered: bool = False):
+    def __init__(self, config: Config, static: Static, params, discovered: bool = False, run: int = 0,
+                 index: int = 0):
         self.config, self.static, self.discovered = config, static, discovered
+        self.run, self.index = run, index  # the fingerprint a robot names it by (sles_jax.robot.wire)
+        self.traces = 0  # compilations of the acting function so far
         env, actions, learner, _, features = components(static)
         self.obs_size = env.obs_size(static)
         hp = jax.tree.map(jnp.asarray, hparams(config))
@@ -30,6 +34,7 @@ class Policy:
             env_params, jax.random.PRNGKey(0))[0]))
 
         def act(p, obs, goal):
+            self.traces += 1  # at trace time only
             x = features(obs, goal, hp, jnp.bool_(discovered))
             return actions.to_env(learner.greedy(p, x, mask), env_params)
 
@@ -71,4 +76,10 @@ def load_policy(run_dir: str | Path, index: int) -> Policy:
     """The greedy policy of agent ``index`` of a finished sweep in ``run_dir``."""
     config, static = saved_agent(run_dir, index)
     discovered = bool(results.read_npz(Path(run_dir) / "curves.npz")["goal_discovered"][index])
-    return Policy(config, static, results.load_params(Path(run_dir), index), discovered)
+    return Policy(config, static, results.load_params(Path(run_dir), index), discovered,
+                  run_fingerprint(run_dir), index)
+
+
+def run_fingerprint(run_dir: str | Path) -> int:
+    """The run's fingerprint on the wire (``sles_jax.robot.wire.run_id``)."""
+    return wire.run_id(results.read_config(Path(run_dir)))

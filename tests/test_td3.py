@@ -102,7 +102,8 @@ def test_td3_everywhere_ddpg_goes(tmp_path):
     policy = load_policy(res.run_dir, 3)
     np.testing.assert_allclose(numpy_act(exported(res.run_dir, 3), obs), policy(obs), rtol=1e-4, atol=1e-4)
     server = PolicyServer(policy)
-    reply, _ = wire.decode(server.handle(wire.encode(wire.STATE, 7, obs[0])))
+    request = wire.encode(wire.STATE, 7, obs[0], run=policy.run, agent=policy.index)
+    reply, _ = wire.decode(server.handle(request))
     np.testing.assert_allclose(reply.values, policy(obs[0]), atol=1e-4)
     server.close()
 

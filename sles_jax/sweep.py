@@ -24,7 +24,8 @@ __all__ = ["SweepResult", "build_parser", "main", "resume_sweep", "run_sweep"]
 
 def build_parser() -> argparse.ArgumentParser:
     p = cli.Parser(prog="python -m sles_jax.sweep", formatter_class=argparse.RawDescriptionHelpFormatter,
-                   description="Run a named grid of agents as one compiled, vmapped graph per static config.",
+                   description="Run a named grid of agents as one compiled executable: a vmapped graph per static "
+                   "config, all fused into one.",
                    epilog="config keys for --set (kind: static fixes the graph, dynamic is vmapped data):\n"
                    + describe_fields())
     p.add_argument("--grid", help="grid to run (see --list)")
@@ -44,6 +45,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also write the live progress as TensorBoard event files in RUN_DIR/tensorboard/")
     p.add_argument("--distributed", action="store_true",
                    help="multi-host: call jax.distributed.initialize() first (run the same command on every host)")
+    p.add_argument("--no-fuse", action="store_true",
+                   help="compile and run the grid's graphs one after another instead of as one executable")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -75,7 +78,7 @@ def _main(argv) -> int:
             raise ConfigError(f"invalid --seeds {args.seeds!r}: must be an integer >= 1") from None
     overrides = dict(parse_set(item) for item in args.set)
     run_sweep(grid, out=args.out, seeds=seeds, overrides=overrides, progress=not args.no_progress,
-              checkpoint_every=every, tensorboard=args.tensorboard)
+              checkpoint_every=every, tensorboard=args.tensorboard, fuse=not args.no_fuse)
     return 0
 
 

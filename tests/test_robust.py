@@ -1,6 +1,7 @@
 """Sweeps that survive: SIGKILL, SIGINT, SIGTERM + resume, damaged checkpoints, NaN isolation, the memory
 pre-check, sharding over devices."""
 import hashlib
+import json
 import os
 import re
 import shutil
@@ -72,12 +73,12 @@ def wait_for_chunks(run: Path, chunks: int, proc, timeout=180):
     raise AssertionError(f"{run}: {chunks} chunks not logged (exit status {proc.poll()})")
 
 
-def stopped_at(proc, run: Path) -> tuple[int, str]:
+def stopped_at(proc, run: Path, chunks: int = CHUNKS) -> tuple[int, str]:
     """The chunk an interrupted sweep says it stopped at (it must say so last, and exit 130)."""
     _, err = proc.communicate(timeout=300)
     assert proc.returncode == 130, err
     last = err.decode().strip().splitlines()[-1]
-    match = re.fullmatch(rf"interrupted at chunk (\d+)/{CHUNKS}; continue with: python -m sles_jax.sweep "
+    match = re.fullmatch(rf"interrupted at chunk (\d+)/{chunks}; continue with: python -m sles_jax.sweep "
                          rf"--resume {re.escape(str(run))}", last)
     assert match, last
     return int(match[1]), err.decode()
@@ -102,13 +103,13 @@ def test_sigint_and_sigterm_checkpoint_and_resume_equals_uninterrupted(tmp_path,
     wait_for_chunks(run, first + 1, proc)
     proc.send_signal(signal.SIGTERM)
     second, err = stopped_at(proc, run)
-    assert f"continuing graph 1/1 from its checkpoint at chunk {first}/{CHUNKS}" in err
+    assert f"continuing from the checkpoint at chunk {first}/{CHUNKS}" in err
     assert "SIGTERM: finishing the chunk in flight" in err and first < second < CHUNKS
     assert steps(run) == [first, second]  # the newest two are kept
     bar = {"TQDM_BAR_FORMAT": "<{n}|{elapsed_s:.4f}|{remaining_s:.4f}>", "TQDM_MININTERVAL": "0"}
     done = cli("--resume", str(run), "--checkpoint-every", "-1", env=bar)
     assert done.returncode == 0, done.stderr
-    assert f"continuing graph 1/1 from its checkpoint at chunk {second}/{CHUNKS}" in done.stderr
+    assert f"continuing from the checkpoint at chunk {second}/{CHUNKS}" in done.stderr
     same_results(reference, run)
     assert progress_rows(run) == progress_rows(reference)  # the rows of re-run chunks were dropped first
     shown = [tuple(map(float, m)) for m in re.findall(r"<(\d+)\|([\d.]+)\|([\d.]+)>", done.stderr)]
@@ -116,6 +117,27 @@ def test_sigint_and_sigterm_checkpoint_and_resume_equals_uninterrupted(tmp_path,
     n, elapsed, remaining = next(s for s in shown if s[0] == second + 2)
     per_chunk = elapsed / (n - second)  # the chunks run in this session only
     assert 0.25 * per_chunk * (CHUNKS - n) <= remaining <= 4 * per_chunk * (CHUNKS - n), shown
+
+
+def test_a_fused_sweep_interrupted_and_resumed_equals_uninterrupted(tmp_path):
+    """Two graphs (DDPG; DQN and DDQN) as one executable: Ctrl-C after two chunks, resume, and every agent's
+    results are bit for bit those of the same sweep run without interruption."""
+    fused = ["--grid", "pendulum_shaped", "--seeds", "1", "--set", "episodes=6", "--set", "steps_per_episode=20",
+             "--set", "eval_every=2", "--set", "eval_episodes=2", "--set", "hidden=16,16", "--set", "batch_size=16",
+             "--set", "warmup_steps=8", "--no-progress", "--checkpoint-every", "-1"]
+    reference = tmp_path / "reference"
+    assert cli(*fused, "--out", str(reference)).returncode == 0
+    run = tmp_path / "run"
+    proc = cli(*fused, "--out", str(run), wait=False)
+    wait_for_chunks(run, 2, proc)  # 8 agents, as SMALL
+    proc.send_signal(signal.SIGINT)
+    first, _ = stopped_at(proc, run, chunks=6)
+    assert 2 <= first < 6
+    done = cli("--resume", str(run), "--checkpoint-every", "-1", "--no-progress")
+    assert done.returncode == 0, done.stderr
+    assert f"continuing from the checkpoint at chunk {first}/6" in done.stderr
+    assert json.loads((run / "config.json").read_text())["compile_count"] == 1
+    same_results(reference, run)
 
 
 def test_a_second_sigint_exits_at_once(tmp_path):
@@ -171,7 +193,7 @@ def test_a_damaged_newest_checkpoint_falls_back_to_the_one_before(two_checkpoint
     damage(run, last, how)
     [(static, idx, configs)] = group_configs(results.agent_configs(results.read_config(run)))
     graph = runner.prepare(0, static, idx, configs, Placement())
-    found = Checkpoints(run).newest_intact({0: graph.abstract_carry})
+    found = Checkpoints(run).newest_intact([0], {"0": graph.abstract_carry})
     assert found.info["step"] == last - 1 and found.info["chunks_done"] == last - 1
     [note] = found.notes
     assert note.startswith(f"checkpoint {last} is damaged (") and note.endswith("); removed it")
@@ -193,8 +215,7 @@ def test_resume_after_a_damaged_checkpoint_equals_uninterrupted(two_checkpoints,
     done = cli("--resume", str(run), "--no-progress", "--checkpoint-every", "-1")
     assert done.returncode == 0, done.stderr
     assert f"checkpoint {last} is damaged (" in done.stderr
-    assert f"continuing graph 1/1 from its checkpoint at chunk {last - 1}/{CHUNKS} (the newest intact one)" \
-        in done.stderr
+    assert f"continuing from the checkpoint at chunk {last - 1}/{CHUNKS} (the newest intact one)" in done.stderr
     same_results(reference, run)
 
 

@@ -29,13 +29,23 @@ def test_dynamic_fields_share_one_compilation(tmp_path):
     assert header[:9] == ["agent", "graph", "batch_size", "algorithm", "lr", "n", "reward", "gamma", "seed"]
 
 
-def test_each_static_value_gets_its_own_graph(tmp_path):
-    res = sweep(tmp_path, axes={"steps_per_episode": [10, 20], "episodes": [2, 3]}, seeds=1)
-    assert res.compile_count == 4
-    assert len(json.loads((res.run_dir / "config.json").read_text())["graphs"]) == 4
+def test_static_groups_fuse_into_one_executable_and_equal_separate_graphs(tmp_path):
+    """DDQN and DDPG agents with 2 and 3 episodes: four graphs, one compilation, and every agent's curves and
+    parameters bit-for-bit those of the four graphs compiled and run one after another (``fuse=False``)."""
+    axes = {"algorithm": ["ddqn", "ddpg"], "episodes": [2, 3]}
+    fused = sweep(tmp_path, "fused", axes=axes, seeds=1)
+    apart = sweep(tmp_path, "apart", axes=axes, seeds=1, fuse=False)
+    meta = json.loads((fused.run_dir / "config.json").read_text())
+    assert len(meta["graphs"]) == 4 and meta["batches"] == [[0, 1, 2, 3]]
+    assert fused.compile_count == 1 and apart.compile_count == 4
+    for k in fused.curves:
+        np.testing.assert_array_equal(fused.curves[k], apart.curves[k], err_msg=k)
+    for i in range(4):
+        a, b = (np.load(r.run_dir / "params" / f"agent_{i:05d}.npz") for r in (fused, apart))
+        assert all(np.array_equal(a[k], b[k]) for k in a.files)
     # curves of shorter runs are padded: 2-episode agents have a NaN third episode
-    short = [r["agent"] for r, c in zip(res.summary, res.configs) if c.episodes == 2]
-    assert np.isnan(res.curves["train_return"][short, 2]).all()
+    short = [r["agent"] for r, c in zip(fused.summary, fused.configs) if c.episodes == 2]
+    assert np.isnan(fused.curves["train_return"][short, 2]).all()
 
 
 def test_same_seed_same_result_different_seed_different(tmp_path):
@@ -109,7 +119,9 @@ def test_pendulum_grid_one_graph_per_family_and_figures(tmp_path):
             "warmup_steps": 8, "hidden": (16, 16), "max_torque": 2.0}
     res = run_sweep(Grid(name="pend", description="", base=base, axes={"method": METHODS, "batch_size": [8]},
                          seeds=1), out=tmp_path / "pend", progress=False)
-    assert res.compile_count == 2 and len(res.summary) == 8  # DDPG x {EGC, OU} and DQN, DDQN, each x EXPR/PPROP
+    # two graphs (DDPG x {EGC, OU}; DQN, DDQN), each x EXPR/PPROP, compiled as one executable
+    assert res.compile_count == 1 and len(res.summary) == 8
+    assert len(json.loads((res.run_dir / "config.json").read_text())["graphs"]) == 2
     assert res.curves["eval_return"].shape == (8, 2, 3)
     assert {(c.algorithm, c.exploration, c.replay) for c in res.configs} == {
         (m["algorithm"], m["exploration"], m["replay"]) for m in METHODS}

@@ -1,6 +1,7 @@
 """Checkpoints of a running sweep, with Orbax.
 
-``RUN_DIR/checkpoints/<step>/`` holds the graph in progress: its full carry
+``RUN_DIR/checkpoints/<step>/`` holds the graphs in progress (those run as one
+executable, ``engine/fuse.py``): each one's full carry
 (learners, optimizers, replay memories, exploration and environment states,
 keys) and its per-episode metrics so far, plus a JSON record of where it
 stands.  Orbax writes a step to a temporary directory and renames it when
@@ -68,30 +69,30 @@ class Checkpoints:
         return sorted((int(p.name) for p in self.dir.iterdir() if p.is_dir() and p.name.isdigit()), reverse=True)
 
     def restore(self, step: int, abstract_carries: dict) -> Resume:
-        """Checkpoint ``step`` read in full, its carry placed as ``abstract_carries[graph]`` says."""
+        """Checkpoint ``step`` read in full, its carries placed as ``abstract_carries`` (graph -> carry) says."""
         info = self.manager.restore(step, args=ocp.args.Composite(info=ocp.args.JsonRestore()))["info"]
         abstract_metrics = {k: jax.ShapeDtypeStruct(tuple(shape), np.dtype(dtype))
                             for k, (shape, dtype) in info["metric_shapes"].items()}
         restored = self.manager.restore(step, args=ocp.args.Composite(
-            carry=ocp.args.StandardRestore(abstract_carries[info["graph"]]),
-            history=ocp.args.StandardRestore(abstract_metrics)))
+            carry=ocp.args.StandardRestore(abstract_carries), history=ocp.args.StandardRestore(abstract_metrics)))
         return Resume({**info, "step": step}, restored["carry"],
                       {k: np.asarray(v) for k, v in restored["history"].items()})
 
-    def graph_of(self, step: int) -> int:
-        return json.loads((self.dir / str(step) / "info" / "metadata").read_text())["graph"]
+    def graphs_of(self, step: int) -> list:
+        """The graphs a checkpoint holds (a checkpoint of an older layout, one graph's alone, holds none)."""
+        return json.loads((self.dir / str(step) / "info" / "metadata").read_text()).get("graphs", [])
 
-    def newest_intact(self, abstract_carries: dict) -> Resume:
-        """The newest checkpoint of an unfinished graph (``abstract_carries``' keys) that reads back in full.
+    def newest_intact(self, graphs: list, abstract_carries: dict) -> Resume:
+        """The newest checkpoint of the unfinished ``graphs`` (run together) that reads back in full.
 
         Damaged newer ones are passed over (and removed, so new checkpoints can take their steps); if
-        every checkpoint of the unfinished graph is damaged, a ``ConfigError`` says so and nothing is removed.
+        every checkpoint of those graphs is damaged, a ``ConfigError`` says so and nothing is removed.
         """
         damaged = []
         for step in self.steps():
             try:
-                if self.graph_of(step) not in abstract_carries:
-                    break  # this and older ones belong to finished graphs
+                if self.graphs_of(step) != list(graphs):
+                    break  # this and older ones belong to graphs that have finished
                 found = self.restore(step, abstract_carries)
             except Exception as e:  # noqa: BLE001 -- whatever fails to read back, the checkpoint is unusable
                 damaged.append((step, _reason(e)))

@@ -65,18 +65,31 @@ def available(device) -> tuple[int, str]:
     return int(info["MemAvailable"].split()[0]) * 1024, "host memory (cpu)"
 
 
-def check(estimates: list[Estimate], devices, agents: int, slots: int) -> str:
-    """One line describing the need; ConfigError (exit 2) if the largest graph cannot fit one device's share.
+def plan(estimates: list[Estimate], devices, agents: int, slots: int, fuse: bool = True) -> tuple[list, str]:
+    """Which graphs run together, and one line describing the need.
 
+    All graphs form one executable when their summed estimate fits one device's share (they are resident
+    together); if only each alone fits, they run one after another and the line says why; if the largest
+    alone does not fit, ``ConfigError`` (exit 2).  ``fuse=False`` runs them apart regardless.
     ``SLES_MEMORY_LIMIT_GIB`` caps what a device may use (a shared card, or a test).
     """
-    largest = max(estimates, key=lambda e: e.total)
-    need = largest.total / len(devices)
     have, what = available(devices[0])
     if os.environ.get("SLES_MEMORY_LIMIT_GIB"):
         have = min(have, int(float(os.environ["SLES_MEMORY_LIMIT_GIB"]) * GiB))
-    if need > have:
-        raise ConfigError(f"the grid needs {size(need)} per device but {what} has {size(have)}: "
+    largest = max(range(len(estimates)), key=lambda i: estimates[i].total)
+    need_one = estimates[largest].total / len(devices)
+    if need_one > have:
+        raise ConfigError(f"the grid needs {size(need_one)} per device but {what} has {size(have)}: "
                           f"run fewer agents ({agents} now: fewer seeds or grid values) or a smaller replay "
                           f"capacity (--set capacity=..., {slots:,} slots now)")
-    return f"memory: {largest.describe()} for the largest graph, {size(need)} per device of {what} ({size(have)})"
+    need_all = sum(e.total for e in estimates) / len(devices)
+    if len(estimates) == 1 or (fuse and need_all <= have):
+        line = (f"memory: {size(need_all)} per device of {what} ({size(have)}) for the "
+                + (f"{len(estimates)} graphs in one executable" if len(estimates) > 1 else "graph")
+                + f"; the largest: {estimates[largest].describe()}")
+        return [list(range(len(estimates)))], line
+    why = ("fusing is off (--no-fuse)" if not fuse else
+           f"together they need {size(need_all)} per device, {what} has {size(have)}")
+    return [[i] for i in range(len(estimates))], (
+        f"memory: {size(need_one)} per device of {what} ({size(have)}) for the largest graph: "
+        f"{estimates[largest].describe()}; the {len(estimates)} graphs run one after another: {why}")

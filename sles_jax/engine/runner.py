@@ -1,4 +1,4 @@
-"""Running one graph of a sweep: compile, place, train chunk by chunk, checkpoint, resume."""
+"""Running a sweep's graphs: compile them as one executable, place, train chunk by chunk, checkpoint, resume."""
 from __future__ import annotations
 
 import sys
@@ -12,6 +12,7 @@ from tqdm import tqdm
 from sles_jax.engine import memory
 from sles_jax.engine.checkpoint import Checkpoints, Resume
 from sles_jax.engine.config import Config, Static, stack_hparams
+from sles_jax.engine.fuse import fuse
 from sles_jax.engine.interrupt import Interrupted, Interrupts
 from sles_jax.engine.placement import Placement, pad_agents
 from sles_jax.engine.progress import ProgressLog
@@ -20,17 +21,34 @@ from sles_jax.engine.train import Train, components, make_train
 
 @dataclass
 class Graph:
-    """One compiled graph and the agents it trains (padded to the placement)."""
+    """One graph of a sweep (a static config) and the agents it trains (padded to the placement)."""
 
     index: int
     static: Static
     agents: list  # indices into the sweep's agents
     configs: list  # resolved configs, padded to a multiple of the device count
     train: Train
-    chunk: object  # the compiled chunk
     abstract_carry: object
-    compile_s: float
-    xla_bytes: int = 0  # XLA's own plan for the chunk: arguments + temporaries + outputs - donated
+    flops: float = 0.0  # XLA's count for one of its chunks: its share of a fused call's time
+
+
+@dataclass
+class Batch:
+    """Graphs run together as one executable (``fuse.fuse``): normally all of a sweep's."""
+
+    graphs: list
+    chunk: object = None  # the compiled fused chunk
+    num_chunks: tuple = ()
+    compile_s: float = 0.0
+    xla_bytes: int = 0  # XLA's own plan for the fused chunk: arguments + temporaries + outputs - donated
+
+    @property
+    def indices(self) -> list:
+        return [g.index for g in self.graphs]
+
+    @property
+    def calls(self) -> int:
+        return max(g.static.num_chunks for g in self.graphs)
 
 
 def prepare(index: int, static: Static, agents: list, configs: list[Config], placement: Placement) -> Graph:
@@ -40,7 +58,7 @@ def prepare(index: int, static: Static, agents: list, configs: list[Config], pla
     hp = placement.abstract(stack_hparams(configs))
     keys = jax.ShapeDtypeStruct((len(configs), 2), np.uint32, sharding=placement.agents)
     abstract = placement.abstract(jax.eval_shape(train.init, hp, keys))
-    return Graph(index, static, agents, configs, train, None, abstract, 0.0)
+    return Graph(index, static, agents, configs, train, abstract)
 
 
 def estimate(graph: Graph) -> memory.Estimate:
@@ -48,16 +66,23 @@ def estimate(graph: Graph) -> memory.Estimate:
     return memory.estimate(graph.static, graph.abstract_carry, len(graph.configs), env.obs_size(graph.static))
 
 
-def compile_graph(graph: Graph, placement: Placement) -> Graph:
+def compile_batch(batch: Batch, placement: Placement) -> Batch:
+    """Compile the batch's graphs as one executable; weigh each graph by XLA's flop count of its chunk."""
     start = time.perf_counter()
-    hp = placement.abstract(stack_hparams(graph.configs))
-    graph.chunk = graph.train.chunk.lower(graph.abstract_carry, hp).compile()
-    graph.compile_s = time.perf_counter() - start
-    plan = graph.chunk.memory_analysis()
+    hps = tuple(placement.abstract(stack_hparams(g.configs)) for g in batch.graphs)
+    fused = fuse([g.train for g in batch.graphs], [g.static.num_chunks for g in batch.graphs])
+    call = jax.ShapeDtypeStruct((), np.int32, sharding=placement.replicated)
+    batch.chunk = fused.chunk.lower(tuple(g.abstract_carry for g in batch.graphs), hps, call).compile()
+    batch.num_chunks, batch.compile_s = fused.num_chunks, time.perf_counter() - start
+    plan = batch.chunk.memory_analysis()
     if plan is not None:
-        graph.xla_bytes = (plan.argument_size_in_bytes + plan.temp_size_in_bytes + plan.output_size_in_bytes
+        batch.xla_bytes = (plan.argument_size_in_bytes + plan.temp_size_in_bytes + plan.output_size_in_bytes
                            - plan.alias_size_in_bytes)
-    return graph
+    for g, hp in zip(batch.graphs, hps):
+        cost = g.train.chunk.lower(g.abstract_carry, hp).cost_analysis()
+        g.flops = float((cost or {}).get("flops", 0.0)) or float(len(g.configs) * g.static.chunk_episodes
+                                                                 * g.static.steps_per_episode)
+    return batch
 
 
 def device_peak_bytes(placement: Placement) -> int | None:
@@ -78,79 +103,100 @@ def curves_of(static: Static, per_episode: dict) -> dict:
 
 @dataclass
 class Session:
-    """What the host loop shares across a sweep's graphs: progress bar, checkpoints, signals, progress log."""
+    """What the host loop shares across a sweep's batches: progress bar, checkpoints, signals, progress log."""
 
     run_dir: object
     bar: tqdm
     checkpoints: Checkpoints
     every_s: float | None  # seconds between checkpoints; None: only when interrupted
-    offsets: list  # chunks of the sweep before each graph
-    total: int  # chunks of the whole sweep
+    offsets: list  # calls of the sweep before each batch
+    total: int  # calls of the whole sweep
     interrupts: Interrupts
     log: ProgressLog
 
 
-def train(graph: Graph, placement: Placement, session: Session, start: Resume):
-    """Train a graph to the end, from ``start`` (a checkpoint of this graph) or from its beginning.
+def train_batch(batch: Batch, b: int, placement: Placement, session: Session, start: Resume, finished):
+    """Train a batch's graphs to their ends, from ``start`` (a checkpoint of this batch) or from the beginning.
 
-    A signal (``session.interrupts``) lets the chunk in flight finish, saves a checkpoint and raises
-    ``Interrupted``.  Returns the real agents' curves, final parameters and training seconds (all sessions).
+    Call ``c`` of the fused executable advances every graph that has chunks left by one of its chunks.
+    ``finished(graph, curves, params, train_s)`` is called as each graph ends.  A graph's seconds are the
+    calls' wall time split by the graphs' shares of XLA's flop count, among the graphs each call ran.  A
+    signal (``session.interrupts``) lets the call in flight finish, saves a checkpoint and raises
+    ``Interrupted``.
     """
-    static, n = graph.static, len(graph.agents)
-    offset = int(session.offsets[graph.index])
-    hp = placement.put(stack_hparams(graph.configs))
+    graphs, offset = batch.graphs, int(session.offsets[b])
+    hps = tuple(placement.put(stack_hparams(g.configs)) for g in graphs)
     if start.info is not None:
-        carry, done, train_s, chunks = start.carry, start.info["chunks_done"], start.info["train_s"], [start.history]
+        carries, done = tuple(start.carry[str(g.index)] for g in graphs), start.info["chunks_done"]
+        train_s = {g.index: start.info["train_s"][str(g.index)] for g in graphs}
+        chunks = {g.index: [{k[len(f"{g.index}/"):]: v for k, v in start.history.items()
+                             if k.startswith(f"{g.index}/")}] for g in graphs}
     else:
-        seeds = np.array([c.seed for c in graph.configs], np.uint32)
-        init = jax.jit(graph.train.init, out_shardings=jax.tree.map(lambda x: x.sharding, graph.abstract_carry))
-        carry = init(hp, placement.put(np.asarray(jax.vmap(jax.random.PRNGKey)(seeds))))
-        done, train_s, chunks = 0, 0.0, []
-    start_t = last_save = time.perf_counter()
-    steps_per_chunk = len(graph.configs) * static.chunk_episodes * static.steps_per_episode
-    bar, pending = session.bar, None
+        carries = []
+        for g, hp in zip(graphs, hps):
+            seeds = np.array([c.seed for c in g.configs], np.uint32)
+            init = jax.jit(g.train.init, out_shardings=jax.tree.map(lambda x: x.sharding, g.abstract_carry))
+            carries.append(init(hp, placement.put(np.asarray(jax.vmap(jax.random.PRNGKey)(seeds)))))
+        carries, done = tuple(carries), 0
+        train_s, chunks = {g.index: 0.0 for g in graphs}, {g.index: [] for g in graphs}
+    bar, pending, last_save, last_t = session.bar, None, time.perf_counter(), time.perf_counter()
+    steps = [len(g.configs) * g.static.chunk_episodes * g.static.steps_per_episode for g in graphs]
 
-    def collect(c, metrics):
-        chunks.append({k: np.asarray(v) for k, v in placement.get(metrics).items()})
-        session.log.chunk(graph, offset + c + 1, c * static.chunk_episodes + 1, chunks[-1])
-        rate = (c + 1 - done) * steps_per_chunk / max(time.perf_counter() - start_t, 1e-9)
-        diverged = int(chunks[-1]["diverged"][-1][:n].sum())
-        evals = chunks[-1]["eval_return"][:, :n]
-        postfix = f"agents {n}, diverged {diverged}"
-        if np.isfinite(evals).any():
-            postfix += f", eval return {np.nanmean(evals):.3g}"
-        bar.set_description(f"{rate:.3g} env steps/s", refresh=False)
-        bar.set_postfix_str(postfix, refresh=False)
+    def active(c):
+        return [j for j, g in enumerate(graphs) if c < g.static.num_chunks]
+
+    def collect(c, metrics, seconds):
+        running = active(c)
+        weight = sum(graphs[j].flops for j in running)
+        for j in running:
+            g = graphs[j]
+            chunks[g.index].append({k: np.asarray(v) for k, v in placement.get(metrics[j]).items()})
+            train_s[g.index] += seconds * g.flops / weight
+            session.log.chunk(g, offset + c + 1, c * g.static.chunk_episodes + 1, chunks[g.index][-1])
+        status = ", ".join(f"graph {g.index}: " + (f"{min(c + 1, g.static.num_chunks)}/{g.static.num_chunks}"
+                                                   if c + 1 < g.static.num_chunks else "done") for g in graphs)
+        diverged = sum(int(chunks[g.index][-1]["diverged"][-1][:len(g.agents)].sum()) for g in graphs)
+        bar.set_description(f"{sum(steps[j] for j in running) / max(seconds, 1e-9):.3g} env steps/s", refresh=False)
+        bar.set_postfix_str(f"{status}; diverged {diverged}" if len(graphs) > 1 else
+                            f"agents {len(graphs[0].agents)}, diverged {diverged}", refresh=False)
         bar.update(1)
 
-    for c in range(done, static.num_chunks):
-        carry, metrics = graph.chunk(carry, hp)  # dispatched asynchronously
+    def finish(j, carry):
+        g, n = graphs[j], len(graphs[j].agents)
+        per_episode = {k: np.concatenate([ch[k] for ch in chunks[g.index]]).swapaxes(0, 1)[:n]
+                       for k in chunks[g.index][0]}
+        curves = curves_of(g.static, per_episode)
+        final = placement.get({"discovered": carry.agents.discovered, "diverged_at": carry.agents.diverged_at,
+                               "params": carry.agents.learner.params})
+        curves["goal_discovered"] = np.asarray(final["discovered"])[:n]
+        curves["diverged_at"] = np.asarray(final["diverged_at"])[:n]
+        finished(g, curves, jax.tree.map(lambda x: np.asarray(x)[:n], final["params"]), train_s[g.index])
+
+    for c in range(done, batch.calls):
+        carries, metrics = batch.chunk(carries, hps, np.int32(c))  # dispatched asynchronously
         if pending is not None:
             collect(*pending)
-        pending = (c, metrics)
+        now = time.perf_counter()
+        pending, last_t = (c, metrics, now - last_t), now
+        ending = [j for j in active(c) if c + 1 == graphs[j].static.num_chunks]
         stop = session.interrupts.requested is not None
-        due = session.every_s is not None and time.perf_counter() - last_save >= session.every_s
-        if (stop or due) and c + 1 < static.num_chunks:
+        due = session.every_s is not None and now - last_save >= session.every_s
+        if ending or ((stop or due) and c + 1 < batch.calls):
+            jax.block_until_ready(carries)
+            pending = (c, metrics, pending[2] + time.perf_counter() - now)
             collect(*pending)
-            pending = None
-            so_far = {k: np.concatenate([ch[k] for ch in chunks]) for k in chunks[0]}
-            elapsed = train_s + time.perf_counter() - start_t
-            size = session.checkpoints.save(offset + c + 1, carry, so_far,
-                                            {"graph": graph.index, "chunks_done": c + 1, "train_s": elapsed})
-            if stop or c + 1 - done == 1 or c + 1 == static.num_chunks - 1:
-                bar.write(f"checkpoint: graph {graph.index}, chunk {offset + c + 1}/{session.total}, "
-                          f"{size / 2**20:.1f} MiB in {session.checkpoints.dir}", file=sys.stderr)
+            pending, last_t = None, time.perf_counter()
+        for j in ending:
+            finish(j, carries[j])
+        if (stop or due) and c + 1 < batch.calls:
+            so_far = {f"{g.index}/{k}": np.concatenate([ch[k] for ch in chunks[g.index]])
+                      for g in graphs for k in chunks[g.index][0]}
+            size = session.checkpoints.save(offset + c + 1, {str(g.index): x for g, x in zip(graphs, carries)}, so_far,
+                                            {"graphs": batch.indices, "chunks_done": c + 1,
+                                             "train_s": {str(k): v for k, v in train_s.items()}})
+            if stop or c + 1 - done == 1 or c + 1 == batch.calls - 1:
+                bar.write(f"checkpoint: chunk {offset + c + 1}/{session.total}, {size / 2**20:.1f} MiB in "
+                          f"{session.checkpoints.dir}", file=sys.stderr)
             if stop:
                 raise Interrupted(offset + c + 1, session.total, session.run_dir)
-            last_save = time.perf_counter()
-    if pending is not None:
-        collect(*pending)
-    train_s += time.perf_counter() - start_t
-    per_episode = {k: np.concatenate([ch[k] for ch in chunks]).swapaxes(0, 1)[:n] for k in chunks[0]}
-    curves = curves_of(static, per_episode)
-    final = placement.get({"discovered": carry.agents.discovered, "diverged_at": carry.agents.diverged_at,
-                           "params": carry.agents.learner.params})
-    curves["goal_discovered"] = np.asarray(final["discovered"])[:n]
-    curves["diverged_at"] = np.asarray(final["diverged_at"])[:n]
-    params = jax.tree.map(lambda x: np.asarray(x)[:n], final["params"])
-    return curves, params, train_s
+            last_save = last_t = time.perf_counter()

@@ -26,7 +26,7 @@ from sles_jax.engine.progress import ProgressLog, tensorboard_writer_class
 from sles_jax.engine.grid import Grid, expand, varied_fields
 from sles_jax.engine.interrupt import Interrupted, Interrupts
 from sles_jax.engine.placement import Placement
-from sles_jax.engine.train import TRACE_COUNT
+from sles_jax.engine.fuse import TRACE_COUNT
 
 CURVE_FILL = {np.dtype(np.float32): np.nan, np.dtype(np.int32): -1, np.dtype(np.bool_): False}
 CHECKPOINT_EVERY_S = 300.0
@@ -75,9 +75,12 @@ def agent_summary(curves: dict, i: int, episodes: int) -> dict:
 
 def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = None,
               overrides: dict | None = None, progress: bool = True, root: str | Path = "runs",
-              checkpoint_every: float | None = CHECKPOINT_EVERY_S, tensorboard: bool = False) -> SweepResult:
+              checkpoint_every: float | None = CHECKPOINT_EVERY_S, tensorboard: bool = False,
+              fuse: bool = True) -> SweepResult:
     """Run every agent of ``grid`` and write its run directory; returns what was written.
 
+    The grid's graphs (one per static config) run as one compiled executable (``engine/fuse.py``) when
+    they fit the device together; ``fuse=False`` runs them one after another instead.
     ``checkpoint_every``: seconds between checkpoints (0: after every chunk, None: only when interrupted).
     ``tensorboard``: also write the live progress as TensorBoard event files (``sles_jax.engine.progress``).
     """
@@ -97,8 +100,8 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
     placement = Placement()
     graphs = [runner.prepare(g, static, indices, group, placement)
               for g, (static, indices, group) in enumerate(groups)] if not task.run else []
-    memory_line = memory.check([runner.estimate(g) for g in graphs], placement.devices, len(configs),
-                               max(g.static.slots for g in graphs)) if graphs else None
+    batches, memory_line = memory.plan([runner.estimate(g) for g in graphs], placement.devices, len(configs),
+                                       max(g.static.slots for g in graphs), fuse) if graphs else ([], None)
     run_dir = results.make_run_dir(Path(out) if out is not None else
                                    Path(root) / f"{grid.name}-{datetime.now():%Y%m%d-%H%M%S}")
     meta = {"grid": grid.name, "description": grid.description, "task": grid.task,
@@ -106,6 +109,7 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
             "command": sys.argv if progress else None, "started": datetime.now().isoformat(timespec="seconds"),
             "device": results.device_description(), "versions": results.versions(),
             "tensorboard": tensorboard, "graphs": [{"static": vars(s), "agents": idx} for s, idx, _ in groups],
+            "batches": batches,
             "agents": [c.to_dict() for c in resolved]}
     results.write_json(run_dir / "config.json", meta)
     print(f"{grid.name}: {len(configs)} agents in {len(groups)} graph(s) on {meta['device']} -> {run_dir}",
@@ -141,51 +145,59 @@ def resume_sweep(run_dir: str | Path, *, progress: bool = True,
 
 def _execute(run_dir: Path, meta: dict, configs: list, graphs: list, placement: Placement, progress: bool,
              checkpoint_every: float | None, tensorboard: bool, resuming: bool = False) -> SweepResult:
-    """Compile and train every graph not finished yet, then write the results.
+    """Compile and train every batch of graphs not finished yet (``meta["batches"]``), then write the results.
 
     SIGINT/SIGTERM stop it at the next chunk's end with a checkpoint (``Interrupted``, exit 130 in the CLI).
     """
     checkpoints = Checkpoints(run_dir)
-    todo = [g for g in graphs if not partial_path(run_dir, g.index).is_file()]
-    offsets = [int(x) for x in np.cumsum([0] + [g.static.num_chunks for g in graphs])]
+    batches = [runner.Batch([graphs[i] for i in b]) for b in meta.get("batches") or [[g.index] for g in graphs]]
+    todo = [b for b, batch in enumerate(batches) if not all(partial_path(run_dir, i).is_file() for i in batch.indices)]
+    offsets = [int(x) for x in np.cumsum([0] + [batch.calls for batch in batches])]
     total = offsets[-1]
-    start = checkpoints.newest_intact({g.index: g.abstract_carry for g in todo}) if todo else Resume()
+    start = checkpoints.newest_intact(batches[todo[0]].indices,
+                                      {str(g.index): g.abstract_carry for g in batches[todo[0]].graphs}) \
+        if todo else Resume()
     log = ProgressLog(run_dir, meta["varied"], configs, graphs, tensorboard)
-    done = offsets[todo[0].index] if todo else total
-    if start.info is not None:
-        done = offsets[start.info["graph"]] + start.info["chunks_done"]
+    done = offsets[todo[0]] + (start.info["chunks_done"] if start.info is not None else 0) if todo else total
     if resuming:
-        _say_where(graphs, todo, start, offsets, done)
-        log.resume(done, {g.index: (done - offsets[g.index]) * g.static.chunk_episodes + 1 if g is todo[0] else 1
-                          for g in todo})
+        _say_where(batches, todo, start, done, total)
+        kept = done - offsets[todo[0]] if todo else 0
+        log.resume(done, {g.index: min(kept, g.static.num_chunks) * g.static.chunk_episodes + 1
+                          for b in todo for g in batches[b].graphs})
     if checkpoint_every is not None:
         print(f"checkpoints: {checkpoints.dir} (the newest two, every {checkpoint_every:g} s and when "
               "interrupted)", file=sys.stderr)
-    traces_before = TRACE_COUNT["chunk"]
+    traces_before = TRACE_COUNT["fused"]
     with Interrupts() as interrupts:
-        for g in todo:
-            print(f"compiling graph {g.index + 1}/{len(graphs)} ({len(g.agents)} agents) ...", file=sys.stderr)
-            runner.compile_graph(g, placement)
+        for b in todo:
+            print(f"compiling {len(batches[b].graphs)} graph(s) as one executable ({sum(len(g.agents) for g in batches[b].graphs)} "
+                  f"agents) ...", file=sys.stderr)
+            runner.compile_batch(batches[b], placement)
             if interrupts.requested:
                 raise Interrupted(done, total, run_dir)
-        compile_count = TRACE_COUNT["chunk"] - traces_before
+        compile_count = TRACE_COUNT["fused"] - traces_before
         # the bar starts at the chunks already done, so its rate and ETA count only the chunks run from here
         bar = tqdm(total=total, initial=done, unit="chunk", disable=not progress, file=sys.stderr,
                    dynamic_ncols=True)
         session = runner.Session(run_dir, bar, checkpoints, checkpoint_every, offsets, total, interrupts, log)
         try:
-            for g in todo:
-                begin = start if start.info is not None and start.info["graph"] == g.index else Resume()
-                curves, params, train_s = runner.train(g, placement, session, begin)
-                peak = runner.device_peak_bytes(placement)
-                used = {"estimated_bytes": runner.estimate(g).total, "xla_plan_bytes": g.xla_bytes,
-                        "device_peak_bytes": peak}
-                bar.write(f"graph {g.index}: memory estimated {memory.size(used['estimated_bytes'])}, XLA plan "
-                          f"{memory.size(g.xla_bytes)}" + (f", device peak so far {memory.size(peak)}" if peak else ""),
-                          file=sys.stderr)
-                save_partial(run_dir, g.index, curves, params, {"compile_s": g.compile_s, "train_s": train_s, **used})
-                if interrupts.requested and g is not todo[-1]:
-                    raise Interrupted(offsets[g.index + 1], total, run_dir)
+            for b in todo:
+                batch = batches[b]
+
+                def finished(g, curves, params, train_s, batch=batch):
+                    peak = runner.device_peak_bytes(placement)
+                    used = {"estimated_bytes": runner.estimate(g).total, "xla_plan_bytes": batch.xla_bytes,
+                            "device_peak_bytes": peak, "fused_with": batch.indices}
+                    bar.write(f"graph {g.index}: memory estimated {memory.size(used['estimated_bytes'])}, XLA plan "
+                              f"{memory.size(batch.xla_bytes)} (its executable)"
+                              + (f", device peak so far {memory.size(peak)}" if peak else ""), file=sys.stderr)
+                    save_partial(run_dir, g.index, curves, params,
+                                 {"compile_s": batch.compile_s, "train_s": train_s, **used})
+
+                begin = start if b == todo[0] else Resume()
+                runner.train_batch(batch, b, placement, session, begin, finished)
+                if interrupts.requested and b != todo[-1]:
+                    raise Interrupted(offsets[b + 1], total, run_dir)
         finally:
             bar.close()
             log.close()
@@ -193,23 +205,21 @@ def _execute(run_dir: Path, meta: dict, configs: list, graphs: list, placement: 
         return _write_results(run_dir, meta, configs, graphs, parts, compile_count)
 
 
-def _say_where(graphs: list, todo: list, start: Resume, offsets: list, done: int) -> None:
+def _say_where(batches: list, todo: list, start: Resume, done: int, total: int) -> None:
     """Tell where a resumed sweep continues: finished graphs, damaged checkpoints passed over, the chunk."""
-    total = offsets[-1]
-    finished = len(graphs) - len(todo)
+    finished = [i for b, batch in enumerate(batches) if b not in todo for i in batch.indices]
     if finished:
-        print(f"graphs 1..{finished} of {len(graphs)} finished before (kept in partial/)", file=sys.stderr)
+        print(f"graph(s) {', '.join(str(i) for i in finished)} finished before (kept in partial/)", file=sys.stderr)
     for note in start.notes:
         print(note, file=sys.stderr)
     if not todo:
         print("every graph has finished: writing the results", file=sys.stderr)
     elif start.info is not None:
-        g = start.info["graph"]
-        print(f"continuing graph {g + 1}/{len(graphs)} from its checkpoint at chunk {done}/{total}"
+        print(f"continuing from the checkpoint at chunk {done}/{total}"
               + (" (the newest intact one)" if start.notes else ""), file=sys.stderr)
     else:
-        print(f"starting graph {todo[0].index + 1}/{len(graphs)} over at chunk {done}/{total}: no checkpoint of "
-              "it was saved before the sweep stopped", file=sys.stderr)
+        print(f"starting graph(s) {', '.join(str(i) for i in batches[todo[0]].indices)} over at chunk {done}/{total}: "
+              "no checkpoint of them was saved before the sweep stopped", file=sys.stderr)
 
 
 def _write_results(run_dir, meta, configs, graphs, parts, compile_count) -> SweepResult:
@@ -236,7 +246,7 @@ def _write_results(run_dir, meta, configs, graphs, parts, compile_count) -> Swee
     if meta["task"] == "train":
         print_summary(rows, [k for k in meta["varied"] if k != "seed"])
     diverged = sum(r["status"] == "diverged" for r in rows)
-    print(f"training graph compiled {compile_count} time(s) for {len(configs)} agents"
+    print(f"training compiled {compile_count} time(s) for {len(configs)} agents in {len(graphs)} graph(s)"
           f"{f', {diverged} diverged' if diverged else ''}; results in {run_dir}")
     return SweepResult(run_dir, configs, rows, curves, compile_count)
 

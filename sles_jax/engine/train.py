@@ -16,7 +16,8 @@ last finite state from that step on (``diverged_at`` records the step); the
 other agents never see it, since nothing crosses the agent axis.
 
 The host calls the same compiled ``chunk`` over and over (progress, metrics,
-checkpoints between calls): one compilation per ``Static``.  Schedules
+checkpoints between calls); a sweep's graphs (one per ``Static``) are compiled
+together as one executable (``engine/fuse.py``).  Schedules
 (warm-up, evaluation) depend only on the shared step counter, so their
 ``lax.cond``s stay real branches under ``vmap``.
 
@@ -36,7 +37,6 @@ from algorithms import actions as actions_lib, exploration, networks, replay as 
 from algorithms.replay import Transition, hindsight
 from sles_jax.engine.config import Static
 
-TRACE_COUNT = {"chunk": 0}  # how many times the chunk graph was traced (= compiled)
 
 
 class AgentState(NamedTuple):
@@ -246,8 +246,6 @@ def make_train(static: Static) -> Train:
         return Carry(jax.vmap(init_agent)(hparams, keys), jnp.int32(0))
 
     def chunk(carry: Carry, hparams):
-        TRACE_COUNT["chunk"] += 1  # runs at trace time only
-
         def one_episode(carry: Carry, _):
             agents, metrics = jax.vmap(agent_episode, in_axes=(0, 0, None))(carry.agents, hparams, carry.episode)
             return Carry(agents, carry.episode + 1), metrics

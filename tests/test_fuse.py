@@ -54,3 +54,39 @@ def test_fused_graphs_equal_separate_graphs_bitwise():
     for g in range(2):
         assert same(carries[g], alone[g][0])
         assert len(metrics[g]) == len(alone[g][1]) and all(same(a, b) for a, b in zip(metrics[g], alone[g][1]))
+
+
+def test_every_named_grid_fuses_into_one_executable_on_an_80_gib_card(monkeypatch):
+    """The thesis's grids at full size: their graphs fit one 80 GiB accelerator together, so each runs as one
+    executable; on a card with room for either rover graph but not both, they run apart, saying why."""
+    import sweeps
+    from sles_jax.engine import memory, runner, tasks
+    from sles_jax.engine.grid import expand
+    from sles_jax.engine.placement import Placement
+
+    placement = Placement()
+
+    def estimates(name):
+        grid = sweeps.get(name)
+        task = tasks.get(grid.task)
+        grid = task.prepare(grid, {}) if task.prepare else grid
+        graphs = [runner.prepare(g, static, idx, cs, placement)
+                  for g, (static, idx, cs) in enumerate(group_configs(expand(grid)))]
+        return [runner.estimate(g) for g in graphs]
+
+    def plan(name):
+        return memory.plan(estimates(name), placement.devices, 1, 1)
+
+    import sles_jax.thesis  # noqa: F401  (the protocol task's n axis)
+
+    monkeypatch.setattr(memory, "available", lambda device: (80 * memory.GiB, "an 80 GiB card"))
+    trained = [n for n in sweeps.names() if not tasks.get(sweeps.get(n).task).run]
+    assert {"pendulum_shaped", "bitflip_nonshaped", "rover"} <= set(trained)
+    for name in trained:
+        batches, _ = plan(name)
+        assert len(batches) == 1, name
+    need = [e.total for e in estimates("rover_quick")]
+    between = (max(need) + sum(need)) // 2  # room for either graph, not for both
+    monkeypatch.setattr(memory, "available", lambda device: (between, "a small card"))
+    batches, line = plan("rover_quick")
+    assert batches == [[0], [1]] and "run one after another: together they need" in line

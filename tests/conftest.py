@@ -1,9 +1,25 @@
+import atexit
 import os
+import shutil
+import tempfile
 
 # Tests run on the CPU (CI has no GPU); keep XLA from grabbing every core's threads for tiny graphs.
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# Many tests (and the sweeps they start as subprocesses, which inherit the environment) compile the same
+# small graphs: one XLA compilation cache for the session compiles each once.  Fresh per session.
+if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="sles-jax-test-xla-")
+    os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
+    atexit.register(shutil.rmtree, os.environ["JAX_COMPILATION_CACHE_DIR"], ignore_errors=True)
 
 import pytest  # noqa: E402
+
+
+def pytest_collection_modifyitems(items):
+    """Tests on the session's trained agents are slow (the fixture trains them: about 45 s on 2 cores)."""
+    for item in items:
+        if "trained" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.slow)
 
 
 BIPOLAR = {"input_scale": 2.0, "input_shift": -1.0}  # bits as -1/+1: export must fold this map into layer 1

@@ -124,6 +124,7 @@ def run_cli(*args, cwd):
                           capture_output=True, text=True, timeout=120)
 
 
+@pytest.mark.slow
 def test_existing_output_directory_is_refused_and_kept(tmp_path):
     out = tmp_path / "old"
     out.mkdir()
@@ -135,6 +136,7 @@ def test_existing_output_directory_is_refused_and_kept(tmp_path):
     assert (out / "summary.csv").read_text() == "precious\n" and os.listdir(out) == ["summary.csv"]
 
 
+@pytest.mark.slow
 def test_list_and_help_from_another_directory(tmp_path):
     listing = run_cli("--list", cwd=tmp_path)
     assert listing.returncode == 0 and listing.stdout.startswith("batch_sizes ")
@@ -149,6 +151,7 @@ def test_list_and_help_from_another_directory(tmp_path):
     (["--search", "--search-seeds", "0"], "invalid --search-seeds 0: must be >= 1"),
     (["--search", "--seeds", "0"], "invalid --seeds 0: must be >= 1"),
 ])
+@pytest.mark.slow
 def test_learning_her_bad_input_is_one_line_exit_2(args, needle, tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT), "JAX_PLATFORMS": "cpu"}
     proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "learning_her.py"), *args, "--out",

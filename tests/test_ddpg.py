@@ -60,6 +60,7 @@ def setup(l2=0.0, batch_size=3):
     return hp, learner, state, batch
 
 
+@pytest.mark.slow
 def test_critic_target_by_hand():
     """Target networks with zero kernels: Q'(s', mu'(s')) is the critic's output bias c, so y = r + gamma c."""
     hp, learner, state, batch = setup()

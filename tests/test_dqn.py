@@ -68,6 +68,7 @@ def assert_tree_close(a, b):
     jax.tree.map(lambda x, z: np.testing.assert_allclose(x, z, rtol=1e-5, atol=1e-6), a, b)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algorithm", ["dqn", "ddqn"])
 def test_update_equals_plain_adam_on_mean_squared_td(algorithm):
     """One learner step == optax.adam on the batch-mean (y - Q)^2 of the first B samples, then soft update."""
@@ -102,6 +103,7 @@ def test_update_equals_plain_adam_on_mean_squared_td(algorithm):
         np.arange(12), np.asarray(first.action)]) ** 2, rtol=1e-4, atol=1e-5)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("batch_size", [1, 16, 45, 64])
 def test_masked_batch_equals_graph_compiled_for_that_batch(batch_size):
     """Batch size as data: B of max_batch=64 masked == an update compiled for exactly B, same sampled slots."""

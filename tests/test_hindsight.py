@@ -82,6 +82,7 @@ def test_goal_inputs_by_method_and_hergd_discovery():
     np.testing.assert_array_equal(out.goal[:, 0], -7.0)
 
 
+@pytest.mark.slow
 def test_hergd_discovers_the_goal_in_training(tmp_path):
     """The training loop flips ``discovered`` once the agent reaches the target (tiny n: found quickly)."""
     from sles_jax import Grid, run_sweep
@@ -99,6 +100,7 @@ def test_hergd_discovers_the_goal_in_training(tmp_path):
     assert never.curves["goal_discovered"].tolist() == [False]
 
 
+@pytest.mark.slow
 def test_her_learns_random_goals_where_the_same_agent_without_relabelling_does_not(tmp_path):
     """The learning check of ``benchmarks/learning_her.py`` at CI size: 12 random bits, 1 000 episodes.
 

@@ -57,6 +57,7 @@ def test_proportional_distribution_and_weights():
     np.testing.assert_allclose(w_end, ((8 * probs) ** -1.0 / ((8 * probs) ** -1.0).max())[idx], rtol=1e-5)
 
 
+@pytest.mark.slow
 def test_alpha_zero_draws_exactly_what_expr_draws():
     h = hp(per_alpha=0.0)
     state = filled(37, 64, h)
@@ -113,6 +114,7 @@ def naive_incremental_root(leaf_updates, capacity):
     return root, leaves
 
 
+@pytest.mark.slow
 def test_drift_guard_over_a_million_updates():
     """2**20 leaf updates of widely varying priorities: the root stays the sum of the leaves."""
     capacity, batch, steps = 4096, 64, 2**14

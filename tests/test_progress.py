@@ -27,6 +27,7 @@ def number(cell: str) -> float:
     return float(cell) if cell != "" else np.nan
 
 
+@pytest.mark.slow
 def test_progress_rows_per_agent_match_the_curves(res):
     rows = read_csv(res.run_dir / "progress.csv")
     assert len(rows) == 4 * 4 and list(rows[0])[:8] == ["chunk", "graph", "episode", "agent", "batch_size", "seed",
@@ -85,6 +86,7 @@ def read_events(path):
     return out
 
 
+@pytest.mark.slow
 def test_tensorboard_has_the_progress_rows(res):
     rows = read_csv(res.run_dir / "progress.csv")
     runs = sorted(p.name for p in (res.run_dir / "tensorboard").iterdir())

@@ -1,4 +1,6 @@
 """The bit-flip protocol (thesis 3.4.2): the vmapped grid + stopping rule equals the sequential loop."""
+import pytest
+
 from sles_jax import Grid, run_sweep
 from sles_jax.thesis.protocol import sequential_outcome
 from sles_jax.engine.results import read_csv
@@ -13,6 +15,7 @@ def test_stopping_rule_by_hand():
     assert sequential_outcome({1: [True], 2: [True]}) == [1, 2]
 
 
+@pytest.mark.slow
 def test_vmapped_protocol_equals_sequential_protocol(tmp_path):
     grid = Grid(name="proto", description="", base=TINY, axes={"method": [{"replay": "expr"}]}, seeds=5,
                 task="bitflip_protocol")

@@ -3,10 +3,12 @@ import re
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 
 
+@pytest.mark.slow
 def test_python_api_snippet_runs_as_written(tmp_path, monkeypatch):
     section = README.read_text().split("## Python API", 1)[1]
     [snippet] = re.findall(r"```python\n(.*?)```", section.split("\n## ", 1)[0], re.S)

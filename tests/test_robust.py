@@ -87,6 +87,7 @@ def steps(run: Path) -> list:
     return sorted(int(p.name) for p in (run / "checkpoints").iterdir() if p.name.isdigit())
 
 
+@pytest.mark.slow
 def test_sigint_and_sigterm_checkpoint_and_resume_equals_uninterrupted(tmp_path, reference):
     """Only interrupts save here (--checkpoint-every -1): Ctrl-C, then SIGTERM during the resumed run, then the
     rest; the results are bit for bit the uninterrupted run's, and the resumed bar's ETA counts only new chunks."""
@@ -118,6 +119,7 @@ def test_sigint_and_sigterm_checkpoint_and_resume_equals_uninterrupted(tmp_path,
     assert 0.25 * per_chunk * (CHUNKS - n) <= remaining <= 4 * per_chunk * (CHUNKS - n), shown
 
 
+@pytest.mark.slow
 def test_a_second_sigint_exits_at_once(tmp_path):
     """Chunks of several seconds here: the second Ctrl-C does not wait for the one in flight."""
     run = tmp_path / "run"
@@ -158,6 +160,7 @@ def damage(run: Path, step: int, how: str) -> None:
         f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("how", ["data truncated", "data empty", "info truncated", "_METADATA truncated"])
 def test_a_damaged_newest_checkpoint_falls_back_to_the_one_before(two_checkpoints, tmp_path, how):
     from sles_jax.engine import results, runner
@@ -185,6 +188,7 @@ def tree_digest(path: Path) -> str:
     return h.hexdigest()
 
 
+@pytest.mark.slow
 def test_resume_after_a_damaged_checkpoint_equals_uninterrupted(two_checkpoints, tmp_path, reference):
     source, last = two_checkpoints
     run = tmp_path / "run"
@@ -198,6 +202,7 @@ def test_resume_after_a_damaged_checkpoint_equals_uninterrupted(two_checkpoints,
     same_results(reference, run)
 
 
+@pytest.mark.slow
 def test_resume_refuses_when_no_checkpoint_reads_back_and_changes_nothing(two_checkpoints, tmp_path):
     source, last = two_checkpoints
     run = tmp_path / "run"
@@ -219,6 +224,7 @@ def test_resume_refuses_when_no_checkpoint_reads_back_and_changes_nothing(two_ch
     (lambda text: "{}", "config.json is without its list of agents"),
     (lambda text: b"\x00\xff\xfe binary", "config.json is not valid JSON"),
 ])
+@pytest.mark.slow
 def test_resume_of_a_damaged_config_json_is_one_line(two_checkpoints, tmp_path, capsys, content, needle):
     from sles_jax.sweep import main
 
@@ -234,6 +240,7 @@ def test_resume_of_a_damaged_config_json_is_one_line(two_checkpoints, tmp_path, 
     assert tree_digest(run) == before
 
 
+@pytest.mark.slow
 def test_sigkill_at_any_moment_then_resume_equals_uninterrupted(tmp_path, reference):
     run = tmp_path / "killed"
     rng = np.random.default_rng(0)
@@ -260,14 +267,14 @@ def test_sigkill_at_any_moment_then_resume_equals_uninterrupted(tmp_path, refere
     assert len(steps(run)) <= 2
 
 
-def test_resume_of_a_finished_run_is_refused(tmp_path):
-    done = cli(*SMALL, "--out", str(tmp_path / "done"), "--set", "episodes=2", "--checkpoint-every", "-1")
-    assert done.returncode == 0
-    again = cli("--resume", str(tmp_path / "done"))
+@pytest.mark.slow
+def test_resume_of_a_finished_run_is_refused(reference):
+    again = cli("--resume", str(reference))
     assert again.returncode == 2 and again.stderr.strip().endswith("is complete (summary.csv exists): nothing to resume")
     assert "Traceback" not in again.stderr
 
 
+@pytest.mark.slow
 def test_a_diverging_agent_is_frozen_and_the_others_are_untouched(tmp_path):
     base = {"n": 4, "episodes": 3, "steps_per_episode": 20, "warmup_steps": 8, "hidden": (16, 16)}
     bad = run_sweep(Grid(name="bad", description="", base=base, axes={"lr": [1e-3, 1e30, 3e-4]}, seeds=1),
@@ -286,6 +293,7 @@ def test_a_diverging_agent_is_frozen_and_the_others_are_untouched(tmp_path):
     assert read_csv(bad.run_dir / "summary.csv")[1]["status"] == "diverged"
 
 
+@pytest.mark.slow
 def test_memory_precheck_refuses_before_writing_anything(tmp_path):
     proc = cli(*SMALL, "--out", str(tmp_path / "big"), env={"SLES_MEMORY_LIMIT_GIB": "0.001"})
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
@@ -316,6 +324,7 @@ print(json.dumps({"devices": jax.device_count()}))
 """
 
 
+@pytest.mark.slow
 def test_sharded_over_four_devices_equals_one_device(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT), "JAX_PLATFORMS": "cpu"}
     one = subprocess.run([sys.executable, "-c", SHARD_SCRIPT, str(tmp_path / "one")], env=env, capture_output=True,

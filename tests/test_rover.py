@@ -64,6 +64,7 @@ def test_charging_only_on_the_pads(body):
     assert not bool(sensors.charging(jnp.array([1.0, 1.0, 0.3]), body))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["real", "simple"])
 def test_reset_never_inside_the_station_or_a_wall(kind):
     params = rover.default_params(kind)
@@ -90,6 +91,7 @@ def test_hybrid_reward_values():
     assert (away_map == -10).all() and towards.max() > -2 and (towards == -10).mean() > 0.5
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["simple", "real"])
 def test_mjcf_loads_in_mujoco_and_mjx_and_matches_the_geometry(kind):
     m, mx, rest = mjx_backend.model(kind)
@@ -119,6 +121,7 @@ def rollout(kind, backend, actions, pose0):
     return np.asarray(jax.jit(lambda s, a: jax.lax.scan(f, s, a))(state, actions)[1])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind, pos_tol, yaw_tol", [("simple", 0.06, 0.25), ("real", 0.10, 0.15)])
 def test_kinematic_backend_tracks_mjx(kind, pos_tol, yaw_tol):
     """Same smooth random actions for 2 s from the same pose: positions within ``pos_tol`` m, headings within

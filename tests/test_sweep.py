@@ -18,6 +18,7 @@ def sweep(tmp_path, name="g", base=None, axes=None, seeds=2, **kw):
     return run_sweep(grid, out=tmp_path / name, progress=False, **kw)
 
 
+@pytest.mark.slow
 def test_dynamic_fields_share_one_compilation(tmp_path):
     axes = {"batch_size": [8, 16, 32], "algorithm": ["dqn", "ddqn"], "lr": [1e-3, 3e-4], "n": [3, 5],
             "reward": ["shaped", "nonshaped"], "gamma": [0.9, 0.98]}
@@ -29,6 +30,7 @@ def test_dynamic_fields_share_one_compilation(tmp_path):
     assert header[:9] == ["agent", "graph", "batch_size", "algorithm", "lr", "n", "reward", "gamma", "seed"]
 
 
+@pytest.mark.slow
 def test_each_static_value_gets_its_own_graph(tmp_path):
     res = sweep(tmp_path, axes={"steps_per_episode": [10, 20], "episodes": [2, 3]}, seeds=1)
     assert res.compile_count == 4
@@ -38,6 +40,7 @@ def test_each_static_value_gets_its_own_graph(tmp_path):
     assert np.isnan(res.curves["train_return"][short, 2]).all()
 
 
+@pytest.mark.slow
 def test_same_seed_same_result_different_seed_different(tmp_path):
     a = sweep(tmp_path, "a", axes={"batch_size": [8, 16]})
     b = sweep(tmp_path, "b", axes={"batch_size": [8, 16]})
@@ -50,6 +53,7 @@ def test_same_seed_same_result_different_seed_different(tmp_path):
     assert not np.array_equal(a.curves["loss"][0], a.curves["loss"][1])
 
 
+@pytest.mark.slow
 def test_batch_size_as_data_matches_a_graph_compiled_for_it(tmp_path):
     """An agent with B = 8 inside a max_batch = 32 graph trains as it would in a graph built for 8."""
     mixed = sweep(tmp_path, "mixed", axes={"batch_size": [8, 32]}, seeds=1)
@@ -63,6 +67,7 @@ def test_batch_size_as_data_matches_a_graph_compiled_for_it(tmp_path):
         np.testing.assert_allclose(p_mixed[k], p_alone[k], rtol=1e-4, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_run_directory_contents_and_saved_policies(tmp_path):
     res = sweep(tmp_path, axes={"batch_size": [8, 16]}, base={"eval_every": 1})
     meta = json.loads((res.run_dir / "config.json").read_text())
@@ -85,6 +90,7 @@ def test_run_directory_contents_and_saved_policies(tmp_path):
         assert first == curves["eval_steps_to_success"][i, -1, 0]
 
 
+@pytest.mark.slow
 def test_ddqn_learns_shaped_bitflip_n8(tmp_path):
     """Learning check: DDQN + EXPR + EG, shaped reward, n = 8, 12 episodes of 200 flips, 3 seeds.
 
@@ -101,6 +107,7 @@ def test_ddqn_learns_shaped_bitflip_n8(tmp_path):
 
 
 
+@pytest.mark.slow
 def test_pendulum_grid_one_graph_per_family_and_figures(tmp_path):
     from sles_jax.thesis import figures
     from sweeps.pendulum_shaped import METHODS
@@ -140,6 +147,7 @@ def test_seed_band_averages_test_episodes_first_and_respects_bounds():
     np.testing.assert_allclose(low, high)
 
 
+@pytest.mark.slow
 def test_ou_study_reproduces_table_3_2(tmp_path, capsys):
     import sweeps
 
@@ -153,6 +161,7 @@ def test_ou_study_reproduces_table_3_2(tmp_path, capsys):
         assert f["hist"].shape == (6, 2000) and f["hist"][0].sum() == pytest.approx(4000)
 
 
+@pytest.mark.slow
 def test_random_search_runs_every_sample_in_one_graph(tmp_path, capsys):
     from sweeps import random_search_ddpg
 
@@ -163,6 +172,7 @@ def test_random_search_runs_every_sample_in_one_graph(tmp_path, capsys):
     assert "best 5 of 6" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("train_every", [1, 3])
 def test_train_every_sets_the_number_of_gradient_steps(train_every):
     from sles_jax.engine.config import hparams, resolve_group
@@ -179,6 +189,7 @@ def test_train_every_sets_the_number_of_gradient_steps(train_every):
     assert counts == {expected}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algorithm", ["ddqn", "ddpg"])
 @pytest.mark.parametrize("hindsight", ["none", "her"])
 def test_learning_sees_the_input_map(algorithm, hindsight):
@@ -187,12 +198,17 @@ def test_learning_sees_the_input_map(algorithm, hindsight):
     from sles_jax.engine.config import hparams, resolve_group
     from sles_jax.engine.train import make_train
 
-    def first_kernel_change(scale):
+    def resolved(scale):
         cfg = bitflip_config(algorithm=algorithm, hindsight=hindsight, input_scale=scale, input_shift=0.0,
                              hidden=(16, 16))
         static, (cfg,) = resolve_group([cfg])
-        train = make_train(static)
-        hp = jax.tree.map(lambda x: jax.numpy.asarray(x)[None], hparams(cfg))
+        return static, jax.tree.map(lambda x: jax.numpy.asarray(x)[None], hparams(cfg))
+
+    train = make_train(resolved(0.0)[0])  # the input map is data: one graph serves both maps
+
+    def first_kernel_change(scale):
+        static, hp = resolved(scale)
+        assert static == resolved(0.0)[0]
         start = train.init(hp, jax.random.split(jax.random.PRNGKey(0), 1))
         kernel = lambda c: [np.asarray(x) for p, x in jax.tree_util.tree_leaves_with_path(c.agents.learner.params)
                             if "Dense_0" in jax.tree_util.keystr(p) and "kernel" in jax.tree_util.keystr(p)]

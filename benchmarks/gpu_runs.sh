@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Every GPU measurement recorded in benchmarks/RESULTS.md, by stage:
 #   bash benchmarks/gpu_runs.sh OUT_DIR STAGE...
-# Stages: throughput anchors replay rover_speed rover_grid pendulum bitflip her (HER_DEADLINE: see her).  Each writes OUT_DIR/<stage>.log and, for grids,
+# Stages: throughput anchors replay fuse rover_speed rover_grid pendulum bitflip her (HER_DEADLINE: see her).  Each writes OUT_DIR/<stage>.log and, for grids,
 # OUT_DIR/<stage>.tar.gz with the run directories (without per-agent parameters).
 set -uo pipefail
 out=$1; shift
@@ -15,6 +15,8 @@ for stage in "$@"; do
     throughput) python3 benchmarks/throughput.py --agents 1 64 1024 4096 2>&1 | tee -a "$log" ;;
     anchors) python3 benchmarks/anchors.py --agents 1 64 1024 --steps 2000 2>&1 | grep -vi warn | tee -a "$log" ;;
     replay) python3 benchmarks/replay_cost.py --agents 1024 2>&1 | tee -a "$log" ;;
+    fuse) python3 benchmarks/fuse_cost.py --grid pendulum_shaped 2>&1 | grep -v "^memory\|^compiling\|^graph " \
+          | tee -a "$log" ;;  # the full grid (160 agents, 2 graphs) fused and apart, side by side
     pendulum|bitflip)
       for grid in "${stage}_shaped" "${stage}_nonshaped"; do
         python3 -m sles_jax.sweep --grid "$grid" --out "$runs/$grid" --no-progress 2>&1 | tee -a "$log"

@@ -85,13 +85,13 @@ def set_values():
     words = st.sampled_from(["auto", "none", "true", "false", "", " ", "nan", "inf", "-inf", "1e400", "-0", "0x10",
                              "1,2", "64,128", "3,", ",", "-1,4", "ddpg", "ou", "her", "pendulum", "rover", "mjx"])
     plausible = st.one_of(st.integers(0, 256), st.floats(0, 1))  # most fields take these
-    numbers = st.one_of(st.integers(-2**31, 2**31 - 1), st.floats(allow_nan=True, allow_infinity=True))
+    numbers = st.one_of(st.integers(-2**64, 2**64), st.floats(allow_nan=True, allow_infinity=True))
     return st.one_of(words, plausible.map(str), plausible.map(str), numbers.map(str), st.text(max_size=12))
 
 
 def test_set_property_validates_or_exits_2_in_one_line(monkeypatch):
     """Generated ``--set`` keys and values: each either validates or is one line, exit 2, never a traceback.
-    (Integers within int32: values past the vmapped dtypes are the config refactor's to refuse.)"""
+    (Integers well past int32 and uint32 too: validation refuses what the per-agent arrays cannot hold.)"""
     import contextlib
     import io
 

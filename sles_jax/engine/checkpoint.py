@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -95,6 +96,7 @@ class Checkpoints:
                     break  # this and older ones belong to graphs that have finished
                 found = self.restore(step, abstract_carries)
             except Exception as e:  # noqa: BLE001 -- whatever fails to read back, the checkpoint is unusable
+                _quiet_abandoned_reads()
                 damaged.append((step, _reason(e)))
                 continue
             for bad, _ in damaged:
@@ -106,6 +108,34 @@ class Checkpoints:
             raise ConfigError(f"cannot resume {str(self.dir.parent)!r}: no intact checkpoint of the graph in "
                               f"progress ({listing}); delete {self.dir} to train that graph again from its start")
         return Resume()
+
+
+def _quiet_abandoned_reads() -> None:
+    """Keep the reads Orbax abandons after a failed restore from printing tracebacks.
+
+    When one array of a checkpoint fails to read, Orbax leaves the other arrays' read coroutines pending;
+    when they are finalised (possibly at exit) Python prints each one's traceback as an "exception
+    ignored".  The failure itself has been handled (the checkpoint is reported as damaged), so those,
+    and only those, are dropped; every other unraisable exception still reaches the previous hook.
+    """
+    previous = sys.unraisablehook
+    if getattr(previous, "quiets_orbax", False):
+        return
+
+    def hook(unraisable):
+        tb, frames = unraisable.exc_traceback, []
+        while tb is not None:
+            frames.append(tb.tb_frame.f_code.co_filename)
+            tb = tb.tb_next
+        from_orbax = any("orbax" in f for f in frames) or "orbax" in getattr(
+            getattr(unraisable.object, "cr_code", None), "co_filename", "")
+        closed_loop = isinstance(unraisable.exc_value, RuntimeError) and "Event loop is closed" in str(
+            unraisable.exc_value)
+        if not (from_orbax or closed_loop):
+            previous(unraisable)
+
+    hook.quiets_orbax = True
+    sys.unraisablehook = hook
 
 
 def _reason(e: Exception) -> str:

@@ -1,16 +1,21 @@
 """Checkpoints of a running sweep, with Orbax.
 
-``RUN_DIR/checkpoints/<step>/`` holds the graph in progress: its full carry
+``RUN_DIR/checkpoints/<step>/`` holds the graphs in progress (those run as one
+executable, ``engine/fuse.py``): each one's full carry
 (learners, optimizers, replay memories, exploration and environment states,
 keys) and its per-episode metrics so far, plus a JSON record of where it
 stands.  Orbax writes a step to a temporary directory and renames it when
-complete, so a kill during a save leaves the previous checkpoint intact; only
-the newest complete one is kept.  Finished graphs are written once, to
+complete, so a kill during a save leaves the previous checkpoint intact.  The
+newest two are kept: a resume reads the newest in full and, if it is damaged
+(a truncated file, a disk error), falls back to the one before.  Finished graphs are written once, to
 ``RUN_DIR/partial/graph_<g>.npz``, and never change again.
 """
 from __future__ import annotations
 
 import json
+import shutil
+import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import jax
@@ -19,14 +24,35 @@ import orbax.checkpoint as ocp
 from flax import traverse_util
 
 from sles_jax.engine import results
+from sles_jax.engine.config import ConfigError
+
+
+KEEP = 2  # the newest and the one before it, so a checkpoint damaged after its save has a fallback
+
+
+@dataclass
+class Resume:
+    """Where a resumed graph starts: the checkpoint's record, carry and metrics so far (None: from chunk 0)."""
+
+    info: dict | None = None
+    carry: object = None
+    history: dict | None = None
+    notes: tuple = ()  # what the search for it found (damaged checkpoints it passed over)
 
 
 class Checkpoints:
     def __init__(self, run_dir: Path):
         self.dir = (Path(run_dir) / "checkpoints").absolute()
-        options = ocp.CheckpointManagerOptions(max_to_keep=1, enable_async_checkpointing=False,
-                                               cleanup_tmp_directories=True)
-        self.manager = ocp.CheckpointManager(self.dir, options=options)
+        self._manager = None
+
+    @property
+    def manager(self) -> ocp.CheckpointManager:
+        """Made on first use, so a run that never saves has no ``checkpoints/``."""
+        if self._manager is None:
+            options = ocp.CheckpointManagerOptions(max_to_keep=KEEP, enable_async_checkpointing=False,
+                                                   cleanup_tmp_directories=True)
+            self._manager = ocp.CheckpointManager(self.dir, options=options)
+        return self._manager
 
     def save(self, step: int, carry, metrics: dict, info: dict) -> int:
         """Save; returns the checkpoint's size in bytes."""
@@ -37,20 +63,85 @@ class Checkpoints:
         self.manager.wait_until_finished()
         return sum(f.stat().st_size for f in (self.dir / str(step)).rglob("*") if f.is_file())
 
-    def latest_info(self) -> dict | None:
-        step = self.manager.latest_step()
-        if step is None:
-            return None
-        return {**self.manager.restore(step, args=ocp.args.Composite(info=ocp.args.JsonRestore()))["info"],
-                "step": step}
+    def steps(self) -> list[int]:
+        """The complete checkpoints' steps, newest first (Orbax's unfinished temporaries are not steps)."""
+        if not self.dir.is_dir():
+            return []
+        return sorted((int(p.name) for p in self.dir.iterdir() if p.is_dir() and p.name.isdigit()), reverse=True)
 
-    def restore(self, info: dict, abstract_carry):
-        """The carry (placed as ``abstract_carry``'s shardings say) and the metrics of checkpoint ``info``."""
+    def restore(self, step: int, abstract_carries: dict) -> Resume:
+        """Checkpoint ``step`` read in full, its carries placed as ``abstract_carries`` (graph -> carry) says."""
+        info = self.manager.restore(step, args=ocp.args.Composite(info=ocp.args.JsonRestore()))["info"]
         abstract_metrics = {k: jax.ShapeDtypeStruct(tuple(shape), np.dtype(dtype))
                             for k, (shape, dtype) in info["metric_shapes"].items()}
-        restored = self.manager.restore(info["step"], args=ocp.args.Composite(
-            carry=ocp.args.StandardRestore(abstract_carry), history=ocp.args.StandardRestore(abstract_metrics)))
-        return restored["carry"], {k: np.asarray(v) for k, v in restored["history"].items()}
+        restored = self.manager.restore(step, args=ocp.args.Composite(
+            carry=ocp.args.StandardRestore(abstract_carries), history=ocp.args.StandardRestore(abstract_metrics)))
+        return Resume({**info, "step": step}, restored["carry"],
+                      {k: np.asarray(v) for k, v in restored["history"].items()})
+
+    def graphs_of(self, step: int) -> list:
+        """The graphs a checkpoint holds (a checkpoint of an older layout, one graph's alone, holds none)."""
+        return json.loads((self.dir / str(step) / "info" / "metadata").read_text()).get("graphs", [])
+
+    def newest_intact(self, graphs: list, abstract_carries: dict) -> Resume:
+        """The newest checkpoint of the unfinished ``graphs`` (run together) that reads back in full.
+
+        Damaged newer ones are passed over (and removed, so new checkpoints can take their steps); if
+        every checkpoint of those graphs is damaged, a ``ConfigError`` says so and nothing is removed.
+        """
+        damaged = []
+        for step in self.steps():
+            try:
+                if self.graphs_of(step) != list(graphs):
+                    break  # this and older ones belong to graphs that have finished
+                found = self.restore(step, abstract_carries)
+            except Exception as e:  # noqa: BLE001 -- whatever fails to read back, the checkpoint is unusable
+                _quiet_abandoned_reads()
+                damaged.append((step, _reason(e)))
+                continue
+            for bad, _ in damaged:
+                shutil.rmtree(self.dir / str(bad))
+            found.notes = tuple(f"checkpoint {bad} is damaged ({why}); removed it" for bad, why in damaged)
+            return found
+        if damaged:
+            listing = "; ".join(f"checkpoint {s}: {why}" for s, why in damaged)
+            raise ConfigError(f"cannot resume {str(self.dir.parent)!r}: no intact checkpoint of the graph in "
+                              f"progress ({listing}); delete {self.dir} to train that graph again from its start")
+        return Resume()
+
+
+def _quiet_abandoned_reads() -> None:
+    """Keep the reads Orbax abandons after a failed restore from printing tracebacks.
+
+    When one array of a checkpoint fails to read, Orbax leaves the other arrays' read coroutines pending;
+    when they are finalised (possibly at exit) Python prints each one's traceback as an "exception
+    ignored".  The failure itself has been handled (the checkpoint is reported as damaged), so those,
+    and only those, are dropped; every other unraisable exception still reaches the previous hook.
+    """
+    previous = sys.unraisablehook
+    if getattr(previous, "quiets_orbax", False):
+        return
+
+    def hook(unraisable):
+        tb, frames = unraisable.exc_traceback, []
+        while tb is not None:
+            frames.append(tb.tb_frame.f_code.co_filename)
+            tb = tb.tb_next
+        from_orbax = any("orbax" in f for f in frames) or "orbax" in getattr(
+            getattr(unraisable.object, "cr_code", None), "co_filename", "")
+        closed_loop = isinstance(unraisable.exc_value, RuntimeError) and "Event loop is closed" in str(
+            unraisable.exc_value)
+        if not (from_orbax or closed_loop):
+            previous(unraisable)
+
+    hook.quiets_orbax = True
+    sys.unraisablehook = hook
+
+
+def _reason(e: Exception) -> str:
+    """The first line of an exception, short enough for one line of output."""
+    text = str(e).strip().splitlines()[0].split(". See full TensorStore details")[0] if str(e).strip() else ""
+    return f"{type(e).__name__}: {text[:120]}" if text else type(e).__name__
 
 
 def partial_path(run_dir: Path, graph: int) -> Path:
@@ -67,8 +158,8 @@ def save_partial(run_dir: Path, graph: int, curves: dict, params, info: dict) ->
 
 
 def load_partial(run_dir: Path, graph: int):
-    with np.load(partial_path(run_dir, graph)) as f:
-        curves = {k[len("curve/"):]: f[k] for k in f.files if k.startswith("curve/")}
-        params = traverse_util.unflatten_dict({k[len("param/"):]: f[k] for k in f.files if k.startswith("param/")},
-                                              sep="/")
-        return curves, params, json.loads(str(f["info"]))
+    f = results.read_npz(partial_path(run_dir, graph))
+    curves = {k[len("curve/"):]: v for k, v in f.items() if k.startswith("curve/")}
+    params = traverse_util.unflatten_dict({k[len("param/"):]: v for k, v in f.items() if k.startswith("param/")},
+                                          sep="/")
+    return curves, params, json.loads(str(f["info"]))

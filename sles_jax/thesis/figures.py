@@ -26,6 +26,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+import algorithms  # noqa: E402
 from sles_jax.engine import results  # noqa: E402
 from sles_jax.engine.config import ConfigError  # noqa: E402
 
@@ -211,7 +212,7 @@ def method_scores(run_dir: Path) -> dict:
             scores[method] = (agent, (max(float(np.mean(v)) for v in by_exploration.values()),))
     out: dict = {}
     for method, (agent, score) in scores.items():
-        action = "discrete" if agent["algorithm"] in ("dqn", "ddqn") else "continuous"
+        action = "discrete" if algorithms.get(algorithms.family_of(agent["algorithm"])).DISCRETE else "continuous"
         out.setdefault((action, STATE_SPACE[agent["env"]], agent["reward"]), {})[method] = score
     return out
 

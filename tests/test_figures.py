@@ -108,7 +108,8 @@ def test_figures_best_on_an_ou_study_says_so_in_one_line(ou_run, capsys):
 
 def test_figures_on_an_interrupted_protocol_run_says_so_in_one_line(tmp_path, capsys):
     grid = Grid(name="proto", description="", base={"env": "bitflip", "episodes": 2, "steps_per_episode": 8,
-                                                    "hidden": (8, 8), "warmup_steps": 4, "n_max": 2}, seeds=1,
+                                                    "hidden": (8, 8), "warmup_steps": 4, "n_max": 2,
+                                                    "batch_size": 8}, seeds=1,
                 task="bitflip_protocol")
     run = run_sweep(grid, out=tmp_path / "proto", progress=False, checkpoint_every=None).run_dir
     capsys.readouterr()

@@ -32,7 +32,8 @@ def tiny_stages():
                                                              "eval_every": 1, "eval_episodes": 2}, 2),
         Stage("rover", "tiny rover", sweeps.get("rover_quick"), {**TINY, "episodes": 2, "steps_per_episode": 20,
                                                                  "eval_every": 1, "eval_episodes": 1,
-                                                                 "warmup_steps": 10, "chunk_episodes": 1}, 1),
+                                                                 "warmup_steps": 10, "chunk_episodes": 1,
+                                                                 "batch_size": 16}, 1),
     ]
 
 
@@ -64,7 +65,8 @@ def test_bad_input_is_one_line_exit_2(argv, needle, capsys):
 def test_from_refuses_a_run_no_stage_needs(tmp_path, capsys):
     run = tmp_path / "other"
     run.mkdir()
-    (run / "config.json").write_text(json.dumps({"grid": "batch_sizes"}))
+    (run / "config.json").write_text(json.dumps({"grid": "batch_sizes", "agents": [{"env": "bitflip"}],
+                                                 "graphs": [{"static": {}, "agents": [0]}]}))
     assert main(["--scale", "quick", "--from", str(run), "--dry-run"]) == 2
     assert "is a 'batch_sizes' run: no stage needs it" in capsys.readouterr().err
 
@@ -88,7 +90,8 @@ def test_report_end_to_end_on_a_tiny_run_and_a_rerun_reuses_it(tmp_path, capsys)
     before = {p: p.stat().st_mtime for p in (out / "runs").rglob("summary.csv")}
     again = reproduce.reproduce("quick", out, only=tiny_stages(), progress=False)
     assert {p: p.stat().st_mtime for p in (out / "runs").rglob("summary.csv")} == before
-    strip = lambda t: [line for line in t.splitlines() if "wall time" not in line and " min |" not in line]  # noqa
-    assert strip(again.read_text())[2:] == strip(text)[2:]
+    timed = ("wall time", " min |", "* `python -m sles_jax.reproduce")  # the lines that hold times: one per invocation
+    strip = lambda t: [line for line in t.splitlines() if not any(w in line for w in timed)]  # noqa: E731
+    assert strip(again.read_text()) == strip(text)
     # --from puts a finished run in a stage's place
     assert reproduce.read_from([out / "runs" / "rover"]) == {"rover": out / "runs" / "rover"}

@@ -49,6 +49,7 @@ PEND = {
 
 def _write(run_dir: Path, meta: dict, summary: list[dict], curves: dict | None = None) -> Path:
     run_dir.mkdir(parents=True)
+    meta = {"graphs": [{"static": {}, "agents": list(range(len(meta["agents"])))}], **meta}
     (run_dir / "config.json").write_text(json.dumps(meta))
     if curves is not None:
         results.write_npz(run_dir / "curves.npz", curves)
@@ -144,7 +145,8 @@ def ou(root: Path, world: str) -> Path:
               "at_bounds_runs": np.array([r[4] + noise(runs) for r in rows]),
               "window_abs": np.array([r[5] + noise((runs, windows)) for r in rows])}
     run_dir = root / "ou_params"
-    _write(run_dir, {"grid": "ou_params", "task": "ou_study", "agents": []}, [{"row": 0}])
+    agents = [{"env": "pendulum", "exploration": r[0], "ou_theta": r[1], "ou_sigma": r[2]} for r in rows]
+    _write(run_dir, {"grid": "ou_params", "task": "ou_study", "agents": agents}, [{"row": 0}])
     results.write_npz(run_dir / "ou.npz", arrays)
     return run_dir
 
@@ -163,7 +165,8 @@ def timing(root: Path, world: str) -> Path:
                                      "memory": memory, "batch_size": batch, "repeat": r,
                                      "seconds_per_episode": s * rng.uniform(0.97, 1.03), "device": "hand-built"})
     run_dir = root / "timing"
-    _write(run_dir, {"grid": "timing", "task": "timing", "agents": []}, rows)
+    agents = [{k: r[k] for k in ("env", "family", "memory", "batch_size")} for r in rows if r["repeat"] == 0]
+    _write(run_dir, {"grid": "timing", "task": "timing", "agents": agents}, rows)
     results.write_csv(run_dir / "timing.csv", rows)
     return run_dir
 

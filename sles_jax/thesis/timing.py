@@ -50,11 +50,18 @@ def chunk_episodes(case: dict) -> int:
     return every * max(1, -(-1000 // (every * case["base"]["steps_per_episode"])))
 
 
-def _config(case: dict, episodes: int) -> Config:
+def warmup_chunks(case: dict) -> int:
+    """Chunks run before timing: past the warm-up steps, plus one for the compiled chunk's first call."""
+    chunk_eps = chunk_episodes(case)
+    return -(-case["base"].get("warmup_steps", 128) // (chunk_eps * case["base"]["steps_per_episode"])) + 1
+
+
+def _config(case: dict, repeats: int) -> Config:
+    """The one agent a case trains: its warm-up chunks and then one timed chunk per repeat."""
     chunk = chunk_episodes(case)
     return Config(**{**case["base"], "env": case["env"], "algorithm": FAMILY_ALGORITHM[case["family"]],
                      **MEMORIES[case["memory"]], "batch_size": case["batch_size"], "max_batch": case["batch_size"],
-                     "episodes": episodes, "chunk_episodes": chunk, "seed": 0})
+                     "episodes": chunk * (warmup_chunks(case) + repeats), "chunk_episodes": chunk, "seed": 0})
 
 
 def _graph_name(case: dict) -> str:
@@ -67,9 +74,12 @@ def run(run_dir: Path, todo: list[dict], repeats: int, progress: bool = True) ->
     done = results.read_csv(run_dir / "timing.csv") if (run_dir / "timing.csv").is_file() else []
     if not (run_dir / "config.json").is_file():
         run_dir.mkdir(parents=True, exist_ok=True)
+        groups = [group_configs([_config(c, repeats)])[0] for c in todo]  # one graph per case, one agent each
         results.write_json(run_dir / "config.json", {
             "grid": "timing", "task": "timing", "device": results.device_description(), "versions": results.versions(),
-            "cases": [{k: v for k, v in c.items()} for c in todo], "repeats": repeats, "agents": []})
+            "cases": [{k: v for k, v in c.items()} for c in todo], "repeats": repeats,
+            "agents": [configs[0].to_dict() for _, _, configs in groups],
+            "graphs": [{"static": vars(static), "agents": [i]} for i, (static, _, _) in enumerate(groups)]})
     rounds_done = min([sum(r["graph"] == _graph_name(c) for r in done) for c in todo] or [0])
     rows = [r for r in done if int(r["repeat"]) < rounds_done]
     if rounds_done >= repeats and (run_dir / "summary.csv").is_file():
@@ -78,14 +88,12 @@ def run(run_dir: Path, todo: list[dict], repeats: int, progress: bool = True) ->
         graphs = []
         for case in tqdm(todo, desc="compiling timed graphs", disable=not progress, file=sys.stderr):
             chunk_eps = chunk_episodes(case)
-            warm = -(-case["base"].get("warmup_steps", 128) // (chunk_eps * case["base"]["steps_per_episode"])) + 1
-            cfg = _config(case, episodes=chunk_eps * (warm + repeats))
-            [(static, _, configs)] = group_configs([cfg])
+            [(static, _, configs)] = group_configs([_config(case, repeats)])
             train = make_train(static)
             hp = jax.device_put(stack_hparams(configs))
             carry = train.init(hp, jax.vmap(jax.random.PRNGKey)(hp.seed))
             chunk = train.chunk.lower(carry, hp).compile()
-            for _ in range(warm + rounds_done):  # past the warm-up (and the rounds already timed)
+            for _ in range(warmup_chunks(case) + rounds_done):  # past the warm-up (and the rounds already timed)
                 carry, m = chunk(carry, hp)
             jax.block_until_ready(m)
             graphs.append([case, chunk, carry, hp, chunk_eps])

@@ -110,8 +110,8 @@ def stages(scale: str) -> list[Stage]:
         bf_s = _bitflip("bitflip_shaped", episodes=6, n_max=8, batches=(128,))
         pend = dict(episodes=50, batches=(64,), eval_episodes=10)
         rover = Stage("rover", "simple and real rover x 2 seeds, table 4.1's method on the kinematic backend, "
-                               "150 episodes x 500 steps (the thesis 1 500), 5 greedy test episodes after every 25th",
-                      sweeps.get("rover_quick"), {"episodes": 150, "eval_every": 25, "chunk_episodes": 5,
+                               "75 episodes x 500 steps (the thesis 1 500), 5 greedy test episodes after every 25th",
+                      sweeps.get("rover_quick"), {"episodes": 75, "eval_every": 25, "chunk_episodes": 5,
                                                   "warmup_steps": 20 * 500}, 2)
         timing_batches, pendulum_batches = (16, 128), (64,)
     elif scale == "thesis":

@@ -158,3 +158,16 @@ def test_a_short_rover_run_can_confirm_positive_by_400_but_not_refute_it(last_ep
     claim = next(c for c in claims.CLAIMS if c.id == "rover_simple_positive_by_400")
     result = claims.evaluate(claim, {"rover": run})
     assert result.verdict == expected and f"episode {last_episode}" in result.tests[0].count
+
+
+def test_table_3_3_names_every_candidate_tied_at_the_top():
+    from sles_jax.thesis import report
+    cell = next(c for c in claims.CLAIMS if c.id == "table_3_3_dis_dis_shaped")
+    iv = stats.Interval(0.0, 0.0, 0.0, True)
+    tests = [claims.TestResult(f"{a} vs {b}", "undecided", va, vb, iv, names=(a, b))
+             for a, b, va, vb in (("DDQN, PPROP", "DQN, EXPR", 1.0, 1.0), ("DDQN, PPROP", "DQN, HER", 1.0, 0.8))]
+    header, rule, row = report.table_3_3([claims.ClaimResult(cell, "undecided", tests)])
+    assert row == ("| shaped | dis. action space, dis. state space | DDQN, PPROP | DDQN, PPROP = DQN, EXPR (tied) "
+                   "| undecided |")
+    tests[0].b = 0.9
+    assert report.table_3_3([claims.ClaimResult(cell, "undecided", tests)])[2].endswith("| DDQN, PPROP | undecided |")

@@ -28,6 +28,9 @@ CHECKS = {
                  "exactly the thesis's sequential loop", "python -m pytest tests/test_protocol.py -q"),
                 ("HER learns random goals where the same agent without relabelling does not",
                  "python -m pytest tests/test_hindsight.py -q"),
+                ("HER solves the HER paper's 50-bit flipping (greedy success 0.99-1.00, 3 held-out seeds) where the "
+                 "same agents fed the goal but never relabelled stay at 0.00 (benchmarks/RESULTS.md)",
+                 "python benchmarks/learning_her.py --n 50 --episodes 60000 --seed 1 --seeds 3"),
                 ("PPROP samples P(i) = p_i^alpha / sum p^alpha and updates priorities; the sum tree does not drift",
                  "python -m pytest tests/test_prioritized.py -q"),
                 ("DQN (alg. 3) and DDQN (alg. 4) targets against hand-computed values",
@@ -119,6 +122,8 @@ def expectation(t: claims_lib.TestResult) -> str:
 
 
 def table_3_3(evaluated: list[claims_lib.ClaimResult]) -> list[str]:
+    """Per class, the thesis's pick beside ours: the candidate(s) of the highest point value, ties all named
+    (so that a tie is not shown as the thesis's pick)."""
     lines = ["| reward | class | thesis | ours (highest point value) | verdict |", "|---|---|---|---|---|"]
     for r in evaluated:
         if not r.claim.id.startswith("table_3_3_"):
@@ -127,7 +132,8 @@ def table_3_3(evaluated: list[claims_lib.ClaimResult]) -> list[str]:
         for t in r.tests:
             if t.names and t.interval is not None:
                 values[t.names[0]], values[t.names[1]] = t.a, t.b
-        ours = max(values, key=values.get) if values else "(not measured)"
+        top = [name for name, v in values.items() if v == max(values.values())]
+        ours = " = ".join(top) + (" (tied)" if len(top) > 1 else "") if values else "(not measured)"
         cls, pick = r.claim.quote.split(": ")
         reward = cls.rsplit(", ", 1)[1]
         lines.append(f"| {reward} | {cls.rsplit(', ', 1)[0]} | {pick} | {ours} | {r.verdict} |")

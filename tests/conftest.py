@@ -13,13 +13,29 @@ if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
     atexit.register(shutil.rmtree, os.environ["JAX_COMPILATION_CACHE_DIR"], ignore_errors=True)
 
 import pytest  # noqa: E402
+from hypothesis import settings  # noqa: E402
+
+# Property tests check behaviour, not speed: no per-example deadline (the suite shares its 2 cores, and a
+# loaded machine made a 200 ms default fail the wire-format fuzz).
+settings.register_profile("suite", deadline=None)
+settings.load_profile("suite")
 
 
 def pytest_collection_modifyitems(items):
-    """Tests on the session's trained agents are slow (the fixture trains them: about 45 s on 2 cores)."""
+    """Tests on the session's trained agents are slow (the fixture trains them: about 45 s on 2 cores).
+
+    The suite runs on two pytest-xdist workers (pyproject's addopts); tests that share one of our module- or
+    session-scoped fixtures (trained agents, a reference run) go to one worker, so it is built once.
+    """
     for item in items:
         if "trained" in getattr(item, "fixturenames", ()):
             item.add_marker(pytest.mark.slow)
+        info = getattr(item, "_fixtureinfo", None)
+        shared = sorted({d.func.__module__ for defs in (info.name2fixturedefs.values() if info else ())
+                         for d in defs if d.scope in ("module", "session")
+                         and d.func.__module__.split(".")[-1].startswith(("test_", "conftest"))})
+        if shared:
+            item.add_marker(pytest.mark.xdist_group("+".join(shared)))
 
 
 BIPOLAR = {"input_scale": 2.0, "input_shift": -1.0}  # bits as -1/+1: export must fold this map into layer 1

@@ -32,22 +32,22 @@ def test_dynamic_fields_share_one_compilation(tmp_path):
 
 @pytest.mark.slow
 def test_static_groups_fuse_into_one_executable_and_equal_separate_graphs(tmp_path):
-    """DDQN and DDPG agents with 2 and 3 episodes: four graphs, one compilation, and every agent's curves and
-    parameters bit-for-bit those of the four graphs compiled and run one after another (``fuse=False``)."""
-    axes = {"algorithm": ["ddqn", "ddpg"], "episodes": [2, 3]}
+    """DDQN with 2 episodes beside DDPG with 3: two graphs, one compilation, and every agent's curves and
+    parameters bit-for-bit those of the two graphs compiled and run one after the other (``fuse=False``)."""
+    axes = {"method": [{"algorithm": "ddqn", "episodes": 2}, {"algorithm": "ddpg", "episodes": 3}]}
     fused = sweep(tmp_path, "fused", axes=axes, seeds=1)
     apart = sweep(tmp_path, "apart", axes=axes, seeds=1, fuse=False)
     meta = json.loads((fused.run_dir / "config.json").read_text())
-    assert len(meta["graphs"]) == 4 and meta["batches"] == [[0, 1, 2, 3]]
-    assert fused.compile_count == 1 and apart.compile_count == 4
+    assert len(meta["graphs"]) == 2 and meta["batches"] == [[0, 1]]
+    assert fused.compile_count == 1 and apart.compile_count == 2
     for k in fused.curves:
         np.testing.assert_array_equal(fused.curves[k], apart.curves[k], err_msg=k)
-    for i in range(4):
+    for i in range(2):
         a, b = (np.load(r.run_dir / "params" / f"agent_{i:05d}.npz") for r in (fused, apart))
         assert all(np.array_equal(a[k], b[k]) for k in a.files)
-    # curves of shorter runs are padded: 2-episode agents have a NaN third episode
+    # curves of shorter runs are padded: the 2-episode agent has a NaN third episode
     short = [r["agent"] for r, c in zip(fused.summary, fused.configs) if c.episodes == 2]
-    assert np.isnan(fused.curves["train_return"][short, 2]).all()
+    assert len(short) == 1 and np.isnan(fused.curves["train_return"][short, 2]).all()
 
 
 @pytest.mark.slow

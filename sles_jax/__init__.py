@@ -7,13 +7,15 @@ and robot side, the embedded export).  ``python -m sles_jax.sweep``,
 ``serve``, ``robot_sim``, ``export`` and ``figures`` are the front doors.
 
 Python API: ``run_sweep(grid, ...)`` runs a grid (``sles_jax.engine.grid.Grid``)
-and returns what it wrote; ``load_policy(run_dir, index)`` gives a saved
-agent's greedy policy as a NumPy callable.
+and returns what it wrote; ``run_search(grid, Space({...}), method="pbt")``
+searches hyperparameters in one graph; ``load_policy(run_dir, index)`` gives
+a saved agent's greedy policy as a NumPy callable.
 """
 import importlib
 
 _EXPORTS = {"Config": "engine.config", "ConfigError": "engine.config", "Grid": "engine.grid",
-            "load_policy": "robot.policy", "run_sweep": "sweep", "SweepResult": "sweep"}
+            "load_policy": "robot.policy", "run_sweep": "sweep", "SweepResult": "sweep", "run_search": "search",
+            "Space": "engine.space", "Choice": "engine.space", "Uniform": "engine.space", "LogUniform": "engine.space"}
 __all__ = sorted(_EXPORTS)
 
 

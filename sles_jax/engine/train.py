@@ -59,6 +59,7 @@ class Carry(NamedTuple):
 class Train(NamedTuple):
     init: Any
     chunk: Any
+    evaluate: Any = None  # (agents, hparams) -> every agent's greedy test episodes: (return, steps, solved)
 
 
 def tree_where(cond, a, b):
@@ -254,4 +255,4 @@ def make_train(static: Static) -> Train:
 
         return jax.lax.scan(one_episode, carry, None, length=static.chunk_episodes)
 
-    return Train(init=jax.jit(init), chunk=jax.jit(chunk, donate_argnums=0))
+    return Train(init=jax.jit(init), chunk=jax.jit(chunk, donate_argnums=0), evaluate=jax.jit(jax.vmap(evaluate)))

@@ -1,0 +1,219 @@
+"""Searches in one graph: PBT and successive-halving exchanges, one compilation, lineage, bad spaces."""
+import csv
+import functools
+import json
+import shlex
+
+import jax
+import numpy as np
+import pytest
+
+from sles_jax import Choice, Grid, LogUniform, Space, Uniform
+from sles_jax import search as front
+from sles_jax import sweep as sweep_cli
+from sles_jax.engine import exchange, results
+from sles_jax.engine.config import Config, ConfigError, coerce, hparams, resolve_group, stack_hparams
+from sles_jax.engine.search import Options, run_search
+from sles_jax.engine.space import encode
+from sles_jax.engine.train import make_train
+
+TINY = {"env": "bitflip", "n": 4, "episodes": 6, "steps_per_episode": 10, "warmup_steps": 4, "hidden": (8, 8),
+        "batch_size": 8, "eval_every": 1}
+SPACE = Space({"lr": LogUniform(1e-4, 1e-2), "gamma": Uniform(0.9, 0.99), "batch_size": Choice((4, 8))})
+
+
+def initialised(n, space):
+    """``n`` freshly initialised agents of a tiny bit-flip graph, their hyperparameters and points."""
+    base = Config(**TINY)
+    coder, extremes = encode(space, base)
+    point = np.asarray(coder.sample(jax.random.PRNGKey(0), n))
+    configs = [base.replace(seed=i, **coder.values(point[i])) for i in range(n)]
+    static, resolved = resolve_group(configs + [configs[0].replace(**{k: v}) for k, v in extremes])
+    hp = stack_hparams(resolved[:n])
+    carry = make_train(static).init(hp, jax.vmap(jax.random.PRNGKey)(np.arange(n, dtype=np.uint32)))
+    return coder, hp, point, carry.agents
+
+
+@functools.lru_cache
+def population(n):
+    return initialised(n, SPACE)
+
+
+def leaves(tree, i):
+    return [np.asarray(x)[i] for x in jax.tree.leaves(tree)]
+
+
+def test_a_pbt_step_copies_exactly_the_intended_states_and_perturbs_only_the_searched_fields():
+    coder, hp, point, agents = population(4)
+    agents = agents._replace(diverged_at=np.array([-1, 7, -1, -1], np.int32))  # agent 1 had diverged
+    score = np.array([3.0, 0.0, 2.0, 1.0], np.float32)  # quantile 1/4 of 4: agent 1 copies agent 0
+    ex = exchange.pbt(jax.random.PRNGKey(1), score, point, coder, 0.25, 0.0, (0.8, 1.2))
+    np.testing.assert_array_equal(ex.source, [0, 0, 2, 3])
+    assert not np.asarray(ex.fresh).any()
+    new = np.asarray(ex.point)
+    np.testing.assert_array_equal(new[[0, 2, 3]], point[[0, 2, 3]])  # the others keep their hyperparameters
+    lr, gamma, batch = new[1]
+    assert any(np.isclose(lr, np.clip(point[0, 0] * f, 1e-4, 1e-2), rtol=1e-6) for f in (0.8, 1.2))
+    assert any(np.isclose(gamma, np.clip(point[0, 1] * f, 0.9, 0.99), rtol=1e-6) for f in (0.8, 1.2))
+    assert batch in {np.clip(point[0, 2] - 1, 0, 1), np.clip(point[0, 2] + 1, 0, 1)}  # a neighbouring choice
+
+    after = exchange.apply(ex, exchange.Inherited.of(agents))
+    for i, src in enumerate([0, 0, 2, 3]):  # learner (params, target, Adam) and exploration state, bit for bit
+        for a, b in zip(leaves((after.learner, after.explore), i), leaves((agents.learner, agents.explore), src)):
+            np.testing.assert_array_equal(a, b)
+    assert not all(np.array_equal(a, b) for a, b in zip(leaves(agents.learner, 0), leaves(agents.learner, 1)))
+    np.testing.assert_array_equal(after.diverged_at, [-1, -1, -1, -1])  # copying a healthy agent heals
+
+    hp2 = coder.write(jax.tree.map(np.asarray, hp), ex.point)
+    for name in hp._fields:  # only the searched per-agent arrays change, and only in the recipient's row
+        before, now = np.asarray(getattr(hp, name)), np.asarray(getattr(hp2, name))
+        np.testing.assert_array_equal(now[[0, 2, 3]], before[[0, 2, 3]])
+        if name not in ("lr", "gamma", "batch_size"):
+            np.testing.assert_array_equal(now, before)
+    assert hp2.lr[1] == np.float32(lr) and hp2.batch_size[1] == (4, 8)[int(batch)]
+
+
+def test_pbt_ranks_a_nan_score_lowest_and_draws_sources_from_the_top_quantile():
+    coder, hp, point, _ = population(8)
+    score = np.array([5, 6, np.nan, 7, 1, 2, 8, 3], np.float32)
+    for seed in range(5):
+        ex = exchange.pbt(jax.random.PRNGKey(seed), score, point, coder, 0.25, 0.0, (0.8, 1.2))
+        source = np.asarray(ex.source)
+        assert set(np.flatnonzero(source != np.arange(8))) == {2, 4}  # NaN and the lowest score
+        assert set(source[[2, 4]]) <= {3, 6}  # the two best
+
+
+@pytest.mark.parametrize("fresh", [True, False])
+def test_a_halving_rung_replaces_all_but_the_best_half(fresh):
+    coder, hp, point, agents = population(8)
+    score = np.array([0, 7, 1, 6, 2, 5, 3, 4], np.float32)  # the best half: agents 1, 3, 5, 7
+    ex = exchange.halving(jax.random.PRNGKey(2), score, point, coder, 2, fresh)
+    source, new = np.asarray(ex.source), np.asarray(ex.point)
+    dropped, kept = [0, 2, 4, 6], [1, 3, 5, 7]
+    np.testing.assert_array_equal(new[kept], point[kept])
+    if fresh:
+        np.testing.assert_array_equal(source, np.arange(8))
+        np.testing.assert_array_equal(np.flatnonzero(ex.fresh), dropped)
+        assert not np.isin(new[dropped], point).all()  # new draws
+    else:
+        assert not np.asarray(ex.fresh).any() and set(source[dropped]) <= set(kept)
+        np.testing.assert_array_equal(new[dropped], point[source[dropped]])  # exact copies, nothing perturbed
+
+
+def test_writing_points_into_hparams_agrees_with_the_config_code():
+    """The graph's tables (a choice of algorithm sets DDQN's ``double``) give what ``hparams`` gives."""
+    space = Space({"algorithm": Choice(("dqn", "ddqn")), "lr": LogUniform(1e-4, 1e-2), "batch_size": Uniform(4, 8),
+                   "reward": Choice(("shaped", "nonshaped"))})
+    coder, hp, point, _ = initialised(6, space)
+    base = Config(**TINY)
+    expect = stack_hparams([base.replace(seed=i, **coder.values(p)) for i, p in enumerate(point)])
+    got = coder.write(jax.tree.map(np.asarray, stack_hparams([base.replace(seed=i) for i in range(6)])), point)
+    for name in expect._fields:
+        np.testing.assert_array_equal(np.asarray(getattr(got, name)), getattr(expect, name), err_msg=name)
+    assert {c.algorithm for c in [base.replace(**coder.values(p)) for p in point]} == {"dqn", "ddqn"}
+
+
+def tiny_grid(**base):
+    return Grid(name="tiny_search", description="test", base={**TINY, **base})
+
+
+def read_lineage(run_dir):
+    with open(run_dir / "lineage.csv") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.mark.slow
+def test_a_search_compiles_once_and_its_lineage_file_matches_the_copies_made(tmp_path):
+    """With lr = 0 no learner moves, so each agent's final networks must be exactly those its recorded
+    lineage started with: the file's copies are checked against the states themselves."""
+    space = Space({"eps_end": Uniform(0.05, 0.5)})
+    res = run_search(tiny_grid(lr=0.0), space, Options(method="pbt", agents=8, interval=2, quantile=0.25,
+                                                       resample=0.0, seed=3), out=tmp_path / "pbt", progress=False)
+    assert res.compile_count == 1
+    rows = read_lineage(res.run_dir)
+    copies = [r for r in rows if r["event"] == "copy"]
+    assert sorted({int(r["episode"]) for r in copies}) == [2, 4] and len(copies) == 2 * 2  # 1/4 of 8, twice
+    score = res.curves["score"]
+    value = {}
+    for r in rows:  # in order: the bottom quantile copies the top quantile, then perturbs the source's value
+        if r["event"] == "copy":
+            c = int(r["episode"]) // 2 - 1
+            assert float(r["score"]) <= np.sort(score[:, c])[1]
+            assert float(r["source_score"]) >= np.sort(score[:, c])[-2]
+            src, new = value[int(r["source"])], float(r["eps_end"])
+            assert any(np.isclose(new, np.clip(src * f, 0.05, 0.5), rtol=1e-5) for f in (0.8, 1.2))
+        value[int(r["agent"])] = float(r["eps_end"])
+    assert value == pytest.approx({i: c.eps_end for i, c in enumerate(res.configs)})
+
+    seeds = np.array([c.seed for c in res.configs], np.uint32)
+    assert list(seeds) == list(range(3 * 8, 4 * 8))  # agent i's seed: base seed + search seed x agents + i
+    static, resolved = resolve_group([c.replace(lr=0.0) for c in res.configs])
+    start = make_train(static).init(stack_hparams(resolved), jax.vmap(jax.random.PRNGKey)(seeds)).agents.learner
+    lineage = res.curves["lineage"][:, -1]
+    assert len(set(lineage)) < 8  # some lineages took over
+    for i in range(8):
+        saved = results.load_params(res.run_dir, i)
+        root = jax.tree.map(lambda x: np.asarray(x)[lineage[i]], start.params)
+        for a, b in zip(jax.tree.leaves(saved), jax.tree.leaves(root)):
+            np.testing.assert_array_equal(a, b, err_msg=f"agent {i}'s networks are not its lineage's first")
+    meta = json.loads((res.run_dir / "config.json").read_text())
+    assert meta["compile_count"] == 1 and meta["search"]["exchange_episodes"] == [2, 4]
+
+
+@pytest.mark.slow
+def test_random_search_best_reproduces_in_a_plain_sweep_and_same_seed_same_search(tmp_path, monkeypatch):
+    grid = tiny_grid()
+    a = run_search(grid, SPACE, Options(agents=4, seed=1, retests=1), out=tmp_path / "a", progress=False)
+    b = run_search(grid, SPACE, Options(agents=4, seed=1, retests=1), out=tmp_path / "b", progress=False)
+    c = run_search(grid, SPACE, Options(agents=4, seed=2, retests=1), out=tmp_path / "c", progress=False)
+    assert (a.compile_count, b.compile_count, c.compile_count) == (1, 0, 0)  # seeds are data: one executable
+    np.testing.assert_array_equal(a.curves["loss"], b.curves["loss"])
+    assert [r["lr"] for r in a.summary] == [r["lr"] for r in b.summary] != [r["lr"] for r in c.summary]
+
+    import sweeps
+    monkeypatch.setattr(sweeps, "get", lambda name: grid)
+    argv = shlex.split(a.set_line)[3:] + ["--out", str(tmp_path / "plain"), "--no-progress", "--checkpoint-every", "-1"]
+    assert sweep_cli.main(argv) == 0
+    plain = json.loads((tmp_path / "plain" / "config.json").read_text())["agents"][0]
+    plain = Config(**{k: coerce(k, v) for k, v in plain.items()})
+    for x, y in zip(hparams(plain), hparams(a.configs[a.best])):  # the same per-agent arrays, bit for bit
+        assert np.asarray(x) == np.asarray(y)
+    assert resolve_group([plain])[0] == resolve_group([a.configs[a.best]])[0]  # and the same static config
+    curves = np.load(tmp_path / "plain" / "curves.npz")
+    np.testing.assert_allclose(curves["loss"][0], a.curves["loss"][a.best], rtol=1e-4)
+    np.testing.assert_allclose(curves["eval_return"][0], a.curves["eval_return"][a.best], rtol=1e-5)
+
+
+BAD_SPACES = [
+    ("lrr=log:1e-4,1e-2", "unknown config key 'lrr'"),
+    ("hidden=choice:32,64", "'hidden': it is static"),
+    ("episodes=uniform:10,20", "'episodes': it is static"),
+    ("lr=uniform:0.1,0.1", "empty search range for lr"),
+    ("gamma=uniform:0.99,0.9", "empty search range for gamma"),
+    ("batch_size=choice:", "empty search choice for batch_size"),
+    ("lr=log:0,1e-2", "log-uniform range for lr: its low bound 0 must be > 0"),
+    ("tau=log:-1,0.1", "low bound -1 must be > 0"),
+    ("gamma=uniform:0.9,1.5", "invalid gamma 1.5"),
+    ("algorithm=choice:ddqn,ddpg", "needs another compiled graph"),
+    ("reward=uniform:0,1", "a range needs a numeric field"),
+    ("lr=1e-3", "--space expects key=choice"),
+]
+
+
+@pytest.mark.parametrize("spec,message", BAD_SPACES)
+def test_bad_search_spaces_exit_2_with_one_line(tmp_path, capsys, spec, message):
+    out = tmp_path / "never"
+    rc = front.main(["--grid", "search_her_bitflip", "--space", spec, "--out", str(out), "--no-progress"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and err.startswith("error: ") and "\n" not in err and message in err, err
+    assert not out.exists()
+
+
+def test_bad_search_options_exit_2(tmp_path, capsys):
+    for argv in (["--method", "grid"], ["--agents", "1"], ["--budget", "7"], ["--interval", "7"],
+                 ["--quantile", "0.7"], ["--method", "sha", "--interval", "10", "--set", "episodes=10"]):
+        assert front.main(["--grid", "search_her_bitflip", *argv, "--no-progress"]) == 2, argv
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("error: ") and "\n" not in err, err
+    with pytest.raises(ConfigError, match="has axes"):
+        run_search(Grid(name="g", description="", base=TINY, axes={"lr": [1e-3, 1e-4]}), SPACE, out=tmp_path / "x")

@@ -17,6 +17,7 @@ import sweeps
 from sles_jax.engine import search as engine
 from sles_jax.engine.config import ConfigError, parse_set
 from sles_jax.engine.space import SCORES, Space, parse_dim
+from sles_jax.sweep import _Parser as Parser  # one-line errors, exit 2
 from sles_jax.thesis import lineage
 
 Options = engine.Options
@@ -32,15 +33,12 @@ def run_search(grid, space: Space, *, overrides=None, out=None, progress=True, r
     return result
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line, exit 2, no usage dump
-        raise ConfigError(message)
-
-
 def build_parser() -> argparse.ArgumentParser:
     d = Options()
-    p = _Parser(prog="python -m sles_jax.search", description="Hyperparameter search as one compiled graph: "
-                "random search, successive halving or population-based training across the agent axis.")
+    p = Parser(prog="python -m sles_jax.search", description="Hyperparameter search as one compiled graph: "
+                "random search, successive halving or population-based training across the agent axis.",
+                epilog="Any dynamic config key can be searched (python -m sles_jax.sweep --help lists them); "
+                "static keys fix the graph and can only be --set.")
     p.add_argument("--grid", help="grid whose base config the search starts from (see --list)")
     p.add_argument("--list", action="store_true", help="list the grids that declare a search space")
     p.add_argument("--method", default=d.method, help="random | sha | pbt (default %(default)s)")
@@ -98,7 +96,8 @@ def main(argv=None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
+        print("interrupted: a search keeps no checkpoint (run it again; its seed gives the same search)",
+              file=sys.stderr)
         return 130
 
 

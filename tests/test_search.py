@@ -100,6 +100,18 @@ def test_a_halving_rung_replaces_all_but_the_best_half(fresh):
         np.testing.assert_array_equal(new[dropped], point[source[dropped]])  # exact copies, nothing perturbed
 
 
+def test_tied_scores_replace_nobody():
+    """Early in a hard task every test may read the same: no evidence, so no copies and no fresh starts."""
+    coder, hp, point, _ = population(8)
+    tied = np.zeros(8, np.float32)
+    for ex in (exchange.pbt(jax.random.PRNGKey(0), tied, point, coder, 0.25, 0.25, (0.8, 1.2)),
+               exchange.halving(jax.random.PRNGKey(0), tied, point, coder, 2, True),
+               exchange.halving(jax.random.PRNGKey(0), tied, point, coder, 2, False)):
+        np.testing.assert_array_equal(ex.source, np.arange(8))
+        assert not np.asarray(ex.fresh).any()
+        np.testing.assert_array_equal(ex.point, point)
+
+
 def test_writing_points_into_hparams_agrees_with_the_config_code():
     """The graph's tables (a choice of algorithm sets DDQN's ``double``) give what ``hparams`` gives."""
     space = Space({"algorithm": Choice(("dqn", "ddqn")), "lr": LogUniform(1e-4, 1e-2), "batch_size": Uniform(4, 8),
@@ -132,14 +144,16 @@ def test_a_search_compiles_once_and_its_lineage_file_matches_the_copies_made(tmp
     assert res.compile_count == 1
     rows = read_lineage(res.run_dir)
     copies = [r for r in rows if r["event"] == "copy"]
-    assert sorted({int(r["episode"]) for r in copies}) == [2, 4] and len(copies) == 2 * 2  # 1/4 of 8, twice
+    assert copies and {int(r["episode"]) for r in copies} <= {2, 4}  # exchanges after episodes 2 and 4 only
+    assert all(sum(int(r["episode"]) == e for r in copies) <= 2 for e in (2, 4))  # at most 1/4 of 8 each
     score = res.curves["score"]
     value = {}
     for r in rows:  # in order: the bottom quantile copies the top quantile, then perturbs the source's value
         if r["event"] == "copy":
             c = int(r["episode"]) // 2 - 1
-            assert float(r["score"]) <= np.sort(score[:, c])[1]
-            assert float(r["source_score"]) >= np.sort(score[:, c])[-2]
+            assert float(r["score"]) == score[int(r["agent"]), c] <= np.sort(score[:, c])[1]
+            assert float(r["source_score"]) == score[int(r["source"]), c] >= np.sort(score[:, c])[-2]
+            assert float(r["source_score"]) > float(r["score"])
             src, new = value[int(r["source"])], float(r["eps_end"])
             assert any(np.isclose(new, np.clip(src * f, 0.05, 0.5), rtol=1e-5) for f in (0.8, 1.2))
         value[int(r["agent"])] = float(r["eps_end"])

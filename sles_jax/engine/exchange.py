@@ -20,6 +20,11 @@ whether it starts afresh, and its hyperparameters from now on.
   configurations (successive halving's eta-fold budget for survivors) or to
   new configurations (as Hyperband's next bracket would).
 
+In both, an agent is replaced only where its source (for fresh samples: the
+worst survivor) scored strictly higher: early in a hard task every greedy
+test may read the same (no success yet), and replacing on a tie would
+discard a configuration on no evidence.
+
 **The replay memory is kept on a copy**: the recipient goes on learning from
 its own memory.  The learners here are off-policy (DQN/DDQN, DDPG, TD3,
 SAC), so the recipient's transitions are valid data for the copied learner,
@@ -56,19 +61,24 @@ def nothing(point: jax.Array) -> Exchange:
     return Exchange(jnp.arange(n, dtype=jnp.int32), jnp.zeros((n,), jnp.bool_), point)
 
 
+def finite(score: jax.Array) -> jax.Array:
+    """Scores for ranking: NaN (nothing measured) is the lowest."""
+    return jnp.where(jnp.isnan(score), -jnp.inf, score)
+
+
 def ranks(key, score: jax.Array) -> jax.Array:
     """int32[N]: 0 for the worst agent, N - 1 for the best; NaN scores rank lowest, ties at random."""
-    score = jnp.where(jnp.isnan(score), -jnp.inf, score)
-    order = jnp.lexsort((jax.random.uniform(key, score.shape), score))
+    order = jnp.lexsort((jax.random.uniform(key, score.shape), finite(score)))
     return jnp.zeros(score.shape, jnp.int32).at[order].set(jnp.arange(score.shape[0], dtype=jnp.int32))
 
 
-def _pick(key, rank: jax.Array, replaced: jax.Array, best: int) -> jax.Array:
-    """For each replaced agent a uniformly drawn agent among the ``best`` ranked ones; others themselves."""
+def _copies(key, score, rank: jax.Array, replaced: jax.Array, best: int) -> jax.Array:
+    """For each replaced agent a uniformly drawn agent among the ``best`` ranked ones, kept only where
+    that source scored strictly higher (a tie is no evidence that it is better); others themselves."""
     n = rank.shape[0]
-    by_rank = jnp.argsort(rank)
-    drawn = by_rank[n - best + jax.random.randint(key, (n,), 0, best)]
-    return jnp.where(replaced, drawn, jnp.arange(n, dtype=jnp.int32)).astype(jnp.int32)
+    drawn = jnp.argsort(rank)[n - best + jax.random.randint(key, (n,), 0, best)]
+    better = finite(score)[drawn] > finite(score)
+    return jnp.where(replaced & better, drawn, jnp.arange(n)).astype(jnp.int32)
 
 
 def pbt(key, score, point, coder: Coder, quantile: float, resample: float, factors: tuple) -> Exchange:
@@ -77,23 +87,26 @@ def pbt(key, score, point, coder: Coder, quantile: float, resample: float, facto
     cut = max(1, int(n * quantile))
     k_rank, k_pick, k_perturb = jax.random.split(key, 3)
     rank = ranks(k_rank, score)
-    bottom = rank < cut
-    source = _pick(k_pick, rank, bottom, cut)
+    source = _copies(k_pick, score, rank, rank < cut, cut)
+    copied = source != jnp.arange(n)
     moved = coder.perturb(k_perturb, point[source], resample, factors)
-    return Exchange(source, jnp.zeros((n,), jnp.bool_), jnp.where(bottom[:, None], moved, point))
+    return Exchange(source, jnp.zeros((n,), jnp.bool_), jnp.where(copied[:, None], moved, point))
 
 
 def halving(key, score, point, coder: Coder, eta: int, fresh: bool) -> Exchange:
-    """A rung: all but the best ``ceil(N / eta)`` replaced, by fresh samples or copies of survivors."""
+    """A rung: all but the best ``ceil(N / eta)`` replaced, by copies of survivors or fresh samples;
+    an agent that ties the survivors (its source, or the worst survivor) stays."""
     n = score.shape[0]
     keep = -(-n // eta)
     k_rank, k_pick = jax.random.split(key)
     rank = ranks(k_rank, score)
     dropped = rank < n - keep
     if fresh:
+        worst_kept = jnp.min(jnp.where(dropped, jnp.inf, finite(score)))
+        dropped = dropped & (finite(score) < worst_kept)
         drawn = coder.sample(k_pick, n)
         return Exchange(jnp.arange(n, dtype=jnp.int32), dropped, jnp.where(dropped[:, None], drawn, point))
-    source = _pick(k_pick, rank, dropped, keep)
+    source = _copies(k_pick, score, rank, dropped, keep)
     return Exchange(source, jnp.zeros((n,), jnp.bool_), point[source])
 
 

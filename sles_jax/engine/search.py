@@ -7,8 +7,9 @@ per-agent hyperparameters are part of the carried state: one compiled
 chunk), scores each by its greedy tests of that interval, and -- at an
 exchange -- runs PBT or a successive-halving rung across the agent axis
 (``sles_jax.engine.exchange``), all inside the graph.  Static keys stay
-fixed, so one compilation covers the whole search.  ``random`` never
-exchanges: random search in one graph.
+fixed, so one compilation covers the whole search (and searches that differ
+only in their seed reuse it within a process).  ``random`` never exchanges:
+random search in one graph.
 
 Every draw (the first population, which agent copies whom, perturbations,
 fresh samples, the final re-test) comes from ``PRNGKey(options.seed)``;

@@ -38,21 +38,23 @@ class Choice:
 
 
 @dataclass(frozen=True)
-class Uniform:
+class Range:
     low: float
     high: float
+    kind = "uniform"
 
     def describe(self) -> str:
-        return f"uniform:{self.low:g},{self.high:g}"
+        return f"{self.kind}:{self.low:g},{self.high:g}"
 
 
-@dataclass(frozen=True)
-class LogUniform:
-    low: float
-    high: float
+class Uniform(Range):
+    """Uniform in ``[low, high]``."""
 
-    def describe(self) -> str:
-        return f"log:{self.low:g},{self.high:g}"
+
+class LogUniform(Range):
+    """Log-uniform in ``[low, high]``, ``low > 0``."""
+
+    kind = "log"
 
 
 SCORES = {"return": "eval_return", "solved": "eval_solved"}  # --score: which greedy-test metric ranks agents
@@ -115,8 +117,8 @@ class Coder(NamedTuple):
         lo, hi = jnp.asarray(self.low), jnp.asarray(self.high)
         log_lo, log_hi = (np.log(np.where(self.kind == LOG, b, 1.0)) for b in (self.low, self.high))
         x = jnp.where(self.kind == LOG, jnp.exp(log_lo + u * (log_hi - log_lo)), lo + u * (hi - lo))
-        index = jnp.minimum(jnp.floor(u * (hi + 1)), hi)  # a uniform index among the values
-        return self.clip(jnp.where(self.kind == CHOICE, index, x))
+        whole = jnp.minimum(jnp.floor(lo + u * (hi + 1 - lo)), hi)  # each choice / whole number equally likely
+        return self.clip(jnp.where((self.kind == CHOICE) | (self.integer & (self.kind == UNIFORM)), whole, x))
 
     def clip(self, point: jax.Array) -> jax.Array:
         """Into the bounds, integer coordinates rounded."""
@@ -204,7 +206,7 @@ def encode(space: Space, base) -> tuple[Coder, list]:
             cols = tuple((n, np.array([r[n] for r in rows], np.float32)) for n in changed)
             kinds.append(CHOICE), lows.append(0.0), highs.append(len(values) - 1.0), integer.append(True)
             choices.append(values)
-        elif isinstance(dim, (Uniform, LogUniform)):
+        elif isinstance(dim, Range):
             _check_range(key, dim, f)
             values = (coerce(key, dim.low if f.value_type is float else int(np.ceil(dim.low))),
                       coerce(key, dim.high if f.value_type is float else int(np.floor(dim.high))))

@@ -42,7 +42,7 @@ def draw(run_dir: str | Path) -> Path:
     search = meta["search"]
     ax.set(xlabel="episode", ylabel=f"greedy test {search['score']} (interval mean)",
            title=f"{meta['grid']}: {search['method']} search, {score.shape[0]} agents, seed {search['seed']}")
-    ax.legend(loc="lower right", fontsize=8)
+    ax.legend(loc="best", fontsize=8)
     path = run_dir / "lineage.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)

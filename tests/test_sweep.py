@@ -18,6 +18,7 @@ def sweep(tmp_path, name="g", base=None, axes=None, seeds=2, **kw):
     return run_sweep(grid, out=tmp_path / name, progress=False, **kw)
 
 
+@pytest.mark.slow
 def test_dynamic_fields_share_one_compilation(tmp_path):
     axes = {"batch_size": [8, 16, 32], "algorithm": ["dqn", "ddqn"], "lr": [1e-3, 3e-4], "n": [3, 5],
             "reward": ["shaped", "nonshaped"], "gamma": [0.9, 0.98]}
@@ -29,15 +30,27 @@ def test_dynamic_fields_share_one_compilation(tmp_path):
     assert header[:9] == ["agent", "graph", "batch_size", "algorithm", "lr", "n", "reward", "gamma", "seed"]
 
 
-def test_each_static_value_gets_its_own_graph(tmp_path):
-    res = sweep(tmp_path, axes={"steps_per_episode": [10, 20], "episodes": [2, 3]}, seeds=1)
-    assert res.compile_count == 4
-    assert len(json.loads((res.run_dir / "config.json").read_text())["graphs"]) == 4
+@pytest.mark.slow
+def test_static_groups_fuse_into_one_executable_and_equal_separate_graphs(tmp_path):
+    """DDQN and DDPG agents with 2 and 3 episodes: four graphs, one compilation, and every agent's curves and
+    parameters bit-for-bit those of the four graphs compiled and run one after another (``fuse=False``)."""
+    axes = {"algorithm": ["ddqn", "ddpg"], "episodes": [2, 3]}
+    fused = sweep(tmp_path, "fused", axes=axes, seeds=1)
+    apart = sweep(tmp_path, "apart", axes=axes, seeds=1, fuse=False)
+    meta = json.loads((fused.run_dir / "config.json").read_text())
+    assert len(meta["graphs"]) == 4 and meta["batches"] == [[0, 1, 2, 3]]
+    assert fused.compile_count == 1 and apart.compile_count == 4
+    for k in fused.curves:
+        np.testing.assert_array_equal(fused.curves[k], apart.curves[k], err_msg=k)
+    for i in range(4):
+        a, b = (np.load(r.run_dir / "params" / f"agent_{i:05d}.npz") for r in (fused, apart))
+        assert all(np.array_equal(a[k], b[k]) for k in a.files)
     # curves of shorter runs are padded: 2-episode agents have a NaN third episode
-    short = [r["agent"] for r, c in zip(res.summary, res.configs) if c.episodes == 2]
-    assert np.isnan(res.curves["train_return"][short, 2]).all()
+    short = [r["agent"] for r, c in zip(fused.summary, fused.configs) if c.episodes == 2]
+    assert np.isnan(fused.curves["train_return"][short, 2]).all()
 
 
+@pytest.mark.slow
 def test_same_seed_same_result_different_seed_different(tmp_path):
     a = sweep(tmp_path, "a", axes={"batch_size": [8, 16]})
     b = sweep(tmp_path, "b", axes={"batch_size": [8, 16]})
@@ -50,6 +63,7 @@ def test_same_seed_same_result_different_seed_different(tmp_path):
     assert not np.array_equal(a.curves["loss"][0], a.curves["loss"][1])
 
 
+@pytest.mark.slow
 def test_batch_size_as_data_matches_a_graph_compiled_for_it(tmp_path):
     """An agent with B = 8 inside a max_batch = 32 graph trains as it would in a graph built for 8."""
     mixed = sweep(tmp_path, "mixed", axes={"batch_size": [8, 32]}, seeds=1)
@@ -63,6 +77,7 @@ def test_batch_size_as_data_matches_a_graph_compiled_for_it(tmp_path):
         np.testing.assert_allclose(p_mixed[k], p_alone[k], rtol=1e-4, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_run_directory_contents_and_saved_policies(tmp_path):
     res = sweep(tmp_path, axes={"batch_size": [8, 16]}, base={"eval_every": 1})
     meta = json.loads((res.run_dir / "config.json").read_text())
@@ -85,6 +100,7 @@ def test_run_directory_contents_and_saved_policies(tmp_path):
         assert first == curves["eval_steps_to_success"][i, -1, 0]
 
 
+@pytest.mark.slow
 def test_ddqn_learns_shaped_bitflip_n8(tmp_path):
     """Learning check: DDQN + EXPR + EG, shaped reward, n = 8, 12 episodes of 200 flips, 3 seeds.
 
@@ -101,6 +117,7 @@ def test_ddqn_learns_shaped_bitflip_n8(tmp_path):
 
 
 
+@pytest.mark.slow
 def test_pendulum_grid_one_graph_per_family_and_figures(tmp_path):
     from sles_jax.thesis import figures
     from sweeps.pendulum_shaped import METHODS
@@ -109,7 +126,9 @@ def test_pendulum_grid_one_graph_per_family_and_figures(tmp_path):
             "warmup_steps": 8, "hidden": (16, 16), "max_torque": 2.0}
     res = run_sweep(Grid(name="pend", description="", base=base, axes={"method": METHODS, "batch_size": [8]},
                          seeds=1), out=tmp_path / "pend", progress=False)
-    assert res.compile_count == 2 and len(res.summary) == 8  # DDPG x {EGC, OU} and DQN, DDQN, each x EXPR/PPROP
+    # two graphs (DDPG x {EGC, OU}; DQN, DDQN), each x EXPR/PPROP, compiled as one executable
+    assert res.compile_count == 1 and len(res.summary) == 8
+    assert len(json.loads((res.run_dir / "config.json").read_text())["graphs"]) == 2
     assert res.curves["eval_return"].shape == (8, 2, 3)
     assert {(c.algorithm, c.exploration, c.replay) for c in res.configs} == {
         (m["algorithm"], m["exploration"], m["replay"]) for m in METHODS}
@@ -140,6 +159,7 @@ def test_seed_band_averages_test_episodes_first_and_respects_bounds():
     np.testing.assert_allclose(low, high)
 
 
+@pytest.mark.slow
 def test_ou_study_reproduces_table_3_2(tmp_path, capsys):
     import sweeps
 
@@ -153,6 +173,7 @@ def test_ou_study_reproduces_table_3_2(tmp_path, capsys):
         assert f["hist"].shape == (6, 2000) and f["hist"][0].sum() == pytest.approx(4000)
 
 
+@pytest.mark.slow
 def test_random_search_runs_every_sample_in_one_graph(tmp_path, capsys):
     from sweeps import random_search_ddpg
 
@@ -163,6 +184,7 @@ def test_random_search_runs_every_sample_in_one_graph(tmp_path, capsys):
     assert "best 5 of 6" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("train_every", [1, 3])
 def test_train_every_sets_the_number_of_gradient_steps(train_every):
     from sles_jax.engine.config import hparams, resolve_group
@@ -179,6 +201,7 @@ def test_train_every_sets_the_number_of_gradient_steps(train_every):
     assert counts == {expected}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algorithm", ["ddqn", "ddpg"])
 @pytest.mark.parametrize("hindsight", ["none", "her"])
 def test_learning_sees_the_input_map(algorithm, hindsight):
@@ -187,12 +210,17 @@ def test_learning_sees_the_input_map(algorithm, hindsight):
     from sles_jax.engine.config import hparams, resolve_group
     from sles_jax.engine.train import make_train
 
-    def first_kernel_change(scale):
+    def resolved(scale):
         cfg = bitflip_config(algorithm=algorithm, hindsight=hindsight, input_scale=scale, input_shift=0.0,
                              hidden=(16, 16))
         static, (cfg,) = resolve_group([cfg])
-        train = make_train(static)
-        hp = jax.tree.map(lambda x: jax.numpy.asarray(x)[None], hparams(cfg))
+        return static, jax.tree.map(lambda x: jax.numpy.asarray(x)[None], hparams(cfg))
+
+    train = make_train(resolved(0.0)[0])  # the input map is data: one graph serves both maps
+
+    def first_kernel_change(scale):
+        static, hp = resolved(scale)
+        assert static == resolved(0.0)[0]
         start = train.init(hp, jax.random.split(jax.random.PRNGKey(0), 1))
         kernel = lambda c: [np.asarray(x) for p, x in jax.tree_util.tree_leaves_with_path(c.agents.learner.params)
                             if "Dense_0" in jax.tree_util.keystr(p) and "kernel" in jax.tree_util.keystr(p)]

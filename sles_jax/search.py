@@ -14,10 +14,9 @@ import dataclasses
 import sys
 
 import sweeps
-from sles_jax.engine import search as engine
+from sles_jax.engine import cli, search as engine
 from sles_jax.engine.config import ConfigError, parse_set
 from sles_jax.engine.space import SCORES, Space, parse_dim
-from sles_jax.sweep import _Parser as Parser  # one-line errors, exit 2
 from sles_jax.thesis import lineage
 
 Options = engine.Options
@@ -35,7 +34,7 @@ def run_search(grid, space: Space, *, overrides=None, out=None, progress=True, r
 
 def build_parser() -> argparse.ArgumentParser:
     d = Options()
-    p = Parser(prog="python -m sles_jax.search", description="Hyperparameter search as one compiled graph: "
+    p = cli.Parser(prog="python -m sles_jax.search", description="Hyperparameter search as one compiled graph: "
                 "random search, successive halving or population-based training across the agent axis.",
                 epilog="Any dynamic config key can be searched (python -m sles_jax.sweep --help lists them); "
                 "static keys fix the graph and can only be --set.")
@@ -46,7 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--budget", type=int, default=None, metavar="STEPS",
                    help="environment steps per agent (default: the grid's episodes)")
     p.add_argument("--seed", type=int, default=d.seed, help="seed of every draw of the search (default %(default)s)")
-    p.add_argument("--out", default=None, help="output directory (default: runs/<grid>-<method>-<timestamp>/)")
+    p.add_argument("--out", default=None, type=cli.out_dir, help="output directory (default: runs/<grid>-<method>-<timestamp>/)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config field (a searched key is pinned); repeatable")
     p.add_argument("--space", action="append", default=[], metavar="KEY=SPEC",
@@ -67,34 +66,35 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _main(argv) -> int:
+    args = build_parser().parse_args(argv)
+    if args.list:
+        for name in sweeps.names():
+            if (space := sweeps.space(name)) is not None:
+                dims = ", ".join(f"{k}={v}" for k, v in space.describe().items())
+                print(f"{name:<22} {sweeps.get(name).description}\n{'':<22} space: {dims}; score {space.score}")
+        return 0
+    if not args.grid:
+        raise ConfigError("--grid is required (see --list for the grids with a search space)")
+    grid = sweeps.get(args.grid)
+    space = sweeps.space(args.grid) or Space()
+    space = space.with_dims(dict(parse_dim(item) for item in args.space))
+    if args.score is not None:
+        space = dataclasses.replace(space, score=args.score)
+    if not space.dims:
+        raise ConfigError(f"grid {args.grid!r} declares no search space (SPACE in sweeps/{args.grid}.py): "
+                          "give one with --space KEY=SPEC")
+    overrides = dict(parse_set(item) for item in args.set)
+    run_search(grid, space, overrides=overrides, out=args.out, progress=not args.no_progress,
+               method=args.method, agents=args.agents, budget=args.budget, seed=args.seed,
+               interval=args.interval, quantile=args.quantile, resample=args.resample, eta=args.eta,
+               rungs=args.rungs, replace=args.replace, retests=args.retests)
+    return 0
+
+
 def main(argv=None) -> int:
     try:
-        args = build_parser().parse_args(argv)
-        if args.list:
-            for name in sweeps.names():
-                if (space := sweeps.space(name)) is not None:
-                    dims = ", ".join(f"{k}={v}" for k, v in space.describe().items())
-                    print(f"{name:<22} {sweeps.get(name).description}\n{'':<22} space: {dims}; score {space.score}")
-            return 0
-        if not args.grid:
-            raise ConfigError("--grid is required (see --list for the grids with a search space)")
-        grid = sweeps.get(args.grid)
-        space = sweeps.space(args.grid) or Space()
-        space = space.with_dims(dict(parse_dim(item) for item in args.space))
-        if args.score is not None:
-            space = dataclasses.replace(space, score=args.score)
-        if not space.dims:
-            raise ConfigError(f"grid {args.grid!r} declares no search space (SPACE in sweeps/{args.grid}.py): "
-                              "give one with --space KEY=SPEC")
-        overrides = dict(parse_set(item) for item in args.set)
-        run_search(grid, space, overrides=overrides, out=args.out, progress=not args.no_progress,
-                   method=args.method, agents=args.agents, budget=args.budget, seed=args.seed,
-                   interval=args.interval, quantile=args.quantile, resample=args.resample, eta=args.eta,
-                   rungs=args.rungs, replace=args.replace, retests=args.retests)
-        return 0
-    except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        return cli.run(lambda: _main(argv))
     except KeyboardInterrupt:
         print("interrupted: a search keeps no checkpoint (run it again; its seed gives the same search)",
               file=sys.stderr)

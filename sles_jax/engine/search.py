@@ -47,12 +47,13 @@ from sles_jax.engine.grid import Grid, expand
 from sles_jax.engine.placement import Placement
 from sles_jax.engine.space import SCORES, Coder, Space, encode
 from sles_jax.engine.sweep import agent_summary
-from sles_jax.engine.train import TRACE_COUNT, Carry
+from sles_jax.engine.train import Carry
 
 METHODS = ("random", "sha", "pbt")
 # Compiled search chunks by everything that shapes them (static config, agents, space, options but the
 # seed): searches that differ only in their seed -- data -- reuse one executable within a process.
 _COMPILED: dict = {}
+TRACE_COUNT = {"search": 0}  # how many times a search chunk was traced (= compiled)
 
 
 @dataclass(frozen=True)
@@ -178,6 +179,7 @@ def make_step(train, coder: Coder, options: Options, static, score: str, exchang
         return inherited, hp, exchange.nothing(point)
 
     def step(state: SearchState):
+        TRACE_COUNT["search"] += 1  # runs at trace time only
         carry, metrics = train.chunk(state.carry, state.hp)
         score_now = interval_score(metrics, SCORES[score], static.eval_every)
         key, k_step = jax.random.split(state.key)
@@ -258,7 +260,7 @@ def run_search(grid: Grid, space: Space, options: Options = Options(), *, overri
                  dataclasses.replace(options, seed=0, retests=0))
     compiled = _COMPILED.get(signature)
     graph = runner.prepare(0, static, list(range(n)), configs, placement) if compiled is None else compiled[0]
-    memory_line = memory.check([runner.estimate(graph)], placement.devices, n, static.slots)
+    _, memory_line = memory.plan([runner.estimate(graph)], placement.devices, n, static.slots)
     run_dir = results.make_run_dir(Path(out) if out else
                                    Path(root) / f"{grid.name}-{options.method}-{datetime.now():%Y%m%d-%H%M%S}")
     meta = {"grid": grid.name, "description": grid.description, "task": "search",
@@ -276,12 +278,12 @@ def run_search(grid: Grid, space: Space, options: Options = Options(), *, overri
     seeds = np.array([c.seed for c in configs], np.uint32)
     carry = graph.train.init(hp, placement.put(np.asarray(jax.vmap(jax.random.PRNGKey)(seeds))))
     state = SearchState(carry, hp, placement.put(first_point), jax.random.fold_in(key, 2))
-    traces, start = TRACE_COUNT["chunk"], time.perf_counter()
+    traces, start = TRACE_COUNT["search"], time.perf_counter()
     if compiled is None:
         compiled = _COMPILED[signature] = (
             graph, make_step(graph.train, coder, options, static, space.score, exchange_at).lower(state).compile())
     step = compiled[1]
-    compile_s, compile_count = time.perf_counter() - start, TRACE_COUNT["chunk"] - traces
+    compile_s, compile_count = time.perf_counter() - start, TRACE_COUNT["search"] - traces
     start, outs = time.perf_counter(), []
     with tqdm(total=static.num_chunks, unit="chunk", disable=not progress, file=sys.stderr) as bar:
         for _ in range(static.num_chunks):

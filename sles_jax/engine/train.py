@@ -38,7 +38,6 @@ from algorithms.replay import Transition, hindsight
 from sles_jax.engine.config import Static
 
 
-
 class AgentState(NamedTuple):
     learner: Any
     replay: Any

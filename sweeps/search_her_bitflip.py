@@ -3,10 +3,11 @@
 The HER paper's bit-flip (Andrychowicz et al. 2017, sec. 3.1: random start
 and goal at every reset, the goal given to the network, n flips per
 episode) with the thesis's DDQN + HER (future, k = 4), non-shaped reward
-(eq. 3.4) and table 3.1's defaults, 600 episodes x 20 flips; a greedy test on
-50 random goals after every 60th episode (success: the goal within n flips).
-Within this budget the defaults stay far below the 90 % the HER check asks
-(benchmarks/RESULTS.md).  ``SPACE`` is what ``python -m sles_jax.search
+(eq. 3.4) and table 3.1's defaults, 400 episodes x 20 flips; a greedy test on
+50 random goals after every 40th episode (success: the goal within n flips).
+Within this budget the defaults solve 0.10 of the last test (5 seeds; at
+n = 16 in 640 x 16 flips they already solve 0.96, at n = 12 all):
+benchmarks/RESULTS.md.  ``SPACE`` is what ``python -m sles_jax.search
 --grid search_her_bitflip`` searches: the learner's, exploration's and HER's
 dynamic keys and the input map, in the ranges common in DQN and HER code.
 """
@@ -15,9 +16,9 @@ from sles_jax.engine.space import Choice, LogUniform, Space, Uniform
 
 GRID = Grid(
     name="search_her_bitflip",
-    description="DDQN + HER, bit-flip, 20 random bits, non-shaped, 600 x 20 flips: table 3.1's defaults fail",
+    description="DDQN + HER, bit-flip, 20 random bits, non-shaped, 400 x 20 flips: table 3.1's defaults fail",
     base={"env": "bitflip", "algorithm": "ddqn", "replay": "expr", "hindsight": "her", "reward": "nonshaped",
-          "random_goal": True, "n": 20, "episodes": 600, "steps_per_episode": 20, "eval_every": 60,
+          "random_goal": True, "n": 20, "episodes": 400, "steps_per_episode": 20, "eval_every": 40,
           "eval_episodes": 50},
     seeds=5,
 )

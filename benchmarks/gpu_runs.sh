@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Every GPU measurement recorded in benchmarks/RESULTS.md, by stage:
 #   bash benchmarks/gpu_runs.sh OUT_DIR STAGE...
-# Stages: throughput anchors replay fuse rover_speed rover_grid pendulum bitflip her (HER_DEADLINE: see her).  Each writes OUT_DIR/<stage>.log and, for grids,
+# Stages: throughput anchors replay fuse rover_speed rover_grid pendulum bitflip her search (HER_DEADLINE: see her).  Each writes OUT_DIR/<stage>.log and, for grids,
 # OUT_DIR/<stage>.tar.gz with the run directories (without per-agent parameters).
 set -uo pipefail
 out=$1; shift
@@ -21,6 +21,9 @@ for stage in "$@"; do
       for grid in "${stage}_shaped" "${stage}_nonshaped"; do
         python3 -m sles_jax.sweep --grid "$grid" --out "$runs/$grid" --no-progress 2>&1 | tee -a "$log"
       done ;;
+    search)  # issue 17's evidence at a budget the 2-core CPU could not afford: 64 agents, the pendulum for 100 episodes
+      python3 -m benchmarks.search_evidence --agents 64 --budget pendulum=20000 --out "$runs/search" 2>&1 \
+      | grep -v "^memory\|its configuration\|^  python" | tee -a "$log" ;;
     rover_speed)
       python3 benchmarks/rover_throughput.py --backend mjx --rovers 1024 8192 2>&1 | tee -a "$log"
       python3 benchmarks/rover_throughput.py --backend kinematic --rovers 8192 65536 2>&1 | tee -a "$log" ;;

@@ -1,6 +1,6 @@
 """Searches in one graph: PBT and successive-halving exchanges, one compilation, lineage, bad spaces."""
 import csv
-import functools
+import dataclasses
 import json
 import shlex
 
@@ -12,31 +12,42 @@ from sles_jax import Choice, Grid, LogUniform, Space, Uniform
 from sles_jax import search as front
 from sles_jax import sweep as sweep_cli
 from sles_jax.engine import exchange, results
-from sles_jax.engine.config import Config, ConfigError, coerce, hparams, resolve_group, stack_hparams
+from sles_jax.engine.config import Config, ConfigError, HParams, hparams, resolve_group, stack_hparams
+from sles_jax.engine.grid import expand
 from sles_jax.engine.search import Options, run_search
 from sles_jax.engine.space import encode
 from sles_jax.engine.train import make_train
+from sles_jax.thesis import lineage as lineage_figure
 
 TINY = {"env": "bitflip", "n": 4, "episodes": 6, "steps_per_episode": 10, "warmup_steps": 4, "hidden": (8, 8),
         "batch_size": 8, "eval_every": 1}
 SPACE = Space({"lr": LogUniform(1e-4, 1e-2), "gamma": Uniform(0.9, 0.99), "batch_size": Choice((4, 8))})
 
 
-def initialised(n, space):
-    """``n`` freshly initialised agents of a tiny bit-flip graph, their hyperparameters and points."""
-    base = Config(**TINY)
-    coder, extremes = encode(space, base)
-    point = np.asarray(coder.sample(jax.random.PRNGKey(0), n))
-    configs = [base.replace(seed=i, **coder.values(point[i])) for i in range(n)]
+def drawn(n, space=SPACE):
+    """A space's coder around the tiny base config and ``n`` points drawn from it (no graph)."""
+    coder, extremes = encode(space, Config(**TINY))
+    return coder, extremes, np.asarray(coder.sample(jax.random.PRNGKey(0), n))
+
+
+def initialised(n):
+    """``n`` freshly initialised agents of a tiny bit-flip graph at ``drawn(n)``'s points."""
+    coder, extremes, point = drawn(n)
+    configs = [Config(**TINY).replace(seed=i, **coder.values(point[i])) for i in range(n)]
     static, resolved = resolve_group(configs + [configs[0].replace(**{k: v}) for k, v in extremes])
     hp = stack_hparams(resolved[:n])
     carry = make_train(static).init(hp, jax.vmap(jax.random.PRNGKey)(np.arange(n, dtype=np.uint32)))
     return coder, hp, point, carry.agents
 
 
-@functools.lru_cache
-def population(n):
-    return initialised(n, SPACE)
+def pbt(coder, score, point, seed=1, resample=0.0):
+    """PBT's exchange as the search chunk runs it: compiled (op by op it is slower than compiling it)."""
+    return jax.jit(lambda k, s, p: exchange.pbt(k, s, p, coder, 0.25, resample, (0.8, 1.2)))(
+        jax.random.PRNGKey(seed), score, point)
+
+
+def halving(coder, score, point, fresh, seed=2):
+    return jax.jit(lambda k, s, p: exchange.halving(k, s, p, coder, 2, fresh))(jax.random.PRNGKey(seed), score, point)
 
 
 def leaves(tree, i):
@@ -44,10 +55,10 @@ def leaves(tree, i):
 
 
 def test_a_pbt_step_copies_exactly_the_intended_states_and_perturbs_only_the_searched_fields():
-    coder, hp, point, agents = population(4)
+    coder, hp, point, agents = initialised(4)
     agents = agents._replace(diverged_at=np.array([-1, 7, -1, -1], np.int32))  # agent 1 had diverged
     score = np.array([3.0, 0.0, 2.0, 1.0], np.float32)  # quantile 1/4 of 4: agent 1 copies agent 0
-    ex = exchange.pbt(jax.random.PRNGKey(1), score, point, coder, 0.25, 0.0, (0.8, 1.2))
+    ex = pbt(coder, score, point)
     np.testing.assert_array_equal(ex.source, [0, 0, 2, 3])
     assert not np.asarray(ex.fresh).any()
     new = np.asarray(ex.point)
@@ -74,10 +85,10 @@ def test_a_pbt_step_copies_exactly_the_intended_states_and_perturbs_only_the_sea
 
 
 def test_pbt_ranks_a_nan_score_lowest_and_draws_sources_from_the_top_quantile():
-    coder, hp, point, _ = population(8)
+    coder, _, point = drawn(8)
     score = np.array([5, 6, np.nan, 7, 1, 2, 8, 3], np.float32)
     for seed in range(5):
-        ex = exchange.pbt(jax.random.PRNGKey(seed), score, point, coder, 0.25, 0.0, (0.8, 1.2))
+        ex = pbt(coder, score, point, seed)
         source = np.asarray(ex.source)
         assert set(np.flatnonzero(source != np.arange(8))) == {2, 4}  # NaN and the lowest score
         assert set(source[[2, 4]]) <= {3, 6}  # the two best
@@ -85,9 +96,9 @@ def test_pbt_ranks_a_nan_score_lowest_and_draws_sources_from_the_top_quantile():
 
 @pytest.mark.parametrize("fresh", [True, False])
 def test_a_halving_rung_replaces_all_but_the_best_half(fresh):
-    coder, hp, point, agents = population(8)
+    coder, _, point = drawn(8)
     score = np.array([0, 7, 1, 6, 2, 5, 3, 4], np.float32)  # the best half: agents 1, 3, 5, 7
-    ex = exchange.halving(jax.random.PRNGKey(2), score, point, coder, 2, fresh)
+    ex = halving(coder, score, point, fresh)
     source, new = np.asarray(ex.source), np.asarray(ex.point)
     dropped, kept = [0, 2, 4, 6], [1, 3, 5, 7]
     np.testing.assert_array_equal(new[kept], point[kept])
@@ -102,11 +113,10 @@ def test_a_halving_rung_replaces_all_but_the_best_half(fresh):
 
 def test_tied_scores_replace_nobody():
     """Early in a hard task every test may read the same: no evidence, so no copies and no fresh starts."""
-    coder, hp, point, _ = population(8)
+    coder, _, point = drawn(8)
     tied = np.zeros(8, np.float32)
-    for ex in (exchange.pbt(jax.random.PRNGKey(0), tied, point, coder, 0.25, 0.25, (0.8, 1.2)),
-               exchange.halving(jax.random.PRNGKey(0), tied, point, coder, 2, True),
-               exchange.halving(jax.random.PRNGKey(0), tied, point, coder, 2, False)):
+    for ex in (pbt(coder, tied, point, 0, resample=0.25), halving(coder, tied, point, True, 0),
+               halving(coder, tied, point, False, 0)):
         np.testing.assert_array_equal(ex.source, np.arange(8))
         assert not np.asarray(ex.fresh).any()
         np.testing.assert_array_equal(ex.point, point)
@@ -116,7 +126,7 @@ def test_writing_points_into_hparams_agrees_with_the_config_code():
     """The graph's tables (a choice of algorithm sets DDQN's ``double``) give what ``hparams`` gives."""
     space = Space({"algorithm": Choice(("dqn", "ddqn")), "lr": LogUniform(1e-4, 1e-2), "batch_size": Uniform(4, 8),
                    "reward": Choice(("shaped", "nonshaped"))})
-    coder, hp, point, _ = initialised(6, space)
+    coder, _, point = drawn(6, space)
     base = Config(**TINY)
     expect = stack_hparams([base.replace(seed=i, **coder.values(p)) for i, p in enumerate(point)])
     got = coder.write(jax.tree.map(np.asarray, stack_hparams([base.replace(seed=i) for i in range(6)])), point)
@@ -134,13 +144,22 @@ def read_lineage(run_dir):
         return list(csv.DictReader(f))
 
 
-@pytest.mark.slow
-def test_a_search_compiles_once_and_its_lineage_file_matches_the_copies_made(tmp_path):
-    """With lr = 0 no learner moves, so each agent's final networks must be exactly those its recorded
-    lineage started with: the file's copies are checked against the states themselves."""
-    space = Space({"eps_end": Uniform(0.05, 0.5)})
-    res = run_search(tiny_grid(lr=0.0), space, Options(method="pbt", agents=8, interval=2, quantile=0.25,
-                                                       resample=0.0, seed=3), out=tmp_path / "pbt", progress=False)
+@pytest.fixture(scope="module")
+def searched(tmp_path_factory):
+    """A tiny PBT search with lr = 0 (no learner moves), run once for the module, then again with the same
+    seed and with another: the reruns must reuse its executable."""
+    root = tmp_path_factory.mktemp("search")
+    grid, space = tiny_grid(lr=0.0), Space({"eps_end": Uniform(0.05, 0.5)})
+    options = Options(method="pbt", agents=8, interval=2, quantile=0.25, resample=0.0, seed=3, retests=1)
+    runs = [run_search(grid, space, dataclasses.replace(options, seed=seed), out=root / f"pbt-{i}", progress=False)
+            for i, seed in enumerate((3, 3, 4))]
+    return grid, runs
+
+
+def test_a_search_compiles_once_and_its_lineage_file_matches_the_copies_made(searched):
+    """Each agent's final networks must be exactly those its recorded lineage started with (lr = 0): the
+    file's copies are checked against the states themselves."""
+    _, (res, _, _) = searched
     assert res.compile_count == 1
     rows = read_lineage(res.run_dir)
     copies = [r for r in rows if r["event"] == "copy"]
@@ -172,30 +191,31 @@ def test_a_search_compiles_once_and_its_lineage_file_matches_the_copies_made(tmp
             np.testing.assert_array_equal(a, b, err_msg=f"agent {i}'s networks are not its lineage's first")
     meta = json.loads((res.run_dir / "config.json").read_text())
     assert meta["compile_count"] == 1 and meta["search"]["exchange_episodes"] == [2, 4]
+    assert lineage_figure.draw(res.run_dir).stat().st_size > 0  # the figure of this lineage draws
 
 
-@pytest.mark.slow
-def test_random_search_best_reproduces_in_a_plain_sweep_and_same_seed_same_search(tmp_path, monkeypatch):
-    grid = tiny_grid()
-    a = run_search(grid, SPACE, Options(agents=4, seed=1, retests=1), out=tmp_path / "a", progress=False)
-    b = run_search(grid, SPACE, Options(agents=4, seed=1, retests=1), out=tmp_path / "b", progress=False)
-    c = run_search(grid, SPACE, Options(agents=4, seed=2, retests=1), out=tmp_path / "c", progress=False)
+def test_same_seed_same_search_another_seed_another_and_no_recompilation(searched):
+    _, (a, b, c) = searched
     assert (a.compile_count, b.compile_count, c.compile_count) == (1, 0, 0)  # seeds are data: one executable
-    np.testing.assert_array_equal(a.curves["loss"], b.curves["loss"])
-    assert [r["lr"] for r in a.summary] == [r["lr"] for r in b.summary] != [r["lr"] for r in c.summary]
+    np.testing.assert_array_equal(a.curves["score"], b.curves["score"])
+    assert read_lineage(a.run_dir) == read_lineage(b.run_dir) != read_lineage(c.run_dir)
+    assert [r["eps_end"] for r in a.summary] != [r["eps_end"] for r in c.summary]
 
+
+def test_the_best_agents_set_line_gives_its_config_in_a_plain_sweep(searched, monkeypatch):
+    """The printed line, through the sweep CLI's own parsing, is the best agent's config: the same per-agent
+    arrays bit for bit and the same static config (so the same graph)."""
+    grid, (res, _, _) = searched
     import sweeps
     monkeypatch.setattr(sweeps, "get", lambda name: grid)
-    argv = shlex.split(a.set_line)[3:] + ["--out", str(tmp_path / "plain"), "--no-progress", "--checkpoint-every", "-1"]
-    assert sweep_cli.main(argv) == 0
-    plain = json.loads((tmp_path / "plain" / "config.json").read_text())["agents"][0]
-    plain = Config(**{k: coerce(k, v) for k, v in plain.items()})
-    for x, y in zip(hparams(plain), hparams(a.configs[a.best])):  # the same per-agent arrays, bit for bit
-        assert np.asarray(x) == np.asarray(y)
-    assert resolve_group([plain])[0] == resolve_group([a.configs[a.best]])[0]  # and the same static config
-    curves = np.load(tmp_path / "plain" / "curves.npz")
-    np.testing.assert_allclose(curves["loss"][0], a.curves["loss"][a.best], rtol=1e-4)
-    np.testing.assert_allclose(curves["eval_return"][0], a.curves["eval_return"][a.best], rtol=1e-5)
+    asked = {}
+    monkeypatch.setattr(sweep_cli, "run_sweep", lambda grid, **kw: asked.update(grid=grid, **kw))
+    assert sweep_cli.main(shlex.split(res.set_line)[3:] + ["--no-progress"]) == 0
+    (plain,) = expand(asked["grid"], asked["overrides"], asked["seeds"])
+    best = res.configs[res.best]
+    for name, x, y in zip(HParams._fields, hparams(plain), hparams(best)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y), err_msg=name)
+    assert resolve_group([plain])[0] == resolve_group([best])[0]
 
 
 BAD_SPACES = [

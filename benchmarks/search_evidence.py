@@ -1,7 +1,7 @@
 """Evidence for issue 17: PBT and successive halving against random search, same agents, same agent-steps.
 
     nice -n 10 python -m benchmarks.search_evidence [--seeds 5] [--agents 16] [--tasks her pendulum]
-        [--budget her=12000 --budget pendulum=8000] [--methods random sha pbt] [--out DIR]
+        [--budget her=8000 --budget pendulum=6400] [--methods random sha pbt] [--out DIR]
 
 Two tasks, each a grid with a search space beside it: DDQN + HER on bit-flip
 with 20 random bits (``sweeps/search_her_bitflip.py``; score: the share of
@@ -124,7 +124,8 @@ def main(argv=None):
         tables.append(report(task, rows, base, args.methods, args.boot, args.boot_seed))
     print(f"\n{args.agents} agents per search, seeds 0-{args.seeds - 1}, budgets "
           f"{budgets or 'the grids’'} steps per agent; {device_description()}; "
-          f"{time.perf_counter() - start:.0f} s wall in all\n")
+          f"this run {time.perf_counter() - start:.0f} s wall (searches read back from --out keep their "
+          "recorded wall time in the tables)\n")
     print("\n\n".join(tables))
 
 

@@ -44,11 +44,15 @@ def test_quick_scale_compares_methods_on_five_seeds_or_attempts():
 
 
 def test_dry_run_prints_every_stage_with_agents_memory_and_projected_time(capsys):
-    assert main(["--scale", "thesis", "--dry-run"]) == 0
+    assert main(["--scale", "quick", "--dry-run"]) == 0
     out = capsys.readouterr().out
-    for stage in reproduce.stages("thesis"):
+    for stage in reproduce.stages("quick"):
         assert f"] {stage.name}: " in out
-    assert "9,600 agents" in out and "largest graph" in out and "projected in all" in out
+    assert "1,200 agents" in out and "largest graph" in out and "projected in all" in out
+    # the thesis's protocol (its memory estimates are what make its dry run slow): 15 methods x 4 batch sizes x
+    # n = 1..32 x 5 attempts
+    thesis = {s.name: s for s in reproduce.stages("thesis")}
+    assert sum(a for a, _ in reproduce.plan(thesis["bitflip_nonshaped"], with_memory=False).graphs) == 9600
 
 
 @pytest.mark.parametrize("argv, needle", [

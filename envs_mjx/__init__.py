@@ -6,6 +6,7 @@ loop never special-cases one:
 ``default_config()``            config defaults for runs on it (steps per episode, ...)
 ``default_params(...)``         parameters of one task instance
 ``params_from(static, hp)``     the same from a run's static config and dynamic hparams
+``training_params(static, hp)`` the parameters training episodes are reset with (the tests use ``params_from``)
 ``reset(params, key)``          -> ``(state, obs)``
 ``step(params, state, a, key)`` -> ``(state, obs, done)``; ``done`` = terminal
 ``goal / success / solved``     what the reward functions and the evaluation test

@@ -84,6 +84,11 @@ def params_from(static, hp) -> Params:
     return default_params(hp.n, hp.target_seed, static.n_max, hp.random_goal)
 
 
+def training_params(static, hp) -> Params:
+    """Training episodes start as the tests do."""
+    return params_from(static, hp)
+
+
 def obs_size(static) -> int:
     return static.n_max
 

@@ -49,6 +49,11 @@ def params_from(static, hp) -> Params:
     return default_params(hp.max_torque)
 
 
+def training_params(static, hp) -> Params:
+    """Training episodes start as the tests do."""
+    return params_from(static, hp)
+
+
 def obs_size(static) -> int:
     return 3
 

@@ -134,3 +134,90 @@ def test_kinematic_backend_tracks_mjx(kind, pos_tol, yaw_tol):
     assert np.linalg.norm(kin[:, :2] - mjx[:, :2], axis=1).max() < pos_tol
     assert np.abs(np.angle(np.exp(1j * (kin[:, 2] - mjx[:, 2])))).max() < yaw_tol
     assert np.linalg.norm(mjx[-1, :2] - np.asarray(pose0[:2])) > 0.3  # it did drive
+
+
+def test_curriculum_starts():
+    """Training starts of the curriculum (issue 16): difficulty u uniform, the pose u of the way from docked to a
+    thesis start; clear of walls.  With ``curriculum`` 0 the reset is the thesis's, draw for draw."""
+    keys = jax.random.split(jax.random.PRNGKey(3), 1000)
+    resets = jax.jit(lambda p: jax.vmap(lambda k: rover.reset(p, k)[0].pose)(keys))
+    poses = np.asarray(resets(rover.default_params("real", curriculum=1.0)))
+    docked = station_pose(0.10)
+    distance = np.linalg.norm(poses[:, :2] - np.asarray(docked[:2]), axis=1)
+    # the distance to a thesis start from the pads is 0.4-3.6 m, so u uniform spreads the starts from 0 to 3.6 m
+    # with a density falling off with distance; about a fifth of them (u < 0.2) lie within 0.7 m of the pads
+    assert distance.min() < 0.02 and distance.max() > 2.5
+    assert 0.12 < (distance < 0.7).mean() < 0.45
+    assert not bool(jnp.any(jax.vmap(lambda p: sensors.collides(p, REAL))(jnp.asarray(poses))))
+    charging = np.asarray(jax.vmap(lambda p: sensors.charging(p, REAL))(jnp.asarray(poses)))
+    assert 0.005 < charging.mean() < 0.1  # the easiest starts are on the pads
+    heading = np.abs(np.angle(np.exp(1j * (poses[:, 2] - float(docked[2])))))
+    # within 0.1 m of docked u < 0.1 / 0.4 (no thesis start is nearer the pads than 0.4 m): turned < 45 degrees
+    assert heading[distance < 0.1].max() < np.deg2rad(45) and np.median(heading[distance < 0.1]) < np.deg2rad(10)
+    thesis = resets(rover.default_params("real"))
+    np.testing.assert_array_equal(thesis, jax.jit(jax.vmap(lambda k: sensors.random_pose(k, REAL)))(keys))
+    mixed = resets(rover.default_params("real", curriculum=0.5))
+    share = float(jnp.mean(jnp.any(mixed != thesis, axis=1)))
+    assert 0.43 < share < 0.57  # binomial(1000, 0.5): +-0.07 is 4.4 standard deviations
+
+
+def test_training_params_use_the_curriculum_only_in_training():
+    from sles_jax.engine.config import Config, Static, hparams
+
+    hp = jax.tree.map(jnp.asarray, hparams(Config(env="rover", reward="hybrid", rover_agent="real", rover_curriculum=0.3)))
+    static = Static(env="rover", family="ddpg", episodes=1, steps_per_episode=1, eval_every=1, eval_episodes=1,
+                    warmup_steps=0, chunk_episodes=1, hidden=(8, 8), discrete_actions=2, slots=1, max_batch=1, n_max=1,
+                    rover_agent="real")
+    assert float(rover.training_params(static, hp).curriculum) == pytest.approx(0.3)
+    assert float(rover.params_from(static, hp).curriculum) == 0.0
+
+
+def test_hybrid_scaled_is_the_hybrid_over_100():
+    params = rover.default_params("real")
+    for pose in (station_pose(0.10), jnp.array([1.0, 1.0, BEAM_YAW]), station_pose(-0.5)):
+        obs = sensors.observe(pose, jnp.zeros(2), REAL)
+        hybrid = float(rover.reward_hybrid(params, None, None, obs, None))
+        assert float(rover.reward_hybrid_scaled(params, None, None, obs, None)) == pytest.approx(hybrid / 100)
+    assert "hybrid" == list(rover.REWARDS)[0]  # saved runs index rewards by position
+
+
+def test_scripted_expert_docks_from_the_thesis_start_poses():
+    """The task is feasible: the expert of envs_mjx/rover/expert.py (true pose) docks from >= 90 % of 100 thesis
+    start poses in the kinematic backend (benchmarks/RESULTS.md: 95.5 % of 200, and 100 % in MJX)."""
+    from benchmarks.rover_docking import rates, rollout, start_poses
+    from envs_mjx.rover import expert
+
+    charging, final = rollout("kinematic", start_poses(100, seed=5), 500, lambda o, p, m: expert.action(p, o, m))
+    docked, stays = rates(charging)
+    assert docked >= 0.9 and stays >= 0.9
+    depth, lateral = jax.vmap(lambda p: sensors.station_coords(p[:2]))(final)
+    on_pads = np.asarray(charging)[-1]
+    assert np.all(np.abs(np.asarray(depth)[on_pads] - 0.10) < 0.06)  # where the pads are (0.04-0.16)
+
+
+def test_training_starts_from_the_curriculum_and_tests_as_the_thesis(tmp_path):
+    """``rover_curriculum`` moves the training resets only: 2-step episodes of an untrained agent see the LED
+    (reward > -10) from about 45 % of the curriculum's starts but from about 16 % of the thesis's (the share of
+    start poses that see it, ``benchmarks/rover_probes.py reward``; 4 000 draws of each)."""
+    from sles_jax import Grid, run_sweep
+
+    result = run_sweep(Grid(name="near", description="", base={
+        "env": "rover", "algorithm": "ddpg", "exploration": "ou", "reward": "hybrid", "rover_agent": "real",
+        "rover_curriculum": 1.0, "episodes": 8, "steps_per_episode": 2, "eval_every": 1, "eval_episodes": 4,
+        "warmup_steps": 10_000, "hidden": (8, 8), "chunk_episodes": 8}, seeds=16),
+        out=tmp_path / "near", progress=False, checkpoint_every=None)
+    seen_in_training = (result.curves["train_return"] > -20 + 1e-3).mean()
+    seen_in_tests = (result.curves["eval_return"] > -20 + 1e-3).mean()
+    # 128 training episodes (binomial sd 0.044) and 512 test episodes (sd 0.017)
+    assert seen_in_training > 0.32 and seen_in_tests < 0.26, (seen_in_training, seen_in_tests)
+
+
+@pytest.mark.parametrize("argv, message", [(["--expert", "--poses", "0"], "invalid --poses 0"),
+                                           ([], "give run directories or --expert"),
+                                           (["/nonexistent/run"], "is not a run directory")])
+def test_docking_evaluation_refuses_bad_input(argv, message, capsys):
+    from benchmarks import rover_docking
+
+    assert rover_docking.main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and message in err and err.count("\n") == 1

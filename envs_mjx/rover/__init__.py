@@ -15,7 +15,11 @@ Action: ``float32[2]`` in [-1, 1]: real -- left and right wheel torque (+1
 full forward); simple -- forward/backward force and turn.
 Reset: a uniformly random position and heading on the floor, clear of the
 walls and never inside the station.  500 steps per episode, no terminal
-state (a charging rover should stay charging).
+state (a charging rover should stay charging).  Training episodes may
+instead start from a curriculum with probability ``rover_curriculum``
+(``training_params``, ``sensors.curriculum_pose``: anywhere from docked to
+a thesis start; issue 16: the real rover's pads are otherwise almost never
+found); evaluation always starts from the thesis's distribution.
 Reward (agent side, thesis 3.1): ``hybrid`` (eq. 4.2).
 """
 from __future__ import annotations
@@ -39,6 +43,7 @@ BACKENDS = ("kinematic", "mjx")
 @struct.dataclass
 class Params:
     slip: jax.Array  # kinematic real agent's slip factor
+    curriculum: jax.Array  # probability that a reset starts from the curriculum (0: the thesis's resets)
     agent: str = struct.field(pytree_node=False, default="simple")
     backend: str = struct.field(pytree_node=False, default="kinematic")
     substeps: int = struct.field(pytree_node=False, default=5)
@@ -55,12 +60,18 @@ def default_config() -> dict:
     return {"steps_per_episode": 500, "reward": "hybrid"}
 
 
-def default_params(agent: str = "simple", backend: str = "kinematic", slip=0.8, substeps: int = 5) -> Params:
-    return Params(jnp.asarray(slip, jnp.float32), agent, backend, substeps)
+def default_params(agent: str = "simple", backend: str = "kinematic", slip=0.8, substeps: int = 5,
+                   curriculum=0.0) -> Params:
+    return Params(jnp.asarray(slip, jnp.float32), jnp.asarray(curriculum, jnp.float32), agent, backend, substeps)
 
 
 def params_from(static, hp) -> Params:
     return default_params(static.rover_agent, static.rover_backend, hp.rover_slip, static.rover_substeps)
+
+
+def training_params(static, hp) -> Params:
+    """The task as training episodes start it: from the curriculum with probability ``hp.rover_curriculum``."""
+    return params_from(static, hp).replace(curriculum=hp.rover_curriculum)
 
 
 def obs_size(static) -> int:
@@ -90,13 +101,20 @@ def _observe(params: Params, pose, velocity):
     return sensors.observe(pose, velocity, body)
 
 
-def reset(params: Params, key) -> tuple[State, jax.Array]:
-    pose = sensors.random_pose(key, geo.BODIES[params.agent])
+def reset_to(params: Params, pose) -> tuple[State, jax.Array]:
+    """The rover at rest at ``pose`` (x, y, yaw)."""
     velocity = jnp.zeros(2, jnp.float32)
     physics = None
     if params.backend == "mjx":
         physics = _mjx().reset(params.agent, pose)
     return State(pose, velocity, physics), _observe(params, pose, velocity)
+
+
+def reset(params: Params, key) -> tuple[State, jax.Array]:
+    body = geo.BODIES[params.agent]
+    near = jax.random.uniform(jax.random.fold_in(key, 1)) < params.curriculum
+    pose = jnp.where(near, sensors.curriculum_pose(jax.random.fold_in(key, 2), body), sensors.random_pose(key, body))
+    return reset_to(params, pose)
 
 
 def step(params: Params, state: State, action, key):
@@ -135,4 +153,20 @@ def reward_hybrid(params: Params, obs, action, next_obs, goal) -> jax.Array:
     return jnp.where(charging_of(next_obs), 100.0, 10.0 * (-1.0 + ir)).astype(jnp.float32)
 
 
-REWARDS = {"hybrid": reward_hybrid}
+def reward_hybrid_scaled(params: Params, obs, action, next_obs, goal) -> jax.Array:
+    """Eq. 4.2 divided by 100 (+1 while charging, -0.1 unseen): the same task, returns of order 1-100."""
+    return reward_hybrid(params, obs, action, next_obs, goal) / 100.0
+
+
+ACTION_COST = 0.5  # reward per unit of squared wheel command: both wheels at full speed cost 1 per step
+
+
+def reward_docking(params: Params, obs, action, next_obs, goal) -> jax.Array:
+    """Eq. 4.2 less an energy cost ``ACTION_COST * |a|^2`` (issue 16): a rover that lives to charge its battery
+    pays for driving.  The cost makes the critic concave in the action, so the actor need not saturate its
+    wheels (the thesis's real agent drove bang-bang), and a charging rover does best standing still."""
+    cost = ACTION_COST * jnp.sum(jnp.square(action))
+    return (reward_hybrid(params, obs, action, next_obs, goal) - cost).astype(jnp.float32)
+
+
+REWARDS = {"hybrid": reward_hybrid, "hybrid_scaled": reward_hybrid_scaled, "docking": reward_docking}

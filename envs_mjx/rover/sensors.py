@@ -119,6 +119,11 @@ def observe_parts(obs, body: geo.Body) -> dict:
             "charging": obs[k + 5]}
 
 
+def _first_valid(poses, ok):
+    fallback = jnp.array([geo.ARENA / 3, geo.ARENA / 3, 0.0])
+    return jnp.where(jnp.any(ok), poses[jnp.argmax(ok)], fallback)
+
+
 def random_pose(key, body: geo.Body, candidates: int = 16):
     """A uniform pose on the floor, clear of walls and never inside the station (first valid of candidates)."""
     k_xy, k_yaw = jax.random.split(key)
@@ -127,5 +132,22 @@ def random_pose(key, body: geo.Body, candidates: int = 16):
     yaw = jax.random.uniform(k_yaw, (candidates,), minval=-jnp.pi, maxval=jnp.pi)
     poses = jnp.concatenate([xy, yaw[:, None]], 1)
     ok = jax.vmap(lambda p: ~inside_station(p[:2], margin=0.12) & ~collides(p, body))(poses)
-    fallback = jnp.array([geo.ARENA / 3, geo.ARENA / 3, 0.0])
-    return jnp.where(jnp.any(ok), poses[jnp.argmax(ok)], fallback)
+    return _first_valid(poses, ok)
+
+
+DOCKED_DEPTH = 0.10  # the rover's centre over the middle of the pads (0.04-0.16 m deep in the station)
+
+
+def curriculum_pose(key, body: geo.Body, candidates: int = 16):
+    """A training start between docked and a thesis start (issue 16; a reverse curriculum, Florensa et al. 2017,
+    in one draw): difficulty ``u`` uniform in [0, 1], the pose ``u`` of the way from the rover docked (centred on
+    the pads, facing in) to a pose of :func:`random_pose` (position on the straight line, heading turned by
+    ``u`` times the difference); the first of ``candidates`` clear of walls."""
+    k_u, k_far = jax.random.split(key)
+    u = jax.random.uniform(k_u, (candidates, 1))
+    far = jax.vmap(lambda k: random_pose(k, body))(jax.random.split(k_far, candidates))
+    docked = jnp.asarray([*(geo.STATION_OPENING + DOCKED_DEPTH * geo.STATION_IN),
+                          np.arctan2(geo.STATION_IN[1], geo.STATION_IN[0])], jnp.float32)
+    turn = jnp.arctan2(jnp.sin(far[:, 2] - docked[2]), jnp.cos(far[:, 2] - docked[2]))
+    poses = jnp.concatenate([docked[:2] + u * (far[:, :2] - docked[:2]), (docked[2] + u[:, 0] * turn)[:, None]], 1)
+    return _first_valid(poses, ~jax.vmap(lambda p: collides(p, body))(poses))

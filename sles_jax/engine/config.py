@@ -116,6 +116,9 @@ class Config:
     rover_backend: str = _field("kinematic", "static", "rover physics: kinematic (planar, fast) | mjx (MuJoCo MJX)")
     rover_substeps: int = _field(5, "static", "rover physics steps per 0.1 s control step", _positive)
     rover_slip: float = _field(0.8, "dynamic", "kinematic real rover: share of the turn lost to wheel slip", _unit)
+    # -- rover docking (issue 16) --
+    rover_curriculum: float = _field(0.0, "dynamic", "rover: share of training episodes that start between docked "
+                                     "and a thesis start (0 = the thesis's resets; tests always use those)", _unit)
 
     def replace(self, **changes) -> "Config":
         return dataclasses.replace(self, **changes)
@@ -359,6 +362,7 @@ class HParams(NamedTuple):
     random_goal: np.ndarray  # bool
     rover_slip: np.ndarray
     max_torque: np.ndarray
+    rover_curriculum: np.ndarray
 
 
 def hparams(cfg: Config) -> HParams:
@@ -377,7 +381,8 @@ def hparams(cfg: Config) -> HParams:
         ou_theta=f32(cfg.ou_theta), ou_mu=f32(cfg.ou_mu), ou_sigma=f32(cfg.ou_sigma),
         reward=np.int32(list(envs_mjx.get(cfg.env).REWARDS).index(cfg.reward)),
         n=np.int32(cfg.n), target_seed=np.uint32(cfg.target_seed),
-        random_goal=np.bool_(cfg.random_goal), rover_slip=f32(cfg.rover_slip), max_torque=f32(cfg.max_torque))
+        random_goal=np.bool_(cfg.random_goal), rover_slip=f32(cfg.rover_slip), max_torque=f32(cfg.max_torque),
+        rover_curriculum=f32(cfg.rover_curriculum))
 
 
 def stack_hparams(configs: list[Config]) -> HParams:

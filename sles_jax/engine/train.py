@@ -226,9 +226,8 @@ def make_train(static: Static) -> Train:
                 jnp.zeros((e,), jnp.bool_))
 
     def agent_episode(agent: AgentState, hp, episode):
-        params = env.params_from(static, hp)
         key, k_reset = jax.random.split(agent.key)
-        env_state, obs = env.reset(params, k_reset)
+        env_state, obs = env.reset(env.training_params(static, hp), k_reset)  # may differ from the tests' starts
         agent = agent._replace(env_state=env_state, obs=obs, step=jnp.int32(0), explore=explore.reset(agent.explore),
                                key=key)
         ts = episode * steps + jnp.arange(steps)

@@ -33,8 +33,13 @@ class Policy:
             x = features(obs, goal, hp, jnp.bool_(discovered))
             return actions.to_env(learner.greedy(p, x, mask), env_params)
 
+        self._act_one = act
         self._act = jax.jit(jax.vmap(act, in_axes=(None, 0, 0)))
         self.params = jax.device_put(params)
+
+    def traced(self, obs, goal):
+        """The greedy action for one observation and goal inside traced JAX code (``lax.scan``, ``vmap``)."""
+        return self._act_one(self.params, obs, goal)
 
     def __call__(self, obs, goal=None):
         obs = np.asarray(obs)

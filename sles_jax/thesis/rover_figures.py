@@ -1,4 +1,5 @@
-"""The rover's figures: fig. 4.18 (a greedy trajectory over the arena) and fig. 4.19 (reward over positions)."""
+"""The rover's figures: fig. 4.17 (learning curves of several runs), fig. 4.18 (greedy trajectories over the
+arena) and fig. 4.19 (reward over positions)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -62,29 +63,75 @@ def draw_reward_maps(path: Path, agent: str = "simple") -> Path:
     return path
 
 
-def greedy_trajectory(policy, agent: str, backend: str, steps: int, seed: int = 0):
-    """Poses and rewards of one greedy episode of ``policy`` (a ``load_policy`` callable)."""
+def greedy_trajectory(policy, agent: str, backend: str, steps: int, seed: int = 0, pose=None):
+    """Poses, hybrid return and whether it charged, of one greedy episode of ``policy`` (a ``load_policy``
+    callable) from the reset of ``seed`` or from ``pose``."""
     params = rover.default_params(agent, backend, slip=policy.config.rover_slip)
-    state, obs = rover.reset(params, jax.random.PRNGKey(seed))
+    state, obs = (rover.reset(params, jax.random.PRNGKey(seed)) if pose is None else
+                  rover.reset_to(params, jnp.asarray(pose, jnp.float32)))
     step = jax.jit(lambda s, a: rover.step(params, s, a, None))
-    poses, total = [np.asarray(state.pose)], 0.0
+    poses, total, charged = [np.asarray(state.pose)], 0.0, False
     for _ in range(steps):
         state, obs, _ = step(state, jnp.asarray(policy(np.asarray(obs)), jnp.float32))
         total += float(rover.reward_hybrid(params, None, None, obs, None))
+        charged |= bool(rover.charging_of(obs))
         poses.append(np.asarray(state.pose))
-    return np.array(poses), total
+    return np.array(poses), total, charged
 
 
 def draw_trajectories(path: Path, runs: list) -> Path:
     """Fig. 4.18: one greedy episode per (label, policy, agent, backend, steps) over the arena."""
     fig, axes = plt.subplots(1, len(runs), figsize=(5 * len(runs), 4.8), squeeze=False, layout="constrained")
     for ax, (label, policy, agent, backend, steps) in zip(axes[0], runs):
-        poses, total = greedy_trajectory(policy, agent, backend, steps)
+        poses, total, _ = greedy_trajectory(policy, agent, backend, steps)
         draw_arena(ax)
         ax.plot(poses[:, 0], poses[:, 1], "-", lw=1.0)
         ax.plot(*poses[0, :2], "go", ms=5)
         ax.plot(*poses[-1, :2], "kx", ms=6)
         ax.set_title(f"{label}: return {total:.0f}", fontsize=9)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def draw_start_poses(path: Path, runs: list, poses, backend: str = "kinematic", steps: int = 500) -> Path:
+    """Fig. 4.18 for several policies: one panel per ``(label, policy)``, greedy episodes from the same ``poses``."""
+    fig, axes = plt.subplots(1, len(runs), figsize=(5 * len(runs), 4.8), squeeze=False, layout="constrained")
+    for ax, (label, policy) in zip(axes[0], runs):
+        draw_arena(ax)
+        docked = 0
+        for k, pose in enumerate(poses):
+            track, _, charged = greedy_trajectory(policy, policy.config.rover_agent, backend, steps, pose=pose)
+            docked += charged
+            line, = ax.plot(track[:, 0], track[:, 1], "-", lw=1.0, color=f"C{k}")
+            ax.plot(*track[0, :2], "o", ms=5, color=line.get_color())
+            ax.plot(*track[-1, :2], "x" if charged else "s", ms=6, color="k")
+        ax.set_title(f"{label}: {docked} of {len(poses)} dock ({backend})", fontsize=9)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def draw_learning_curves(path: Path, runs: list) -> Path:
+    """Fig. 4.17 for several runs: mean greedy test return and share of test episodes that charge, each
+    ``(label, run_dir, agent indices)``'s seeds averaged, with a band of +- one standard deviation over seeds."""
+    from sles_jax.thesis.figures import seed_band
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), layout="constrained")
+    for label, run_dir, agents in runs:
+        with np.load(Path(run_dir) / "curves.npz") as f:
+            x, keep = f["eval_episode"][agents[0]], f["eval_episode"][agents[0]] > 0
+            values = {"eval_return": f["eval_return"][agents][:, keep],
+                      "eval_solved": f["eval_solved"][agents][:, keep].astype(np.float32)}
+        for ax, (key, bounds) in zip(axes, (("eval_return", (-np.inf, np.inf)), ("eval_solved", (0.0, 1.0)))):
+            mean, low, high = seed_band(values[key], bounds)
+            ax.plot(x[keep], mean, label=f"{label} ({len(agents)} seeds)")
+            ax.fill_between(x[keep], low, high, alpha=0.2)
+    for ax, ylabel in zip(axes, ("greedy test return", "test episodes that charge")):
+        ax.set_xlabel("episode")
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+    axes[1].legend(fontsize=8)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

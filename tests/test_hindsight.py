@@ -82,23 +82,25 @@ def test_goal_inputs_by_method_and_hergd_discovery():
     np.testing.assert_array_equal(out.goal[:, 0], -7.0)
 
 
+@pytest.mark.slow
 def test_hergd_discovers_the_goal_in_training(tmp_path):
     """The training loop flips ``discovered`` once the agent reaches the target (tiny n: found quickly)."""
     from sles_jax import Grid, run_sweep
 
     grid = Grid(name="gd", description="", base={"n": 2, "episodes": 2, "steps_per_episode": 30,
-                                                 "reward": "nonshaped", "hidden": (16, 16)},
+                                                 "reward": "nonshaped", "hidden": (16, 16), "batch_size": 16},
                 axes={"hindsight": ["hergd", "none"]}, seeds=1)
     res = run_sweep(grid, out=tmp_path / "gd", progress=False)
     assert res.curves["goal_discovered"].tolist() == [True, True]  # tracked for every agent, used by HERGD
     # target 11 (table seed 4) and one flip per episode from 00: the goal can never be reached
     assert bitflip.target_bits(2, 4, 2).tolist() == [1, 1]
     never = run_sweep(Grid(name="gd0", description="", base={**grid.base, "target_seed": 4, "steps_per_episode": 1,
-                                                              "warmup_steps": 0}, axes={"hindsight": ["hergd"]},
+                                                              "warmup_steps": 0, "batch_size": 2}, axes={"hindsight": ["hergd"]},
                            seeds=1), out=tmp_path / "gd0", progress=False)
     assert never.curves["goal_discovered"].tolist() == [False]
 
 
+@pytest.mark.slow
 def test_her_learns_random_goals_where_the_same_agent_without_relabelling_does_not(tmp_path):
     """The learning check of ``benchmarks/learning_her.py`` at CI size: 12 random bits, 1 000 episodes.
 

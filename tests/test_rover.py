@@ -64,6 +64,7 @@ def test_charging_only_on_the_pads(body):
     assert not bool(sensors.charging(jnp.array([1.0, 1.0, 0.3]), body))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["real", "simple"])
 def test_reset_never_inside_the_station_or_a_wall(kind):
     params = rover.default_params(kind)
@@ -90,6 +91,7 @@ def test_hybrid_reward_values():
     assert (away_map == -10).all() and towards.max() > -2 and (towards == -10).mean() > 0.5
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["simple", "real"])
 def test_mjcf_loads_in_mujoco_and_mjx_and_matches_the_geometry(kind):
     m, mx, rest = mjx_backend.model(kind)
@@ -119,6 +121,7 @@ def rollout(kind, backend, actions, pose0):
     return np.asarray(jax.jit(lambda s, a: jax.lax.scan(f, s, a))(state, actions)[1])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind, pos_tol, yaw_tol", [("simple", 0.06, 0.25), ("real", 0.10, 0.15)])
 def test_kinematic_backend_tracks_mjx(kind, pos_tol, yaw_tol):
     """Same smooth random actions for 2 s from the same pose: positions within ``pos_tol`` m, headings within
@@ -162,12 +165,11 @@ def test_curriculum_starts():
 
 
 def test_training_params_use_the_curriculum_only_in_training():
-    from sles_jax.engine.config import Config, Static, hparams
+    from sles_jax.engine.config import Config, hparams, resolve_group
 
-    hp = jax.tree.map(jnp.asarray, hparams(Config(env="rover", reward="hybrid", rover_agent="real", rover_curriculum=0.3)))
-    static = Static(env="rover", family="ddpg", episodes=1, steps_per_episode=1, eval_every=1, eval_episodes=1,
-                    warmup_steps=0, chunk_episodes=1, hidden=(8, 8), discrete_actions=2, slots=1, max_batch=1, n_max=1,
-                    rover_agent="real")
+    cfg = Config(env="rover", algorithm="ddpg", reward="hybrid", rover_agent="real", rover_curriculum=0.3)
+    static, _ = resolve_group([cfg])
+    hp = jax.tree.map(jnp.asarray, hparams(cfg))
     assert float(rover.training_params(static, hp).curriculum) == pytest.approx(0.3)
     assert float(rover.params_from(static, hp).curriculum) == 0.0
 
@@ -204,7 +206,7 @@ def test_training_starts_from_the_curriculum_and_tests_as_the_thesis(tmp_path):
     result = run_sweep(Grid(name="near", description="", base={
         "env": "rover", "algorithm": "ddpg", "exploration": "ou", "reward": "hybrid", "rover_agent": "real",
         "rover_curriculum": 1.0, "episodes": 8, "steps_per_episode": 2, "eval_every": 1, "eval_episodes": 4,
-        "warmup_steps": 10_000, "hidden": (8, 8), "chunk_episodes": 8}, seeds=16),
+        "warmup_steps": 10_000, "hidden": (8, 8), "batch_size": 8, "chunk_episodes": 8}, seeds=16),
         out=tmp_path / "near", progress=False, checkpoint_every=None)
     seen_in_training = (result.curves["train_return"] > -20 + 1e-3).mean()
     seen_in_tests = (result.curves["eval_return"] > -20 + 1e-3).mean()

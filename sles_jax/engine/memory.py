@@ -4,7 +4,7 @@ Per graph, the estimate is its carried state -- replay memories, network
 parameters, optimizer and exploration states, environment states, computed
 exactly from ``jax.eval_shape`` of ``init`` -- plus a working set for one
 step's minibatch activations and gradients (every agent, ``max_batch`` rows,
-every layer's width, for each network pass: 8 for DQN/DDQN, 16 for DDPG) and
+every layer's width, for each network pass the learner declares: 8 for DQN/DDQN, 16 for DDPG) and
 for the greedy test episodes.  The chunk donates its state, so the state is
 counted once.  Graphs run one after another, so the largest one decides;
 with the agent axis sharded, each device holds its share.
@@ -20,7 +20,6 @@ import numpy as np
 from sles_jax.engine.config import ConfigError, Static
 
 GiB = 2**30
-PASSES = {"dqn": 8, "ddpg": 16}
 
 
 @dataclass
@@ -51,7 +50,7 @@ def estimate(static: Static, abstract_carry, agents: int, obs_size: int) -> Esti
     replay = nbytes(abstract_carry.agents.replay)
     other = nbytes(abstract_carry) - replay
     width = sum(static.hidden) + 4 * obs_size  # hidden layers plus inputs (obs, goal) and outputs
-    per_row = width * 4 * PASSES[static.family]
+    per_row = width * 4 * static.learner.PASSES
     working = agents * (static.max_batch * per_row + static.eval_episodes * width * 4 * 4)
     return Estimate(replay, other, working)
 
@@ -66,18 +65,31 @@ def available(device) -> tuple[int, str]:
     return int(info["MemAvailable"].split()[0]) * 1024, "host memory (cpu)"
 
 
-def check(estimates: list[Estimate], devices, agents: int, slots: int) -> str:
-    """One line describing the need; ConfigError (exit 2) if the largest graph cannot fit one device's share.
+def plan(estimates: list[Estimate], devices, agents: int, slots: int, fuse: bool = True) -> tuple[list, str]:
+    """Which graphs run together, and one line describing the need.
 
+    All graphs form one executable when their summed estimate fits one device's share (they are resident
+    together); if only each alone fits, they run one after another and the line says why; if the largest
+    alone does not fit, ``ConfigError`` (exit 2).  ``fuse=False`` runs them apart regardless.
     ``SLES_MEMORY_LIMIT_GIB`` caps what a device may use (a shared card, or a test).
     """
-    largest = max(estimates, key=lambda e: e.total)
-    need = largest.total / len(devices)
     have, what = available(devices[0])
     if os.environ.get("SLES_MEMORY_LIMIT_GIB"):
         have = min(have, int(float(os.environ["SLES_MEMORY_LIMIT_GIB"]) * GiB))
-    if need > have:
-        raise ConfigError(f"the grid needs {size(need)} per device but {what} has {size(have)}: "
+    largest = max(range(len(estimates)), key=lambda i: estimates[i].total)
+    need_one = estimates[largest].total / len(devices)
+    if need_one > have:
+        raise ConfigError(f"the grid needs {size(need_one)} per device but {what} has {size(have)}: "
                           f"run fewer agents ({agents} now: fewer seeds or grid values) or a smaller replay "
                           f"capacity (--set capacity=..., {slots:,} slots now)")
-    return f"memory: {largest.describe()} for the largest graph, {size(need)} per device of {what} ({size(have)})"
+    need_all = sum(e.total for e in estimates) / len(devices)
+    if len(estimates) == 1 or (fuse and need_all <= have):
+        line = (f"memory: {size(need_all)} per device of {what} ({size(have)}) for the "
+                + (f"{len(estimates)} graphs in one executable" if len(estimates) > 1 else "graph")
+                + f"; the largest: {estimates[largest].describe()}")
+        return [list(range(len(estimates)))], line
+    why = ("fusing is off (--no-fuse)" if not fuse else
+           f"together they need {size(need_all)} per device, {what} has {size(have)}")
+    return [[i] for i in range(len(estimates))], (
+        f"memory: {size(need_one)} per device of {what} ({size(have)}) for the largest graph: "
+        f"{estimates[largest].describe()}; the {len(estimates)} graphs run one after another: {why}")

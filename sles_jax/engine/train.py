@@ -16,7 +16,8 @@ last finite state from that step on (``diverged_at`` records the step); the
 other agents never see it, since nothing crosses the agent axis.
 
 The host calls the same compiled ``chunk`` over and over (progress, metrics,
-checkpoints between calls): one compilation per ``Static``.  Schedules
+checkpoints between calls); a sweep's graphs (one per ``Static``) are compiled
+together as one executable (``engine/fuse.py``).  Schedules
 (warm-up, evaluation) depend only on the shared step counter, so their
 ``lax.cond``s stay real branches under ``vmap``.
 
@@ -32,11 +33,10 @@ import jax
 import jax.numpy as jnp
 
 import envs_mjx
-from algorithms import actions as actions_lib, ddpg, dqn, exploration, replay as replay_lib
+from algorithms import actions as actions_lib, exploration, networks, replay as replay_lib
 from algorithms.replay import Transition, hindsight
 from sles_jax.engine.config import Static
 
-TRACE_COUNT = {"chunk": 0}  # how many times the chunk graph was traced (= compiled)
 
 
 class AgentState(NamedTuple):
@@ -77,24 +77,18 @@ def components(static: Static) -> Components:
     """The environment, action mapping, learner (M) and network input of a static config."""
     env = envs_mjx.get(static.env)
     actions = actions_lib.make(env, static, static.discrete)
-    make = {"dqn": dqn.make, "ddpg": ddpg.make}[static.family]
 
     def net_input(obs, goal_in, hp):
-        """``obs`` (``|| goal_in`` with goal inputs) as ``input_scale * x + input_shift``.
-
-        The HER paper normalises network inputs by running mean and standard
-        deviation; for uniformly random bits that converges to ``2 x - 1``
-        (``input_scale=2, input_shift=-1``), which this fixed, exportable map gives exactly.
-        """
+        """``obs`` (``|| goal_in`` with goal inputs) through the input map (``networks.input_map``)."""
         x = obs.astype(jnp.float32)
         if goal_in is not None:
             x = jnp.concatenate([x, goal_in.astype(jnp.float32)], axis=-1)
-        return hp.input_scale * x + hp.input_shift
+        return networks.input_map(x, hp)
 
     def features(obs, goal, hp, discovered):
         return net_input(obs, hindsight.goal_input(goal, hp, discovered) if static.goal_input else None, hp)
 
-    return Components(env, actions, make(static.hidden, actions.size), net_input, features)
+    return Components(env, actions, static.learner.make(static.hidden, actions.size), net_input, features)
 
 
 def make_train(static: Static) -> Train:
@@ -107,6 +101,10 @@ def make_train(static: Static) -> Train:
     def reward(hp, params, obs, action, next_obs, goal):
         """The agent's reward function RF, chosen per agent by ``hp.reward``; ``action`` as the env takes it."""
         return jax.lax.switch(hp.reward, reward_fns, params, obs, action, next_obs, goal)
+
+    def training_params(hp):
+        """The task as training episodes start it (an env's optional ``training_params``: a curriculum)."""
+        return getattr(env, "training_params", env.params_from)(static, hp)
 
     def goal_of(params, env_state):
         """The goal stored with transitions and fed to the networks; nothing without goal inputs."""
@@ -141,7 +139,8 @@ def make_train(static: Static) -> Train:
         goal_in = batch.goal if static.goal_input else None  # relabelled: already the network's goal input
         batch = batch._replace(obs=net_input(batch.obs, goal_in, hp), next_obs=net_input(batch.next_obs, goal_in, hp))
         mask = jnp.arange(static.max_batch) < hp.batch_size
-        learner_state, td, loss = learner.update(agent.learner, batch, weights, mask, action_mask, hp)
+        learner_state, td, loss = learner.update(agent.learner, batch, weights, mask, action_mask, hp,
+                                                 jax.random.fold_in(key, 2))
         return learner_state, indices, td, mask, loss
 
     def skip_learning(agent, replay_state, key, action_mask, hp, t):
@@ -168,8 +167,9 @@ def make_train(static: Static) -> Train:
         mask = actions.mask(params)
         key, k_act, k_env, k_reset, k_learn = jax.random.split(agent.key, 5)
         goal = goal_of(params, agent.env_state)
-        greedy = learner.greedy(agent.learner.params, features(agent.obs, goal, hp, agent.discovered), mask)
-        action, explore_state = explore.act(agent.explore, k_act, greedy, mask, hp, t)
+        x = features(agent.obs, goal, hp, agent.discovered)
+        behaviour = learner.act(agent.learner.params, x, mask, jax.random.fold_in(k_act, 1))
+        action, explore_state = explore.act(agent.explore, k_act, behaviour, mask, hp, t)
         env_action = actions.to_env(action, params)
         env_state, next_obs, terminal = env.step(params, agent.env_state, env_action, k_env)
         r = reward(hp, params, agent.obs, env_action, next_obs, env.goal(params, agent.env_state))
@@ -183,7 +183,7 @@ def make_train(static: Static) -> Train:
         replay_state = memory.update(replay_state, indices, td, used, hp)
         obs = next_obs
         if env.HAS_TERMINAL:  # a terminal state restarts the task inside the fixed-length episode window
-            reset_state, reset_obs = env.reset(params, k_reset)
+            reset_state, reset_obs = env.reset(training_params(hp), k_reset)
             env_state = tree_where(terminal, reset_state, env_state)
             obs = jnp.where(terminal, reset_obs, next_obs)
         agent = AgentState(learner_state, replay_state, explore_state, env_state, obs, agent.step + 1, discovered,
@@ -227,7 +227,7 @@ def make_train(static: Static) -> Train:
 
     def agent_episode(agent: AgentState, hp, episode):
         key, k_reset = jax.random.split(agent.key)
-        env_state, obs = env.reset(env.training_params(static, hp), k_reset)  # may differ from the tests' starts
+        env_state, obs = env.reset(training_params(hp), k_reset)  # may differ from the tests' starts
         agent = agent._replace(env_state=env_state, obs=obs, step=jnp.int32(0), explore=explore.reset(agent.explore),
                                key=key)
         ts = episode * steps + jnp.arange(steps)
@@ -249,8 +249,6 @@ def make_train(static: Static) -> Train:
         return Carry(jax.vmap(init_agent)(hparams, keys), jnp.int32(0))
 
     def chunk(carry: Carry, hparams):
-        TRACE_COUNT["chunk"] += 1  # runs at trace time only
-
         def one_episode(carry: Carry, _):
             agents, metrics = jax.vmap(agent_episode, in_axes=(0, 0, None))(carry.agents, hparams, carry.episode)
             return Carry(agents, carry.episode + 1), metrics

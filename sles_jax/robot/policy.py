@@ -8,8 +8,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from sles_jax.engine import results
-from sles_jax.engine.config import Config, ConfigError, Static, coerce, hparams
+from sles_jax.engine.config import Config, ConfigError, Static, hparams
 from sles_jax.engine.train import components
+from sles_jax.robot import wire
 
 
 class Policy:
@@ -19,17 +20,22 @@ class Policy:
     (HER, HERGD, goal) also takes ``goal=``; by default the task's fixed goal.
     """
 
-    def __init__(self, config: Config, static: Static, params, discovered: bool = False):
+    def __init__(self, config: Config, static: Static, params, discovered: bool = False, run: int = 0,
+                 index: int = 0):
         self.config, self.static, self.discovered = config, static, discovered
+        self.run, self.index = run, index  # the fingerprint a robot names it by (sles_jax.robot.wire)
+        self.traces = 0  # compilations of the acting function so far
         env, actions, learner, _, features = components(static)
         self.obs_size = env.obs_size(static)
         hp = jax.tree.map(jnp.asarray, hparams(config))
         env_params = env.params_from(static, hp)
         mask = actions.mask(env_params)
-        self.default_goal = None if config.random_goal else np.asarray(env.goal(env_params, env.reset(
-            env_params, jax.random.PRNGKey(0))[0]))
+        fixed = bool(env.goal_is_fixed(env_params))
+        self.default_goal = np.asarray(env.goal(env_params, env.reset(env_params, jax.random.PRNGKey(0))[0])) \
+            if fixed else None
 
         def act(p, obs, goal):
+            self.traces += 1  # at trace time only
             x = features(obs, goal, hp, jnp.bool_(discovered))
             return actions.to_env(learner.greedy(p, x, mask), env_params)
 
@@ -60,16 +66,26 @@ def saved_agent(run_dir: str | Path, index: int) -> tuple[Config, Static]:
     meta = results.read_config(Path(run_dir))
     if not 0 <= index < len(meta["agents"]):
         raise ConfigError(f"invalid agent index {index}: {run_dir} has agents 0..{len(meta['agents']) - 1}")
-    config = Config(**{k: coerce(k, v) for k, v in meta["agents"][index].items()})
-    graph = next(g for g in meta["graphs"] if index in g["agents"])
-    static = Static(**{k: tuple(v) if isinstance(v, list) else v for k, v in graph["static"].items()
-                       if k in Static.__dataclass_fields__})
+    config = results.agent_configs(meta)[index]
+    graph = next((g for g in meta["graphs"] if index in g["agents"]), None)
+    if graph is None:
+        raise results.damaged(Path(run_dir) / "config.json", f"without a graph for agent {index}")
+    try:
+        static = Static(**{k: tuple(v) if isinstance(v, list) else v for k, v in graph["static"].items()
+                           if k in Static.__dataclass_fields__})
+    except TypeError as e:
+        raise results.damaged(Path(run_dir) / "config.json", f"with a broken graph ({e})") from None
     return config, static
 
 
 def load_policy(run_dir: str | Path, index: int) -> Policy:
     """The greedy policy of agent ``index`` of a finished sweep in ``run_dir``."""
     config, static = saved_agent(run_dir, index)
-    with np.load(Path(run_dir) / "curves.npz") as f:
-        discovered = bool(f["goal_discovered"][index])
-    return Policy(config, static, results.load_params(Path(run_dir), index), discovered)
+    discovered = bool(results.read_npz(Path(run_dir) / "curves.npz")["goal_discovered"][index])
+    return Policy(config, static, results.load_params(Path(run_dir), index), discovered,
+                  run_fingerprint(run_dir), index)
+
+
+def run_fingerprint(run_dir: str | Path) -> int:
+    """The run's fingerprint on the wire (``sles_jax.robot.wire.run_id``)."""
+    return wire.run_id(results.read_config(Path(run_dir)))

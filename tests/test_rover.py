@@ -183,6 +183,18 @@ def test_hybrid_scaled_is_the_hybrid_over_100():
     assert "hybrid" == list(rover.REWARDS)[0]  # saved runs index rewards by position
 
 
+def test_docking_reward_is_the_hybrid_less_the_energy_cost():
+    """Eq. 4.2 (100 charging, -10 with the LED unseen) less 0.5 |a|^2, by hand."""
+    params = rover.default_params("real")
+    docked = sensors.observe(station_pose(0.10), jnp.zeros(2), REAL)
+    unseen = sensors.observe(jnp.array([1.0, 1.0, BEAM_YAW]), jnp.zeros(2), REAL)  # its back to the LED
+    for obs, action, expected in ((docked, (0.0, 0.0), 100.0), (docked, (1.0, 1.0), 99.0),
+                                  (docked, (0.5, -0.5), 99.75), (unseen, (1.0, 0.0), -10.5),
+                                  (unseen, (-1.0, -1.0), -11.0)):
+        r = rover.reward_docking(params, None, jnp.asarray(action), obs, None)
+        assert float(r) == pytest.approx(expected)
+
+
 def test_scripted_expert_docks_from_the_thesis_start_poses():
     """The task is feasible: the expert of envs_mjx/rover/expert.py (true pose) docks from >= 90 % of 100 thesis
     start poses in the kinematic backend (benchmarks/RESULTS.md: 95.5 % of 200, and 100 % in MJX)."""

@@ -1,6 +1,6 @@
 """Why the real rover does not learn to dock (issue 16): probes of reward, exploration and sensing.
 
-    python -m benchmarks.rover_probes [reward] [explore] [funnel] [observe] [--poses 2000] [--seed 0]
+    python -m benchmarks.rover_probes [reward] [explore] [length] [funnel] [observe] [--poses 2000] [--seed 0]
 
 Kinematic backend, real rover, the thesis's start distribution (the rover's
 reset, 4.4) unless a probe says otherwise; every draw from ``--seed``.
@@ -12,6 +12,8 @@ reset, 4.4) unless a probe says otherwise; every draw from ``--seed``.
   its own in 500 steps, from the thesis's start poses and from poses near
   the station's mouth; and how often the scripted expert
   (``envs_mjx/rover/expert.py``) still docks with that noise added.
+* ``length``: whether 500 control steps (table 4.1) are enough: how many the
+  scripted expert needs to dock from the thesis's start poses.
 * ``funnel``: how precisely the rover must enter: driving straight in at half
   speed from 0.3 m in front of the opening with a lateral offset and a
   heading error, does it reach the pads?  Both backends (sticky walls in the
@@ -119,6 +121,15 @@ def probe_explore(n, seed):
         print(f"| {name} | {len(poses)} | {docked:.3f} | {stays:.3f} |")
 
 
+def probe_length(n, seed):
+    charging, _ = rollout("kinematic", start_poses(n, seed), 500, lambda o, p, m: expert.action(p, o, m))
+    charging = np.asarray(charging)
+    first = np.where(charging.any(0), charging.argmax(0) + 1, -1)
+    steps = first[first > 0]
+    print(f"the expert docks from {len(steps)} of {n} thesis start poses; control steps to dock: median "
+          f"{np.median(steps):.0f}, 90th percentile {np.percentile(steps, 90):.0f}, max {steps.max()} (of 500)")
+
+
 def probe_funnel(n, seed):
     del n, seed  # a fixed grid
     laterals = np.round(np.arange(-0.08, 0.0801, 0.01), 2)
@@ -170,11 +181,12 @@ def probe_observe(n, seed):
 
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("probes", nargs="*", help="reward, explore, funnel, observe (default: all)")
+    p.add_argument("probes", nargs="*", help="reward, explore, length, funnel, observe (default: all)")
     p.add_argument("--poses", type=int, default=2000)
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
-    probes = {"reward": probe_reward, "explore": probe_explore, "funnel": probe_funnel, "observe": probe_observe}
+    probes = {"reward": probe_reward, "explore": probe_explore, "length": probe_length, "funnel": probe_funnel,
+              "observe": probe_observe}
     for name in args.probes or probes:
         if name not in probes:
             p.exit(2, f"error: unknown probe {name!r}: allowed are {', '.join(probes)}\n")

@@ -1,7 +1,7 @@
 """Docking rate of the real rover from the thesis's start distribution (issue 16), kinematic and MJX.
 
-    python benchmarks/rover_docking.py --expert [--poses 200] [--backend kinematic mjx]
-    python benchmarks/rover_docking.py RUN_DIR [RUN_DIR ...] [--agents 0 1 2] [--poses 200]
+    python -m benchmarks.rover_docking --expert [--poses 200] [--backend kinematic mjx]
+    python -m benchmarks.rover_docking RUN_DIR [RUN_DIR ...] [--agents 0 1 2] [--poses 200]
 
 Start poses: ``--poses`` draws of the rover's own reset (uniform position and
 heading, never inside the station, thesis 4.4) from ``--pose-seed`` (default

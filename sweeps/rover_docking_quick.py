@@ -2,7 +2,8 @@
 
 ``rover_quick`` (table 4.1's method) reaches the station with no agent in its
 6 CPU minutes; this quick grid swaps in the start curriculum and the docking
-reward of ``rover_docking`` (benchmarks/RESULTS.md says how often it docks).
+reward of ``rover_docking``.  It does not reach it either (0 of 4 agents in
+5.5 minutes, benchmarks/RESULTS.md): a smoke run of the method, not a result.
 """
 from sles_jax.engine.grid import Grid
 from sweeps.rover_docking import GRID as DOCKING

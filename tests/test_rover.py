@@ -174,15 +174,6 @@ def test_training_params_use_the_curriculum_only_in_training():
     assert float(rover.params_from(static, hp).curriculum) == 0.0
 
 
-def test_hybrid_scaled_is_the_hybrid_over_100():
-    params = rover.default_params("real")
-    for pose in (station_pose(0.10), jnp.array([1.0, 1.0, BEAM_YAW]), station_pose(-0.5)):
-        obs = sensors.observe(pose, jnp.zeros(2), REAL)
-        hybrid = float(rover.reward_hybrid(params, None, None, obs, None))
-        assert float(rover.reward_hybrid_scaled(params, None, None, obs, None)) == pytest.approx(hybrid / 100)
-    assert "hybrid" == list(rover.REWARDS)[0]  # saved runs index rewards by position
-
-
 def test_docking_reward_is_the_hybrid_less_the_energy_cost():
     """Eq. 4.2 (100 charging, -10 with the LED unseen) less 0.5 |a|^2, by hand."""
     params = rover.default_params("real")
@@ -193,6 +184,7 @@ def test_docking_reward_is_the_hybrid_less_the_energy_cost():
                                   (unseen, (-1.0, -1.0), -11.0)):
         r = rover.reward_docking(params, None, jnp.asarray(action), obs, None)
         assert float(r) == pytest.approx(expected)
+    assert "hybrid" == list(rover.REWARDS)[0]  # saved runs of the thesis's reward index it by position
 
 
 def test_scripted_expert_docks_from_the_thesis_start_poses():

@@ -20,7 +20,8 @@ instead start from a curriculum with probability ``rover_curriculum``
 (``training_params``, ``sensors.curriculum_pose``: anywhere from docked to
 a thesis start; issue 16: the real rover's pads are otherwise almost never
 found); evaluation always starts from the thesis's distribution.
-Reward (agent side, thesis 3.1): ``hybrid`` (eq. 4.2).
+Reward (agent side, thesis 3.1): ``hybrid`` (eq. 4.2); issue 16 adds ``docking`` (the same
+less an energy cost).
 """
 from __future__ import annotations
 
@@ -168,11 +169,6 @@ def reward_hybrid(params: Params, obs, action, next_obs, goal) -> jax.Array:
     return jnp.where(charging_of(next_obs), 100.0, 10.0 * (-1.0 + ir)).astype(jnp.float32)
 
 
-def reward_hybrid_scaled(params: Params, obs, action, next_obs, goal) -> jax.Array:
-    """Eq. 4.2 divided by 100 (+1 while charging, -0.1 unseen): the same task, returns of order 1-100."""
-    return reward_hybrid(params, obs, action, next_obs, goal) / 100.0
-
-
 ACTION_COST = 0.5  # reward per unit of squared wheel command: both wheels at full speed cost 1 per step
 
 
@@ -184,4 +180,4 @@ def reward_docking(params: Params, obs, action, next_obs, goal) -> jax.Array:
     return (reward_hybrid(params, obs, action, next_obs, goal) - cost).astype(jnp.float32)
 
 
-REWARDS = {"hybrid": reward_hybrid, "hybrid_scaled": reward_hybrid_scaled, "docking": reward_docking}
+REWARDS = {"hybrid": reward_hybrid, "docking": reward_docking}

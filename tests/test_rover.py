@@ -201,6 +201,7 @@ def test_scripted_expert_docks_from_the_thesis_start_poses():
     assert np.all(np.abs(np.asarray(depth)[on_pads] - 0.10) < 0.06)  # where the pads are (0.04-0.16)
 
 
+@pytest.mark.slow  # a training sweep's compilation (~40 s on the loaded 2 cores); the tests above check the parts
 def test_training_starts_from_the_curriculum_and_tests_as_the_thesis(tmp_path):
     """``rover_curriculum`` moves the training resets only: 2-step episodes of an untrained agent see the LED
     (reward > -10) from about 45 % of the curriculum's starts but from about 16 % of the thesis's (the share of

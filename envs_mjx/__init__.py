@@ -8,6 +8,8 @@ special-cases one, and registers with one line in ``ENVS``:
 ``default_config()``            config defaults for runs on it (steps per episode, ...)
 ``default_params(...)``         parameters of one task instance
 ``params_from(static, hp)``     the same from a run's static config and dynamic hparams
+``training_params(static, hp)`` optional: the parameters training episodes are reset with (default
+                                ``params_from``, which the tests always use)
 ``reset(params, key)``          -> ``(state, obs)``
 ``step(params, state, a, key)`` -> ``(state, obs, done)``; ``done`` = terminal
 ``goal / success / solved``     what the reward functions and the evaluation test

@@ -102,6 +102,10 @@ def make_train(static: Static) -> Train:
         """The agent's reward function RF, chosen per agent by ``hp.reward``; ``action`` as the env takes it."""
         return jax.lax.switch(hp.reward, reward_fns, params, obs, action, next_obs, goal)
 
+    def training_params(hp):
+        """The task as training episodes start it (an env's optional ``training_params``: a curriculum)."""
+        return getattr(env, "training_params", env.params_from)(static, hp)
+
     def goal_of(params, env_state):
         """The goal stored with transitions and fed to the networks; nothing without goal inputs."""
         return env.goal(params, env_state) if static.goal_input else None
@@ -179,7 +183,7 @@ def make_train(static: Static) -> Train:
         replay_state = memory.update(replay_state, indices, td, used, hp)
         obs = next_obs
         if env.HAS_TERMINAL:  # a terminal state restarts the task inside the fixed-length episode window
-            reset_state, reset_obs = env.reset(params, k_reset)
+            reset_state, reset_obs = env.reset(training_params(hp), k_reset)
             env_state = tree_where(terminal, reset_state, env_state)
             obs = jnp.where(terminal, reset_obs, next_obs)
         agent = AgentState(learner_state, replay_state, explore_state, env_state, obs, agent.step + 1, discovered,
@@ -222,9 +226,8 @@ def make_train(static: Static) -> Train:
                 jnp.zeros((e,), jnp.bool_))
 
     def agent_episode(agent: AgentState, hp, episode):
-        params = env.params_from(static, hp)
         key, k_reset = jax.random.split(agent.key)
-        env_state, obs = env.reset(params, k_reset)
+        env_state, obs = env.reset(training_params(hp), k_reset)  # may differ from the tests' starts
         agent = agent._replace(env_state=env_state, obs=obs, step=jnp.int32(0), explore=explore.reset(agent.explore),
                                key=key)
         ts = episode * steps + jnp.arange(steps)

@@ -124,7 +124,8 @@ def test_sigint_and_sigterm_checkpoint_and_resume_equals_uninterrupted(tmp_path,
 def test_a_fused_sweep_interrupted_and_resumed_equals_uninterrupted(tmp_path):
     """Two graphs (DDPG; DQN and DDQN) as one executable: Ctrl-C after two chunks, resume, and every agent's
     results are bit for bit those of the same sweep run without interruption."""
-    fused = ["--grid", "pendulum_shaped", "--seeds", "1", "--set", "episodes=6", "--set", "steps_per_episode=20",
+    # 200-step episodes: chunks long enough (tenths of a second) that the rest cannot finish before the signal lands
+    fused = ["--grid", "pendulum_shaped", "--seeds", "1", "--set", "episodes=6", "--set", "steps_per_episode=200",
              "--set", "eval_every=2", "--set", "eval_episodes=2", "--set", "hidden=16,16", "--set", "batch_size=16",
              "--set", "warmup_steps=8", "--no-progress", "--checkpoint-every", "-1"]
     reference = tmp_path / "reference"
@@ -352,7 +353,7 @@ def test_sharded_over_four_devices_equals_one_device(tmp_path):
     one = subprocess.run([sys.executable, "-c", SHARD_SCRIPT, str(tmp_path / "one")], env=env, capture_output=True,
                          text=True, timeout=300)
     four = subprocess.run([sys.executable, "-c", SHARD_SCRIPT, str(tmp_path / "four")], capture_output=True,
-                          env={**env, "XLA_FLAGS": "--xla_force_host_platform_device_count=4"}, text=True,
+                          env={**env, "XLA_FLAGS": "--xla_force_host_platform_device_count=4 --xla_backend_optimization_level=0"}, text=True,
                           timeout=300)
     assert one.returncode == 0 and four.returncode == 0, one.stderr + four.stderr
     assert '"devices": 1' in one.stdout and '"devices": 4' in four.stdout

@@ -349,11 +349,12 @@ print(json.dumps({"devices": jax.device_count()}))
 
 @pytest.mark.slow
 def test_sharded_over_four_devices_equals_one_device(tmp_path):
-    env = {**os.environ, "PYTHONPATH": str(ROOT), "JAX_PLATFORMS": "cpu"}
+    # optimised code generation (not the suite's -O0), under which this comparison was established
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "JAX_PLATFORMS": "cpu", "XLA_FLAGS": ""}
     one = subprocess.run([sys.executable, "-c", SHARD_SCRIPT, str(tmp_path / "one")], env=env, capture_output=True,
                          text=True, timeout=300)
     four = subprocess.run([sys.executable, "-c", SHARD_SCRIPT, str(tmp_path / "four")], capture_output=True,
-                          env={**env, "XLA_FLAGS": "--xla_force_host_platform_device_count=4 --xla_backend_optimization_level=0"}, text=True,
+                          env={**env, "XLA_FLAGS": "--xla_force_host_platform_device_count=4"}, text=True,
                           timeout=300)
     assert one.returncode == 0 and four.returncode == 0, one.stderr + four.stderr
     assert '"devices": 1' in one.stdout and '"devices": 4' in four.stdout

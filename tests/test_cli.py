@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 
 from sles_jax.sweep import main
+from one_line import assert_one_line_error
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -51,7 +52,7 @@ def test_bad_input_is_one_line_exit_2(argv, needle, capsys, tmp_path, monkeypatc
     out = tmp_path / "run"
     assert main([*argv, *([] if "--out" in argv else ["--out", str(out)]), "--no-progress"]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and err.startswith("error: ") and needle in err, err
+    assert_one_line_error(err, needle)
     assert not out.exists() and not (tmp_path / "runs").exists()
 
 

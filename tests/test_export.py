@@ -9,6 +9,7 @@ import pytest
 from sles_jax import load_policy
 from sles_jax.robot import export as export_lib
 from sles_jax.robot.export import export, numpy_act, random_observations
+from one_line import assert_one_line_error
 
 exported = functools.lru_cache(maxsize=None)(export_lib.exported)  # calibration once per agent and session
 
@@ -138,7 +139,7 @@ def test_export_bad_input_is_one_line_and_writes_nothing(trained, tmp_path, caps
     def refused(argv, needle):
         assert export_lib.main(argv) == 2
         err = capsys.readouterr().err
-        assert err.count("\n") == 1 and err.startswith("error: ") and needle in err, err
+        assert_one_line_error(err, needle)
 
     (broken / "config.json").write_text(config[: len(config) // 2])
     refused([str(broken), "--agent", "0"], "config.json is not valid JSON")

@@ -9,6 +9,7 @@ import pytest
 from sles_jax import Grid, run_sweep
 from sles_jax.thesis import figures, protocol, rover_figures, timing
 from sles_jax.thesis.figures import main
+from one_line import assert_one_line_error
 
 DATA = Path(__file__).parent / "data" / "run_dirs_v0"
 
@@ -90,7 +91,7 @@ def test_ideal_reward_map_is_the_thesis_table_4_19c():
 def one_line_error(capsys, argv, needle):
     assert main(argv) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and err.startswith("error: ") and needle in err, err
+    assert_one_line_error(err, needle)
 
 
 def test_figures_on_an_interrupted_run_says_so_in_one_line(tmp_path, capsys):

@@ -8,6 +8,7 @@ import sweeps
 from sles_jax.engine import results
 from sles_jax.thesis import claims, reproduce, timing
 from sles_jax.thesis.reproduce import Stage, main, per_batch_graphs
+from one_line import assert_one_line_error
 
 TINY = {"hidden": (16, 16), "warmup_steps": 8}
 
@@ -63,7 +64,7 @@ def test_dry_run_prints_every_stage_with_agents_memory_and_projected_time(capsys
 def test_bad_input_is_one_line_exit_2(argv, needle, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and err.startswith("error: ") and needle in err, err
+    assert_one_line_error(err, needle)
 
 
 def test_from_refuses_a_run_no_stage_needs(tmp_path, capsys):

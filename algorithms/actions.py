@@ -13,7 +13,11 @@ bounds (pendulum: torque in N*m).  The four pairings:
 * continuous learner, discrete env: ``[-1, 1]`` split into ``n`` equal sections,
   one per valid action (thesis 3.4.2); the top edge belongs to the last one.
 
-Replay memories store the learner's action; rewards see the environment's.
+Replay memories store the learner's action; rewards see the environment's.  An
+expert's environment action (demonstrations, ``algorithms/demonstrations.py``)
+maps back to the learner's by ``from_env`` in the two like pairings (the index
+itself; the bounds scaled onto ``[-1, 1]``); the mixed pairings quantise, so
+they have no inverse.
 """
 from __future__ import annotations
 
@@ -46,6 +50,12 @@ class Actions(NamedTuple):
     dtype: Any  # how the learner's action is stored in replay
     mask: Any  # env params -> bool[K], the learner's valid actions (all true when continuous)
     to_env: Any  # (learner action, env params) -> environment action
+    from_env: Any = None  # (environment action, env params) -> learner action, where the pairing is invertible
+
+
+def unscale(x, low, high):
+    """``[low, high]`` onto ``[-1, 1]``: the inverse of :func:`scale`."""
+    return 2.0 * (x - low) / (high - low) - 1.0
 
 
 def scale(a, low, high):
@@ -64,8 +74,9 @@ def make(env, static, discrete_learner: bool) -> Actions:
     if discrete_learner:
         if env_discrete:
             k = env.num_actions(static)
-            return Actions(True, k, jnp.uint8 if k <= 256 else jnp.int32, env.action_mask,
-                           lambda a, params: a)
+            dtype = jnp.uint8 if k <= 256 else jnp.int32
+            return Actions(True, k, dtype, env.action_mask, lambda a, params: a,
+                           lambda a, params: jnp.asarray(a).astype(dtype))
         k = static.discrete_actions
 
         def to_env(a, params):
@@ -80,4 +91,5 @@ def make(env, static, discrete_learner: bool) -> Actions:
                        lambda a, params: section(a[0], jnp.sum(env.action_mask(params))))
     d = env.action_size(static)
     mask = lambda params: jnp.ones((d,), jnp.bool_)
-    return Actions(False, d, jnp.float32, mask, lambda a, params: scale(a, *env.action_bounds(params)))
+    return Actions(False, d, jnp.float32, mask, lambda a, params: scale(a, *env.action_bounds(params)),
+                   lambda a, params: unscale(a, *env.action_bounds(params)).astype(jnp.float32))

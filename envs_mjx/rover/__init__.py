@@ -21,7 +21,8 @@ instead start from a curriculum with probability ``rover_curriculum``
 a thesis start; issue 16: the real rover's pads are otherwise almost never
 found); evaluation always starts from the thesis's distribution.
 Reward (agent side, thesis 3.1): ``hybrid`` (eq. 4.2); issue 16 adds ``docking`` (the same
-less an energy cost).
+less an energy cost).  Expert (demonstrations, issue 16): the real rover's scripted docking
+controller (``expert.py``, true pose).
 """
 from __future__ import annotations
 
@@ -33,6 +34,7 @@ from flax import struct
 
 from algorithms.declare import Field, positive, unit
 from envs_mjx.rover import geometry as geo
+from envs_mjx.rover import expert as docking_expert
 from envs_mjx.rover import kinematic, sensors
 
 OBS_DTYPE = jnp.float32
@@ -181,3 +183,14 @@ def reward_docking(params: Params, obs, action, next_obs, goal) -> jax.Array:
 
 
 REWARDS = {"hybrid": reward_hybrid, "docking": reward_docking}
+
+
+def has_expert(cfg) -> bool:
+    """The scripted controller drives the real rover's wheels; the simple rover has none."""
+    return cfg.rover_agent == "real"
+
+
+def expert(params: Params, state: State, obs, memory, key):
+    """The scripted docking controller (``expert.py``) from the true pose: ``(wheel commands, memory)``."""
+    del key
+    return docking_expert.action(state.pose, obs, memory)

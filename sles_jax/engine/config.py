@@ -28,7 +28,7 @@ import numpy as np
 
 import algorithms
 import envs_mjx
-from algorithms import actions, exploration, learner, networks
+from algorithms import actions, demonstrations, exploration, learner, networks
 from algorithms import replay as replay_lib
 from algorithms.declare import Derived, Field, nonneg, positive
 from algorithms.replay import hindsight
@@ -96,7 +96,7 @@ def components() -> list[tuple[str, object]]:
     out += [(f"learner {m.__name__.split('.')[-1]}", m) for m in algorithms.learners()]
     out += [("exploration", exploration)]
     out += [(f"replay {name}", replay_lib.structure(name)) for name in replay_lib.STRUCTURES]
-    out += [("hindsight", hindsight)]
+    out += [("hindsight", hindsight), ("demonstrations", demonstrations)]
     out += [(f"env {name}", envs_mjx.get(name)) for name in envs_mjx.ENVS]
     return out
 

@@ -23,7 +23,10 @@ together as one executable (``engine/fuse.py``).  Schedules
 
 With goal inputs (``static.goal_input``) the networks see ``obs || goal``
 (``algorithms/replay/hindsight.py`` says which goal), and sampled minibatches
-are relabelled by HER before the update.
+are relabelled by HER before the update.  With demonstrations (``static.demos``)
+an episode may be driven by the environment's expert instead of the learner
+and its exploration (``algorithms/demonstrations.py``); its transitions enter
+the same replay memory.
 """
 from __future__ import annotations
 
@@ -33,7 +36,7 @@ import jax
 import jax.numpy as jnp
 
 import envs_mjx
-from algorithms import actions as actions_lib, exploration, networks, replay as replay_lib
+from algorithms import actions as actions_lib, demonstrations, exploration, networks, replay as replay_lib
 from algorithms.replay import Transition, hindsight
 from sles_jax.engine.config import Static
 
@@ -48,6 +51,7 @@ class AgentState(NamedTuple):
     discovered: jax.Array  # bool: the environment's goal has been reached once (HERGD)
     diverged_at: jax.Array  # int32 global step at which the agent went non-finite and froze; -1 if never
     key: jax.Array
+    expert: jax.Array  # int32: the env expert's memory while it drives the episode (a demonstration), else -1
 
 
 class Carry(NamedTuple):
@@ -120,7 +124,7 @@ def make_train(static: Static) -> Train:
         net_input = features(obs, goal, hp, jnp.bool_(False))
         return AgentState(learner.init(k_net, net_input, hp), memory.init(example, static.slots),
                           explore.init(actions.size), env_state, obs, jnp.int32(0), jnp.bool_(False),
-                          jnp.int32(-1), key)
+                          jnp.int32(-1), key, jnp.int32(-1))
 
     def learns(t):
         """Whether global step ``t`` takes a gradient step: after warm-up, every ``train_every``-th step."""
@@ -170,6 +174,10 @@ def make_train(static: Static) -> Train:
         x = features(agent.obs, goal, hp, agent.discovered)
         behaviour = learner.act(agent.learner.params, x, mask, jax.random.fold_in(k_act, 1))
         action, explore_state = explore.act(agent.explore, k_act, behaviour, mask, hp, t)
+        expert = agent.expert
+        if static.demos:  # a demonstration episode: the env's expert acts instead (algorithms/demonstrations.py)
+            action, expert = demonstrations.act(env, actions, params, expert, agent.env_state, agent.obs, action,
+                                                jax.random.fold_in(k_act, 2))
         env_action = actions.to_env(action, params)
         env_state, next_obs, terminal = env.step(params, agent.env_state, env_action, k_env)
         r = reward(hp, params, agent.obs, env_action, next_obs, env.goal(params, agent.env_state))
@@ -186,8 +194,9 @@ def make_train(static: Static) -> Train:
             reset_state, reset_obs = env.reset(training_params(hp), k_reset)
             env_state = tree_where(terminal, reset_state, env_state)
             obs = jnp.where(terminal, reset_obs, next_obs)
+            expert = jnp.where(terminal & (expert >= 0), 0, expert)
         agent = AgentState(learner_state, replay_state, explore_state, env_state, obs, agent.step + 1, discovered,
-                           agent.diverged_at, key)
+                           agent.diverged_at, key, expert)
         return agent, (r, loss)
 
     def evaluate(agent: AgentState, hp):
@@ -228,8 +237,9 @@ def make_train(static: Static) -> Train:
     def agent_episode(agent: AgentState, hp, episode):
         key, k_reset = jax.random.split(agent.key)
         env_state, obs = env.reset(training_params(hp), k_reset)  # may differ from the tests' starts
+        expert = demonstrations.start(k_reset, hp, episode) if static.demos else jnp.int32(-1)
         agent = agent._replace(env_state=env_state, obs=obs, step=jnp.int32(0), explore=explore.reset(agent.explore),
-                               key=key)
+                               key=key, expert=expert)
         ts = episode * steps + jnp.arange(steps)
         agent, (rewards, losses) = jax.lax.scan(lambda a, t: agent_step(a, hp, t), agent, ts)
         agent = agent._replace(replay=memory.end_episode(agent.replay, hp))
@@ -242,6 +252,7 @@ def make_train(static: Static) -> Train:
             "eval_steps_to_success": eval_steps,
             "eval_solved": eval_solved,
             "diverged": agent.diverged_at >= 0,
+            "demo": agent.expert >= 0,  # the env's expert drove this episode
         }
         return agent, metrics
 

@@ -9,7 +9,8 @@ Per gradient step, on the agent's masked minibatch:
   networks, loss ``mean w (y - Q(s, a))^2 + l2 * sum ||W||^2`` over the
   critic's kernels (Keras-style L2, table 4.1);
 * actor: ascend ``Q(s, mu(s))``, i.e. ``grad_a Q * grad_theta mu``, through
-  the just-updated critic;
+  the just-updated critic; with demonstrations in the replay memory, less
+  ``bc_weight`` times the cloning loss on the demonstrations (:func:`behaviour_cloning`);
 * targets: ``theta' <- (1 - tau) theta' + tau theta`` for both networks.
 
 Actor and critic learning rates, tau, gamma and l2 are per-agent data.
@@ -69,6 +70,15 @@ def l2_penalty(params) -> jax.Array:
     return sum(jnp.sum(w**2) for path, w in flat if getattr(path[-1], "key", None) == "kernel")
 
 
+def behaviour_cloning(action, batch, mask):
+    """``||mu(s) - a_expert||^2`` over the demonstrations' steps (the expert's action before exploration noise),
+    averaged over the masked rows; the actor's loss adds it times ``bc_weight`` and the minibatch's mean ``|Q|``,
+    which weighs it against the critic's term as TD3+BC does (Fujimoto & Gu 2021).  No Q-filter (Nair et al. 2018 eq. 5): the actor
+    maximises the critic, so the critic nearly always rates its action above the expert's and the filter
+    mostly switches the cloning off (benchmarks/RESULTS.md, issue 16)."""
+    return masked_mean(batch.demo * jnp.sum((action - batch.expert_action) ** 2, axis=-1), mask)
+
+
 def make(hidden, action_size: int) -> Learner:
     """DDPG learner with ``hidden`` layers in both networks and a ``action_size``-dim action."""
     if len(hidden) < 2:
@@ -103,7 +113,13 @@ def make(hidden, action_size: int) -> Learner:
                                               hp.critic_lr)
 
         def actor_loss(p):
-            return -masked_mean(critic.apply(critic_params, batch.obs, actor.apply(p, batch.obs)), mask)
+            action = actor.apply(p, batch.obs)
+            q = critic.apply(critic_params, batch.obs, action)
+            loss = -masked_mean(q, mask)
+            if batch.demo is None:
+                return loss
+            scale = jax.lax.stop_gradient(masked_mean(jnp.abs(q), mask))
+            return loss + hp.bc_weight * scale * behaviour_cloning(action, batch, mask)
 
         grads = jax.grad(actor_loss)(state.params["actor"])
         actor_params, actor_opt = adam_step(optimizer, state.params["actor"], grads, state.actor_opt, hp.actor_lr)

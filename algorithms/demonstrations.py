@@ -3,18 +3,29 @@
 An environment may declare an *expert*, a scripted controller that may see
 the true state (``envs_mjx/__init__.py``)::
 
-    expert(params, state, obs, memory, key) -> (environment action, memory)
+    expert_action(params, state, obs, memory, key) -> (environment action, memory)
 
 ``memory`` is an int32 scalar of the expert's own, 0 at an episode's start.
 With probability :func:`share` -- ``demo_prob``, falling linearly to 0 over
 the first ``demo_episodes`` episodes if that is > 0 -- a training episode is
-driven by the expert instead of the learner and its exploration (decided per
-episode and agent, from the agent's key).  Its transitions -- observation,
-the expert's action mapped into the learner's action space
-(``algorithms.actions.Actions.from_env``), the agent's reward, next
+driven by the expert instead of the learner (decided per episode and agent,
+from the agent's key): the expert's action, mapped into the learner's action
+space (``algorithms.actions.Actions.from_env``), replaces the learner's
+behaviour action, and the agent's exploration perturbs it as it would the
+learner's.  The noise makes the demonstrations show how the expert recovers
+from states it would never reach itself (DART, Laskey et al. 2017).  The
+transitions -- observation, executed action, the agent's reward, next
 observation -- enter the same replay memory as the learner's own, so the
-critic learns what the expert's actions are worth; nothing else changes
-(the greedy tests always drive the learner).
+critic learns what the expert's actions are worth; each is marked
+``Transition.demo`` and keeps the expert's action before the noise
+(``Transition.expert_action``).  Optionally (``bc_weight`` > 0, DDPG) the actor
+is also pulled towards those actions (behaviour cloning, Nair et al. 2018, without their Q-filter:
+``algorithms/ddpg.py``).  Cloning the executed actions instead
+would copy the OU noise, which the state reveals (``benchmarks/rover_probes.py
+clone``: cloning the real rover's expert from its OU-noised runs docks from
+93 % of held-out thesis starts with the clean actions as targets and 70 %, never
+staying, with the executed ones; from its noiseless runs 24 %).  The greedy
+tests always drive the learner.
 """
 from __future__ import annotations
 
@@ -30,6 +41,8 @@ FIELDS = (
           check=unit),
     Field("demo_episodes", 0, "demo_prob falls linearly to 0 over this many episodes (0: constant)",
           check=nonneg),
+    Field("bc_weight", 0.0, "DDPG: behaviour cloning of the expert's actions, weighed against mean |Q|",
+          check=nonneg),
 )
 DERIVED = (Derived("demos", bool, lambda configs: any(c.demo_prob > 0 for c in configs), group=True),)
 STREAM = 0x0DE3  # folded into an episode's reset key for its draw
@@ -37,15 +50,18 @@ STREAM = 0x0DE3  # folded into an episode's reset key for its draw
 
 def has_expert(env, cfg) -> bool:
     """Whether environment module ``env`` has an expert for this config (its optional ``has_expert(cfg)``)."""
-    return hasattr(env, "expert") and getattr(env, "has_expert", lambda cfg: True)(cfg)
+    return hasattr(env, "expert_action") and getattr(env, "has_expert", lambda cfg: True)(cfg)
 
 
 def check(cfg):
+    if cfg.bc_weight > 0 and (cfg.algorithm != "ddpg" or cfg.demo_prob == 0):
+        return f"invalid bc_weight {cfg.bc_weight}: needs algorithm ddpg and demo_prob > 0 (else bc_weight 0)"
     if cfg.demo_prob == 0:
         return None
     env = envs_mjx.get(cfg.env)
     if not has_expert(env, cfg):
-        return f"invalid demo_prob {cfg.demo_prob}: {cfg.env} has no expert for this config (demo_prob must be 0)"
+        which = " for this config" if hasattr(env, "expert_action") else ""
+        return f"invalid demo_prob {cfg.demo_prob}: {cfg.env} has no expert{which} (demo_prob must be 0)"
     if algorithms.get(algorithms.family_of(cfg.algorithm)).DISCRETE != (env.ACTION == "discrete"):
         return (f"invalid demo_prob {cfg.demo_prob}: {cfg.algorithm}'s actions cannot hold {cfg.env}'s "
                 f"{env.ACTION} expert actions (demo_prob must be 0)")
@@ -65,8 +81,8 @@ def start(key, hp, episode) -> jax.Array:
 
 
 def act(env, actions, params, memory, state, obs, action, key):
-    """``(action, memory)``: the expert's action (in the learner's space) where ``memory >= 0``, else ``action``."""
+    """``(behaviour, memory)``: the expert's action (in the learner's space) where ``memory >= 0``, else ``action``."""
     demo = memory >= 0
-    expert_action, next_memory = env.expert(params, state, obs, jnp.maximum(memory, 0), key)
-    expert_action = actions.from_env(expert_action, params).astype(action.dtype)
-    return jnp.where(demo, expert_action, action), jnp.where(demo, next_memory, memory).astype(jnp.int32)
+    chosen, next_memory = env.expert_action(params, state, obs, jnp.maximum(memory, 0), key)
+    chosen = actions.from_env(chosen, params).astype(action.dtype)
+    return jnp.where(demo, chosen, action), jnp.where(demo, next_memory, memory).astype(jnp.int32)

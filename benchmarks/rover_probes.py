@@ -1,6 +1,7 @@
 """Why the real rover does not learn to dock (issue 16): probes of reward, exploration and sensing.
 
-    python -m benchmarks.rover_probes [reward] [explore] [length] [funnel] [observe] [--poses 2000] [--seed 0]
+    python -m benchmarks.rover_probes [reward] [explore] [length] [funnel] [observe] [clone] [--poses 2000]
+                                      [--seed 0]
 
 Kinematic backend, real rover, the thesis's start distribution (the rover's
 reset, 4.4) unless a probe says otherwise; every draw from ``--seed``.
@@ -23,6 +24,13 @@ reset, 4.4) unless a probe says otherwise; every draw from ``--seed``.
   of its depth and lateral offset (station frame) from the sensors, on
   held-out poses, against always guessing the mean; and whether a wall just
   ahead can be told from the station (the IR value).
+* ``clone``: can a policy of the sensed state alone (the learner's input) do
+  what the expert does from the true pose?  An MLP (128/128, tanh output) is
+  fitted to the expert's actions on its own runs (200 steps from half thesis,
+  half curriculum starts), with Gaussian noise of sd 0 or 0.3 added to the
+  wheels while collecting (DART, Laskey et al. 2017: the runs then show how
+  the expert recovers), and driven greedily from the 200 held-out start
+  poses of ``benchmarks/rover_docking.py`` for 500 steps.
 """
 from __future__ import annotations
 
@@ -31,9 +39,11 @@ import argparse
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 
 import envs_mjx.rover as rover
-from benchmarks.rover_docking import rates, rollout, start_poses
+from algorithms.networks import MLP
+from benchmarks.rover_docking import POSE_SEED, rates, rollout, start_poses
 from envs_mjx.rover import expert
 from envs_mjx.rover import geometry as geo
 from envs_mjx.rover import sensors
@@ -179,14 +189,66 @@ def probe_observe(n, seed):
           "thesis start poses (arena walls, the station's outside)")
 
 
+def expert_runs(poses, key, noise, steps=200):
+    """Observations and the expert's own actions along its runs from ``poses``, driven with N(0, noise^2) added."""
+    def step(carry, k):
+        state, obs, memory = carry
+        a, memory = jax.vmap(lambda p, o, m: expert.action(p, o, m))(state.pose, obs, memory)
+        driven = jnp.clip(a + noise * jax.random.normal(k, a.shape), -1, 1)
+        state, obs2, _ = jax.vmap(lambda s, a: rover.step(PARAMS, s, a, None))(state, driven)
+        return (state, obs2, memory), (obs, a)
+
+    @jax.jit
+    def run(poses, key):
+        state, obs = jax.vmap(lambda p: rover.reset_to(PARAMS, p))(poses)
+        _, (o, a) = jax.lax.scan(step, (state, obs, jnp.zeros(len(poses), jnp.int32)), jax.random.split(key, steps))
+        return o.reshape(-1, o.shape[-1]), a.reshape(-1, 2)
+
+    return run(poses, key)
+
+
+def clone(obs, actions, key, iters=40_000, batch=256):
+    """An MLP (128/128, tanh) fitted to ``actions`` from ``obs`` by Adam (lr 1e-3) on the squared error."""
+    net = MLP(hidden=(128, 128), out=2, tanh_output=True)
+    k_init, k_fit = jax.random.split(key)
+    params = net.init(k_init, obs[0])
+    opt = optax.adam(1e-3)
+
+    @jax.jit
+    def fit(params, key):
+        def update(carry, k):
+            params, state = carry
+            i = jax.random.randint(k, (batch,), 0, len(obs))
+            grads = jax.grad(lambda p: jnp.mean((net.apply(p, obs[i]) - actions[i]) ** 2))(params)
+            updates, state = opt.update(grads, state)
+            return (optax.apply_updates(params, updates), state), None
+
+        return jax.lax.scan(update, (params, opt.init(params)), jax.random.split(key, iters))[0][0]
+
+    return net, fit(params, k_fit)
+
+
+def probe_clone(n, seed):
+    key = jax.random.PRNGKey(seed)
+    poses = jnp.concatenate([start_poses(n - n // 2, seed), curriculum_starts(n // 2, seed)])
+    held_out = start_poses(200, POSE_SEED)
+    print("| collecting noise (sd) | samples | docked (200 held-out starts) | stays charging |\n|---:|---:|---:|---:|")
+    for noise in (0.0, 0.3):
+        obs, actions = expert_runs(poses, jax.random.fold_in(key, 1), noise)
+        net, params = clone(obs, actions, jax.random.fold_in(key, 2))
+        charging, _ = rollout("kinematic", held_out, 500, lambda o, p, m: (net.apply(params, o), m))
+        docked, stays = rates(charging)
+        print(f"| {noise} | {len(obs)} | {docked:.3f} | {stays:.3f} |")
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("probes", nargs="*", help="reward, explore, length, funnel, observe (default: all)")
+    p.add_argument("probes", nargs="*", help="reward, explore, length, funnel, observe, clone (default: all)")
     p.add_argument("--poses", type=int, default=2000)
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
     probes = {"reward": probe_reward, "explore": probe_explore, "length": probe_length, "funnel": probe_funnel,
-              "observe": probe_observe}
+              "observe": probe_observe, "clone": probe_clone}
     for name in args.probes or probes:
         if name not in probes:
             p.exit(2, f"error: unknown probe {name!r}: allowed are {', '.join(probes)}\n")

@@ -19,7 +19,7 @@ special-cases one, and registers with one line in ``ENVS``:
 ``HAS_TERMINAL``                whether ``step`` can report a terminal state (then the loop resets there)
 ``ACTION``                      "discrete" (``num_actions``, ``action_mask``) or
                                 "continuous" (``action_size``, ``action_bounds``)
-``expert(params, state, obs, memory, key)`` optional: a scripted controller -> ``(action, memory)``
+``expert_action(params, state, obs, memory, key)`` optional: a scripted controller -> ``(action, memory)``
                                 (demonstrations, ``algorithms/demonstrations.py``); ``has_expert(cfg)``
                                 optional: whether it covers a config (default: yes)
 """

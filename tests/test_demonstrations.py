@@ -50,17 +50,31 @@ def test_expert_actions_map_back_into_the_learner_space():
     assert acts.from_env(jnp.int32(5), None) == 5 and acts.from_env(jnp.int32(5), None).dtype == acts.dtype
 
 
+def test_behaviour_cloning_counts_the_demonstrations_only():
+    """Rows: two expert steps (|(0.5, -1) - (0, 0)|^2 = 1.25, |(1, 1) - (0, 0)|^2 = 2), a learner's step (0, however
+    far), a masked-off expert step; the target is the expert's own action (0, 0), not the executed (1, 1).  Mean
+    over the 3 rows in the mask: 3.25 / 3."""
+    from algorithms.ddpg import behaviour_cloning
+    from algorithms.replay import Transition
+
+    actor = jnp.array([[0.5, -1.0], [1.0, 1.0], [-1.0, -1.0], [-1.0, -1.0]])
+    batch = Transition(None, jnp.ones((4, 2)), None, None, None, demo=jnp.array([True, True, False, True]),
+                       expert_action=jnp.zeros((4, 2)))
+    got = behaviour_cloning(actor, batch, jnp.array([True, True, True, False]))
+    np.testing.assert_allclose(float(got), 3.25 / 3, rtol=1e-6)
+
+
 @pytest.mark.slow  # one training graph's compilation (~20 s on the 2 cores)
 def test_demo_episodes_fill_the_replay_memory_with_the_experts_docking():
-    """The real rover from the thesis's starts, no learning (warm-up longer than the run): the expert docks from
-    95.6 % of them and OU noise from 0.2 % (``benchmarks/rover_probes.py explore``).  With ``demo_prob`` 0.5
-    about half the episodes are expert-driven (the ``demo`` metric; 96 episodes, binomial sd 0.051) and those,
-    and only those, dock (the replay memory, in step order, charges in the episode); it then holds the parked
-    expert's transitions -- charging, reward exactly +100 (``docking``: no energy cost), action exactly (0, 0)
-    -- which no agent without demonstrations stores."""
+    """The real rover from the thesis's starts with table 4.1's OU noise, no learning (warm-up longer than the
+    run): the expert docks through that noise from 95 % of them and the noise alone from 0.2 %
+    (``benchmarks/rover_probes.py explore``).  With ``demo_prob`` 0.5 about half the episodes are expert-driven
+    (the ``demo`` metric; 96 episodes, binomial sd 0.051), marked so in the replay memory, and those, and only
+    those, dock (the replay memory, in step order, charges in the episode).  The memory keeps the expert's own
+    action beside the executed, noisy one: the parked expert's (0, 0) while charging."""
     from sles_jax.engine.train import make_train
 
-    episodes, steps = 12, 150
+    episodes, steps = 12, 200
     base = Config(env="rover", algorithm="ddpg", exploration="ou", reward="docking", rover_agent="real",
                   episodes=episodes, steps_per_episode=steps, eval_every=episodes, warmup_steps=10_000,
                   hidden=(8, 8), batch_size=8, chunk_episodes=episodes, ou_theta=0.3, ou_sigma=0.3)
@@ -71,10 +85,11 @@ def test_demo_episodes_fill_the_replay_memory_with_the_experts_docking():
     hp = stack_hparams(resolved)
     carry, metrics = train.chunk(train.init(hp, jax.vmap(jax.random.PRNGKey)(jnp.arange(16))), hp)
     demo = np.asarray(metrics["demo"]).T  # [agents, episodes]
-    data = carry.agents.replay.data
-    charging = np.asarray(data.next_obs)[..., -1] > 0.5  # [agents, slots]
-    docked = charging.reshape(16, episodes, steps).any(-1)
+    data = jax.tree.map(np.asarray, carry.agents.replay.data)
     assert not demo[:8].any() and abs(demo[8:].mean() - 0.5) < 3 * 0.051
-    assert docked[demo].mean() > 0.85 and docked[~demo].sum() <= 1, (docked[demo].mean(), docked[~demo].sum())
-    parked = charging & (np.asarray(data.reward) == 100.0) & np.all(np.asarray(data.action) == 0.0, axis=-1)
-    assert parked[:8].sum() == 0 and parked[8:].sum(1).min() > 0
+    np.testing.assert_array_equal(data.demo.reshape(16, episodes, steps), np.repeat(demo[..., None], steps, -1))
+    charging = data.next_obs[..., -1] > 0.5  # [agents, slots]
+    docked = charging.reshape(16, episodes, steps).any(-1)
+    assert docked[demo].mean() > 0.8 and docked[~demo].sum() <= 1, (docked[demo].mean(), docked[~demo].sum())
+    parked = charging & data.demo & np.all(data.expert_action == 0.0, axis=-1)
+    assert parked[8:].sum(1).min() > 0 and not np.any(np.all(data.action[parked] == 0.0, axis=-1))

@@ -28,6 +28,8 @@ class Transition(NamedTuple):
     terminal: jax.Array
     goal: jax.Array = None  # the environment's goal when stored (None without goal inputs)
     step: jax.Array = None  # int32 step within its episode (HER draws future goals from the same episode)
+    demo: jax.Array = None  # bool: the environment's expert drove this step (None without demonstrations)
+    expert_action: jax.Array = None  # a demonstration's action before exploration noise: the cloning target
 
 
 class Replay(NamedTuple):

@@ -34,7 +34,7 @@ from flax import struct
 
 from algorithms.declare import Field, positive, unit
 from envs_mjx.rover import geometry as geo
-from envs_mjx.rover import expert as docking_expert
+from envs_mjx.rover import expert
 from envs_mjx.rover import kinematic, sensors
 
 OBS_DTYPE = jnp.float32
@@ -190,7 +190,7 @@ def has_expert(cfg) -> bool:
     return cfg.rover_agent == "real"
 
 
-def expert(params: Params, state: State, obs, memory, key):
+def expert_action(params: Params, state: State, obs, memory, key):
     """The scripted docking controller (``expert.py``) from the true pose: ``(wheel commands, memory)``."""
     del key
-    return docking_expert.action(state.pose, obs, memory)
+    return expert.action(state.pose, obs, memory)

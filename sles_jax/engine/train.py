@@ -24,9 +24,9 @@ together as one executable (``engine/fuse.py``).  Schedules
 With goal inputs (``static.goal_input``) the networks see ``obs || goal``
 (``algorithms/replay/hindsight.py`` says which goal), and sampled minibatches
 are relabelled by HER before the update.  With demonstrations (``static.demos``)
-an episode may be driven by the environment's expert instead of the learner
-and its exploration (``algorithms/demonstrations.py``); its transitions enter
-the same replay memory.
+an episode may be driven by the environment's expert instead of the learner,
+its actions perturbed by the agent's exploration (``algorithms/demonstrations.py``);
+its transitions enter the same replay memory.
 """
 from __future__ import annotations
 
@@ -120,7 +120,8 @@ def make_train(static: Static) -> Train:
         env_state, obs = env.reset(params, k_env)
         goal = goal_of(params, env_state)
         action = jnp.zeros(() if actions.discrete else (actions.size,), actions.dtype)
-        example = Transition(obs, action, jnp.float32(0), obs, jnp.bool_(False), goal, jnp.int32(0))
+        demo = (jnp.bool_(False), action) if static.demos else (None, None)
+        example = Transition(obs, action, jnp.float32(0), obs, jnp.bool_(False), goal, jnp.int32(0), *demo)
         net_input = features(obs, goal, hp, jnp.bool_(False))
         return AgentState(learner.init(k_net, net_input, hp), memory.init(example, static.slots),
                           explore.init(actions.size), env_state, obs, jnp.int32(0), jnp.bool_(False),
@@ -173,16 +174,18 @@ def make_train(static: Static) -> Train:
         goal = goal_of(params, agent.env_state)
         x = features(agent.obs, goal, hp, agent.discovered)
         behaviour = learner.act(agent.learner.params, x, mask, jax.random.fold_in(k_act, 1))
-        action, explore_state = explore.act(agent.explore, k_act, behaviour, mask, hp, t)
         expert = agent.expert
         if static.demos:  # a demonstration episode: the env's expert acts instead (algorithms/demonstrations.py)
-            action, expert = demonstrations.act(env, actions, params, expert, agent.env_state, agent.obs, action,
-                                                jax.random.fold_in(k_act, 2))
+            behaviour, expert = demonstrations.act(env, actions, params, expert, agent.env_state, agent.obs,
+                                                   behaviour, jax.random.fold_in(k_act, 2))
+        action, explore_state = explore.act(agent.explore, k_act, behaviour, mask, hp, t)
         env_action = actions.to_env(action, params)
         env_state, next_obs, terminal = env.step(params, agent.env_state, env_action, k_env)
         r = reward(hp, params, agent.obs, env_action, next_obs, env.goal(params, agent.env_state))
         discovered = agent.discovered | env.success(params, next_obs, env.goal(params, agent.env_state))
-        transition = Transition(agent.obs, action.astype(actions.dtype), r, next_obs, terminal, goal, agent.step)
+        demo = (agent.expert >= 0, behaviour.astype(actions.dtype)) if static.demos else (None, None)
+        transition = Transition(agent.obs, action.astype(actions.dtype), r, next_obs, terminal, goal, agent.step,
+                                *demo)
         replay_state = memory.add(agent.replay, transition, hp)
         # The replay memory stays outside the cond, so its (large) buffers are never copied between branches.
         learner_state, indices, td, used, loss = jax.lax.cond(

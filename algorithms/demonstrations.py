@@ -22,9 +22,9 @@ critic learns what the expert's actions are worth; each is marked
 is also pulled towards those actions (behaviour cloning, Nair et al. 2018, without their Q-filter:
 ``algorithms/ddpg.py``).  Cloning the executed actions instead
 would copy the OU noise, which the state reveals (``benchmarks/rover_probes.py
-clone``: cloning the real rover's expert from its OU-noised runs docks from
-93 % of held-out thesis starts with the clean actions as targets and 70 %, never
-staying, with the executed ones; from its noiseless runs 24 %).  The greedy
+clone``: a clone of the real rover's expert fitted on its OU-noised runs docks
+from 91 % of held-out thesis starts with its clean actions as targets and from
+58 % with the executed ones; fitted on its noiseless runs, from 14 %).  The greedy
 tests always drive the learner.
 """
 from __future__ import annotations

@@ -26,11 +26,12 @@ reset, 4.4) unless a probe says otherwise; every draw from ``--seed``.
   ahead can be told from the station (the IR value).
 * ``clone``: can a policy of the sensed state alone (the learner's input) do
   what the expert does from the true pose?  An MLP (128/128, tanh output) is
-  fitted to the expert's actions on its own runs (200 steps from half thesis,
-  half curriculum starts), with Gaussian noise of sd 0 or 0.3 added to the
-  wheels while collecting (DART, Laskey et al. 2017: the runs then show how
-  the expert recovers), and driven greedily from the 200 held-out start
-  poses of ``benchmarks/rover_docking.py`` for 500 steps.
+  fitted (40 000 Adam steps) to the expert's actions on its own runs (200
+  steps from half thesis, half curriculum starts), noiseless or driven
+  through table 4.1's OU noise (DART, Laskey et al. 2017: the runs then show
+  how the expert recovers), or to the executed, noisy actions; each clone
+  drives greedily from the 200 held-out start poses of
+  ``benchmarks/rover_docking.py`` for 500 steps.
 """
 from __future__ import annotations
 
@@ -91,16 +92,19 @@ def curriculum_starts(n, seed):
     return jax.vmap(lambda k: sensors.curriculum_pose(k, REAL))(keys)
 
 
-def noisy_rollout(poses, key, driver, steps=500):
-    """Charging flags of ``driver(pose, obs, memory) -> (action, memory)`` plus table 4.1's OU noise."""
+def noisy_rollout(poses, key, driver, steps=500, sigma=SIGMA):
+    """``driver(pose, obs, memory) -> (action, memory)`` plus OU noise (theta 0.3, ``sigma``: table 4.1's) from
+    ``poses``: per step ``[steps, n, ...]`` the charging flags, observations, the driver's actions and the
+    executed (noisy, clipped) ones."""
     n = len(poses)
 
     def step(carry, k):
         state, obs, memory, x = carry
         a, memory = jax.vmap(driver)(state.pose, obs, memory)
-        x = x + THETA * (0.0 - x) + SIGMA * jax.random.normal(k, x.shape)
-        state, obs, _ = jax.vmap(lambda s, a: rover.step(PARAMS, s, a, None))(state, jnp.clip(a + x, -1, 1))
-        return (state, obs, memory, x), rover.charging_of(obs.T)
+        x = x + THETA * (0.0 - x) + sigma * jax.random.normal(k, x.shape)
+        driven = jnp.clip(a + x, -1, 1)
+        state, obs2, _ = jax.vmap(lambda s, a: rover.step(PARAMS, s, a, None))(state, driven)
+        return (state, obs2, memory, x), (rover.charging_of(obs2.T), obs, a, driven)
 
     @jax.jit
     def run(poses, key):
@@ -126,7 +130,7 @@ def probe_explore(n, seed):
         if driver is None:
             charging, _ = rollout("kinematic", poses, 500, lambda o, p, m: expert.action(p, o, m))
         else:
-            charging = noisy_rollout(poses, key, driver)
+            charging = noisy_rollout(poses, key, driver)[0]
         docked, stays = rates(charging)
         print(f"| {name} | {len(poses)} | {docked:.3f} | {stays:.3f} |")
 
@@ -189,24 +193,6 @@ def probe_observe(n, seed):
           "thesis start poses (arena walls, the station's outside)")
 
 
-def expert_runs(poses, key, noise, steps=200):
-    """Observations and the expert's own actions along its runs from ``poses``, driven with N(0, noise^2) added."""
-    def step(carry, k):
-        state, obs, memory = carry
-        a, memory = jax.vmap(lambda p, o, m: expert.action(p, o, m))(state.pose, obs, memory)
-        driven = jnp.clip(a + noise * jax.random.normal(k, a.shape), -1, 1)
-        state, obs2, _ = jax.vmap(lambda s, a: rover.step(PARAMS, s, a, None))(state, driven)
-        return (state, obs2, memory), (obs, a)
-
-    @jax.jit
-    def run(poses, key):
-        state, obs = jax.vmap(lambda p: rover.reset_to(PARAMS, p))(poses)
-        _, (o, a) = jax.lax.scan(step, (state, obs, jnp.zeros(len(poses), jnp.int32)), jax.random.split(key, steps))
-        return o.reshape(-1, o.shape[-1]), a.reshape(-1, 2)
-
-    return run(poses, key)
-
-
 def clone(obs, actions, key, iters=40_000, batch=256):
     """An MLP (128/128, tanh) fitted to ``actions`` from ``obs`` by Adam (lr 1e-3) on the squared error."""
     net = MLP(hidden=(128, 128), out=2, tanh_output=True)
@@ -232,13 +218,18 @@ def probe_clone(n, seed):
     key = jax.random.PRNGKey(seed)
     poses = jnp.concatenate([start_poses(n - n // 2, seed), curriculum_starts(n // 2, seed)])
     held_out = start_poses(200, POSE_SEED)
-    print("| collecting noise (sd) | samples | docked (200 held-out starts) | stays charging |\n|---:|---:|---:|---:|")
-    for noise in (0.0, 0.3):
-        obs, actions = expert_runs(poses, jax.random.fold_in(key, 1), noise)
-        net, params = clone(obs, actions, jax.random.fold_in(key, 2))
+    print("| expert's runs | fitted to | samples | docked (200 held-out starts) | stays charging |\n"
+          "|---|---|---:|---:|---:|")
+    for runs, sigma, target in (("noiseless", 0.0, "its actions"), ("OU noise (table 4.1)", SIGMA, "its actions"),
+                                ("OU noise (table 4.1)", SIGMA, "the executed actions")):
+        _, obs, own, executed = noisy_rollout(poses, jax.random.fold_in(key, 1),
+                                              lambda p, o, m: expert.action(p, o, m), 200, sigma)
+        flat = lambda x: x.reshape(-1, x.shape[-1])  # noqa: E731
+        obs = flat(obs)
+        net, params = clone(obs, flat(own if target == "its actions" else executed), jax.random.fold_in(key, 2))
         charging, _ = rollout("kinematic", held_out, 500, lambda o, p, m: (net.apply(params, o), m))
         docked, stays = rates(charging)
-        print(f"| {noise} | {len(obs)} | {docked:.3f} | {stays:.3f} |")
+        print(f"| {runs} | {target} | {len(obs)} | {docked:.3f} | {stays:.3f} |")
 
 
 def main(argv=None) -> None:

@@ -64,32 +64,39 @@ def test_behaviour_cloning_counts_the_demonstrations_only():
     np.testing.assert_allclose(float(got), 3.25 / 3, rtol=1e-6)
 
 
-@pytest.mark.slow  # one training graph's compilation (~20 s on the 2 cores)
-def test_demo_episodes_fill_the_replay_memory_with_the_experts_docking():
-    """The real rover from the thesis's starts with table 4.1's OU noise, no learning (warm-up longer than the
-    run): the expert docks through that noise from 95 % of them and the noise alone from 0.2 %
-    (``benchmarks/rover_probes.py explore``).  With ``demo_prob`` 0.5 about half the episodes are expert-driven
-    (the ``demo`` metric; 96 episodes, binomial sd 0.051), marked so in the replay memory, and those, and only
-    those, dock (the replay memory, in step order, charges in the episode).  The memory keeps the expert's own
-    action beside the executed, noisy one: the parked expert's (0, 0) while charging."""
+@pytest.mark.slow  # one small training graph (~25 s on the 2 cores)
+def test_demonstrations_enter_the_replay_memory_and_teach_the_real_rover_to_dock():
+    """The real rover, rover_docking's curriculum and reward, table 4.1's OU noise, a tiny learner (64/64, 40
+    episodes of 150 steps); three agents without demonstrations, three with ``demo_prob`` 0.5 and ``bc_weight``
+    25.  About half the latter's episodes are expert-driven (the ``demo`` metric; 120 episodes, binomial sd
+    0.046), marked so in the replay memory, and most of those dock within the 150 steps (the expert docks through OU
+    noise from 95 % of even the thesis's starts in 500, ``benchmarks/rover_probes.py explore``; OU noise alone
+    from 10 % of the curriculum's; the replay memory, in step order, charges in the episode).  The memory keeps the expert's own action beside the executed, noisy one: the
+    parked expert's (0, 0) while charging.  Then the greedy tests (20 per agent, from the thesis's starts):
+    the agents with demonstrations dock in some, those without in none (the rover_docking method's first test
+    that docked came at episode 600, benchmarks/RESULTS.md)."""
     from sles_jax.engine.train import make_train
 
-    episodes, steps = 12, 200
+    episodes, steps, n = 40, 150, 3
     base = Config(env="rover", algorithm="ddpg", exploration="ou", reward="docking", rover_agent="real",
-                  episodes=episodes, steps_per_episode=steps, eval_every=episodes, warmup_steps=10_000,
-                  hidden=(8, 8), batch_size=8, chunk_episodes=episodes, ou_theta=0.3, ou_sigma=0.3)
-    configs = [base.replace(seed=s, demo_prob=p) for p in (0.0, 0.5) for s in range(8)]
+                  rover_curriculum=0.8, episodes=episodes, steps_per_episode=steps, eval_every=episodes,
+                  eval_episodes=20, warmup_steps=600, hidden=(64, 64), batch_size=64, chunk_episodes=episodes,
+                  ou_theta=0.3, ou_sigma=0.3, actor_lr=1e-3, tau=0.005)
+    configs = [base.replace(seed=s, demo_prob=p, bc_weight=25.0 * (p > 0)) for p in (0.0, 0.5) for s in range(n)]
     static, resolved = resolve_group(configs)
     assert static.demos and static.slots == episodes * steps  # the replay holds every step, in order
     train = make_train(static)
     hp = stack_hparams(resolved)
-    carry, metrics = train.chunk(train.init(hp, jax.vmap(jax.random.PRNGKey)(jnp.arange(16))), hp)
+    carry, metrics = train.chunk(train.init(hp, jax.vmap(jax.random.PRNGKey)(jnp.arange(2 * n))), hp)
     demo = np.asarray(metrics["demo"]).T  # [agents, episodes]
     data = jax.tree.map(np.asarray, carry.agents.replay.data)
-    assert not demo[:8].any() and abs(demo[8:].mean() - 0.5) < 3 * 0.051
-    np.testing.assert_array_equal(data.demo.reshape(16, episodes, steps), np.repeat(demo[..., None], steps, -1))
+    assert not demo[:n].any() and abs(demo[n:].mean() - 0.5) < 3 * 0.046
+    np.testing.assert_array_equal(data.demo.reshape(2 * n, episodes, steps), np.repeat(demo[..., None], steps, -1))
     charging = data.next_obs[..., -1] > 0.5  # [agents, slots]
-    docked = charging.reshape(16, episodes, steps).any(-1)
-    assert docked[demo].mean() > 0.8 and docked[~demo].sum() <= 1, (docked[demo].mean(), docked[~demo].sum())
+    docked_in_training = charging.reshape(2 * n, episodes, steps).any(-1)
+    expert, learners = docked_in_training[demo].mean(), docked_in_training[:n].mean()
+    assert expert > 0.6 and learners < expert / 3, (expert, learners)
     parked = charging & data.demo & np.all(data.expert_action == 0.0, axis=-1)
-    assert parked[8:].sum(1).min() > 0 and not np.any(np.all(data.action[parked] == 0.0, axis=-1))
+    assert parked[n:].sum(1).min() > 0 and not np.any(np.all(data.action[parked] == 0.0, axis=-1))
+    docked = np.asarray(metrics["eval_solved"])[-1]  # [agents, tests]
+    assert docked[n:].sum() >= 10 and docked[n:].sum() > 3 * docked[:n].sum(), docked.sum(-1)  # 16 and 0 here

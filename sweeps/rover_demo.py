@@ -10,9 +10,10 @@ also pulled towards the expert's noise-free actions (``bc_weight``
 25.0, TD3+BC-style weighting; ``algorithms/ddpg.py``).  The probes
 (benchmarks/RESULTS.md) say why: OU noise docks in 0.2 % of thesis-start
 episodes, the expert in 95.6 %, and a clone of the expert on the sensed
-state alone docks from 93 % of held-out starts.  Tests and the docking-rate
+state alone docks from 91 % of held-out starts.  Tests and the docking-rate
 evaluation (benchmarks/rover_docking.py, 500 steps) start from the thesis's
-distribution and drive the learner only.  3 seeds x 1000 episodes.
+distribution and drive the learner only.  3 seeds x 1000 episodes: 8.5 minutes
+on the 2-core CPU; kinematic docking 0.885, MJX 0.753 (benchmarks/RESULTS.md).
 """
 from sles_jax.engine.grid import Grid
 from sweeps.rover_docking import GRID as DOCKING

@@ -31,10 +31,12 @@ TASKS = {
 }
 
 
-def measure(task: str, agents: int, steps: int, repeats: int, overrides: dict | None = None) -> tuple[float, float]:
-    """Agent-steps per second and compile seconds; ``overrides`` may set ``episodes`` to size the replay
-    memory as a long run would (only ``repeats + 1`` chunks run, the evaluation at the end never does)."""
-    episodes = max(repeats + 2, (overrides or {}).get("episodes", 0))
+def prepare(task: str, agents: int, steps: int, overrides: dict | None = None, chunks: int = 2):
+    """The task's graph for ``agents`` agents, compiled: ``(train, compiled chunk, carry, hparams, compile s)``.
+
+    ``overrides`` may set ``episodes`` to size the replay memory as a long run
+    would (only ``chunks`` chunks are meant to run; the evaluation at the end never does)."""
+    episodes = max(chunks + 1, (overrides or {}).get("episodes", 0))
     cfg = Config(**{**TASKS[task], "batch_size": 64, "steps_per_episode": steps, "warmup_steps": 0,
                     **(overrides or {}), "episodes": episodes, "eval_every": episodes})
     [(static, _, configs)] = group_configs([cfg.replace(seed=i) for i in range(agents)])
@@ -43,7 +45,12 @@ def measure(task: str, agents: int, steps: int, repeats: int, overrides: dict | 
     carry = train.init(hp, jax.vmap(jax.random.PRNGKey)(hp.seed))
     start = time.perf_counter()
     chunk = train.chunk.lower(carry, hp).compile()
-    compile_s = time.perf_counter() - start
+    return train, chunk, carry, hp, time.perf_counter() - start
+
+
+def measure(task: str, agents: int, steps: int, repeats: int, overrides: dict | None = None) -> tuple[float, float]:
+    """Agent-steps per second (median over ``repeats`` chunks after a warm one) and compile seconds."""
+    _, chunk, carry, hp, compile_s = prepare(task, agents, steps, overrides, chunks=repeats + 1)
     carry, m = chunk(carry, hp)
     jax.block_until_ready(m)
     times = []

@@ -12,8 +12,8 @@
   ``eval_episodes`` episodes inside the graph.
 
 NaN isolation: an agent whose loss or parameters become non-finite keeps its
-last finite state from that step on (``diverged_at`` records the step); the
-other agents never see it, since nothing crosses the agent axis.
+last finite parameters from that step on (``diverged_at`` records the step);
+the other agents never see it, since nothing crosses the agent axis.
 
 The host calls the same compiled ``chunk`` over and over (progress, metrics,
 checkpoints between calls); a sweep's graphs (one per ``Static``) are compiled
@@ -35,7 +35,10 @@ import jax.numpy as jnp
 import envs_mjx
 from algorithms import actions as actions_lib, exploration, networks, replay as replay_lib
 from algorithms.replay import Transition, hindsight
+from sles_jax.engine import codegen
 from sles_jax.engine.config import Static
+
+codegen.unroll_threefry()  # bit-identical draws, fewer CPU kernels per step
 
 
 class AgentState(NamedTuple):
@@ -59,6 +62,7 @@ class Train(NamedTuple):
     init: Any
     chunk: Any
     evaluate: Any = None  # (agents, hparams) -> every agent's greedy test episodes: (return, steps, solved)
+    step: Any = None  # (agents, hparams, t) -> (agents, (reward, loss)): every agent's step at global step t
 
 
 def tree_where(cond, a, b):
@@ -130,17 +134,20 @@ def make_train(static: Static) -> Train:
         """One gradient step on a masked minibatch; returns what the replay's priority update needs."""
         params = env.params_from(static, hp)
         k_sample, k_relabel = jax.random.split(key)
-        batch, indices, weights = memory.sample(replay_state, k_sample, static.max_batch, hp,
-                                                t / static.total_steps)
+        with jax.named_scope("replay_sample"):
+            batch, indices, weights = memory.sample(replay_state, k_sample, static.max_batch, hp,
+                                                    t / static.total_steps)
         if static.goal_input:
             ring = replay_state.ring if static.prioritized else replay_state
             rf = lambda o, a, o2, g: reward(hp, params, o, actions.to_env(a, params), o2, g)
-            batch = hindsight.relabel(ring, batch, indices, k_relabel, hp, agent.discovered, rf, steps)
+            with jax.named_scope("relabel"):
+                batch = hindsight.relabel(ring, batch, indices, k_relabel, hp, agent.discovered, rf, steps)
         goal_in = batch.goal if static.goal_input else None  # relabelled: already the network's goal input
         batch = batch._replace(obs=net_input(batch.obs, goal_in, hp), next_obs=net_input(batch.next_obs, goal_in, hp))
         mask = jnp.arange(static.max_batch) < hp.batch_size
-        learner_state, td, loss = learner.update(agent.learner, batch, weights, mask, action_mask, hp,
-                                                 jax.random.fold_in(key, 2))
+        with jax.named_scope("learner_update"):
+            learner_state, td, loss = learner.update(agent.learner, batch, weights, mask, action_mask, hp,
+                                                     jax.random.fold_in(key, 2))
         return learner_state, indices, td, mask, loss
 
     def skip_learning(agent, replay_state, key, action_mask, hp, t):
@@ -148,39 +155,48 @@ def make_train(static: Static) -> Train:
         return agent.learner, zeros.astype(jnp.int32), zeros, zeros.astype(jnp.bool_), jnp.float32(jnp.nan)
 
     def agent_step(agent: AgentState, hp, t):
-        """One step; a diverged agent's learner stays frozen and its reward and loss read NaN.
+        """One step; a diverged agent's parameters stay frozen and its reward and loss read NaN.
 
-        Only the learner state is held back (a small select): the replay memory,
-        environment and exploration of a frozen agent run on unobserved, so no
-        step ever selects between two copies of a replay buffer.
+        Only the parameters are held back (a small select): everything else of
+        a frozen agent -- its target networks, optimiser state, replay memory,
+        environment, exploration -- runs on unobserved, since nothing it does
+        reaches its actions, tests or saved policy again (a search's exchange
+        replaces the whole agent).
         """
         new, (r, loss) = live_step(agent, hp, t)
-        finite = jnp.isfinite(loss) & jnp.isfinite(sum(jnp.sum(x) for x in jax.tree.leaves(new.learner.params)))
-        bad = (agent.diverged_at < 0) & learns(t) & ~finite
-        frozen = (agent.diverged_at >= 0) | bad
-        agent = new._replace(learner=tree_where(frozen, agent.learner, new.learner),
-                             diverged_at=jnp.where(bad, t, agent.diverged_at))
+        with jax.named_scope("freeze"):
+            finite = jnp.isfinite(loss) & jnp.isfinite(sum(jnp.sum(x) for x in jax.tree.leaves(new.learner.params)))
+            bad = (agent.diverged_at < 0) & learns(t) & ~finite
+            frozen = (agent.diverged_at >= 0) | bad
+            params = tree_where(frozen, agent.learner.params, new.learner.params)
+            agent = new._replace(learner=new.learner._replace(params=params),
+                                 diverged_at=jnp.where(bad, t, agent.diverged_at))
         return agent, (jnp.where(frozen, jnp.nan, r), jnp.where(frozen, jnp.nan, loss))
 
     def live_step(agent: AgentState, hp, t):
         params = env.params_from(static, hp)
         mask = actions.mask(params)
-        key, k_act, k_env, k_reset, k_learn = jax.random.split(agent.key, 5)
+        with jax.named_scope("keys"):
+            key, k_act, k_env, k_reset, k_learn = jax.random.split(agent.key, 5)
         goal = goal_of(params, agent.env_state)
-        x = features(agent.obs, goal, hp, agent.discovered)
-        behaviour = learner.act(agent.learner.params, x, mask, jax.random.fold_in(k_act, 1))
-        action, explore_state = explore.act(agent.explore, k_act, behaviour, mask, hp, t)
-        env_action = actions.to_env(action, params)
-        env_state, next_obs, terminal = env.step(params, agent.env_state, env_action, k_env)
-        r = reward(hp, params, agent.obs, env_action, next_obs, env.goal(params, agent.env_state))
-        discovered = agent.discovered | env.success(params, next_obs, env.goal(params, agent.env_state))
+        with jax.named_scope("act"):
+            x = features(agent.obs, goal, hp, agent.discovered)
+            behaviour = learner.act(agent.learner.params, x, mask, jax.random.fold_in(k_act, 1))
+            action, explore_state = explore.act(agent.explore, k_act, behaviour, mask, hp, t)
+        with jax.named_scope("env"):
+            env_action = actions.to_env(action, params)
+            env_state, next_obs, terminal = env.step(params, agent.env_state, env_action, k_env)
+            r = reward(hp, params, agent.obs, env_action, next_obs, env.goal(params, agent.env_state))
+            discovered = agent.discovered | env.success(params, next_obs, env.goal(params, agent.env_state))
         transition = Transition(agent.obs, action.astype(actions.dtype), r, next_obs, terminal, goal, agent.step)
-        replay_state = memory.add(agent.replay, transition, hp)
+        with jax.named_scope("replay_add"):
+            replay_state = memory.add(agent.replay, transition, hp)
         # The replay memory stays outside the cond, so its (large) buffers are never copied between branches.
         learner_state, indices, td, used, loss = jax.lax.cond(
             learns(t), learn, skip_learning, agent._replace(discovered=discovered), replay_state,
             k_learn, mask, hp, t)
-        replay_state = memory.update(replay_state, indices, td, used, hp)
+        with jax.named_scope("replay_update"):
+            replay_state = memory.update(replay_state, indices, td, used, hp)
         obs = next_obs
         if env.HAS_TERMINAL:  # a terminal state restarts the task inside the fixed-length episode window
             reset_state, reset_obs = env.reset(training_params(hp), k_reset)
@@ -234,7 +250,8 @@ def make_train(static: Static) -> Train:
         agent, (rewards, losses) = jax.lax.scan(lambda a, t: agent_step(a, hp, t), agent, ts)
         agent = agent._replace(replay=memory.end_episode(agent.replay, hp))
         do_eval = (episode + 1) % static.eval_every == 0
-        eval_return, eval_steps, eval_solved = jax.lax.cond(do_eval, evaluate, skip_eval, agent, hp)
+        with jax.named_scope("eval"):
+            eval_return, eval_steps, eval_solved = jax.lax.cond(do_eval, evaluate, skip_eval, agent, hp)
         metrics = {
             "train_return": rewards.sum(),
             "loss": jnp.nanmean(losses),
@@ -255,4 +272,5 @@ def make_train(static: Static) -> Train:
 
         return jax.lax.scan(one_episode, carry, None, length=static.chunk_episodes)
 
-    return Train(init=jax.jit(init), chunk=jax.jit(chunk, donate_argnums=0), evaluate=jax.jit(jax.vmap(evaluate)))
+    return Train(init=jax.jit(init), chunk=jax.jit(chunk, donate_argnums=0), evaluate=jax.jit(jax.vmap(evaluate)),
+                 step=jax.jit(jax.vmap(agent_step, in_axes=(0, 0, None))))

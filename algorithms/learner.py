@@ -42,6 +42,37 @@ def soft_update(target, online, tau):
     return jax.tree.map(lambda t, o: (1.0 - tau) * t + tau * o, target, online)
 
 
+def when(pred, update, keep, operands):
+    """``update(operands)`` where ``pred``, else ``keep`` (a pytree shaped like ``update``'s result).
+
+    Per agent this is ``lax.cond``.  Under ``vmap`` over agents a cond turns
+    into a select that always pays for ``update``; here it becomes a cond on
+    "some agent's ``pred`` holds" around that select, so an update that no
+    agent takes this step (TD3's delayed actor) costs nothing.  The values are
+    exactly the select's.
+    """
+    @jax.custom_batching.custom_vmap
+    def run(pred, keep, operands):
+        return jax.lax.cond(pred, update, lambda _: keep, operands)
+
+    @run.def_vmap
+    def batched(axis_size, in_batched, pred, keep, operands):
+        pred_batched, keep_batched, operands_batched = in_batched
+        stack = lambda x, b: x if b else jnp.broadcast_to(x, (axis_size, *jnp.shape(x)))
+        keep = jax.tree.map(stack, keep, keep_batched)
+        axes = jax.tree.map(lambda b: 0 if b else None, operands_batched)
+        new = lambda: jax.vmap(update, in_axes=(axes,), axis_size=axis_size)(operands)
+        if pred_batched:
+            chosen = lambda: jax.tree.map(lambda a, b: jnp.where(pred.reshape((-1,) + (1,) * (a.ndim - 1)), a, b),
+                                          new(), keep)
+            out = jax.lax.cond(jnp.any(pred), chosen, lambda: keep)
+        else:
+            out = jax.lax.cond(pred, new, lambda: keep)
+        return out, jax.tree.map(lambda _: True, out)
+
+    return run(pred, keep, operands)
+
+
 def adam_step(optimizer, params, grads, opt_state, lr):
     """One step of ``optimizer`` (Adam's scaling) with a per-agent learning rate ``lr``: data, not a constant."""
     updates, opt_state = optimizer.update(grads, opt_state, params)

@@ -29,7 +29,7 @@ import optax
 
 from algorithms import ddpg
 from algorithms.declare import Field, nonneg, positive
-from algorithms.learner import Learner, adam_step, deterministic, masked_mean, soft_update
+from algorithms.learner import Learner, adam_step, deterministic, masked_mean, soft_update, when
 from algorithms.networks import MLP
 
 ALGORITHMS = ("td3",)
@@ -108,18 +108,25 @@ def make(hidden, action_size: int) -> Learner:
         y = jax.lax.stop_gradient(batch.reward + hp.gamma * (1.0 - batch.terminal.astype(jnp.float32)) * next_q)
         critic_params, critic_opt, td, loss = critics.step(optimizer, state.params["critic"], state.critic_opt, batch,
                                                            y, weights, mask, hp)
-        first = jax.tree.map(lambda x: x[0], critic_params)
 
-        def actor_loss(p):
-            return -masked_mean(critics.critic.apply(first, batch.obs, actor.apply(p, batch.obs)), mask)
+        def delayed_update(x):
+            """The actor's step through critic 1, then both targets (every ``policy_delay``-th update)."""
+            critic_params, actor_params, actor_opt, target, obs, mask, actor_lr, tau = x
+            first = jax.tree.map(lambda w: w[0], critic_params)
 
-        grads = jax.grad(actor_loss)(state.params["actor"])
-        actor_params, actor_opt = adam_step(optimizer, state.params["actor"], grads, state.actor_opt, hp.actor_lr)
+            def actor_loss(p):
+                return -masked_mean(critics.critic.apply(first, obs, actor.apply(p, obs)), mask)
+
+            grads = jax.grad(actor_loss)(actor_params)
+            actor_params, actor_opt = adam_step(optimizer, actor_params, grads, actor_opt, actor_lr)
+            params = {"actor": actor_params, "critic": critic_params}
+            return actor_params, actor_opt, soft_update(target, params, tau)
+
         delayed = state.updates % jnp.maximum(hp.policy_delay, 1) == 0
-        keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(delayed, a, b), new, old)
-        actor_params, actor_opt = keep(actor_params, state.params["actor"]), keep(actor_opt, state.actor_opt)
+        actor_params, actor_opt, target = when(
+            delayed, delayed_update, (state.params["actor"], state.actor_opt, state.target),
+            (critic_params, state.params["actor"], state.actor_opt, state.target, batch.obs, mask, hp.actor_lr, hp.tau))
         params = {"actor": actor_params, "critic": critic_params}
-        target = keep(soft_update(state.target, params, hp.tau), state.target)
         return State(params, target, actor_opt, critic_opt, state.updates + 1), td, loss
 
     return Learner(init, greedy, deterministic(greedy), update)

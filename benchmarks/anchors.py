@@ -1,55 +1,79 @@
-"""DDPG on the pendulum: sles-jax against two anchors, side by side in one run on one machine.
+"""sles-jax against two anchors on the pendulum, side by side in one run on one machine.
 
-    pip install torch stable-baselines3 rejax "gymnax<1.0"   # anchor-only dependencies
-    python benchmarks/anchors.py --agents 1 64 1024 --steps 2000
+    pip install ".[anchors]"       # rejax, gymnax, Stable-Baselines3, torch (see the README)
+    python benchmarks/anchors.py --algorithm td3 --agents 1 64 --steps 2000
+    python benchmarks/anchors.py --algorithm ddpg --agents 1 64 1024
 
-* ``sles-jax``: ``benchmarks/throughput.py``'s ddpg task (thesis networks 64/128,
-  batch 64, one env step + one critic and one actor update per agent-step).
-* ``sb3``: Stable-Baselines3 DDPG on Gymnasium ``Pendulum-v1``, CPU, one thread,
-  the same networks, batch 64, one gradient step per env step (one agent only:
-  SB3 trains one agent per process).
-* ``rejax``: rejax's TD3 configured as close to DDPG as it allows -- policy
-  delay 1, no target-policy noise, Gaussian exploration noise, batch 64, ReLU,
-  one env per agent -- on gymnax ``Pendulum-v1``, ``jax.vmap`` over agents.
-  rejax fixes its hidden layers at 64/64 and keeps TD3's two critics (its loss
-  unpacks exactly two).  Its evaluation callback is disabled.
+``--algorithm td3`` (like for like): sles-jax's TD3 and rejax's TD3 with the
+same settings -- hidden 64/64 ReLU (rejax's fixed sizes), two critics, policy
+delay 2, target noise 0.2 clipped to 0.5, Gaussian exploration noise 0.1 (ours:
+OU with theta 1, which is that), batch 64, Adam 1e-3, gamma 0.99, tau 0.005,
+one env step and one critic update per agent-step.  (rejax also clips the
+gradients' norm and runs Pendulum-v1 from gymnax.)  SB3's TD3 likewise, one agent.
 
-All rates are agent-steps per second with compilation (JAX) and learning starts
-excluded.  Prints a Markdown table with the ratio of sles-jax to each anchor.
+``--algorithm ddpg``: sles-jax's DDPG with the thesis's 64/128 networks against
+rejax's TD3 configured as close to DDPG as it allows (policy delay 1, no
+target noise) and SB3's DDPG on Gymnasium Pendulum-v1.
+
+Each anchor runs in a process of its own that does not import sles-jax (whose
+engine changes how JAX lowers random numbers and how many CPU devices it
+makes), so every code runs as its own users get it; sles-jax runs as a sweep
+places it (one CPU device per core; ``SLES_CPU_DEVICES=1`` for one).  Rates
+are agent-steps per second, compilation and learning starts excluded; SB3 is
+one agent per process, one torch thread.  A column is '-' where its library is
+not installed.
 """
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
+import sys
 import time
+from pathlib import Path
 
-import jax
+ROOT = Path(__file__).resolve().parents[1]
 
-from benchmarks.throughput import measure
-from sles_jax.engine.results import device_description
+SETTINGS = {
+    "td3": dict(hidden=(64, 64), policy_delay=2, target_noise=0.2, noise_clip=0.5, noise=0.1, gamma=0.99,
+                tau=0.005),
+    "ddpg": dict(hidden=(64, 128), policy_delay=1, target_noise=0.0, noise_clip=0.0, noise=0.2, gamma=0.98,
+                 tau=0.001),
+}
 
 
-def sb3_rate(steps: int) -> float:
+def sb3_rate(algorithm: str, steps: int) -> float:
     import gymnasium
+    import numpy as np
     import torch
-    from stable_baselines3 import DDPG
+    from stable_baselines3 import DDPG, TD3
+    from stable_baselines3.common.noise import NormalActionNoise
 
+    s = SETTINGS[algorithm]
     torch.set_num_threads(1)
-    model = DDPG("MlpPolicy", gymnasium.make("Pendulum-v1"), batch_size=64, learning_starts=100,
-                 train_freq=1, gradient_steps=1, policy_kwargs={"net_arch": [64, 128]}, device="cpu", seed=0)
+    extra = dict(policy_delay=2, target_policy_noise=0.2, target_noise_clip=0.5) if algorithm == "td3" else {}
+    model = (TD3 if algorithm == "td3" else DDPG)(
+        "MlpPolicy", gymnasium.make("Pendulum-v1"), batch_size=64, learning_starts=100, train_freq=1,
+        gradient_steps=1, learning_rate=1e-3, gamma=s["gamma"], tau=s["tau"],
+        action_noise=NormalActionNoise(np.zeros(1), s["noise"] * 2.0 * np.ones(1)),  # torque range +-2
+        policy_kwargs={"net_arch": list(s["hidden"])}, device="cpu", seed=0, **extra)
     model.learn(200)  # fills learning_starts, builds everything
     start = time.perf_counter()
     model.learn(steps, reset_num_timesteps=False)
     return steps / (time.perf_counter() - start)
 
 
-def rejax_rate(agents: int, steps: int) -> float:
+def rejax_rate(algorithm: str, agents: int, steps: int) -> float:
+    import jax
     from rejax import TD3
 
-    algo = TD3.create(env="Pendulum-v1", policy_delay=1, target_noise=0.0, target_noise_clip=0.0,
-                      exploration_noise=0.2, batch_size=64, num_envs=1, fill_buffer=64, buffer_size=max(steps, 1024),
-                      learning_rate=1e-3, gamma=0.98, polyak=0.999, total_timesteps=steps, eval_freq=steps,
-                      skip_initial_evaluation=True, actor_kwargs={"activation": "relu"},
-                      critic_kwargs={"activation": "relu"})
+    s = SETTINGS[algorithm]
+    algo = TD3.create(env="Pendulum-v1", policy_delay=s["policy_delay"], target_noise=s["target_noise"],
+                      target_noise_clip=s["noise_clip"], exploration_noise=s["noise"], batch_size=64, num_envs=1,
+                      fill_buffer=64, buffer_size=max(steps, 1024), learning_rate=1e-3, gamma=s["gamma"],
+                      polyak=1.0 - s["tau"], total_timesteps=steps, eval_freq=steps, skip_initial_evaluation=True,
+                      actor_kwargs={"activation": "relu"}, critic_kwargs={"activation": "relu"})
     algo = algo.replace(eval_callback=lambda algo, ts, rng: ())
     keys = jax.random.split(jax.random.PRNGKey(0), agents)
     train = jax.jit(jax.vmap(algo.train)).lower(keys).compile()
@@ -59,23 +83,57 @@ def rejax_rate(agents: int, steps: int) -> float:
     return agents * steps / (time.perf_counter() - start)
 
 
+def ours(algorithm: str, agents: int) -> float:
+    from benchmarks.throughput import measure
+
+    s = SETTINGS[algorithm]
+    overrides = dict(hidden=s["hidden"], gamma=s["gamma"], tau=s["tau"], ou_theta=1.0, ou_sigma=s["noise"])
+    if algorithm == "td3":
+        overrides.update(policy_delay=s["policy_delay"], target_noise=s["target_noise"], noise_clip=s["noise_clip"])
+    return measure(algorithm, agents, steps=200, repeats=3, overrides=overrides)[0]
+
+
+def in_process(what: str, algorithm: str, *args) -> float | None:
+    """``what``'s rate from a fresh process of this script; None where its library is missing."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    out = subprocess.run([sys.executable, __file__, "--algorithm", algorithm, "--only", json.dumps([what, *args])],
+                         capture_output=True, text=True, env=env, cwd=ROOT)
+    if out.returncode == 3:
+        return None
+    if out.returncode:
+        raise RuntimeError(f"{what} failed:\n{out.stderr}")
+    return float(out.stdout.strip().splitlines()[-1])
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--agents", type=int, nargs="+", default=[1, 64, 1024])
+    p.add_argument("--algorithm", choices=sorted(SETTINGS), default="td3")
+    p.add_argument("--agents", type=int, nargs="+", default=[1, 64])
     p.add_argument("--steps", type=int, default=2000, help="env steps per agent for rejax and SB3")
     p.add_argument("--no-sb3", action="store_true")
+    p.add_argument("--only", help=argparse.SUPPRESS)  # one measurement, in the process this script starts
     args = p.parse_args()
-    device = device_description()
-    sb3 = None if args.no_sb3 else sb3_rate(args.steps)
-    print("| agents | sles-jax | rejax TD3~DDPG | SB3 DDPG (1 CPU thread, 1 agent) | sles/rejax | sles/SB3 | device |")
-    print("|---:|---:|---:|---:|---:|---:|---|")
+    if args.only:
+        what, *rest = json.loads(args.only)
+        try:
+            rate = {"sb3": sb3_rate, "rejax": rejax_rate, "ours": ours}[what](args.algorithm, *rest)
+        except ImportError as e:
+            print(e, file=sys.stderr)
+            sys.exit(3)
+        print(rate)
+        return
+    from sles_jax.engine.results import device_description
+
+    a = args.algorithm
+    sb3 = None if args.no_sb3 else in_process("sb3", a, args.steps)
+    print(f"{a}; device: {device_description()}\n")
+    print(f"| agents | sles-jax {a} | rejax TD3 | SB3 {a.upper()} (1 thread, 1 agent) | sles/rejax | sles/SB3 |")
+    print("|---:|---:|---:|---:|---:|---:|")
     for agents in args.agents:
-        ours, _ = measure("ddpg", agents, steps=200, repeats=3)
-        theirs = rejax_rate(agents, args.steps)
-        sb3_cell = f"{sb3:,.0f}" if sb3 else "-"
-        ratio_sb3 = f"{ours / sb3:,.0f}x" if sb3 else "-"
-        print(f"| {agents} | {ours:,.0f} | {theirs:,.0f} | {sb3_cell} | {ours / theirs:.2f}x | {ratio_sb3} | {device} |",
-              flush=True)
+        mine, theirs = in_process("ours", a, agents), in_process("rejax", a, agents, args.steps)
+        cells = [f"{mine:,.0f}", f"{theirs:,.0f}" if theirs else "-", f"{sb3:,.0f}" if sb3 else "-",
+                 f"{mine / theirs:.2f}x" if theirs else "-", f"{mine / sb3:,.0f}x" if sb3 else "-"]
+        print(f"| {agents} | " + " | ".join(cells) + " |", flush=True)
 
 
 if __name__ == "__main__":

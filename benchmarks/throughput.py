@@ -4,12 +4,16 @@
     python benchmarks/throughput.py --task ddpg --agents 1 64 --steps 50
 
 Tasks: ``ddqn`` -- DDQN + EXPR + EG on shaped bit-flip (n = 12); ``ddpg`` --
-DDPG + EXPR + OU on the shaped pendulum (torque +-2).  Both with the thesis's
+DDPG + EXPR + OU on the shaped pendulum (torque +-2); ``td3`` -- the same with
+TD3 (``benchmarks/anchors.py`` sets it like rejax's).  Both with the thesis's
 networks (hidden 64/128), batch 64, a gradient step from the first step on (no
 warm-up) and no evaluation inside the timed chunks.  Compilation and a first
 warm chunk are excluded; the time is the median over ``--repeats`` chunk calls
-of ``--steps`` steps each.  Prints a Markdown table row per task and agent
-count, with the device; ``--set key=value`` changes the measured config.
+of ``--steps`` steps each.  The agents are placed as a sweep places them: on
+the CPU over one device per core (``SLES_CPU_DEVICES=1`` for one), padded to a
+multiple of the devices used (only the asked-for agents count).  Prints a
+Markdown table row per task and agent count, with the device; ``--set
+key=value`` changes the measured config.
 """
 from __future__ import annotations
 
@@ -21,6 +25,7 @@ import jax
 import numpy as np
 
 from sles_jax.engine.config import Config, group_configs, parse_set, stack_hparams
+from sles_jax.engine.placement import Placement, pad_agents
 from sles_jax.engine.results import device_description
 from sles_jax.engine.train import make_train
 
@@ -28,6 +33,7 @@ from sles_jax.engine.train import make_train
 TASKS = {
     "ddqn": dict(env="bitflip", algorithm="ddqn", n=12, reward="shaped"),
     "ddpg": dict(env="pendulum", algorithm="ddpg", exploration="ou", max_torque=2.0, reward="shaped"),
+    "td3": dict(env="pendulum", algorithm="td3", exploration="ou", max_torque=2.0, reward="shaped"),
 }
 
 
@@ -41,8 +47,10 @@ def prepare(task: str, agents: int, steps: int, overrides: dict | None = None, c
                     **(overrides or {}), "episodes": episodes, "eval_every": episodes})
     [(static, _, configs)] = group_configs([cfg.replace(seed=i) for i in range(agents)])
     train = make_train(static)
-    hp = jax.device_put(stack_hparams(configs))
-    carry = train.init(hp, jax.vmap(jax.random.PRNGKey)(hp.seed))
+    placement = Placement(graphs=[agents])  # as a sweep places them: over the CPU's cores or the GPUs
+    configs = pad_agents(configs, placement.padded(agents))
+    hp = placement.put(stack_hparams(configs))
+    carry = placement.place(train.init(hp, placement.put(np.asarray(jax.vmap(jax.random.PRNGKey)(np.asarray(hp.seed))))))
     start = time.perf_counter()
     chunk = train.chunk.lower(carry, hp).compile()
     return train, chunk, carry, hp, time.perf_counter() - start
@@ -65,7 +73,7 @@ def measure(task: str, agents: int, steps: int, repeats: int, overrides: dict | 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--task", choices=sorted(TASKS), nargs="+", default=sorted(TASKS))
+    p.add_argument("--task", choices=sorted(TASKS), nargs="+", default=["ddpg", "ddqn"])
     p.add_argument("--agents", type=int, nargs="+", default=[1, 64, 1024])
     p.add_argument("--steps", type=int, default=200, help="env steps per timed chunk")
     p.add_argument("--repeats", type=int, default=5)

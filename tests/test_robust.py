@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import jax
 import numpy as np
 
 import pytest
@@ -332,7 +333,7 @@ def test_memory_estimate_counts_the_replay_exactly():
     from sles_jax.engine.placement import Placement
 
     [(static, idx, configs)] = group_configs([Config(n=10, episodes=5, steps_per_episode=40, seed=s) for s in range(3)])
-    graph = runner.prepare(0, static, idx, configs, Placement())
+    graph = runner.prepare(0, static, idx, configs, Placement(jax.devices()[:1]))  # unpadded: 3 agents
     # per slot: obs + next_obs (10 bytes each), action uint8, reward f32, terminal bool, goal (0), step int32
     assert runner.estimate(graph).replay == 3 * 200 * (10 + 10 + 1 + 4 + 1 + 0 + 4) + 3 * 2 * 4
 
@@ -351,8 +352,8 @@ print(json.dumps({"devices": jax.device_count()}))
 def test_sharded_over_four_devices_equals_one_device(tmp_path):
     # optimised code generation (not the suite's -O0), under which this comparison was established
     env = {**os.environ, "PYTHONPATH": str(ROOT), "JAX_PLATFORMS": "cpu", "XLA_FLAGS": ""}
-    one = subprocess.run([sys.executable, "-c", SHARD_SCRIPT, str(tmp_path / "one")], env=env, capture_output=True,
-                         text=True, timeout=300)
+    one = subprocess.run([sys.executable, "-c", SHARD_SCRIPT, str(tmp_path / "one")], capture_output=True,
+                         env={**env, "SLES_CPU_DEVICES": "1"}, text=True, timeout=300)
     four = subprocess.run([sys.executable, "-c", SHARD_SCRIPT, str(tmp_path / "four")], capture_output=True,
                           env={**env, "XLA_FLAGS": "--xla_force_host_platform_device_count=4"}, text=True,
                           timeout=300)

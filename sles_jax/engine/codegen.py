@@ -1,6 +1,12 @@
-"""How the training graph is lowered for the CPU (issue 19).
+"""How the training graph meets the CPU (issue 19).
 
-JAX lowers the Threefry-2x32 hash behind every ``jax.random`` draw to a
+``use_cpu_cores()``: XLA runs one CPU device's program on about one core, so
+a sweep on a 2-core machine left half of it idle.  The engine asks JAX for one
+CPU device per core the process may use (``SLES_CPU_DEVICES=N`` overrides;
+an ``XLA_FLAGS`` device count is left alone) and shards the agent axis over
+them like over GPUs (``engine/placement.py``).
+
+``unroll_threefry()``: JAX lowers the Threefry-2x32 hash behind every ``jax.random`` draw to a
 five-trip ``while`` loop on the CPU (its other backends get the unrolled
 rounds).  A training step draws a dozen times per agent, so at small agent
 counts those tiny loops -- each trip a few dispatched kernels -- are a sizable
@@ -10,6 +16,40 @@ every draw is bit-identical and only the kernel count changes.  It uses a JAX
 internal and does nothing where that internal has moved.
 """
 from __future__ import annotations
+
+import os
+import sys
+
+import jax
+
+from sles_jax.engine.config import ConfigError
+
+
+def cpu_devices() -> int:
+    """CPU devices to ask for: ``SLES_CPU_DEVICES`` if set, else the cores this process may run on."""
+    text = os.environ.get("SLES_CPU_DEVICES", "")
+    if not text:
+        return len(os.sched_getaffinity(0))
+    if not text.isdigit() or int(text) < 1:
+        raise ConfigError(f"invalid SLES_CPU_DEVICES {text!r}: must be a whole number >= 1")
+    return int(text)
+
+
+def use_cpu_cores() -> bool:
+    """One CPU device per core (``cpu_devices``); False where JAX's backend already started or
+    ``XLA_FLAGS`` sets the device count itself.  A bad ``SLES_CPU_DEVICES`` is one line and exit 2."""
+    if "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", ""):
+        return False
+    try:
+        count = cpu_devices()
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
+    try:
+        jax.config.update("jax_num_cpu_devices", count)
+    except RuntimeError:  # the backend is up: too late to change its device count
+        return False
+    return True
 
 
 def unroll_threefry() -> bool:

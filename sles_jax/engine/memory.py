@@ -77,12 +77,13 @@ def plan(estimates: list[Estimate], devices, agents: int, slots: int, fuse: bool
     if os.environ.get("SLES_MEMORY_LIMIT_GIB"):
         have = min(have, int(float(os.environ["SLES_MEMORY_LIMIT_GIB"]) * GiB))
     largest = max(range(len(estimates)), key=lambda i: estimates[i].total)
-    need_one = estimates[largest].total / len(devices)
+    share = 1 if devices[0].platform == "cpu" else len(devices)  # CPU devices (one per core) share host memory
+    need_one = estimates[largest].total / share
     if need_one > have:
         raise ConfigError(f"the grid needs {size(need_one)} per device but {what} has {size(have)}: "
                           f"run fewer agents ({agents} now: fewer seeds or grid values) or a smaller replay "
                           f"capacity (--set capacity=..., {slots:,} slots now)")
-    need_all = sum(e.total for e in estimates) / len(devices)
+    need_all = sum(e.total for e in estimates) / share
     if len(estimates) == 1 or (fuse and need_all <= have):
         line = (f"memory: {size(need_all)} per device of {what} ({size(have)}) for the "
                 + (f"{len(estimates)} graphs in one executable" if len(estimates) > 1 else "graph")

@@ -19,8 +19,16 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 
 class Placement:
-    def __init__(self, devices=None):
-        self.devices = list(devices or jax.devices())
+    """``graphs``: the agent counts of the graphs to place; on one host only as many devices are used as
+    shorten the slowest chunk (sum over graphs of ``ceil(agents / devices)``, ties to fewer devices), so
+    one agent on a 2-core CPU is not padded to two (``engine/codegen.py`` makes a device per core)."""
+
+    def __init__(self, devices=None, graphs=()):
+        devices = list(devices or jax.devices())
+        if graphs and jax.process_count() == 1:
+            used = min(range(1, len(devices) + 1), key=lambda d: (sum(math.ceil(a / d) for a in graphs), d))
+            devices = devices[:used]
+        self.devices = devices
         self.mesh = Mesh(np.array(self.devices), ("agents",))
         self.agents = NamedSharding(self.mesh, PartitionSpec("agents"))
         self.replicated = NamedSharding(self.mesh, PartitionSpec())
@@ -42,6 +50,10 @@ class Placement:
             x = np.asarray(x)
             return jax.make_array_from_callback(x.shape, self.sharding_of(x), lambda index: x[index])
         return jax.tree.map(one, tree)
+
+    def place(self, tree):
+        """Device arrays (e.g. what ``Train.init`` returned, whose shardings XLA chose) -> this placement's."""
+        return jax.device_put(tree, jax.tree.map(self.sharding_of, tree))
 
     def abstract(self, tree):
         """ShapeDtypeStructs of ``tree`` with this placement's shardings (for compiling and restoring)."""

@@ -73,11 +73,11 @@ def cpu_model() -> str:
 
 
 def device_description() -> str:
-    """The accelerator JAX runs on, e.g. 'gpu: NVIDIA H100 80GB HBM3 x1' or 'cpu: <model> (N cores)'."""
+    """The accelerator JAX runs on, e.g. 'gpu: NVIDIA H100 80GB HBM3 x1' or 'cpu: <model> (N cores, N devices)'."""
     devices = jax.devices()
     d = devices[0]
     if d.platform == "cpu":
-        return f"cpu: {cpu_model()} ({os.cpu_count()} cores)"
+        return f"cpu: {cpu_model()} ({os.cpu_count()} cores" + (f", {len(devices)} devices)" if len(devices) > 1 else ")")
     return f"{d.platform}: {d.device_kind} x{len(devices)}"
 
 

@@ -252,7 +252,10 @@ def run_search(grid: Grid, space: Space, options: Options = Options(), *, overri
     agents = [base.replace(seed=base.seed + options.seed * n + i, **coder.values(first_point[i])) for i in range(n)]
     static, resolved = resolve_group(agents + [agents[0].replace(**{k: v}) for k, v in extremes])
     configs = resolved[:n]
-    placement = Placement()
+    devices = jax.devices()
+    if jax.process_count() == 1:  # exchanges span the whole agent axis: as many devices as divide it
+        devices = devices[:max(d for d in range(1, len(devices) + 1) if n % d == 0)]
+    placement = Placement(devices)
     if n % placement.count:
         raise ConfigError(f"invalid --agents {n}: must be a multiple of the device count ({placement.count}), "
                           "since exchanges run across the whole agent axis")
@@ -276,7 +279,7 @@ def run_search(grid: Grid, space: Space, options: Options = Options(), *, overri
 
     hp = placement.put(stack_hparams(configs))
     seeds = np.array([c.seed for c in configs], np.uint32)
-    carry = graph.train.init(hp, placement.put(np.asarray(jax.vmap(jax.random.PRNGKey)(seeds))))
+    carry = placement.place(graph.train.init(hp, placement.put(np.asarray(jax.vmap(jax.random.PRNGKey)(seeds)))))
     state = SearchState(carry, hp, placement.put(first_point), jax.random.fold_in(key, 2))
     traces, start = TRACE_COUNT["search"], time.perf_counter()
     if compiled is None:

@@ -97,7 +97,7 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
     for _, indices, group in groups:
         for i, c in zip(indices, group):
             resolved[i] = c
-    placement = Placement()
+    placement = Placement(graphs=[len(indices) for _, indices, _ in groups])
     graphs = [runner.prepare(g, static, indices, group, placement)
               for g, (static, indices, group) in enumerate(groups)] if not task.run else []
     batches, memory_line = memory.plan([runner.estimate(g) for g in graphs], placement.devices, len(configs),
@@ -135,7 +135,7 @@ def resume_sweep(run_dir: str | Path, *, progress: bool = True,
     groups = group_configs(configs)
     if [idx for _, idx, _ in groups] != [g["agents"] for g in meta["graphs"]]:
         raise ConfigError(f"{str(run_dir)!r}: its graphs do not match its agents (config.json was edited?)")
-    placement = Placement()
+    placement = Placement(graphs=[len(indices) for _, indices, _ in groups])
     graphs = [runner.prepare(g, static, indices, group, placement)
               for g, (static, indices, group) in enumerate(groups)]
     print(f"resuming {meta['grid']} in {run_dir}", file=sys.stderr)

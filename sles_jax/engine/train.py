@@ -35,10 +35,7 @@ import jax.numpy as jnp
 import envs_mjx
 from algorithms import actions as actions_lib, exploration, networks, replay as replay_lib
 from algorithms.replay import Transition, hindsight
-from sles_jax.engine import codegen
 from sles_jax.engine.config import Static
-
-codegen.unroll_threefry()  # bit-identical draws, fewer CPU kernels per step
 
 
 class AgentState(NamedTuple):

@@ -1,0 +1,131 @@
+"""Issue 19's mechanisms: CPU devices per core, the unrolled Threefry, agent placement, ``when``, the profile's
+attribution of ops to the training step's scopes."""
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from algorithms.learner import when
+from tests.one_line import assert_one_line_error
+
+ROOT = Path(__file__).resolve().parents[1]
+
+DRAWS = """
+import sys, jax, numpy as np
+if sys.argv[1] == "engine":
+    import sles_jax.engine  # a device per core, Threefry unrolled
+key = jax.random.PRNGKey(7)
+f = jax.jit(lambda k: (jax.random.uniform(k, (5,)), jax.random.split(k, 3), jax.random.normal(jax.random.fold_in(k, 2))))
+print(np.asarray(jax.random.key_data(f(key)[1])).tolist(), np.asarray(f(key)[0]).tolist(), float(f(key)[2]))
+print("while" in f.lower(key).compile().as_text(), jax.device_count())
+"""
+
+
+def draws(mode: str, **env) -> list[str]:
+    out = subprocess.run([sys.executable, "-c", DRAWS, mode], capture_output=True, text=True, timeout=120,
+                         env={**os.environ, "PYTHONPATH": str(ROOT), "XLA_FLAGS": "", **env})
+    assert out.returncode == 0, out.stderr
+    return out.stdout.splitlines()
+
+
+def test_the_engine_unrolls_threefry_with_bit_identical_draws_and_makes_a_device_per_core():
+    plain, engine = draws("plain"), draws("engine", SLES_CPU_DEVICES="3")
+    assert plain[0] == engine[0]  # the same bits from the same keys
+    assert plain[1] == "True 1"  # JAX's own CPU lowering: a while loop per hash, one CPU device
+    assert engine[1] == "False 3"  # unrolled; SLES_CPU_DEVICES devices
+    assert draws("engine")[1] == f"False {len(os.sched_getaffinity(0))}"  # default: one per core
+
+
+@pytest.mark.parametrize("bad", ["0", "two", "-1"])
+def test_a_bad_cpu_device_count_is_one_line(bad):
+    out = subprocess.run([sys.executable, "-m", "sles_jax.sweep", "--grid", "batch_sizes"], capture_output=True,
+                         text=True, timeout=120, cwd=ROOT,
+                         env={**os.environ, "PYTHONPATH": str(ROOT), "SLES_CPU_DEVICES": bad, "XLA_FLAGS": ""})
+    assert out.returncode == 2
+    assert_one_line_error(out.stderr, f"invalid SLES_CPU_DEVICES {bad!r}: must be a whole number >= 1")
+
+
+def test_placement_uses_as_many_devices_as_shorten_the_slowest_chunk():
+    from sles_jax.engine.placement import Placement
+
+    two = jax.devices()[:2]
+    if len(two) < 2:
+        pytest.skip("needs two CPU devices (the engine makes one per core)")
+    # sum over graphs of ceil(agents / devices), ties to fewer devices
+    assert Placement(two, graphs=[1]).count == 1  # one agent: no padded copy
+    assert Placement(two, graphs=[1, 1]).count == 1  # 2 chunks-worth either way
+    assert Placement(two, graphs=[3]).count == 2  # 2 < 3
+    assert Placement(two, graphs=[64, 1]).count == 2  # 33 < 65
+    assert Placement(two).count == 2
+
+
+def test_cpu_devices_share_host_memory_in_the_memory_plan():
+    from sles_jax.engine import memory
+
+    class Estimate:
+        total = 3 * 2**30
+
+        def describe(self):
+            return "3 GiB"
+
+    cpu = jax.devices("cpu")[0]
+    os.environ["SLES_MEMORY_LIMIT_GIB"] = "2"
+    try:
+        with pytest.raises(memory.ConfigError, match="needs 3.00 GiB per device"):  # not 1.5 GiB on each of two
+            memory.plan([Estimate()], [cpu, cpu], agents=4, slots=10)
+    finally:
+        del os.environ["SLES_MEMORY_LIMIT_GIB"]
+
+
+def test_when_equals_a_select_and_skips_the_update_no_agent_takes():
+    calls = []
+
+    def update(x):
+        jax.debug.callback(lambda: calls.append(1))
+        return {"a": x["a"] * 2.0 + x["b"], "n": x["n"] + 1}
+
+    def agent(pred, a, b, n):
+        return when(pred, update, {"a": a, "n": n}, {"a": a, "b": b, "n": n})
+
+    a, b, n = jnp.arange(4.0), jnp.float32(10.0), jnp.arange(4)
+    f = jax.jit(jax.vmap(agent, in_axes=(0, 0, None, 0)))
+    pred = jnp.array([True, False, True, False])
+    out = f(pred, a, b, n)
+    np.testing.assert_array_equal(out["a"], np.where(pred, np.arange(4.0) * 2 + 10, np.arange(4.0)))
+    np.testing.assert_array_equal(out["n"], np.where(pred, np.arange(4) + 1, np.arange(4)))
+    jax.effects_barrier()
+    ran = len(calls)
+    assert ran == 1  # one batched update for the agents that take it
+    out = f(jnp.zeros(4, bool), a, b, n)
+    jax.effects_barrier()
+    assert len(calls) == ran  # no agent takes it: not computed
+    np.testing.assert_array_equal(out["a"], np.arange(4.0))
+    # unbatched predicate and the unvmapped function: a plain cond
+    out = jax.vmap(agent, in_axes=(None, 0, None, 0))(jnp.bool_(True), a, b, n)
+    np.testing.assert_array_equal(out["a"], np.arange(4.0) * 2 + 10)
+    assert float(agent(jnp.bool_(False), 1.0, 2.0, 3)["a"]) == 1.0
+
+
+def test_the_profile_attributes_ops_to_the_scopes_they_came_from():
+    from benchmarks.breakdown import op_scopes, parse_hlo
+
+    def f(x, w):
+        def body(x, _):
+            with jax.named_scope("learner_update"):
+                y = jnp.tanh(x @ w)
+            with jax.named_scope("env"):
+                z = jnp.sin(y) * 0.5
+            return z, None
+        return jax.lax.scan(body, x, None, length=3)[0]
+
+    x = jnp.ones((8, 8))
+    text = jax.jit(f).lower(x, x).compile().as_text()
+    scopes, table = op_scopes(text), parse_hlo(text)
+    assert {scopes[name] for name, row in table.items() if row[0] == "fusion"} >= {"learner_update", "env"}
+    loops = [name for name, row in table.items() if row[0] == "while"]
+    assert loops and not set(loops) & set(scopes)  # control flow: its body's ops are the events

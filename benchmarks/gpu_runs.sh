@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Every GPU measurement recorded in benchmarks/RESULTS.md, by stage:
 #   bash benchmarks/gpu_runs.sh OUT_DIR STAGE...
-# Stages: throughput anchors replay fuse rover_speed rover_grid pendulum bitflip her search (HER_DEADLINE: see her)
+# Stages: throughput breakdown anchors replay fuse rover_speed rover_grid pendulum bitflip her search (HER_DEADLINE: see her)
 # reproduce (REPRODUCE_STAGES: which stages of `python -m sles_jax.reproduce --scale thesis`, default all but the rover).
 # Each writes OUT_DIR/<stage>.log and, for grids, OUT_DIR/<stage>.tar.gz with the run directories (without per-agent
 # parameters, finished-graph partials or checkpoints).
@@ -14,7 +14,8 @@ for stage in "$@"; do
   log="$out/$stage.log"
   echo "== $stage $(date -u +%FT%TZ)" | tee "$log"
   case $stage in
-    throughput) python3 benchmarks/throughput.py --agents 1 64 1024 4096 2>&1 | tee -a "$log" ;;
+    throughput) python3 benchmarks/throughput.py --task ddpg ddqn td3 --agents 1 64 1024 4096 2>&1 | tee -a "$log" ;;
+    breakdown) python3 -m benchmarks.breakdown --task ddqn ddpg td3 --agents 1 64 1024 4096 2>&1 | tee -a "$log" ;;
     anchors) python3 benchmarks/anchors.py --agents 1 64 1024 --steps 2000 2>&1 | grep -vi warn | tee -a "$log" ;;
     replay) python3 benchmarks/replay_cost.py --agents 1024 2>&1 | tee -a "$log" ;;
     fuse) python3 benchmarks/fuse_cost.py --grid pendulum_shaped 2>&1 | grep -v "^memory\|^compiling\|^graph " \

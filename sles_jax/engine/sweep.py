@@ -109,6 +109,7 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
             "command": sys.argv if progress else None, "started": datetime.now().isoformat(timespec="seconds"),
             "device": results.device_description(), "versions": results.versions(),
             "tensorboard": tensorboard, "graphs": [{"static": vars(s), "agents": idx} for s, idx, _ in groups],
+            "devices": placement.count,
             "batches": batches,
             "agents": [c.to_dict() for c in resolved]}
     results.write_json(run_dir / "config.json", meta)
@@ -135,7 +136,10 @@ def resume_sweep(run_dir: str | Path, *, progress: bool = True,
     groups = group_configs(configs)
     if [idx for _, idx, _ in groups] != [g["agents"] for g in meta["graphs"]]:
         raise ConfigError(f"{str(run_dir)!r}: its graphs do not match its agents (config.json was edited?)")
-    placement = Placement(graphs=[len(indices) for _, indices, _ in groups])
+    # the devices it started on, so its checkpoints' padded agent axis reads back (runs from before the
+    # engine made a CPU device per core used one CPU device)
+    cpu = jax.devices()[0].platform == "cpu"
+    placement = Placement(jax.devices()[:meta.get("devices", 1 if cpu else len(jax.devices()))])
     graphs = [runner.prepare(g, static, indices, group, placement)
               for g, (static, indices, group) in enumerate(groups)]
     print(f"resuming {meta['grid']} in {run_dir}", file=sys.stderr)

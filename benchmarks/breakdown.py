@@ -66,8 +66,11 @@ def _timed(fn) -> float:
 
 
 def step_cost(train, carry, hp) -> dict:
-    """XLA's cost analysis of one vmapped learning step (global step past warm-up), per agent."""
-    agents = jax.tree.leaves(carry.agents)[0].shape[0]
+    """XLA's cost analysis of one vmapped learning step (global step past warm-up), per agent.
+
+    A program sharded over devices is analysed per device: its share of the agents."""
+    leaf = jax.tree.leaves(carry.agents)[0]
+    agents = leaf.shape[0] / len(leaf.sharding.device_set)
     cost = train.step.lower(carry.agents, hp, jnp.int32(0)).compile().cost_analysis()
     cost = cost[0] if isinstance(cost, (list, tuple)) else cost
     return {"flops": cost.get("flops", 0.0) / agents, "bytes": cost.get("bytes accessed", 0.0) / agents}

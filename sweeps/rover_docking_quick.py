@@ -4,6 +4,7 @@
 6 CPU minutes; this quick grid swaps in the start curriculum and the docking
 reward of ``rover_docking``.  It does not reach it either (0 of 4 agents in
 5.5 minutes, benchmarks/RESULTS.md): a smoke run of the method, not a result.
+``rover_demo_quick`` (demonstrations of the scripted expert) does reach it.
 """
 from sles_jax.engine.grid import Grid
 from sweeps.rover_docking import GRID as DOCKING

@@ -13,7 +13,8 @@ episodes, the expert in 95.6 %, and a clone of the expert on the sensed
 state alone docks from 91 % of held-out starts.  Tests and the docking-rate
 evaluation (benchmarks/rover_docking.py, 500 steps) start from the thesis's
 distribution and drive the learner only.  3 seeds x 1000 episodes: 8.5 minutes
-on the 2-core CPU; kinematic docking 0.885, MJX 0.753 (benchmarks/RESULTS.md).
+on the 2-core CPU; docking from held-out thesis starts 0.885 kinematic / 0.753 MJX (seeds 0-2),
+0.899 / 0.773 over seeds 0-5 (benchmarks/RESULTS.md).
 """
 from sles_jax.engine.grid import Grid
 from sweeps.rover_docking import GRID as DOCKING

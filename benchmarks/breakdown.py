@@ -126,14 +126,13 @@ def op_scopes(hlo_text: str) -> dict:
             if opcode not in ("while", "conditional", "call")}
 
 
-def profile_shares(chunk, carry, hp) -> tuple[dict, float, object]:
-    """Share of the profiled op time per scope over one chunk call, and that time in seconds: ``(shares,
-    op seconds, carry)``; the chunk's wall time beyond the op time is the runtime's dispatch between ops."""
+def profile_shares(chunk, carry, hp) -> tuple[dict, float]:
+    """Share of the profiled op time per scope over one chunk call (which consumes ``carry``), and that time
+    in seconds; the chunk's wall time beyond the op time is the runtime's dispatch between ops."""
     scopes = op_scopes(chunk.as_text())
     with tempfile.TemporaryDirectory() as tmp:
         jax.profiler.start_trace(tmp)
-        carry, m = chunk(carry, hp)
-        jax.block_until_ready(m)
+        jax.block_until_ready(chunk(carry, hp))
         jax.profiler.stop_trace()
         [path] = glob.glob(f"{tmp}/**/*.xplane.pb", recursive=True)
         data = ProfileData.from_file(path)
@@ -145,7 +144,7 @@ def profile_shares(chunk, carry, hp) -> tuple[dict, float, object]:
                 if op in scopes:
                     total[scopes[op]] += event.duration_ns
     whole = sum(total.values()) or 1
-    return {s: total[s] / whole for s in (*SCOPES, "other")}, whole / 1e9, carry
+    return {s: total[s] / whole for s in (*SCOPES, "other")}, whole / 1e9
 
 
 def main() -> None:
@@ -160,8 +159,7 @@ def main() -> None:
     big, small = matmul_rate(), small_matmul_rate()
     print(f"device: {device_description()}; large matmul (NumPy, 2048^2 float32) {big:.0f} GFLOP/s; "
           f"vmapped small matmuls (JAX, 1024 x 64x64 @ 64x128) {small:.0f} GFLOP/s\n")
-    columns = ("eval", "learner_update", "replay_sample", "relabel", "replay_update", "replay_add", "act", "env",
-               "freeze", "keys", "other")
+    columns = (*SCOPES, "other")
     print("| task | agents | agent-steps/s | MFLOP / agent-step | kB / agent-step | GFLOP/s | of large matmul | "
           "op us / agent-step | "
           + " | ".join(columns) + " |")
@@ -173,7 +171,7 @@ def main() -> None:
             cost = step_cost(train, carry, hp)
             carry, m = chunk(carry, hp)  # warm
             jax.block_until_ready(m)
-            shares, op_s, _ = profile_shares(chunk, carry, hp)
+            shares, op_s = profile_shares(chunk, carry, hp)
             gflops = cost["flops"] * rate / 1e9
             print(f"| {task} | {agents} | {rate:,.0f} | {cost['flops'] / 1e6:.2f} | {cost['bytes'] / 1e3:.0f} | "
                   f"{gflops:.1f} | {gflops / big:.0%} | {op_s / (agents * args.steps) * 1e6:.1f} | "

@@ -33,6 +33,14 @@ class Placement:
         self.agents = NamedSharding(self.mesh, PartitionSpec("agents"))
         self.replicated = NamedSharding(self.mesh, PartitionSpec())
 
+    @classmethod
+    def dividing(cls, agents: int) -> "Placement":
+        """On one host, the most devices that divide ``agents`` (a search's exchanges span the whole axis)."""
+        devices = jax.devices()
+        if jax.process_count() == 1:
+            devices = devices[:max(d for d in range(1, len(devices) + 1) if agents % d == 0)]
+        return cls(devices)
+
     @property
     def count(self) -> int:
         return len(self.devices)

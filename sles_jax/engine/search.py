@@ -252,10 +252,7 @@ def run_search(grid: Grid, space: Space, options: Options = Options(), *, overri
     agents = [base.replace(seed=base.seed + options.seed * n + i, **coder.values(first_point[i])) for i in range(n)]
     static, resolved = resolve_group(agents + [agents[0].replace(**{k: v}) for k, v in extremes])
     configs = resolved[:n]
-    devices = jax.devices()
-    if jax.process_count() == 1:  # exchanges span the whole agent axis: as many devices as divide it
-        devices = devices[:max(d for d in range(1, len(devices) + 1) if n % d == 0)]
-    placement = Placement(devices)
+    placement = Placement.dividing(n)
     if n % placement.count:
         raise ConfigError(f"invalid --agents {n}: must be a multiple of the device count ({placement.count}), "
                           "since exchanges run across the whole agent axis")

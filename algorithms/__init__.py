@@ -2,7 +2,7 @@
 
 Learners register here, one module each (``LEARNERS``); a learner module
 declares what the rest of the system needs from it
-(``algorithms.declare.LearnerModule``).  Adding a learner is a new module and
+(``sles_jax.declare.LearnerModule``).  Adding a learner is a new module and
 one line below.
 """
 from __future__ import annotations

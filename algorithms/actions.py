@@ -17,7 +17,8 @@ Replay memories store the learner's action; rewards see the environment's.  An
 expert's environment action (demonstrations, ``algorithms/demonstrations.py``)
 maps back to the learner's by ``from_env`` in the two like pairings (the index
 itself; the bounds scaled onto ``[-1, 1]``); the mixed pairings quantise, so
-they have no inverse.
+they have no inverse.  Which pairings a config may use is the engine's rule
+(``sles_jax/engine/compose.py``): a discrete learner drives one actuator only.
 """
 from __future__ import annotations
 
@@ -25,23 +26,10 @@ from typing import Any, NamedTuple
 
 import jax.numpy as jnp
 
-import algorithms
-import envs_mjx
-from algorithms.declare import Field
+from sles_jax.declare import Field
 
 FIELDS = (Field("discrete_actions", 21, "DQN/DDQN outputs on a continuous env (3.4.3: 21 torques)", static=True,
                 check=lambda v: None if v >= 2 else "must be >= 2"),)
-
-
-def check(cfg):
-    """A discrete learner spreads its K outputs over one actuator's range; it cannot drive several."""
-    env = envs_mjx.get(cfg.env)
-    learner = algorithms.get(algorithms.family_of(cfg.algorithm))
-    if learner.DISCRETE and env.ACTION == "continuous" and env.action_size(cfg) > 1:
-        continuous = [a for m in algorithms.learners() if not m.DISCRETE for a in m.ALGORITHMS]
-        return (f"invalid algorithm {cfg.algorithm!r} for {cfg.env}: its {env.action_size(cfg)} actuators need a "
-                f"continuous learner ({', '.join(continuous)})")
-    return None
 
 
 class Actions(NamedTuple):

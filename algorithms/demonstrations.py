@@ -18,31 +18,31 @@ transitions -- observation, executed action, the agent's reward, next
 observation -- enter the same replay memory as the learner's own, so the
 critic learns what the expert's actions are worth; each is marked
 ``Transition.demo`` and keeps the expert's action before the noise
-(``Transition.expert_action``).  Optionally (``bc_weight`` > 0, DDPG) the actor
+(``Transition.expert_action``).  Optionally (``bc_weight`` > 0, a learner that
+declares ``CLONES``: DDPG, TD3) the actor
 is also pulled towards those actions (behaviour cloning, Nair et al. 2018, without their Q-filter:
-``algorithms/ddpg.py``).  Cloning the executed actions instead
+``algorithms/actor_critic.py``).  Cloning the executed actions instead
 would copy the OU noise, which the state reveals (``benchmarks/rover_probes.py
 clone``: a clone of the real rover's expert fitted on its OU-noised runs docks
 from 91 % of held-out thesis starts with its clean actions as targets and from
 58 % with the executed ones; fitted on its noiseless runs, from 14 %).  The greedy
-tests always drive the learner.
+tests always drive the learner.  Which configs may use demonstrations is the
+engine's rule (``sles_jax/engine/compose.py``).
 """
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
 
-import algorithms
-import envs_mjx
-from algorithms.declare import Derived, Field, nonneg, unit
+from sles_jax.declare import Derived, Field, env_hook, nonneg, unit
 
 FIELDS = (
     Field("demo_prob", 0.0, "share of training episodes the env's expert drives (demonstrations into replay)",
           check=unit),
     Field("demo_episodes", 0, "demo_prob falls linearly to 0 over this many episodes (0: constant)",
           check=nonneg),
-    Field("bc_weight", 0.0, "DDPG: behaviour cloning of the expert's actions, weighed against mean |Q|",
-          check=nonneg),
+    Field("bc_weight", 0.0, "behaviour cloning of the expert's actions, weighed against mean |Q| (learners "
+          "that declare CLONES: DDPG, TD3)", check=nonneg),
 )
 DERIVED = (Derived("demos", bool, lambda configs: any(c.demo_prob > 0 for c in configs), group=True),)
 STREAM = 0x0DE3  # folded into an episode's reset key for its draw
@@ -50,22 +50,7 @@ STREAM = 0x0DE3  # folded into an episode's reset key for its draw
 
 def has_expert(env, cfg) -> bool:
     """Whether environment module ``env`` has an expert for this config (its optional ``has_expert(cfg)``)."""
-    return hasattr(env, "expert_action") and getattr(env, "has_expert", lambda cfg: True)(cfg)
-
-
-def check(cfg):
-    if cfg.bc_weight > 0 and (cfg.algorithm != "ddpg" or cfg.demo_prob == 0):
-        return f"invalid bc_weight {cfg.bc_weight}: needs algorithm ddpg and demo_prob > 0 (else bc_weight 0)"
-    if cfg.demo_prob == 0:
-        return None
-    env = envs_mjx.get(cfg.env)
-    if not has_expert(env, cfg):
-        which = " for this config" if hasattr(env, "expert_action") else ""
-        return f"invalid demo_prob {cfg.demo_prob}: {cfg.env} has no expert{which} (demo_prob must be 0)"
-    if algorithms.get(algorithms.family_of(cfg.algorithm)).DISCRETE != (env.ACTION == "discrete"):
-        return (f"invalid demo_prob {cfg.demo_prob}: {cfg.algorithm}'s actions cannot hold {cfg.env}'s "
-                f"{env.ACTION} expert actions (demo_prob must be 0)")
-    return None
+    return env_hook(env, "expert_action") is not None and env_hook(env, "has_expert")(cfg)
 
 
 def share(hp, episode) -> jax.Array:

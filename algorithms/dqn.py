@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from algorithms.declare import Derived, Field, nonneg
+from sles_jax.declare import Derived, Field, nonneg
 from algorithms.learner import Learner, adam_step, deterministic, masked_mean, soft_update
 from algorithms.networks import MLP
 
@@ -29,6 +29,7 @@ ALGORITHMS = ("dqn", "ddqn")
 DISCRETE = True
 PASSES = 8  # network passes per minibatch row of one update (memory estimate)
 FIELDS = (Field("lr", 1e-3, "Adam learning rate (DQN/DDQN)", check=nonneg),)
+DEFAULTS = {"exploration": "eg"}  # the rest is table 3.1 (the shared fields' own defaults)
 DERIVED = (Derived("double", np.float32, lambda cfg: cfg.algorithm == "ddqn"),)  # DDQN: 1, DQN: 0
 
 

@@ -19,7 +19,13 @@ every episode start, ``act(state, key, action, action_mask, hp, t) -> (action, s
   ``ou_theta = 1`` it is i.i.d. Gaussian noise of std ``ou_sigma`` (TD3's);
   ``oua`` -- OU annealed (eq. 3.2): the noise times ``f(t)``, linear 1 -> 0
   over ``explore_steps``;
-  ``none`` -- the behaviour action as it is (SAC explores by sampling its own policy).
+  ``none`` -- the behaviour action as it is (SAC explores by sampling its own policy);
+  ``gauss`` -- i.i.d. Gaussian noise ``N(0, gauss_sigma^2)`` added, clipped to
+  ``[-1, 1]`` (TD3's, Fujimoto et al. 2018 sec. 6.1: sigma 0.1).
+
+With ``random_warmup`` the warm-up steps (before the first gradient step) act
+uniformly at random instead, whatever the method (:func:`uniform_action`): the
+purely exploratory start of TD3 and SAC.
 
 epsilon anneals linearly ``eps_start -> eps_end`` over ``explore_steps``
 (thesis 3.3: e = episodes x steps per episode).
@@ -31,7 +37,7 @@ from typing import Any, Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from algorithms.declare import Field, nonneg, positive_or_auto, unit
+from sles_jax.declare import Derived, Field, nonneg, positive_or_auto, unit
 
 
 class Method(NamedTuple):
@@ -57,7 +63,15 @@ FIELDS = (
     Field("ou_theta", 0.15, "OU mean reversion theta (table 3.1)", check=nonneg),
     Field("ou_mu", 0.0, "OU mean mu"),
     Field("ou_sigma", 0.2, "OU volatility sigma", check=nonneg),
+    Field("gauss_sigma", 0.1, "std of gauss exploration noise (TD3: 0.1)", check=nonneg),
+    Field("random_warmup", False, "warm-up steps act uniformly at random (TD3's and SAC's start steps)"),
 )
+DERIVED = (  # a graph computes only the methods its agents use, and draws warm-up actions only if one takes them
+    Derived("explorations", tuple, lambda configs: tuple(sorted({c.exploration for c in configs})), group=True),
+    Derived("warmup_random", bool, lambda configs: any(c.random_warmup for c in configs), group=True),
+)
+EGC_COIN, EGC_UNIFORM, OU_NOISE = range(3)  # the streams of split(key, 3) every continuous step draws
+GAUSS_STREAM = 0x6A55  # folded into the step's key for gauss noise
 
 
 def linear_schedule(start, end, horizon, t):
@@ -95,9 +109,9 @@ def eg(key, action, action_mask, noise, hp, t):
 
 def egc(key, action, action_mask, noise, hp, t):
     """epsilon-greedy continuous (eq. 3.1): every dimension uniform in [-1, 1] with probability epsilon."""
-    k_coin, k_uniform, _ = jax.random.split(key, 3)  # the third key drives the OU process
-    uniform = jax.random.uniform(k_uniform, action.shape, minval=-1.0, maxval=1.0)
-    return jnp.where(jax.random.uniform(k_coin) < epsilon(hp, t), uniform, action)
+    keys = jax.random.split(key, 3)  # the third drives the OU process
+    uniform = jax.random.uniform(keys[EGC_UNIFORM], action.shape, minval=-1.0, maxval=1.0)
+    return jnp.where(jax.random.uniform(keys[EGC_COIN]) < epsilon(hp, t), uniform, action)
 
 
 def ou(key, action, action_mask, noise, hp, t):
@@ -112,36 +126,52 @@ def none(key, action, action_mask, noise, hp, t):
     return action
 
 
+def gauss(key, action, action_mask, noise, hp, t):
+    noise = hp.gauss_sigma * jax.random.normal(jax.random.fold_in(key, GAUSS_STREAM), action.shape)
+    return jnp.clip(action + noise, -1.0, 1.0)
+
+
+def uniform_action(key, action, action_mask):
+    """A uniform draw from the learner's action space: a valid index, or ``U[-1, 1]^d``."""
+    if jnp.issubdtype(action.dtype, jnp.integer):
+        return random_action(key, action_mask).astype(action.dtype)
+    return jax.random.uniform(key, action.shape, minval=-1.0, maxval=1.0)
+
+
 METHODS = (
     Method("eg", True, eg),
     Method("egc", False, egc),
     Method("ou", False, ou),
     Method("oua", False, oua),
     Method("none", False, none),
+    Method("gauss", False, gauss),
 )
 
 
-def _kind(discrete: bool) -> Exploration:
+def _kind(discrete: bool, used: tuple | None) -> Exploration:
+    """The methods of one learner kind; the graph computes only ``used`` ones (None: all of the kind)."""
     methods = [m for m in METHODS if m.discrete == discrete]
-    fns = [m.act for m in methods]
+    names = tuple(m.name for m in methods)
+    run = [(names.index(m.name), m.act) for m in methods if used is None or m.name in used]
 
     def act(noise, key, action, action_mask, hp, t):
-        if not discrete:  # one OU process per agent, advanced every step (split(key, 3)[2], as egc leaves it)
-            noise = ou_step(noise, jax.random.split(key, 3)[2], hp.ou_theta, hp.ou_mu, hp.ou_sigma)
-        if len(fns) == 1:
-            return fns[0](key, action, action_mask, noise, hp, t), noise
-        outs = [f(key, action, action_mask, noise, hp, t) for f in fns]
-        return jnp.select([hp.exploration == i for i in range(len(outs) - 1)], outs[:-1], outs[-1]), noise
+        if not discrete:  # one OU process per agent, advanced every step (the stream egc leaves it)
+            noise = ou_step(noise, jax.random.split(key, 3)[OU_NOISE], hp.ou_theta, hp.ou_mu, hp.ou_sigma)
+        outs = [f(key, action, action_mask, noise, hp, t) for _, f in run]
+        if len(outs) == 1:
+            return outs[0], noise
+        return jnp.select([hp.exploration == i for i, _ in run[:-1]], outs[:-1], outs[-1]), noise
 
     if discrete:
-        return Exploration(tuple(m.name for m in methods), lambda size: (), lambda state: state, act)
-    return Exploration(tuple(m.name for m in methods), lambda size: jnp.zeros((size,), jnp.float32),
-                       jnp.zeros_like, act)
+        return Exploration(names, lambda size: (), lambda state: state, act)
+    return Exploration(names, lambda size: jnp.zeros((size,), jnp.float32), jnp.zeros_like, act)
 
 
-EPSILON_GREEDY = _kind(True)
-CONTINUOUS_NOISE = _kind(False)
+EPSILON_GREEDY = _kind(True, None)
+CONTINUOUS_NOISE = _kind(False, None)
 
 
-def for_learner(discrete: bool) -> Exploration:
-    return EPSILON_GREEDY if discrete else CONTINUOUS_NOISE
+def for_learner(discrete: bool, used: tuple | None = None) -> Exploration:
+    """The exploration bundle of a learner kind, computing the ``used`` methods (a graph's
+    ``static.explorations``; None: every method of the kind)."""
+    return _kind(discrete, None if used is None else tuple(used))

@@ -6,7 +6,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from algorithms.declare import Field, positive, unit
+from sles_jax.declare import Field, positive, unit
 
 
 class Learner(NamedTuple):
@@ -23,12 +23,12 @@ def deterministic(greedy):
     return lambda params, obs, action_mask, key: greedy(params, obs, action_mask)
 
 
-FIELDS = (  # every learner's (table 3.1)
+FIELDS = (  # every learner's (table 3.1); a learner may declare its own defaults for them (DEFAULTS)
     Field("hidden", (64, 128), "hidden layer sizes, e.g. 64,128 (table 3.1)", static=True, type=tuple,
           check=lambda v: None if all(h >= 1 for h in v) else "every layer needs >= 1 unit"),
     Field("batch_size", 64, "minibatch size (masked inside max_batch)", check=positive),
     Field("gamma", 0.98, "discount factor", check=unit),
-    Field("tau", 1e-3, "soft target update factor (DDQN, DDPG)", check=unit),
+    Field("tau", 1e-3, "soft target update factor (DDQN, DDPG, TD3, SAC)", check=unit),
 )
 
 

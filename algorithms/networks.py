@@ -10,7 +10,7 @@ from typing import Sequence
 import flax.linen as nn
 import jax.numpy as jnp
 
-from algorithms.declare import Field
+from sles_jax.declare import Field
 
 FIELDS = (  # the map every network input goes through (obs || goal)
     Field("input_scale", 1.0, "network input x -> input_scale * x + input_shift (bits as +-1: 2, -1)"),

@@ -4,8 +4,8 @@ Gaussian actor, twin critics and an automatically tuned entropy temperature.
 Actor: ``hidden`` ReLU layers, then a mean and a log-std per action dimension
 (log-std clipped to [-20, 2]); ``a = tanh(u)``, ``u ~ N(mean, std^2)``, and by the
 change of variables (appendix C) ``log pi(a|s) = log N(u) - sum log(1 - tanh(u)^2)``.
-Critics as TD3's (``algorithms/td3.py``: DDPG's critic twice, stacked), with a
-target copy moved by ``tau``; no target actor.  Per gradient step, on the
+Critics as TD3's (``algorithms/actor_critic.py``: two critics stacked, the action
+joining at the input), with a target copy moved by ``tau``; no target actor.  Per gradient step, on the
 agent's masked minibatch, ``a' ~ pi(s')`` and ``a~ ~ pi(s)`` reparametrised:
 
 * ``y = r + gamma (1 - terminal) (min_i Qi'(s', a') - alpha log pi(a'|s'))``;
@@ -19,6 +19,13 @@ Gaussian (``act``), which is its exploration, so its default exploration
 method is ``none``; EGC, OU and OUA can still be laid on top of that sample,
 annealed as the thesis does (``exploration=egc|ou|oua``).  The greedy policy
 (tests, ``load_policy``, ``serve``, ``export``) is ``tanh(mean)``.
+
+Defaults (:data:`DEFAULTS`) are the paper's (appendix D, table 1): Adam at 3e-4
+for actor, critics and temperature, tau 5e-3, gamma 0.99, minibatch 256, two
+hidden layers of 256 ReLU units, target entropy ``-dim A``.  The paper states no
+start steps; the first 1 000 steps act uniformly at random before any update,
+as TD3's paper does (sec. 6.1) and SAC's common implementations (Spinning Up,
+Stable-Baselines3) do.
 """
 from __future__ import annotations
 
@@ -28,22 +35,24 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from algorithms import ddpg, td3
-from algorithms.declare import Field, above_zero, nonneg
+from algorithms import actor_critic
 from algorithms.learner import Learner, adam_step, masked_mean, soft_update
 from algorithms.networks import MLP
+from sles_jax.declare import Field, above_zero, nonneg
 
 ALGORITHMS = ("sac",)
 DISCRETE = False
 PASSES = 28  # TD3's passes, the actor's sampling on s and s', and the reparametrised actor loss
-DEFAULT_EXPLORATION = "none"
-FIELDS = ddpg.FIELDS + (
+FIELDS = actor_critic.FIELDS + (
     Field("alpha_lr", 3e-4, "SAC: learning rate of the entropy temperature", check=nonneg),
     Field("init_alpha", 1.0, "SAC: entropy temperature at the start", check=above_zero),
     Field("entropy_scale", 1.0, "SAC: target entropy = -entropy_scale x action dimensions"),
     Field("autotune", True, "SAC: learn the temperature (false: alpha stays init_alpha)"),
 )
-check = ddpg.check
+DEFAULTS = {"actor_lr": 3e-4, "critic_lr": 3e-4, "tau": 5e-3, "gamma": 0.99, "batch_size": 256,
+            "hidden": (256, 256), "critic_action_layer": 0, "exploration": "none", "warmup_steps": 1000,
+            "random_warmup": True}
+check = actor_critic.check
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
 
 
@@ -68,10 +77,10 @@ def squashed_gaussian(out: jax.Array, key: jax.Array):
     return jnp.tanh(u), jnp.sum(log_normal - log_det, axis=-1)
 
 
-def make(hidden, action_size: int) -> Learner:
+def make(hidden, action_size: int, critic_action_layer: int = 0) -> Learner:
     """SAC learner with ``hidden`` layers in all networks and an ``action_size``-dim action."""
     actor = MLP(hidden=tuple(hidden), out=2 * action_size)
-    critics = td3.twins(hidden)
+    critics = actor_critic.twins(hidden, critic_action_layer)
     optimizer = optax.scale_by_adam()
 
     def init(key, obs_example, hp) -> State:

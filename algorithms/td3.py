@@ -1,9 +1,10 @@
 """TD3 (Fujimoto et al. 2018, algorithm 1): DDPG with twin critics, delayed actor updates and
 target-policy smoothing.
 
-Networks as DDPG's (``algorithms/ddpg.py``: tanh actor; critics with the action
-joining at the second hidden layer), the two critics stacked on a leading axis.
-Per gradient step, on the agent's masked minibatch:
+Networks (``algorithms/actor_critic.py``): a tanh actor; two critics stacked on a
+leading axis, the action joining at the input (``critic_action_layer`` 0, the
+paper's appendix C; DDPG's joins at the second layer).  Per gradient step, on
+the agent's masked minibatch:
 
 * target action ``a' = clip(mu'(s') + clip(eps, -noise_clip, noise_clip), -1, 1)``,
   ``eps ~ N(0, target_noise^2)`` (target-policy smoothing, sec. 5.3);
@@ -11,13 +12,18 @@ Per gradient step, on the agent's masked minibatch:
   sec. 4.2); with ``twin_q`` off, ``Q1'`` alone, DDPG's target;
 * both critics: ``mean w (y - Qi(s, a))^2`` plus ``l2 * sum ||W||^2`` over their kernels;
 * every ``policy_delay``-th step (sec. 5.2): the actor ascends ``Q1(s, mu(s))``
-  through the just-updated critic, and all targets move by ``tau``.
+  through the just-updated critic (with demonstrations, less ``bc_weight`` times
+  the cloning loss: TD3+BC, Fujimoto & Gu 2021), and all targets move by ``tau``.
 
 ``policy_delay``, ``target_noise``, ``noise_clip`` and ``twin_q`` are per-agent
 data, so TD3 variants share one graph; ``policy_delay=1, target_noise=0,
 twin_q=false`` is DDPG's update exactly (the second critic trains, unused).
-Exploration: the actor-critic methods of ``algorithms/exploration.py``; the
-paper's i.i.d. Gaussian noise N(0, 0.1^2) is ``ou`` with ``ou_theta=1, ou_sigma=0.1``.
+
+Defaults (:data:`DEFAULTS`) are the paper's (appendix C, table 3; sec. 6.1):
+Adam at 1e-3 for both networks, tau 5e-3, gamma 0.99, minibatch 100, hidden
+400-300 ReLU, exploration N(0, 0.1^2) (``gauss``), and a purely exploratory
+(uniform) policy for the first 1 000 steps before any update.  The paper's
+table lists 10^6 replay slots; the engine allocates no more than a run has steps.
 """
 from __future__ import annotations
 
@@ -27,21 +33,26 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from algorithms import ddpg
-from algorithms.declare import Field, nonneg, positive
-from algorithms.learner import Learner, adam_step, deterministic, masked_mean, soft_update, when
+from algorithms import actor_critic
+from algorithms.actor_critic import actor_objective
+from algorithms.learner import Learner, adam_step, deterministic, soft_update, when
 from algorithms.networks import MLP
+from sles_jax.declare import Field, nonneg, positive
 
 ALGORITHMS = ("td3",)
 DISCRETE = False
+CLONES = True  # the actor's loss takes behaviour cloning of demonstrations (bc_weight): TD3+BC
 PASSES = 24  # DDPG's 16, plus the second critic's forward and backward passes and its target
-FIELDS = ddpg.FIELDS + (
+FIELDS = actor_critic.FIELDS + (
     Field("policy_delay", 2, "TD3: critic updates per actor and target update", check=positive),
     Field("target_noise", 0.2, "TD3: std of the target-policy smoothing noise", check=nonneg),
     Field("noise_clip", 0.5, "TD3: the smoothing noise is clipped to +-noise_clip", check=nonneg),
     Field("twin_q", True, "TD3: target from the min of both critics (false: critic 1 alone, DDPG's)"),
 )
-check = ddpg.check
+DEFAULTS = {"actor_lr": 1e-3, "critic_lr": 1e-3, "tau": 5e-3, "gamma": 0.99, "batch_size": 100, "hidden": (400, 300),
+            "critic_action_layer": 0, "exploration": "gauss", "gauss_sigma": 0.1, "warmup_steps": 1000,
+            "random_warmup": True}
+check = actor_critic.check
 
 
 class State(NamedTuple):
@@ -52,40 +63,10 @@ class State(NamedTuple):
     updates: jax.Array  # int32, gradient steps taken (the actor moves when updates % policy_delay == 0)
 
 
-class Twins(NamedTuple):
-    """Two of DDPG's critics stacked on a leading axis (TD3, SAC)."""
-
-    critic: ddpg.Critic
-    init: Any  # (key, obs_example, action_size) -> stacked params
-    apply: Any  # (stacked params, obs, action) -> [2, batch]
-    step: Any  # (optimizer, params, opt_state, batch, y, weights, mask, hp) -> (params, opt_state, td of Q1, loss)
-
-
-def twins(hidden) -> Twins:
-    critic = ddpg.Critic(hidden=tuple(hidden))
-    apply = jax.vmap(critic.apply, in_axes=(0, None, None))
-
-    def init(key, obs_example, action_size):
-        return jax.vmap(lambda k: critic.init(k, obs_example, jnp.zeros((action_size,))))(jax.random.split(key))
-
-    def step(optimizer, params, opt_state, batch, y, weights, mask, hp):
-        """Both critics descend ``mean w (y - Qi(s, a))^2 + l2 sum ||W||^2``."""
-        def loss_fn(p):
-            td = y - apply(p, batch.obs, batch.action)
-            loss = sum(masked_mean(weights * td[i] ** 2, mask) for i in range(2))
-            return loss + hp.l2 * ddpg.l2_penalty(p), td[0]
-
-        (loss, td), grads = jax.value_and_grad(loss_fn, has_aux=True)(params)
-        params, opt_state = adam_step(optimizer, params, grads, opt_state, hp.critic_lr)
-        return params, opt_state, td, loss
-
-    return Twins(critic, init, apply, step)
-
-
-def make(hidden, action_size: int) -> Learner:
+def make(hidden, action_size: int, critic_action_layer: int = 0) -> Learner:
     """TD3 learner with ``hidden`` layers in all networks and an ``action_size``-dim action."""
     actor = MLP(hidden=tuple(hidden), out=action_size, tanh_output=True)
-    critics = twins(hidden)
+    critics = actor_critic.twins(hidden, critic_action_layer)
     optimizer = optax.scale_by_adam()
 
     def init(key, obs_example, hp) -> State:
@@ -111,21 +92,22 @@ def make(hidden, action_size: int) -> Learner:
 
         def delayed_update(x):
             """The actor's step through critic 1, then both targets (every ``policy_delay``-th update)."""
-            critic_params, actor_params, actor_opt, target, obs, mask, actor_lr, tau = x
+            critic_params, actor_params, actor_opt, target, batch, mask, hp = x
             first = jax.tree.map(lambda w: w[0], critic_params)
 
             def actor_loss(p):
-                return -masked_mean(critics.critic.apply(first, obs, actor.apply(p, obs)), mask)
+                action = actor.apply(p, batch.obs)
+                return actor_objective(critics.critic.apply(first, batch.obs, action), action, batch, mask, hp)
 
             grads = jax.grad(actor_loss)(actor_params)
-            actor_params, actor_opt = adam_step(optimizer, actor_params, grads, actor_opt, actor_lr)
+            actor_params, actor_opt = adam_step(optimizer, actor_params, grads, actor_opt, hp.actor_lr)
             params = {"actor": actor_params, "critic": critic_params}
-            return actor_params, actor_opt, soft_update(target, params, tau)
+            return actor_params, actor_opt, soft_update(target, params, hp.tau)
 
         delayed = state.updates % jnp.maximum(hp.policy_delay, 1) == 0
         actor_params, actor_opt, target = when(
             delayed, delayed_update, (state.params["actor"], state.actor_opt, state.target),
-            (critic_params, state.params["actor"], state.actor_opt, state.target, batch.obs, mask, hp.actor_lr, hp.tau))
+            (critic_params, state.params["actor"], state.actor_opt, state.target, batch, mask, hp))
         params = {"actor": actor_params, "critic": critic_params}
         return State(params, target, actor_opt, critic_opt, state.updates + 1), td, loss
 

@@ -31,7 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from algorithms.declare import Field, nonneg, positive, positive_or_auto
+from sles_jax.declare import Field, nonneg, positive, positive_or_auto
 
 FIELDS = (
     Field("n", 8, "bit-flip vector length", check=positive),
@@ -57,6 +57,13 @@ class Params(NamedTuple):
 class State(NamedTuple):
     bits: jax.Array  # uint8[n_max]
     goal: jax.Array  # uint8[n_max], this episode's goal
+
+
+def sample_observations(params: Params, count: int, rng) -> np.ndarray:
+    """``count`` random bit vectors of the task's length, padding 0 (the int8 export's calibration)."""
+    obs = (rng.random((count, params.target.shape[0])) < 0.5).astype(np.float32)
+    obs[:, int(params.n):] = 0
+    return obs
 
 
 def default_config() -> dict:

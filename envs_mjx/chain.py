@@ -19,7 +19,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from algorithms.declare import Field
+from sles_jax.declare import Field
 
 OBS_DTYPE = jnp.uint8
 HAS_TERMINAL = True

@@ -19,8 +19,9 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from algorithms.declare import Field, above_zero
+from sles_jax.declare import Field, above_zero
 
 G, M, L, DT, MAX_SPEED = 10.0, 1.0, 1.0, 0.05, 8.0
 OBS_DTYPE = jnp.float32
@@ -69,6 +70,12 @@ def action_bounds(params: Params):
 
 def observe(state: State) -> jax.Array:
     return jnp.stack([jnp.cos(state.theta), jnp.sin(state.theta), state.theta_dot]).astype(OBS_DTYPE)
+
+
+def sample_observations(params: Params, count: int, rng) -> np.ndarray:
+    """``count`` observations at a uniform angle and angular velocity in [-8, 8] rad/s (Gymnasium's bound)."""
+    theta, dot = rng.uniform(-np.pi, np.pi, count), rng.uniform(-MAX_SPEED, MAX_SPEED, count)
+    return np.stack([np.cos(theta), np.sin(theta), dot], 1).astype(np.float32)
 
 
 def reset(params: Params, key: jax.Array) -> tuple[State, jax.Array]:

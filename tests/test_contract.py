@@ -8,9 +8,9 @@ import pytest
 import algorithms
 import envs_mjx
 from algorithms import exploration
-from algorithms.declare import EnvironmentModule, ExplorationMethod, LearnerModule, ReplayMemory
 from algorithms.replay import get as replay_get
-from sles_jax.engine.config import FIELDS, Config, group_configs, stack_hparams
+from sles_jax.declare import ENV_HOOKS, EnvironmentModule, ExplorationMethod, LearnerModule, ReplayMemory, env_hook
+from sles_jax.engine.config import FIELDS, LEARNER_DEFAULTS, Config, group_configs, stack_hparams, validate
 from sles_jax.engine.train import make_train
 
 # Each registered environment with a config that runs it small, and a learner that fits its actions.
@@ -113,11 +113,43 @@ def test_terminal_state_restarts_the_task_within_the_episode():
     assert set(np.flatnonzero(data.reward[:size] == 1.0)) == set(terminal)
 
 
+@pytest.mark.parametrize("env", envs_mjx.ENVS)
+def test_optional_environment_hooks_keep_their_contract(env):
+    """Each optional hook an environment has (``ENV_HOOKS``) answers as declared; without it, what stands in."""
+    module = envs_mjx.get(env)
+    static, cfg = static_and_hp(env)
+    hp = jax.tree.map(lambda x: jnp.asarray(x)[0], stack_hparams([cfg]))
+    params = module.params_from(static, hp)
+    trained = env_hook(module, "training_params")(static, hp)
+    assert jax.tree.structure(trained) == jax.tree.structure(params)
+    expert = env_hook(module, "expert_action")
+    assert (expert is None) == (not hasattr(module, "expert_action"))
+    assert env_hook(module, "has_expert")(cfg) in (True, False)
+    if expert is not None:
+        state, obs = module.reset(params, jax.random.PRNGKey(0))
+        action, memory = expert(params, state, obs, jnp.int32(0), jax.random.PRNGKey(1))
+        shape = () if module.ACTION == "discrete" else (module.action_size(static),)
+        assert jnp.shape(action) == shape and jnp.asarray(memory).dtype == jnp.int32
+    sampler = env_hook(module, "sample_observations")
+    if sampler is not None:
+        obs = sampler(params, 64, np.random.default_rng(0))
+        assert obs.shape == (64, module.obs_size(static)) and obs.dtype == np.float32 and np.isfinite(obs).all()
+        assert not np.array_equal(obs, sampler(params, 64, np.random.default_rng(1)))
+    assert set(ENV_HOOKS) == {"training_params", "expert_action", "has_expert", "sample_observations"}
+
+
 @pytest.mark.parametrize("family", algorithms.LEARNERS)
 def test_every_learner_follows_the_contract(family):
     module = algorithms.get(family)
     assert isinstance(module, LearnerModule)
     assert {f.name for f in module.FIELDS} <= set(FIELDS)
+    defaults = getattr(module, "DEFAULTS", {})
+    assert set(defaults) <= set(LEARNER_DEFAULTS)
+    for algorithm in module.ALGORITHMS:  # its defaults make a valid config, and an unset field takes them
+        env = "bitflip" if module.DISCRETE else "pendulum"
+        cfg = Config(env=env, algorithm=algorithm)
+        validate(cfg)
+        assert all(getattr(cfg, k) == (tuple(v) if isinstance(v, list) else v) for k, v in defaults.items())
 
 
 def test_every_exploration_method_and_memory_follows_the_contract():

@@ -4,7 +4,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from algorithms import ddpg
+from algorithms import actor_critic, ddpg
 from algorithms.replay import Transition
 from sles_jax.engine.config import Config, hparams
 
@@ -22,11 +22,14 @@ def np_actor(params, s):
     return np.tanh(np_dense(p["Dense_2"], h))
 
 
-def np_critic(params, s, a):
-    """The state through layer 1, the action joining at layer 2 (Lillicrap et al.)."""
+def np_critic(params, s, a, action_layer=1):
+    """Two ReLU layers and a linear output; the action joins after ``action_layer`` of them (DDPG: the state
+    through layer 1, the action joining at layer 2, Lillicrap et al.; TD3 and SAC: at the input)."""
     p = params["params"]
-    h = np.maximum(np_dense(p["Dense_0"], s), 0)
-    h = np.maximum(np_dense(p["Dense_1"], np.concatenate([h, a], -1)), 0)
+    h = s
+    for i in range(2):
+        h = np.concatenate([h, a], -1) if i == action_layer else h
+        h = np.maximum(np_dense(p[f"Dense_{i}"], h), 0)
     return np_dense(p["Dense_2"], h)[..., 0]
 
 
@@ -114,4 +117,4 @@ def test_actor_output_in_range_and_l2_penalty():
     assert out.shape == (7, 2) and float(jnp.abs(out).max()) <= 1.0
     p = state.params["critic"]["params"]
     by_hand = sum(float(jnp.sum(p[f"Dense_{i}"]["kernel"] ** 2)) for i in range(3))
-    assert float(ddpg.l2_penalty(state.params["critic"])) == pytest.approx(by_hand, rel=1e-6)
+    assert float(actor_critic.l2_penalty(state.params["critic"])) == pytest.approx(by_hand, rel=1e-6)

@@ -54,7 +54,7 @@ def test_behaviour_cloning_counts_the_demonstrations_only():
     """Rows: two expert steps (|(0.5, -1) - (0, 0)|^2 = 1.25, |(1, 1) - (0, 0)|^2 = 2), a learner's step (0, however
     far), a masked-off expert step; the target is the expert's own action (0, 0), not the executed (1, 1).  Mean
     over the 3 rows in the mask: 3.25 / 3."""
-    from algorithms.ddpg import behaviour_cloning
+    from algorithms.actor_critic import behaviour_cloning
     from algorithms.replay import Transition
 
     actor = jnp.array([[0.5, -1.0], [1.0, 1.0], [-1.0, -1.0], [-1.0, -1.0]])

@@ -1,8 +1,13 @@
-"""The package layering: the engine stands alone; components know nothing of the engine."""
+"""The package layering: the engine stands alone; the components know nothing of the engine or of each other.
+
+``sles_jax/declare.py`` is the vocabulary they share (fields, protocols, optional env hooks): it imports
+nothing of the project, and it is the one module of ``sles_jax`` the components may import.
+"""
 import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+PROJECT = ("sles_jax", "algorithms", "envs_mjx", "sweeps", "benchmarks")
 
 
 def imports_of(path: Path) -> set[str]:
@@ -17,11 +22,14 @@ def imports_of(path: Path) -> set[str]:
     return out
 
 
-def offenders(package: str, forbidden: tuple[str, ...]) -> list[str]:
+def offenders(package: str, forbidden: tuple[str, ...], allowed: tuple[str, ...] = ()) -> list[str]:
+    """``package``'s imports of ``forbidden`` modules (or their submodules), except the ``allowed`` ones."""
+    under = lambda name, prefixes: any(name == p or name.startswith(p + ".") for p in prefixes)
+    paths = [ROOT / package] if package.endswith(".py") else sorted((ROOT / package).rglob("*.py"))
     bad = []
-    for path in sorted((ROOT / package).rglob("*.py")):
+    for path in paths:
         for name in imports_of(path):
-            if any(name == f or name.startswith(f + ".") for f in forbidden):
+            if under(name, forbidden) and not under(name, allowed):
                 bad.append(f"{path.relative_to(ROOT)} imports {name}")
     return bad
 
@@ -30,14 +38,33 @@ def test_the_engine_imports_neither_the_analyses_nor_the_robot_side():
     assert offenders("sles_jax/engine", ("sles_jax.thesis", "sles_jax.robot", "sles_jax.sweep", "sweeps")) == []
 
 
-def test_components_import_nothing_from_sles_jax():
-    assert offenders("algorithms", ("sles_jax",)) == []
-    assert offenders("envs_mjx", ("sles_jax",)) == []
+def test_components_import_only_the_shared_vocabulary_from_sles_jax():
+    for package in ("algorithms", "envs_mjx"):
+        assert offenders(package, ("sles_jax",), allowed=("sles_jax.declare",)) == []
+
+
+def test_learners_and_environments_import_nothing_of_each_other():
+    assert offenders("algorithms", ("envs_mjx",)) == []
+    assert offenders("envs_mjx", ("algorithms",)) == []
+
+
+def test_the_vocabulary_imports_nothing_of_the_project():
+    assert offenders("sles_jax/declare.py", PROJECT) == []
+
+
+def test_no_learner_module_imports_another():
+    import algorithms
+
+    learners = tuple(f"algorithms.{name}" for name in algorithms.LEARNERS)
+    for name in algorithms.LEARNERS:
+        others = tuple(m for m in learners if m != f"algorithms.{name}")
+        assert offenders(f"algorithms/{name}.py", others) == [], name
 
 
 def test_the_checker_sees_an_offending_import(tmp_path):
-    """The test above can fail: an engine-style file importing the analyses is found, at any depth."""
+    """The tests above can fail: an engine-style file importing the analyses is found, at any depth, in both
+    spellings (``from algorithms import ddpg`` names ``algorithms.ddpg``)."""
     package = tmp_path / "pkg"
     package.mkdir()
-    (package / "m.py").write_text("def f():\n    from sles_jax.thesis import figures\n")
-    assert imports_of(package / "m.py") >= {"sles_jax.thesis", "sles_jax.thesis.figures"}
+    (package / "m.py").write_text("def f():\n    from sles_jax.thesis import figures\nfrom algorithms import ddpg\n")
+    assert imports_of(package / "m.py") >= {"sles_jax.thesis", "sles_jax.thesis.figures", "algorithms.ddpg"}

@@ -61,9 +61,9 @@ def test_soft_target_by_hand():
     k_next = jax.random.split(key)[0]
     a2, logp2 = np_squashed(np_actor_out(state.params["actor"], s2), f64(jax.random.normal(k_next, (5, 2))))
     twin = lambda i: jax.tree.map(lambda x: x[i], state.target["critic"])
-    soft = np.minimum(np_critic(twin(0), s2, a2), np_critic(twin(1), s2, a2)) - 0.5 * logp2
+    soft = np.minimum(np_critic(twin(0), s2, a2, 0), np_critic(twin(1), s2, a2, 0)) - 0.5 * logp2
     y = r + 0.9 * np.where(np.asarray(batch.terminal), 0.0, soft)
-    q1 = np_critic(jax.tree.map(lambda x: x[0], state.params["critic"]), s, a)
+    q1 = np_critic(jax.tree.map(lambda x: x[0], state.params["critic"]), s, a, 0)
     np.testing.assert_allclose(f64(td), y - q1, rtol=1e-4, atol=1e-4)
 
 

@@ -11,10 +11,10 @@ from test_ddpg import np_actor, np_critic, setup
 MASK = jnp.arange(5) < 3
 
 
-def td3_setup(**kw):
+def td3_setup(critic_action_layer=0, **kw):
     """A TD3 learner on DDPG's test batch, with hyperparameters ``kw``."""
     hp = hparams(Config(algorithm="td3", gamma=0.9, tau=0.2, actor_lr=1e-2, critic_lr=1e-2, batch_size=3, **kw))
-    learner = td3.make((4, 3), 2)
+    learner = td3.make((4, 3), 2, critic_action_layer=critic_action_layer)
     state = learner.init(jax.random.PRNGKey(5), jnp.zeros(3), hp)
     return hp, learner, state, setup()[3]
 
@@ -24,10 +24,11 @@ def critic(twins, i):
 
 
 def test_with_its_tricks_off_td3_is_ddpg():
-    """policy_delay 1, no smoothing noise, one critic's target: the actor, critic 1, the targets and the TD
-    errors move exactly as DDPG's update moves them from the same networks."""
+    """policy_delay 1, no smoothing noise, one critic's target, the action joining the critic at DDPG's layer:
+    the actor, critic 1, the targets and the TD errors move exactly as DDPG's update moves them from the same
+    networks."""
     ddpg_hp, ddpg_learner, ddpg_state, batch = setup()
-    hp, learner, state, _ = td3_setup(policy_delay=1, target_noise=0.0, twin_q=False)
+    hp, learner, state, _ = td3_setup(critic_action_layer=1, policy_delay=1, target_noise=0.0, twin_q=False)
     twins = jax.tree.map(lambda d, t: t.at[0].set(d), ddpg_state.params["critic"], state.params["critic"])
     target = jax.tree.map(lambda d, t: t.at[0].set(d), ddpg_state.target["critic"], state.target["critic"])
     state = state._replace(params={"actor": ddpg_state.params["actor"], "critic": twins},
@@ -51,10 +52,11 @@ def test_clipped_double_q_target_with_smoothing_by_hand():
     s, a, r, s2 = (f64(x) for x in (batch.obs, batch.action, batch.reward, batch.next_obs))
     eps = np.clip(0.3 * f64(jax.random.normal(key, batch.action.shape)), -0.1, 0.1)
     a2 = np.clip(np_actor(state.target["actor"], s2) + eps, -1, 1)
-    q2 = [np_critic(critic(state.target["critic"], i), s2, a2) for i in range(2)]
+    q2 = [np_critic(critic(state.target["critic"], i), s2, a2, action_layer=0) for i in range(2)]
     assert not np.allclose(q2[0], q2[1])  # the twins differ, so the min matters
     y = r + 0.9 * np.where(np.asarray(batch.terminal), 0.0, np.minimum(*q2))
-    np.testing.assert_allclose(f64(td), y - np_critic(critic(state.params["critic"], 0), s, a), rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(f64(td), y - np_critic(critic(state.params["critic"], 0), s, a, action_layer=0),
+                               rtol=1e-4, atol=1e-5)
 
 
 def test_actor_and_targets_move_every_policy_delay_th_update():

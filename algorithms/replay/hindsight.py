@@ -30,7 +30,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from algorithms.declare import Derived, Field, nonneg
+from sles_jax.declare import Derived, Field, nonneg
 from algorithms.replay import uniform
 
 MODES = ("none", "goal", "her", "hergd")  # hindsight=; hp.hindsight is the index

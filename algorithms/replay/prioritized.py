@@ -28,7 +28,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from algorithms.declare import Derived, Field, nonneg, unit
+from sles_jax.declare import Derived, Field, nonneg, unit
 from algorithms.replay import Replay, uniform
 from algorithms.replay import sumtree
 

@@ -11,7 +11,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from algorithms.declare import Derived, Field, positive, positive_or_auto
+from sles_jax.declare import Derived, Field, positive, positive_or_auto
 from algorithms.replay import Replay
 
 NAMES = ("expr",)

@@ -32,7 +32,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from algorithms.declare import Field, positive, unit
+from sles_jax.declare import Field, positive, unit
 from envs_mjx.rover import geometry as geo
 from envs_mjx.rover import expert
 from envs_mjx.rover import kinematic, sensors

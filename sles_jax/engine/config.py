@@ -1,4 +1,4 @@
-"""Run configuration, built from the components' own declarations (``algorithms.declare``).
+"""Run configuration, built from the components' own declarations (``sles_jax.declare``).
 
 A run is the thesis's 4-tuple ``(M, E, RM, RF)`` (eq. 3.3) plus schedule and
 hyperparameters.  The engine declares the selectors of that tuple and the
@@ -13,9 +13,18 @@ them.  From those declarations this module builds, once:
 * ``HParams``: the dynamic part as one array entry per agent (vmapped);
 
 and validation, type coercion and the ``--help`` table.  ``None`` means
-*auto*, resolved per agent (``explore_steps`` = episodes x steps, thesis 3.3;
-``exploration`` = the learner's default) or per graph (``max_batch`` = the
-largest ``batch_size``, ``n_max`` = the largest ``n``).
+*auto*, resolved per agent (``explore_steps`` = episodes x steps, thesis 3.3)
+or per graph (``max_batch`` = the largest ``batch_size``, ``n_max`` = the
+largest ``n``).
+
+Per-learner defaults: a learner module may declare ``DEFAULTS`` for fields
+every learner shares (TD3 and SAC take their papers' ``tau``, learning rates,
+exploration, warm-up, ...; DDPG and DQN keep the thesis's table 3.1, the
+fields' own defaults).  A config that leaves such a field unset (or sets it to
+``auto``) takes its learner's value as it is built, so ``Config(algorithm="td3").tau``
+is TD3's and a run's ``config.json`` records the value it ran with.  A run
+directory written before a field existed reads back with the field's own
+(declared) default, the behaviour it ran with (:func:`from_record`).
 """
 from __future__ import annotations
 
@@ -30,8 +39,9 @@ import algorithms
 import envs_mjx
 from algorithms import actions, demonstrations, exploration, learner, networks
 from algorithms import replay as replay_lib
-from algorithms.declare import Derived, Field, nonneg, positive
 from algorithms.replay import hindsight
+from sles_jax.declare import Derived, Field, nonneg, positive
+from sles_jax.engine import compose
 
 
 class ConfigError(ValueError):
@@ -47,19 +57,16 @@ def explorations(algorithm: str) -> tuple:
     return exploration.for_learner(algorithms.get(algorithms.family_of(algorithm)).DISCRETE).names
 
 
-def _default_exploration(cfg) -> str:
-    return getattr(_family(cfg), "DEFAULT_EXPLORATION", explorations(cfg.algorithm)[0])
-
-
 CORE = (  # the method RL = (M, E, RM, RF), thesis eq. 3.3, and the schedule
     Field("env", "bitflip", f"environment: {', '.join(envs_mjx.ENVS)}", static=True,
           choices=lambda cfg: envs_mjx.ENVS),
     Field("algorithm", "ddqn", "M: " + " | ".join(algorithms.algorithm_names())
           + " (one graph per learner family; DQN/DDQN share one, double is data)", dtype=None,
           choices=lambda cfg: algorithms.algorithm_names()),
-    Field("exploration", None, "E: eg (DQN/DDQN); egc | ou | oua | none (actor-critic); 'auto': the learner's",
-          type=str, dtype=np.int32, choices=lambda cfg: explorations(cfg.algorithm),
-          data=lambda cfg: explorations(cfg.algorithm).index(cfg.exploration), resolve=_default_exploration),
+    Field("exploration", None, "E: eg (DQN/DDQN); egc | ou | oua | gauss | none (actor-critic); 'auto': the "
+          "learner's", type=str, dtype=np.int32, choices=lambda cfg: explorations(cfg.algorithm),
+          data=lambda cfg: explorations(cfg.algorithm).index(cfg.exploration),
+          resolve=lambda cfg: explorations(cfg.algorithm)[0]),
     Field("replay", "expr", "RM memory: " + " | ".join(replay_lib.names())
           + " (a sum tree if any agent prioritizes)", dtype=None, choices=lambda cfg: replay_lib.names()),
     Field("hindsight", "none", "RM relabelling: none | goal (goal input only) | her | hergd", dtype=np.int32,
@@ -116,12 +123,55 @@ def _declared():
     return fields, owner, derived, checks
 
 
-FIELDS, OWNER, DERIVED, _CHECKS = _declared()
+def _learner_defaults(fields: dict) -> dict:
+    """field -> {learner family: its default}, for every field some learner declares in ``DEFAULTS``."""
+    out: dict = {}
+    for m in algorithms.learners():
+        family = m.__name__.split(".")[-1]
+        for name, value in getattr(m, "DEFAULTS", {}).items():
+            if name not in fields:
+                raise TypeError(f"learner {family} declares a default for {name!r}, which is no config field")
+            out.setdefault(name, {})[family] = coerce_declared(fields[name], value)
+    return out
+
+
+def coerce_declared(f: Field, value):
+    return tuple(value) if f.value_type is tuple else f.value_type(value)
+
+
+def _per_learner(fields: dict, defaults: dict) -> dict:
+    """``fields`` with every field a learner has a default for made 'auto': resolved from the agent's learner,
+    else the field's own default (else its own resolution, as ``exploration``'s first method of the kind)."""
+    out = dict(fields)
+    for name, by_family in defaults.items():
+        f = fields[name]
+
+        def resolve(cfg, name=name, by_family=by_family, own=f.default, own_resolve=f.resolve):
+            value = by_family.get(algorithms.family_of(cfg.algorithm), own)
+            return own_resolve(cfg) if value is None and own_resolve else value
+
+        out[name] = dataclasses.replace(f, default=None, type=f.value_type, resolve=resolve)
+    return out
+
+
+DECLARED, OWNER, DERIVED, _CHECKS = _declared()  # each field as its component declares it
+LEARNER_DEFAULTS = _learner_defaults(DECLARED)
+FIELDS = _per_learner(DECLARED, LEARNER_DEFAULTS)
 STATIC_FIELDS = tuple(n for n, f in FIELDS.items() if f.static)
 
 
 def _replace(self, **changes):
     return dataclasses.replace(self, **changes)
+
+
+def _take_learner_defaults(self):
+    """Fill the fields left unset (None) that the agent's learner has a default for."""
+    if self.algorithm not in algorithms.algorithm_names():
+        return  # validate() names the bad algorithm
+    family = algorithms.family_of(self.algorithm)
+    for name, by_family in LEARNER_DEFAULTS.items():
+        if getattr(self, name) is None:
+            object.__setattr__(self, name, by_family.get(family, DECLARED[name].default))
 
 
 def _to_dict(self) -> dict:
@@ -130,8 +180,9 @@ def _to_dict(self) -> dict:
 
 Config = dataclasses.make_dataclass(
     "Config", [(n, object, dataclasses.field(default=f.default)) for n, f in FIELDS.items()], frozen=True,
-    namespace={"replace": _replace, "to_dict": _to_dict,
-               "__doc__": "Everything one agent's run needs; ``--set key=value`` overrides any field."})
+    namespace={"replace": _replace, "to_dict": _to_dict, "__post_init__": _take_learner_defaults,
+               "__doc__": "Everything one agent's run needs; ``--set key=value`` overrides any field (unset "
+                          "ones take the learner's default where it declares one)."})
 Config.__module__ = __name__
 
 
@@ -160,9 +211,10 @@ class _StaticProperties:
 
 
 _GROUP_DERIVED = [d for d in DERIVED if d.group]
-# Defaults let a run directory written before a field existed still load (``Static(**saved)``).
+# Defaults let a run directory written before a field existed still load (``Static(**saved)``): the
+# field's own declared default, the behaviour before it existed.
 Static = dataclasses.make_dataclass(
-    "Static", [(n, object, dataclasses.field(default=FIELDS[n].default)) for n in STATIC_FIELDS]
+    "Static", [(n, object, dataclasses.field(default=DECLARED[n].default)) for n in STATIC_FIELDS]
     + [(d.name, object, dataclasses.field(default=False if d.dtype is bool else None)) for d in _GROUP_DERIVED],
     bases=(_StaticProperties,), frozen=True,
     namespace={"__doc__": "The shape-fixing part of a config: one compiled graph per distinct value."})
@@ -175,21 +227,37 @@ HParams.__doc__ = "The dynamic part of a config as arrays (one row per agent onc
 HParams.__module__ = __name__
 
 
+def show(value) -> str:
+    """A config value as ``--set`` takes it."""
+    return "auto" if value is None else ",".join(map(str, value)) if isinstance(value, tuple) else str(value)
+
+
 def describe_fields() -> str:
-    """A table of every config field, where it is declared, its kind, default and meaning (for ``--help``)."""
+    """A table of every config field, where it is declared, its kind, default and meaning (for ``--help``);
+    a field some learners set otherwise names their defaults."""
     rows = []
-    for name, f in FIELDS.items():
-        default = "auto" if f.default is None else ",".join(map(str, f.default)) if isinstance(f.default, tuple) \
-            else f.default
+    for name, f in DECLARED.items():
         kind = "static" if f.static else "dynamic"
-        rows.append(f"  {name:<18} {kind:<8} {str(default):<10} {f.help}  [{OWNER[name]}]")
+        others = "; ".join(f"{family} {show(v)}" for family, v in LEARNER_DEFAULTS.get(name, {}).items()
+                           if v != f.default)
+        rows.append(f"  {name:<19} {kind:<8} {show(f.default):<10} {f.help}  [{OWNER[name]}]"
+                    + (f"  (learner defaults: {others})" if others else ""))
     return "\n".join(rows)
 
 
+def learner_defaults(family: str) -> dict:
+    """The fields learner ``family`` sets otherwise than their own defaults, with its values."""
+    return {name: v for name, by_family in LEARNER_DEFAULTS.items()
+            if (v := by_family.get(family, DECLARED[name].default)) != DECLARED[name].default}
+
+
 def describe_components() -> str:
-    """The registered components of each kind (for ``--list``)."""
+    """The registered components of each kind (for ``--list``), with each learner's own defaults."""
     learners = ", ".join(f"{m.__name__.split('.')[-1]} ({'/'.join(m.ALGORITHMS)})" for m in algorithms.learners())
+    own = [f"  {family:<17} " + ", ".join(f"{k}={show(v)}" for k, v in learner_defaults(family).items())
+           for family in algorithms.LEARNERS if learner_defaults(family)]
     return "\n".join([f"learners (M)        {learners}",
+                      "learner defaults    (where a learner differs from the field's own, --help)", *own,
                       f"exploration (E)     {', '.join(m.name for m in exploration.METHODS)}",
                       f"replay (RM)         {', '.join(replay_lib.names())}; hindsight {', '.join(hindsight.MODES)}",
                       "environments (RF)   " + "; ".join(f"{e} ({', '.join(envs_mjx.get(e).REWARDS)})"
@@ -281,6 +349,16 @@ def validate(cfg) -> None:
         applies = (not where.startswith(("learner ", "env ")) or module in (learner_module, env))
         if applies and (msg := module.check(cfg)):
             raise ConfigError(msg)
+    if msg := compose.check(cfg):
+        raise ConfigError(msg)
+
+
+def from_record(record: dict):
+    """The ``Config`` a run directory recorded (``config.json``'s agent entry).  A field it lacks was added
+    after the run: it takes the field's own declared default, the behaviour the run had, not a learner's."""
+    values = {k: coerce(k, v) for k, v in record.items()}
+    missing = {n: DECLARED[n].default for n in FIELDS if n not in values and n in LEARNER_DEFAULTS}
+    return Config(**{**missing, **values})
 
 
 def group_key(cfg) -> tuple:

@@ -3,7 +3,8 @@
 An axis is a config field with a list of values, or a named list of dicts
 that set several fields together (e.g. ``"method": [{"algorithm": "ddpg",
 "exploration": "ou"}, ...]``, for combinations that are not a product).
-Precedence, lowest first: ``Config`` defaults, the environment's
+Precedence, lowest first: ``Config`` defaults (the agent's learner's own where
+it declares one, ``algorithms/<learner>.py: DEFAULTS``), the environment's
 ``default_config()``, the grid's ``base``, the grid's ``axes``, then the
 user's overrides (``--set``).  An override of a field replaces every axis
 that sets it by the single value.  Agent seeds are ``seed + 0 .. seed + seeds - 1``.

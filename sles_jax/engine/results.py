@@ -25,7 +25,7 @@ import jax
 import numpy as np
 from flax import traverse_util
 
-from sles_jax.engine.config import Config, ConfigError, coerce
+from sles_jax.engine.config import ConfigError, from_record
 
 PACKAGES = ("jax", "jaxlib", "flax", "optax", "chex", "numpy", "mujoco", "mujoco-mjx")
 
@@ -167,10 +167,10 @@ def read_config(run_dir: Path) -> dict:
     return meta
 
 
-def agent_configs(meta: dict) -> list[Config]:
+def agent_configs(meta: dict) -> list:
     """The resolved ``Config`` of every agent recorded in a run's ``config.json``."""
     try:
-        return [Config(**{k: coerce(k, v) for k, v in a.items()}) for a in meta["agents"]]
+        return [from_record(a) for a in meta["agents"]]
     except ConfigError as e:
         raise ConfigError(f"config.json: {e}") from None
 

@@ -9,6 +9,7 @@ import jax
 import numpy as np
 from tqdm import tqdm
 
+import envs_mjx
 from sles_jax.engine import memory
 from sles_jax.engine.checkpoint import Checkpoints, Resume
 from sles_jax.engine.config import Config, Static, stack_hparams
@@ -16,7 +17,7 @@ from sles_jax.engine.fuse import fuse
 from sles_jax.engine.interrupt import Interrupted, Interrupts
 from sles_jax.engine.placement import Placement, pad_agents
 from sles_jax.engine.progress import ProgressLog
-from sles_jax.engine.train import Train, components, make_train
+from sles_jax.engine.train import Train, make_train
 
 
 @dataclass
@@ -62,7 +63,7 @@ def prepare(index: int, static: Static, agents: list, configs: list[Config], pla
 
 
 def estimate(graph: Graph) -> memory.Estimate:
-    env = components(graph.static).env
+    env = envs_mjx.get(graph.static.env)
     return memory.estimate(graph.static, graph.abstract_carry, len(graph.configs), env.obs_size(graph.static))
 
 

@@ -174,6 +174,13 @@ def _check_range(key, dim, field_) -> None:
         raise ConfigError(f"invalid log-uniform range for {key}: its low bound {dim.low:g} must be > 0")
 
 
+def _one_graph(key, configs, base) -> None:
+    for c in configs:
+        if group_key(c) != group_key(base):
+            raise _error(key, f"{key}={getattr(c, key)} needs another compiled graph than {key}="
+                              f"{getattr(base, key)} (another learner family); search within one")
+
+
 def encode(space: Space, base) -> tuple[Coder, list]:
     """Check ``space`` against the ``base`` config; return its :class:`Coder` and its extremes
     (``(key, value)`` for every choice value and range bound), over which the graph's 'auto' static
@@ -199,6 +206,7 @@ def encode(space: Space, base) -> tuple[Coder, list]:
                 raise ConfigError(f"empty search choice for {key}: give at least one value")
             values = tuple(coerce(key, v) for v in dim.values)
             configs = [base.replace(**{key: v}) for v in values]
+            _one_graph(key, configs, base)
             for c in configs:
                 validate(c)
             rows = [hparams(c)._asdict() for c in configs]
@@ -223,10 +231,7 @@ def encode(space: Space, base) -> tuple[Coder, list]:
             if n in owner:
                 raise ConfigError(f"search keys {owner[n]!r} and {key!r} both set the per-agent value {n!r}")
             owner[n] = key
-        for c in configs:
-            if group_key(c) != group_key(base):
-                raise _error(key, f"{key}={getattr(c, key)} needs another compiled graph than {key}="
-                                  f"{getattr(base, key)} (another learner family); search within one")
+        _one_graph(key, configs, base)
         columns.append(cols)
         corners += configs
         extremes += [(key, getattr(c, key)) for c in configs]

@@ -1,32 +1,42 @@
-"""The training loop of algorithms 3-5 as one compiled, vmapped graph.
+"""The training loop of algorithms 3-5 as one compiled, vmapped graph, composed of stages.
 
-``make_train(static)`` returns ``Train(init, chunk)``:
+``make_train(static)`` returns ``Train(init, chunk, evaluate, step)``:
 
 * ``init(hparams, keys) -> Carry``: every agent's learner, replay memory,
   exploration state and environment, from per-agent hyperparameters and keys.
 * ``chunk(carry, hparams) -> (carry, metrics)``: advances every agent by
-  ``static.chunk_episodes`` episodes.  Per step and agent: explore -> env step
-  -> reward (the agent's RF, thesis 3.1) -> store -> a gradient step on every
-  ``train_every``-th step (the thesis: every step) once ``warmup_steps`` have
-  passed.  After every ``eval_every``-th episode the greedy policy runs
-  ``eval_episodes`` episodes inside the graph.
+  ``static.chunk_episodes`` episodes (:func:`run_episode`, vmapped over agents).
 
-NaN isolation: an agent whose loss or parameters become non-finite keeps its
-last finite parameters from that step on (``diverged_at`` records the step);
-the other agents never see it, since nothing crosses the agent axis.
+An agent's step (:func:`step`) is a composition of module-level stages, each a
+pure function of the graph's :class:`Loop` (its static config and components)
+and explicit state, each testable alone:
 
-The host calls the same compiled ``chunk`` over and over (progress, metrics,
-checkpoints between calls); a sweep's graphs (one per ``Static``) are compiled
-together as one executable (``engine/fuse.py``).  Schedules
-(warm-up, evaluation) depend only on the shared step counter, so their
-``lax.cond``s stay real branches under ``vmap``.
+* :func:`act` -- the learner's behaviour action; an expert's instead in a
+  demonstration episode (``algorithms/demonstrations.py``); the exploration
+  method on top (E); a uniform draw in the warm-up with ``random_warmup``;
+* :func:`env_step` -- the environment's step and the agent's reward (RF,
+  thesis 3.1, from what it senses), and whether the goal was reached (HERGD);
+* :func:`store` -- the transition into the replay memory (RM);
+* :func:`learn` -- on a learning step (after ``warmup_steps``, every
+  ``train_every``-th): a masked minibatch, HER's relabelling, the learner's
+  update (M), the priorities;
+* :func:`restart` -- a terminal state restarts the task inside the episode window;
+* :func:`guard` -- NaN isolation: an agent whose loss or parameters become
+  non-finite keeps its last finite parameters from that step on
+  (``diverged_at`` records the step); nothing crosses the agent axis, so the
+  other agents never see it;
+* :func:`evaluate` -- after every ``eval_every``-th episode, ``eval_episodes``
+  greedy episodes inside the graph.
 
-With goal inputs (``static.goal_input``) the networks see ``obs || goal``
-(``algorithms/replay/hindsight.py`` says which goal), and sampled minibatches
-are relabelled by HER before the update.  With demonstrations (``static.demos``)
-an episode may be driven by the environment's expert instead of the learner,
-its actions perturbed by the agent's exploration (``algorithms/demonstrations.py``);
-its transitions enter the same replay memory.
+Schedules (warm-up, evaluation) depend only on the shared step counter, so
+their ``lax.cond``s stay real branches under ``vmap``.  The host calls the
+same compiled ``chunk`` over and over (progress, metrics, checkpoints between
+calls); a sweep's graphs (one per ``Static``) are compiled together as one
+executable (``engine/fuse.py``).  With goal inputs (``static.goal_input``) the
+networks see ``obs || goal`` (``algorithms/replay/hindsight.py`` says which goal).
+
+Random streams: a step splits the agent's key into :data:`STEP_KEYS` and draws
+from those through the named streams below; the same seed gives the same run.
 """
 from __future__ import annotations
 
@@ -38,7 +48,13 @@ import jax.numpy as jnp
 import envs_mjx
 from algorithms import actions as actions_lib, demonstrations, exploration, networks, replay as replay_lib
 from algorithms.replay import Transition, hindsight
+from sles_jax.declare import env_hook
 from sles_jax.engine.config import Static
+
+STEP_KEYS = ("carry", "act", "env", "reset", "learn")  # jax.random.split(agent.key, 5), in this order
+ACT_LEARNER, ACT_EXPERT, ACT_WARMUP = 1, 2, 3  # fold_in(act key, .): the learner's own sampling, the expert's, warm-up
+LEARN_UPDATE = 2  # fold_in(learn key, .): the learner's update (its sampling: split(learn key) -> sample, relabel)
+EVAL_STREAM = 1  # fold_in(agent key, .): the greedy test episodes
 
 
 class AgentState(NamedTuple):
@@ -66,222 +82,318 @@ class Train(NamedTuple):
     step: Any = None  # (agents, hparams, t) -> (agents, (reward, loss)): every agent's step at global step t
 
 
+class Loop(NamedTuple):
+    """A graph's static config and its components: what every stage reads."""
+
+    static: Static
+    env: Any  # the environment module
+    actions: actions_lib.Actions
+    learner: Any  # algorithms.learner.Learner
+    memory: replay_lib.Replay
+    explore: exploration.Exploration
+    rewards: tuple  # the environment's reward functions, indexed by hp.reward
+
+
+def learner_statics(static: Static) -> dict:
+    """The learner module's own static fields (e.g. ``critic_action_layer``), as ``make`` takes them."""
+    return {f.name: getattr(static, f.name) for f in static.learner.FIELDS if f.static}
+
+
+def loop_of(static: Static) -> Loop:
+    """The environment, action mapping, learner (M), replay memory (RM), exploration (E) and rewards (RF)."""
+    env = envs_mjx.get(static.env)
+    actions = actions_lib.make(env, static, static.discrete)
+    learner = static.learner.make(static.hidden, actions.size, **learner_statics(static))
+    return Loop(static, env, actions, learner, replay_lib.get(static.prioritized),
+                exploration.for_learner(static.discrete, static.explorations), tuple(env.REWARDS.values()))
+
+
 def tree_where(cond, a, b):
     return jax.tree.map(lambda x, y: jnp.where(cond, x, y), a, b)
 
 
-class Components(NamedTuple):
-    env: Any  # the environment module
-    actions: actions_lib.Actions
-    learner: Any
-    net_input: Any  # (obs, goal_in or None, hp) -> network input
-    features: Any  # (obs, goal, hp, discovered) -> network input while acting
+def net_input(obs, goal_in, hp):
+    """``obs`` (``|| goal_in`` with goal inputs) through the input map (``networks.input_map``)."""
+    x = obs.astype(jnp.float32)
+    if goal_in is not None:
+        x = jnp.concatenate([x, goal_in.astype(jnp.float32)], axis=-1)
+    return networks.input_map(x, hp)
 
 
-def components(static: Static) -> Components:
-    """The environment, action mapping, learner (M) and network input of a static config."""
-    env = envs_mjx.get(static.env)
-    actions = actions_lib.make(env, static, static.discrete)
+def features(loop: Loop, obs, goal, hp, discovered):
+    """The networks' input while acting: the observation and, with goal inputs, the goal they are shown."""
+    return net_input(obs, hindsight.goal_input(goal, hp, discovered) if loop.static.goal_input else None, hp)
 
-    def net_input(obs, goal_in, hp):
-        """``obs`` (``|| goal_in`` with goal inputs) through the input map (``networks.input_map``)."""
-        x = obs.astype(jnp.float32)
-        if goal_in is not None:
-            x = jnp.concatenate([x, goal_in.astype(jnp.float32)], axis=-1)
-        return networks.input_map(x, hp)
 
-    def features(obs, goal, hp, discovered):
-        return net_input(obs, hindsight.goal_input(goal, hp, discovered) if static.goal_input else None, hp)
+def reward(loop: Loop, hp, params, obs, action, next_obs, goal):
+    """The agent's reward function RF, chosen per agent by ``hp.reward``; ``action`` as the env takes it."""
+    return jax.lax.switch(hp.reward, loop.rewards, params, obs, action, next_obs, goal)
 
-    return Components(env, actions, static.learner.make(static.hidden, actions.size), net_input, features)
+
+def training_params(loop: Loop, hp):
+    """The task as training episodes start it (an env's optional ``training_params``: a curriculum)."""
+    return env_hook(loop.env, "training_params")(loop.static, hp)
+
+
+def goal_of(loop: Loop, params, env_state):
+    """The goal stored with transitions and fed to the networks; nothing without goal inputs."""
+    return loop.env.goal(params, env_state) if loop.static.goal_input else None
+
+
+def learns(static: Static, t):
+    """Whether global step ``t`` takes a gradient step: after warm-up, every ``train_every``-th step."""
+    return (t >= static.warmup_steps) & ((t - static.warmup_steps) % static.train_every == 0)
+
+
+def init_agent(loop: Loop, hp, key) -> AgentState:
+    static, env, actions = loop.static, loop.env, loop.actions
+    params = env.params_from(static, hp)
+    key, k_net, k_env = jax.random.split(key, 3)
+    env_state, obs = env.reset(params, k_env)
+    goal = goal_of(loop, params, env_state)
+    action = jnp.zeros(() if actions.discrete else (actions.size,), actions.dtype)
+    demo = (jnp.bool_(False), action) if static.demos else (None, None)
+    example = Transition(obs, action, jnp.float32(0), obs, jnp.bool_(False), goal, jnp.int32(0), *demo)
+    x = features(loop, obs, goal, hp, jnp.bool_(False))
+    return AgentState(loop.learner.init(k_net, x, hp), loop.memory.init(example, static.slots),
+                      loop.explore.init(actions.size), env_state, obs, jnp.int32(0), jnp.bool_(False),
+                      jnp.int32(-1), key, jnp.int32(-1))
+
+
+class Acted(NamedTuple):
+    action: jax.Array  # what the agent executes, in the learner's action space
+    behaviour: jax.Array  # before exploration: the learner's action, or the expert's in a demonstration
+    explore: Any  # the exploration state after this step
+    expert: jax.Array  # the expert's memory after this step (-1: the learner drives)
+
+
+def act(loop: Loop, agent: AgentState, hp, t, key) -> Acted:
+    """The action the agent executes at global step ``t`` (thesis eq. 2.20-3.2 on the learner's action)."""
+    static, actions = loop.static, loop.actions
+    params = loop.env.params_from(static, hp)
+    mask = actions.mask(params)
+    x = features(loop, agent.obs, goal_of(loop, params, agent.env_state), hp, agent.discovered)
+    behaviour = loop.learner.act(agent.learner.params, x, mask, jax.random.fold_in(key, ACT_LEARNER))
+    expert = agent.expert
+    if static.demos:  # a demonstration episode: the env's expert acts instead (algorithms/demonstrations.py)
+        behaviour, expert = demonstrations.act(loop.env, actions, params, expert, agent.env_state, agent.obs,
+                                               behaviour, jax.random.fold_in(key, ACT_EXPERT))
+    action, explore_state = loop.explore.act(agent.explore, key, behaviour, mask, hp, t)
+    if static.warmup_random:  # TD3's and SAC's start steps: uniform actions until learning starts
+        uniform = exploration.uniform_action(jax.random.fold_in(key, ACT_WARMUP), action, mask)
+        action = jnp.where(hp.random_warmup & (t < static.warmup_steps) & (agent.expert < 0), uniform, action)
+    return Acted(action, behaviour, explore_state, expert)
+
+
+class Stepped(NamedTuple):
+    env_state: Any
+    next_obs: jax.Array
+    terminal: jax.Array  # bool: the task ended in this step (not a time limit)
+    reward: jax.Array  # the agent's reward (RF) for this step
+    discovered: jax.Array  # the agent's HERGD flag, set once a step reaches the environment's goal
+
+
+def env_step(loop: Loop, agent: AgentState, hp, action, key) -> Stepped:
+    """The environment executes ``action``; the agent rewards itself from what it senses (thesis 3.1)."""
+    env = loop.env
+    params = env.params_from(loop.static, hp)
+    env_action = loop.actions.to_env(action, params)
+    env_state, next_obs, terminal = env.step(params, agent.env_state, env_action, key)
+    goal = env.goal(params, agent.env_state)
+    r = reward(loop, hp, params, agent.obs, env_action, next_obs, goal)
+    discovered = agent.discovered | env.success(params, next_obs, goal)
+    return Stepped(env_state, next_obs, terminal, r, discovered)
+
+
+def transition(loop: Loop, agent: AgentState, hp, acted: Acted, stepped: Stepped) -> Transition:
+    """What the replay memory keeps of a step (with goal inputs the goal; in demonstrations the expert's action)."""
+    goal = goal_of(loop, loop.env.params_from(loop.static, hp), agent.env_state)
+    dtype = loop.actions.dtype
+    demo = (agent.expert >= 0, acted.behaviour.astype(dtype)) if loop.static.demos else (None, None)
+    return Transition(agent.obs, acted.action.astype(dtype), stepped.reward, stepped.next_obs, stepped.terminal,
+                      goal, agent.step, *demo)
+
+
+def store(loop: Loop, replay_state, item: Transition, hp):
+    with jax.named_scope("replay_add"):
+        return loop.memory.add(replay_state, item, hp)
+
+
+def _update(loop: Loop, agent: AgentState, replay_state, key, hp, t):
+    """One gradient step on a masked minibatch; returns what the replay's priority update needs."""
+    static = loop.static
+    params = loop.env.params_from(static, hp)
+    action_mask = loop.actions.mask(params)
+    k_sample, k_relabel = jax.random.split(key)
+    with jax.named_scope("replay_sample"):
+        batch, indices, weights = loop.memory.sample(replay_state, k_sample, static.max_batch, hp,
+                                                     t / static.total_steps)
+    if static.goal_input:
+        ring = replay_state.ring if static.prioritized else replay_state
+        rf = lambda o, a, o2, g: reward(loop, hp, params, o, loop.actions.to_env(a, params), o2, g)
+        with jax.named_scope("relabel"):
+            batch = hindsight.relabel(ring, batch, indices, k_relabel, hp, agent.discovered, rf,
+                                      static.steps_per_episode)
+    goal_in = batch.goal if static.goal_input else None  # relabelled: already the network's goal input
+    batch = batch._replace(obs=net_input(batch.obs, goal_in, hp), next_obs=net_input(batch.next_obs, goal_in, hp))
+    mask = jnp.arange(static.max_batch) < hp.batch_size
+    with jax.named_scope("learner_update"):
+        learner_state, td, loss = loop.learner.update(agent.learner, batch, weights, mask, action_mask, hp,
+                                                      jax.random.fold_in(key, LEARN_UPDATE))
+    return learner_state, indices, td, mask, loss
+
+
+def _no_update(loop: Loop, agent: AgentState, replay_state, key, hp, t):
+    zeros = jnp.zeros((loop.static.max_batch,))
+    return agent.learner, zeros.astype(jnp.int32), zeros, zeros.astype(jnp.bool_), jnp.float32(jnp.nan)
+
+
+def learn(loop: Loop, agent: AgentState, replay_state, key, hp, t):
+    """``(learner state, replay state, loss)`` after global step ``t``: a gradient step if :func:`learns`,
+    then the sampled slots' priorities; else as they were (loss NaN)."""
+    # The replay memory stays outside the cond, so its (large) buffers are never copied between branches.
+    learner_state, indices, td, used, loss = jax.lax.cond(
+        learns(loop.static, t), lambda *a: _update(loop, *a), lambda *a: _no_update(loop, *a),
+        agent, replay_state, key, hp, t)
+    with jax.named_scope("replay_update"):
+        replay_state = loop.memory.update(replay_state, indices, td, used, hp)
+    return learner_state, replay_state, loss
+
+
+def restart(loop: Loop, hp, stepped: Stepped, expert, key):
+    """``(env state, observation, expert memory)`` to go on from: a terminal state restarts the task inside
+    the fixed-length episode window (an expert driving the episode starts over)."""
+    if not loop.env.HAS_TERMINAL:
+        return stepped.env_state, stepped.next_obs, expert
+    reset_state, reset_obs = loop.env.reset(training_params(loop, hp), key)
+    return (tree_where(stepped.terminal, reset_state, stepped.env_state),
+            jnp.where(stepped.terminal, reset_obs, stepped.next_obs),
+            jnp.where(stepped.terminal & (expert >= 0), 0, expert))
+
+
+def live_step(loop: Loop, agent: AgentState, hp, t):
+    """One step of a live agent: act, environment and reward, store, learn, restart."""
+    with jax.named_scope("keys"):
+        key, k_act, k_env, k_reset, k_learn = jax.random.split(agent.key, len(STEP_KEYS))
+    with jax.named_scope("act"):
+        acted = act(loop, agent, hp, t, k_act)
+    with jax.named_scope("env"):
+        stepped = env_step(loop, agent, hp, acted.action, k_env)
+    replay_state = store(loop, agent.replay, transition(loop, agent, hp, acted, stepped), hp)
+    learner_state, replay_state, loss = learn(loop, agent._replace(discovered=stepped.discovered), replay_state,
+                                              k_learn, hp, t)
+    env_state, obs, expert = restart(loop, hp, stepped, acted.expert, k_reset)
+    agent = AgentState(learner_state, replay_state, acted.explore, env_state, obs, agent.step + 1,
+                       stepped.discovered, agent.diverged_at, key, expert)
+    return agent, (stepped.reward, loss)
+
+
+def guard(loop: Loop, before: AgentState, after: AgentState, r, loss, t):
+    """NaN isolation: ``(agent, reward, loss)``, the agent's parameters held at ``before``'s from the step its
+    loss or parameters turn non-finite (``diverged_at``), its reward and loss reading NaN from then on.
+
+    Only the parameters are held back (a small select): everything else of
+    a frozen agent -- its target networks, optimiser state, replay memory,
+    environment, exploration -- runs on unobserved, since nothing it does
+    reaches its actions, tests or saved policy again (a search's exchange
+    replaces the whole agent).
+    """
+    with jax.named_scope("freeze"):
+        finite = jnp.isfinite(loss) & jnp.isfinite(sum(jnp.sum(x) for x in jax.tree.leaves(after.learner.params)))
+        bad = (before.diverged_at < 0) & learns(loop.static, t) & ~finite
+        frozen = (before.diverged_at >= 0) | bad
+        params = tree_where(frozen, before.learner.params, after.learner.params)
+        agent = after._replace(learner=after.learner._replace(params=params),
+                               diverged_at=jnp.where(bad, t, before.diverged_at))
+    return agent, jnp.where(frozen, jnp.nan, r), jnp.where(frozen, jnp.nan, loss)
+
+
+def step(loop: Loop, agent: AgentState, hp, t):
+    """One agent's step at global step ``t``: :func:`live_step` under :func:`guard`."""
+    new, (r, loss) = live_step(loop, agent, hp, t)
+    agent, r, loss = guard(loop, agent, new, r, loss, t)
+    return agent, (r, loss)
+
+
+def evaluate(loop: Loop, agent: AgentState, hp):
+    """Greedy episodes: return (summed until a terminal state), steps to first success, solved."""
+    static, env, actions = loop.static, loop.env, loop.actions
+    params = env.params_from(static, hp)
+    mask = actions.mask(params)
+
+    def episode(key):
+        k_reset, key = jax.random.split(key)
+        env_state, obs = env.reset(params, k_reset)
+
+        def one(c, x):
+            env_state, obs, done, ret, first = c
+            i, k = x
+            goal = env.goal(params, env_state)
+            inputs = features(loop, obs, goal_of(loop, params, env_state), hp, agent.discovered)
+            action = actions.to_env(loop.learner.greedy(agent.learner.params, inputs, mask), params)
+            env_state2, obs2, terminal = env.step(params, env_state, action, k)
+            r = reward(loop, hp, params, obs, action, obs2, goal)
+            ret = ret + jnp.where(done, 0.0, r)
+            hit = ~done & (first < 0) & env.success(params, obs2, goal)
+            first = jnp.where(hit, i + 1, first)
+            return (env_state2, obs2, done | terminal, ret, first), None
+
+        steps = static.steps_per_episode
+        xs = (jnp.arange(steps), jax.random.split(key, steps))
+        init = (env_state, obs, jnp.bool_(False), jnp.float32(0), jnp.int32(-1))
+        (_, _, _, ret, first), _ = jax.lax.scan(one, init, xs)
+        return ret, first, env.solved(params, first)
+
+    keys = jax.random.split(jax.random.fold_in(agent.key, EVAL_STREAM), static.eval_episodes)
+    return jax.vmap(episode)(keys)
+
+
+def _no_evaluation(loop: Loop, agent: AgentState, hp):
+    e = loop.static.eval_episodes
+    return (jnp.full((e,), jnp.nan, jnp.float32), jnp.full((e,), -1, jnp.int32), jnp.zeros((e,), jnp.bool_))
+
+
+def run_episode(loop: Loop, agent: AgentState, hp, episode):
+    """Training episode ``episode`` (from 0) of one agent, then its greedy tests if one is due."""
+    static = loop.static
+    key, k_reset = jax.random.split(agent.key)
+    env_state, obs = loop.env.reset(training_params(loop, hp), k_reset)  # may differ from the tests' starts
+    expert = demonstrations.start(k_reset, hp, episode) if static.demos else jnp.int32(-1)
+    agent = agent._replace(env_state=env_state, obs=obs, step=jnp.int32(0), explore=loop.explore.reset(agent.explore),
+                           key=key, expert=expert)
+    ts = episode * static.steps_per_episode + jnp.arange(static.steps_per_episode)
+    agent, (rewards, losses) = jax.lax.scan(lambda a, t: step(loop, a, hp, t), agent, ts)
+    agent = agent._replace(replay=loop.memory.end_episode(agent.replay, hp))
+    do_eval = (episode + 1) % static.eval_every == 0
+    with jax.named_scope("eval"):
+        eval_return, eval_steps, eval_solved = jax.lax.cond(
+            do_eval, lambda a, h: evaluate(loop, a, h), lambda a, h: _no_evaluation(loop, a, h), agent, hp)
+    metrics = {
+        "train_return": rewards.sum(),
+        "loss": jnp.nanmean(losses),
+        "eval_return": eval_return,
+        "eval_steps_to_success": eval_steps,
+        "eval_solved": eval_solved,
+        "diverged": agent.diverged_at >= 0,
+        "demo": agent.expert >= 0,  # the env's expert drove this episode
+    }
+    return agent, metrics
 
 
 def make_train(static: Static) -> Train:
-    env, actions, learner, net_input, features = components(static)
-    memory = replay_lib.get(static.prioritized)
-    explore = exploration.for_learner(static.discrete)
-    reward_fns = tuple(env.REWARDS.values())
-    steps = static.steps_per_episode
-
-    def reward(hp, params, obs, action, next_obs, goal):
-        """The agent's reward function RF, chosen per agent by ``hp.reward``; ``action`` as the env takes it."""
-        return jax.lax.switch(hp.reward, reward_fns, params, obs, action, next_obs, goal)
-
-    def training_params(hp):
-        """The task as training episodes start it (an env's optional ``training_params``: a curriculum)."""
-        return getattr(env, "training_params", env.params_from)(static, hp)
-
-    def goal_of(params, env_state):
-        """The goal stored with transitions and fed to the networks; nothing without goal inputs."""
-        return env.goal(params, env_state) if static.goal_input else None
-
-    def init_agent(hp, key) -> AgentState:
-        params = env.params_from(static, hp)
-        key, k_net, k_env = jax.random.split(key, 3)
-        env_state, obs = env.reset(params, k_env)
-        goal = goal_of(params, env_state)
-        action = jnp.zeros(() if actions.discrete else (actions.size,), actions.dtype)
-        demo = (jnp.bool_(False), action) if static.demos else (None, None)
-        example = Transition(obs, action, jnp.float32(0), obs, jnp.bool_(False), goal, jnp.int32(0), *demo)
-        net_input = features(obs, goal, hp, jnp.bool_(False))
-        return AgentState(learner.init(k_net, net_input, hp), memory.init(example, static.slots),
-                          explore.init(actions.size), env_state, obs, jnp.int32(0), jnp.bool_(False),
-                          jnp.int32(-1), key, jnp.int32(-1))
-
-    def learns(t):
-        """Whether global step ``t`` takes a gradient step: after warm-up, every ``train_every``-th step."""
-        return (t >= static.warmup_steps) & ((t - static.warmup_steps) % static.train_every == 0)
-
-    def learn(agent: AgentState, replay_state, key, action_mask, hp, t):
-        """One gradient step on a masked minibatch; returns what the replay's priority update needs."""
-        params = env.params_from(static, hp)
-        k_sample, k_relabel = jax.random.split(key)
-        with jax.named_scope("replay_sample"):
-            batch, indices, weights = memory.sample(replay_state, k_sample, static.max_batch, hp,
-                                                    t / static.total_steps)
-        if static.goal_input:
-            ring = replay_state.ring if static.prioritized else replay_state
-            rf = lambda o, a, o2, g: reward(hp, params, o, actions.to_env(a, params), o2, g)
-            with jax.named_scope("relabel"):
-                batch = hindsight.relabel(ring, batch, indices, k_relabel, hp, agent.discovered, rf, steps)
-        goal_in = batch.goal if static.goal_input else None  # relabelled: already the network's goal input
-        batch = batch._replace(obs=net_input(batch.obs, goal_in, hp), next_obs=net_input(batch.next_obs, goal_in, hp))
-        mask = jnp.arange(static.max_batch) < hp.batch_size
-        with jax.named_scope("learner_update"):
-            learner_state, td, loss = learner.update(agent.learner, batch, weights, mask, action_mask, hp,
-                                                     jax.random.fold_in(key, 2))
-        return learner_state, indices, td, mask, loss
-
-    def skip_learning(agent, replay_state, key, action_mask, hp, t):
-        zeros = jnp.zeros((static.max_batch,))
-        return agent.learner, zeros.astype(jnp.int32), zeros, zeros.astype(jnp.bool_), jnp.float32(jnp.nan)
-
-    def agent_step(agent: AgentState, hp, t):
-        """One step; a diverged agent's parameters stay frozen and its reward and loss read NaN.
-
-        Only the parameters are held back (a small select): everything else of
-        a frozen agent -- its target networks, optimiser state, replay memory,
-        environment, exploration -- runs on unobserved, since nothing it does
-        reaches its actions, tests or saved policy again (a search's exchange
-        replaces the whole agent).
-        """
-        new, (r, loss) = live_step(agent, hp, t)
-        with jax.named_scope("freeze"):
-            finite = jnp.isfinite(loss) & jnp.isfinite(sum(jnp.sum(x) for x in jax.tree.leaves(new.learner.params)))
-            bad = (agent.diverged_at < 0) & learns(t) & ~finite
-            frozen = (agent.diverged_at >= 0) | bad
-            params = tree_where(frozen, agent.learner.params, new.learner.params)
-            agent = new._replace(learner=new.learner._replace(params=params),
-                                 diverged_at=jnp.where(bad, t, agent.diverged_at))
-        return agent, (jnp.where(frozen, jnp.nan, r), jnp.where(frozen, jnp.nan, loss))
-
-    def live_step(agent: AgentState, hp, t):
-        params = env.params_from(static, hp)
-        mask = actions.mask(params)
-        with jax.named_scope("keys"):
-            key, k_act, k_env, k_reset, k_learn = jax.random.split(agent.key, 5)
-        goal = goal_of(params, agent.env_state)
-        with jax.named_scope("act"):
-            x = features(agent.obs, goal, hp, agent.discovered)
-            behaviour = learner.act(agent.learner.params, x, mask, jax.random.fold_in(k_act, 1))
-            expert = agent.expert
-            if static.demos:  # a demonstration episode: the env's expert acts instead (algorithms/demonstrations.py)
-                behaviour, expert = demonstrations.act(env, actions, params, expert, agent.env_state, agent.obs,
-                                                       behaviour, jax.random.fold_in(k_act, 2))
-            action, explore_state = explore.act(agent.explore, k_act, behaviour, mask, hp, t)
-        with jax.named_scope("env"):
-            env_action = actions.to_env(action, params)
-            env_state, next_obs, terminal = env.step(params, agent.env_state, env_action, k_env)
-            r = reward(hp, params, agent.obs, env_action, next_obs, env.goal(params, agent.env_state))
-            discovered = agent.discovered | env.success(params, next_obs, env.goal(params, agent.env_state))
-        demo = (agent.expert >= 0, behaviour.astype(actions.dtype)) if static.demos else (None, None)
-        transition = Transition(agent.obs, action.astype(actions.dtype), r, next_obs, terminal, goal, agent.step,
-                                *demo)
-        with jax.named_scope("replay_add"):
-            replay_state = memory.add(agent.replay, transition, hp)
-        # The replay memory stays outside the cond, so its (large) buffers are never copied between branches.
-        learner_state, indices, td, used, loss = jax.lax.cond(
-            learns(t), learn, skip_learning, agent._replace(discovered=discovered), replay_state,
-            k_learn, mask, hp, t)
-        with jax.named_scope("replay_update"):
-            replay_state = memory.update(replay_state, indices, td, used, hp)
-        obs = next_obs
-        if env.HAS_TERMINAL:  # a terminal state restarts the task inside the fixed-length episode window
-            reset_state, reset_obs = env.reset(training_params(hp), k_reset)
-            env_state = tree_where(terminal, reset_state, env_state)
-            obs = jnp.where(terminal, reset_obs, next_obs)
-            expert = jnp.where(terminal & (expert >= 0), 0, expert)
-        agent = AgentState(learner_state, replay_state, explore_state, env_state, obs, agent.step + 1, discovered,
-                           agent.diverged_at, key, expert)
-        return agent, (r, loss)
-
-    def evaluate(agent: AgentState, hp):
-        """Greedy episodes: return (summed until a terminal state), steps to first success, solved."""
-        params = env.params_from(static, hp)
-        mask = actions.mask(params)
-
-        def episode(key):
-            k_reset, key = jax.random.split(key)
-            env_state, obs = env.reset(params, k_reset)
-
-            def step(c, x):
-                env_state, obs, done, ret, first = c
-                i, k = x
-                goal = env.goal(params, env_state)
-                net_input = features(obs, goal_of(params, env_state), hp, agent.discovered)
-                action = actions.to_env(learner.greedy(agent.learner.params, net_input, mask), params)
-                env_state2, obs2, terminal = env.step(params, env_state, action, k)
-                r = reward(hp, params, obs, action, obs2, goal)
-                ret = ret + jnp.where(done, 0.0, r)
-                hit = ~done & (first < 0) & env.success(params, obs2, goal)
-                first = jnp.where(hit, i + 1, first)
-                return (env_state2, obs2, done | terminal, ret, first), None
-
-            xs = (jnp.arange(steps), jax.random.split(key, steps))
-            init = (env_state, obs, jnp.bool_(False), jnp.float32(0), jnp.int32(-1))
-            (_, _, _, ret, first), _ = jax.lax.scan(step, init, xs)
-            return ret, first, env.solved(params, first)
-
-        keys = jax.random.split(jax.random.fold_in(agent.key, 1), static.eval_episodes)
-        return jax.vmap(episode)(keys)
-
-    def skip_eval(agent, hp):
-        e = static.eval_episodes
-        return (jnp.full((e,), jnp.nan, jnp.float32), jnp.full((e,), -1, jnp.int32),
-                jnp.zeros((e,), jnp.bool_))
-
-    def agent_episode(agent: AgentState, hp, episode):
-        key, k_reset = jax.random.split(agent.key)
-        env_state, obs = env.reset(training_params(hp), k_reset)  # may differ from the tests' starts
-        expert = demonstrations.start(k_reset, hp, episode) if static.demos else jnp.int32(-1)
-        agent = agent._replace(env_state=env_state, obs=obs, step=jnp.int32(0), explore=explore.reset(agent.explore),
-                               key=key, expert=expert)
-        ts = episode * steps + jnp.arange(steps)
-        agent, (rewards, losses) = jax.lax.scan(lambda a, t: agent_step(a, hp, t), agent, ts)
-        agent = agent._replace(replay=memory.end_episode(agent.replay, hp))
-        do_eval = (episode + 1) % static.eval_every == 0
-        with jax.named_scope("eval"):
-            eval_return, eval_steps, eval_solved = jax.lax.cond(do_eval, evaluate, skip_eval, agent, hp)
-        metrics = {
-            "train_return": rewards.sum(),
-            "loss": jnp.nanmean(losses),
-            "eval_return": eval_return,
-            "eval_steps_to_success": eval_steps,
-            "eval_solved": eval_solved,
-            "diverged": agent.diverged_at >= 0,
-            "demo": agent.expert >= 0,  # the env's expert drove this episode
-        }
-        return agent, metrics
+    """The graph of ``static``: its agents' init and chunk, vmapped over agents and jitted."""
+    loop = loop_of(static)
 
     def init(hparams, keys) -> Carry:
-        return Carry(jax.vmap(init_agent)(hparams, keys), jnp.int32(0))
+        return Carry(jax.vmap(lambda hp, k: init_agent(loop, hp, k))(hparams, keys), jnp.int32(0))
 
     def chunk(carry: Carry, hparams):
         def one_episode(carry: Carry, _):
-            agents, metrics = jax.vmap(agent_episode, in_axes=(0, 0, None))(carry.agents, hparams, carry.episode)
+            agents, metrics = jax.vmap(lambda a, hp: run_episode(loop, a, hp, carry.episode))(carry.agents, hparams)
             return Carry(agents, carry.episode + 1), metrics
 
         return jax.lax.scan(one_episode, carry, None, length=static.chunk_episodes)
 
-    return Train(init=jax.jit(init), chunk=jax.jit(chunk, donate_argnums=0), evaluate=jax.jit(jax.vmap(evaluate)),
-                 step=jax.jit(jax.vmap(agent_step, in_axes=(0, 0, None))))
+    return Train(init=jax.jit(init), chunk=jax.jit(chunk, donate_argnums=0),
+                 evaluate=jax.jit(jax.vmap(lambda a, hp: evaluate(loop, a, hp))),
+                 step=jax.jit(jax.vmap(lambda a, hp, t: step(loop, a, hp, t), in_axes=(0, 0, None))))

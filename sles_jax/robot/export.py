@@ -23,18 +23,21 @@ placeholder) is baked in.
 """
 from __future__ import annotations
 
+import functools
 import shutil
 import subprocess
 import sys
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from algorithms.replay import hindsight
+from sles_jax.declare import env_hook
 from sles_jax.engine import cli, results
 from sles_jax.engine.config import ConfigError, hparams
 from sles_jax.robot import quantize
@@ -59,7 +62,7 @@ class Exported:
     high: float
     count: int  # bins (DQN on a continuous env) or sections (DDPG on a discrete env)
     env: str = ""
-    bits: int = 0  # bit-flip: the agent's n (the rest of the observation is padding)
+    sample: Any = None  # (count, numpy Generator) -> observations: the env's sample_observations, or None
     int8: list = field(default_factory=list)  # quantize.Int8Layer per layer
 
     def inputs(self, obs: np.ndarray) -> np.ndarray:
@@ -70,25 +73,20 @@ class Exported:
 
 
 def random_observations(e: Exported, count: int, seed: int) -> np.ndarray:
-    """Observations drawn over the environment's whole range: random bits (bit-flip; padding 0), or a
-    uniform angle and angular velocity in [-8, 8] rad/s (the pendulum, as Gymnasium bounds it)."""
-    rng = np.random.default_rng(seed)
-    if e.env == "bitflip":
-        obs = (rng.random((count, e.obs_size)) < 0.5).astype(np.float32)
-        obs[:, e.bits:] = 0
-        return obs
-    if e.env == "pendulum":
-        theta, dot = rng.uniform(-np.pi, np.pi, count), rng.uniform(-8, 8, count)
-        return np.stack([np.cos(theta), np.sin(theta), dot], 1).astype(np.float32)
-    raise ConfigError(f"no observation sampler for {e.env!r}: int8 calibration covers bitflip and pendulum")
+    """Observations drawn over the environment's whole range, by its ``sample_observations`` hook."""
+    if e.sample is None:
+        raise ConfigError(f"no observation sampler for {e.env!r}: int8 calibration needs the environment's "
+                          "sample_observations (bitflip and pendulum have one)")
+    return e.sample(count, np.random.default_rng(seed))
 
 
 def exported(run_dir, index: int) -> Exported:
     policy = load_policy(run_dir, index)
     static, config = policy.static, policy.config
-    from sles_jax.engine.train import components
+    from sles_jax.engine.train import loop_of
 
-    env, actions, *_ = components(static)
+    loop = loop_of(static)
+    env, actions = loop.env, loop.actions
     hp = jax.tree.map(jnp.asarray, hparams(config))
     env_params = env.params_from(static, hp)
     net = static.learner.acting_network(policy.params)
@@ -112,8 +110,9 @@ def exported(run_dir, index: int) -> Exported:
         mode, count = ("index", valid) if env.ACTION == "discrete" else ("bins", actions.size)
     else:
         mode, count = ("section", valid_env_actions(env, env_params)) if env.ACTION == "discrete" else ("scale", 0)
+    sampler = env_hook(env, "sample_observations")
     e = Exported(kernels, biases, not actions.discrete, obs_size, goal, valid, mode, low, high, count, static.env,
-                 int(config.n))
+                 None if sampler is None else functools.partial(sampler, env_params))
     e.int8 = quantize.calibrated(kernels, biases, e.inputs(random_observations(e, CALIBRATION_STATES,
                                                                                 CALIBRATION_SEED)))
     return e

@@ -9,7 +9,7 @@ import numpy as np
 
 from sles_jax.engine import results
 from sles_jax.engine.config import Config, ConfigError, Static, hparams
-from sles_jax.engine.train import components
+from sles_jax.engine.train import features, loop_of
 from sles_jax.robot import wire
 
 
@@ -25,7 +25,8 @@ class Policy:
         self.config, self.static, self.discovered = config, static, discovered
         self.run, self.index = run, index  # the fingerprint a robot names it by (sles_jax.robot.wire)
         self.traces = 0  # compilations of the acting function so far
-        env, actions, learner, _, features = components(static)
+        loop = loop_of(static)
+        env, actions, learner = loop.env, loop.actions, loop.learner
         self.obs_size = env.obs_size(static)
         hp = jax.tree.map(jnp.asarray, hparams(config))
         env_params = env.params_from(static, hp)
@@ -36,7 +37,7 @@ class Policy:
 
         def act(p, obs, goal):
             self.traces += 1  # at trace time only
-            x = features(obs, goal, hp, jnp.bool_(discovered))
+            x = features(loop, obs, goal, hp, jnp.bool_(discovered))
             return actions.to_env(learner.greedy(p, x, mask), env_params)
 
         self._act_one = act

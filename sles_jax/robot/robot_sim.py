@@ -24,9 +24,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+import envs_mjx
+
 from sles_jax.engine import cli
 from sles_jax.engine.config import ConfigError, hparams
-from sles_jax.engine.train import components
 from sles_jax.robot import wire
 from sles_jax.robot.policy import run_fingerprint, saved_agent
 
@@ -107,7 +108,7 @@ class RemotePolicy:
 def run_episode(run_dir, index: int, act, seed: int = 0) -> tuple[float, int, list]:
     """One episode of agent ``index``'s environment driven by ``act(obs) -> action`` (in env units)."""
     config, static = saved_agent(run_dir, index)
-    env = components(static).env
+    env = envs_mjx.get(static.env)
     hp = jax.tree.map(jnp.asarray, hparams(config))
     params = env.params_from(static, hp)
     reward_fn = list(env.REWARDS.values())[int(hp.reward)]

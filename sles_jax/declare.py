@@ -12,6 +12,12 @@ next to the code that reads it.
 *Static* fields fix array shapes or the program (agents that differ in one
 compile separately); *dynamic* ones become one array entry per agent, so
 agents that differ only in them share one compiled graph.
+
+This module is the vocabulary the engine (``sles_jax.engine``), the learners,
+memories and exploration (``algorithms/``) and the environments
+(``envs_mjx/``) share: it imports nothing of the project, and the two
+component packages import nothing of each other or of the rest of
+``sles_jax`` (``tests/test_layering.py``).
 """
 from __future__ import annotations
 
@@ -77,10 +83,15 @@ class Derived:
 class LearnerModule(Protocol):
     """M: a learner module (``algorithms/dqn.py``) registered in ``algorithms.LEARNERS``.
 
-    ``make(hidden, action_size) -> Learner`` gives the pure functions
-    (``algorithms.learner.Learner``); ``acting_network(params)`` the flax
+    ``make(hidden, action_size, **static) -> Learner`` gives the pure functions
+    (``algorithms.learner.Learner``; ``static``: the module's own static
+    fields, e.g. ``critic_action_layer``); ``acting_network(params)`` the flax
     parameters of the acting MLP (export, serving); ``PASSES`` the network
-    passes per minibatch row of one update (the memory estimate).
+    passes per minibatch row of one update (the memory estimate).  Optional:
+    ``DEFAULTS``, the learner's own defaults for fields every learner shares
+    (``tau``, learning rates, exploration, ...; ``sles_jax/engine/config.py``),
+    and ``CLONES = True`` when its update takes behaviour cloning of
+    demonstrations (``bc_weight``).
     """
 
     ALGORITHMS: tuple  # the names ``algorithm=`` takes (DQN and DDQN share one learner)
@@ -88,7 +99,7 @@ class LearnerModule(Protocol):
     PASSES: int
     FIELDS: tuple
 
-    def make(self, hidden: tuple, action_size: int) -> Any: ...
+    def make(self, hidden: tuple, action_size: int, **static) -> Any: ...
 
     def acting_network(self, params) -> Any: ...
 
@@ -117,7 +128,7 @@ class ReplayMemory(Protocol):
 class EnvironmentModule(Protocol):
     """An environment with its reward functions (RF, thesis 3.1), registered in ``envs_mjx.ENVS``.
 
-    ``envs_mjx/__init__.py`` describes each call.
+    ``envs_mjx/__init__.py`` describes each call; the optional ones are :data:`ENV_HOOKS`.
     """
 
     FIELDS: tuple
@@ -143,6 +154,30 @@ class EnvironmentModule(Protocol):
     def success(self, params, achieved, goal) -> Any: ...
 
     def solved(self, params, steps_to_success) -> Any: ...
+
+
+def _no_expert(cfg) -> bool:
+    return False
+
+
+ENV_HOOKS = {  # optional calls of an environment module: name -> what stands in where the module has none
+    # (static, hp) -> params: the parameters training episodes are reset with (a curriculum); the tests always
+    # use params_from
+    "training_params": lambda env: env.params_from,
+    # (params, state, obs, memory, key) -> (env action, memory): a scripted controller that may see the true
+    # state (demonstrations, algorithms/demonstrations.py); None: the env has no expert
+    "expert_action": lambda env: None,
+    # (cfg) -> bool: whether expert_action covers a config (default: wherever the env has one)
+    "has_expert": lambda env: (lambda cfg: True) if hasattr(env, "expert_action") else _no_expert,
+    # (params, count, rng: numpy Generator) -> float32[count, obs_size]: observations over the env's whole
+    # range (the int8 export's calibration, sles_jax/robot/quantize.py); None: no sampler
+    "sample_observations": lambda env: None,
+}
+
+
+def env_hook(env, name: str):
+    """Environment module ``env``'s optional hook ``name`` (:data:`ENV_HOOKS`), or what stands in for it."""
+    return getattr(env, name) if hasattr(env, name) else ENV_HOOKS[name](env)
 
 
 def positive(v):

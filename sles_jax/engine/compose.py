@@ -1,0 +1,57 @@
+"""Rules across components: which learner, environment and demonstrations a config may put together.
+
+A component checks its own fields (``check`` in its module); what needs two
+kinds at once is decided here, where the engine sees the learners
+(``algorithms``) and the environments (``envs_mjx``) side by side, so that
+neither package imports the other.  ``config.validate`` applies :data:`RULES`.
+"""
+from __future__ import annotations
+
+import algorithms
+import envs_mjx
+from algorithms import demonstrations
+
+
+def _learner(cfg):
+    return algorithms.get(algorithms.family_of(cfg.algorithm))
+
+
+def actions(cfg):
+    """A discrete learner spreads its K outputs over one actuator's range; it cannot drive several
+    (``algorithms/actions.py``)."""
+    env = envs_mjx.get(cfg.env)
+    if _learner(cfg).DISCRETE and env.ACTION == "continuous" and env.action_size(cfg) > 1:
+        continuous = [a for m in algorithms.learners() if not m.DISCRETE for a in m.ALGORITHMS]
+        return (f"invalid algorithm {cfg.algorithm!r} for {cfg.env}: its {env.action_size(cfg)} actuators need a "
+                f"continuous learner ({', '.join(continuous)})")
+    return None
+
+
+def demos(cfg):
+    """Demonstrations need the environment's expert for this config, in the learner's kind of action; cloning
+    them needs a learner that declares ``CLONES`` (``algorithms/demonstrations.py``)."""
+    if cfg.bc_weight > 0 and (not getattr(_learner(cfg), "CLONES", False) or cfg.demo_prob == 0):
+        cloners = [a for m in algorithms.learners() if getattr(m, "CLONES", False) for a in m.ALGORITHMS]
+        return (f"invalid bc_weight {cfg.bc_weight}: needs a learner that clones ({', '.join(cloners)}) and "
+                "demo_prob > 0 (else bc_weight 0)")
+    if cfg.demo_prob == 0:
+        return None
+    env = envs_mjx.get(cfg.env)
+    if not demonstrations.has_expert(env, cfg):
+        which = " for this config" if hasattr(env, "expert_action") else ""
+        return f"invalid demo_prob {cfg.demo_prob}: {cfg.env} has no expert{which} (demo_prob must be 0)"
+    if _learner(cfg).DISCRETE != (env.ACTION == "discrete"):
+        return (f"invalid demo_prob {cfg.demo_prob}: {cfg.algorithm}'s actions cannot hold {cfg.env}'s "
+                f"{env.ACTION} expert actions (demo_prob must be 0)")
+    return None
+
+
+RULES = (actions, demos)
+
+
+def check(cfg):
+    """The first rule ``cfg`` breaks, as its one-line message, or None."""
+    for rule in RULES:
+        if msg := rule(cfg):
+            return msg
+    return None

@@ -35,6 +35,7 @@ import numpy as np
 from jax.profiler import ProfileData
 
 from benchmarks.throughput import TASKS, measure, prepare
+from sles_jax.engine import codegen
 from sles_jax.engine.config import parse_set
 from sles_jax.engine.results import device_description
 
@@ -148,6 +149,7 @@ def profile_shares(chunk, carry, hp) -> tuple[dict, float]:
 
 
 def main() -> None:
+    codegen.configure()  # as the engine's command lines run
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--task", choices=sorted(TASKS), nargs="+", default=["ddqn", "ddpg"])
     p.add_argument("--agents", type=int, nargs="+", default=[1, 64, 1024])

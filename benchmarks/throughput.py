@@ -24,6 +24,7 @@ import time
 import jax
 import numpy as np
 
+from sles_jax.engine import codegen
 from sles_jax.engine.config import Config, group_configs, parse_set, stack_hparams
 from sles_jax.engine.placement import Placement, pad_agents
 from sles_jax.engine.results import device_description
@@ -72,6 +73,7 @@ def measure(task: str, agents: int, steps: int, repeats: int, overrides: dict | 
 
 
 def main() -> None:
+    codegen.configure()  # as the engine's command lines run
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--task", choices=sorted(TASKS), nargs="+", default=["ddpg", "ddqn"])
     p.add_argument("--agents", type=int, nargs="+", default=[1, 64, 1024])

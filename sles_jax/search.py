@@ -14,7 +14,7 @@ import dataclasses
 import sys
 
 import sweeps
-from sles_jax.engine import cli, search as engine
+from sles_jax.engine import cli, codegen, search as engine
 from sles_jax.engine.config import ConfigError, parse_set
 from sles_jax.engine.space import SCORES, Space, parse_dim
 from sles_jax.thesis import lineage
@@ -68,6 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _main(argv) -> int:
     args = build_parser().parse_args(argv)
+    codegen.configure()
     if args.list:
         for name in sweeps.names():
             if (space := sweeps.space(name)) is not None:

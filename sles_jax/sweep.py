@@ -14,7 +14,7 @@ import jax
 
 import sles_jax.thesis  # noqa: F401  (registers the thesis's task hooks: figures, protocol, OU study)
 import sweeps
-from sles_jax.engine import cli
+from sles_jax.engine import cli, codegen
 from sles_jax.engine.config import ConfigError, describe_components, describe_fields, parse_set
 from sles_jax.engine.interrupt import Interrupted
 from sles_jax.engine.sweep import CHECKPOINT_EVERY_S, SweepResult, resume_sweep, run_sweep
@@ -53,6 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _main(argv) -> int:
     args = build_parser().parse_args(argv)
+    codegen.configure()
     if args.distributed:
         jax.distributed.initialize()
     every = None if args.checkpoint_every < 0 else args.checkpoint_every

@@ -20,6 +20,12 @@ if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
 import pytest  # noqa: E402
 from hypothesis import settings  # noqa: E402
 
+from sles_jax.engine import codegen  # noqa: E402
+
+# The suite opts in as a program of one's own would (importing the project changes nothing of JAX): a CPU device
+# per core and the unrolled Threefry, before any test starts JAX, so every test sees the devices a sweep uses.
+codegen.configure()
+
 # Property tests check behaviour, not speed: no per-example deadline (the suite shares its 2 cores, and a
 # loaded machine made a 200 ms default fail the wire-format fuzz).
 settings.register_profile("suite", deadline=None)

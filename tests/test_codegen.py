@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parents[1]
 DRAWS = """
 import sys, jax, numpy as np
 if sys.argv[1] == "engine":
-    import sles_jax.engine  # a device per core, Threefry unrolled
+    import sles_jax; sles_jax.configure()  # a device per core, Threefry unrolled
 key = jax.random.PRNGKey(7)
 f = jax.jit(lambda k: (jax.random.uniform(k, (5,)), jax.random.split(k, 3), jax.random.normal(jax.random.fold_in(k, 2))))
 print(np.asarray(jax.random.key_data(f(key)[1])).tolist(), np.asarray(f(key)[0]).tolist(), float(f(key)[2]))
@@ -129,3 +129,35 @@ def test_the_profile_attributes_ops_to_the_scopes_they_came_from():
     assert {scopes[name] for name, row in table.items() if row[0] == "fusion"} >= {"learner_update", "env"}
     loops = [name for name, row in table.items() if row[0] == "while"]
     assert loops and not set(loops) & set(scopes)  # control flow: its body's ops are the events
+
+
+STATE = """
+import json, sys, importlib, pkgutil, jax
+if sys.argv[1] == "project":  # every module of the four packages, the command lines' included
+    import algorithms, envs_mjx, sles_jax, sweeps
+    for package in (algorithms, envs_mjx, sles_jax, sweeps):
+        for m in pkgutil.walk_packages(package.__path__, package.__name__ + "."):
+            importlib.import_module(m.name)
+config = {k: repr(v) for k, v in sorted(jax.config.values.items())}
+f = jax.jit(lambda k: jax.random.bits(k, (3,)))
+print(json.dumps({"config": config, "lowering": f.lower(jax.random.PRNGKey(0)).as_text(), "devices": jax.device_count()}))
+"""
+
+
+def jax_state(mode: str) -> dict:
+    import json
+
+    out = subprocess.run([sys.executable, "-c", STATE, mode], capture_output=True, text=True, timeout=300,
+                         env={**os.environ, "PYTHONPATH": str(ROOT), "XLA_FLAGS": ""})
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout.splitlines()[-1])
+
+
+def test_importing_the_project_changes_nothing_of_jax():
+    """Every module of sles_jax, algorithms, envs_mjx and sweeps imported: JAX's configuration, its CPU device
+    count and its lowering of a random draw are those of a program that imported none of them."""
+    plain, project = jax_state("plain"), jax_state("project")
+    changed = {k for k in plain["config"] if plain["config"][k] != project["config"].get(k)}
+    assert not changed, changed
+    assert project["devices"] == plain["devices"] == 1
+    assert project["lowering"] == plain["lowering"]

@@ -235,12 +235,41 @@ def test_resume_refuses_when_no_checkpoint_reads_back_and_changes_nothing(two_ch
     damage(run, last - 1, "info truncated")
     before = tree_digest(run)
     proc = cli("--resume", str(run), "--no-progress")
-    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) <= 3
     line = proc.stderr.strip().splitlines()[-1]
     assert line.startswith(f"error: cannot resume '{run}': no intact checkpoint of the graph in progress "
                            f"(checkpoint {last}: ") and line.endswith(f"delete {run}/checkpoints to train that graph "
                                                                        "again from its start"), line
     assert tree_digest(run) == before
+
+
+@pytest.mark.slow
+def test_failed_restores_print_nothing_but_their_reason(two_checkpoints, tmp_path, capfd):
+    """20 resumes of checkpoints with zero-length or truncated data: each is refused with its reason, and
+    nothing of Orbax's abandoned reads (asyncio's never-retrieved tasks, never-awaited coroutines, closed-loop
+    callbacks) reaches stderr, then or after the garbage collector and Orbax's threads have run."""
+    import gc
+
+    from sles_jax.engine import results, runner
+    from sles_jax.engine.checkpoint import Checkpoints
+    from sles_jax.engine.config import ConfigError, group_configs
+    from sles_jax.engine.placement import Placement
+
+    source, last = two_checkpoints
+    [(static, idx, configs)] = group_configs(results.agent_configs(results.read_config(source)))
+    abstract = {"0": runner.prepare(0, static, idx, configs, Placement()).abstract_carry}
+    capfd.readouterr()
+    for i in range(20):
+        run = tmp_path / f"run{i}"
+        shutil.copytree(source, run)
+        for step in (last, last - 1):
+            damage(run, step, ("data empty", "data truncated")[(i + step) % 2])
+        with pytest.raises(ConfigError, match="no intact checkpoint of the graph in progress"):
+            Checkpoints(run).newest_intact([0], abstract)
+        gc.collect()
+        time.sleep(0.05)
+        err = capfd.readouterr().err
+        assert len(err.strip().splitlines()) <= 3, err[:2000]
 
 
 @pytest.mark.parametrize("content, needle", [

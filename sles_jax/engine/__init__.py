@@ -1,9 +1,6 @@
 """The engine: configuration, the compiled training graph, the sweep runner, checkpoints and run directories.
 
 Nothing here imports the thesis's analyses (``sles_jax.thesis``) or the robot
-side (``sles_jax.robot``); they build on it.
+side (``sles_jax.robot``); they build on it.  Importing it changes nothing of
+JAX's configuration (``codegen.configure`` does, when a front door asks).
 """
-from sles_jax.engine import codegen
-
-codegen.use_cpu_cores()  # before anything starts JAX's backend
-codegen.unroll_threefry()

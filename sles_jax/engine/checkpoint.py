@@ -13,8 +13,11 @@ newest two are kept: a resume reads the newest in full and, if it is damaged
 from __future__ import annotations
 
 import json
+import logging
+import re
 import shutil
 import sys
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -90,13 +93,14 @@ class Checkpoints:
         every checkpoint of those graphs is damaged, a ``ConfigError`` says so and nothing is removed.
         """
         damaged = []
+        if self.steps():
+            _quiet_abandoned_reads()  # before the first read: a failing one's abandoned reads may report at once
         for step in self.steps():
             try:
                 if self.graphs_of(step) != list(graphs):
                     break  # this and older ones belong to graphs that have finished
                 found = self.restore(step, abstract_carries)
             except Exception as e:  # noqa: BLE001 -- whatever fails to read back, the checkpoint is unusable
-                _quiet_abandoned_reads()
                 damaged.append((step, _reason(e)))
                 continue
             for bad, _ in damaged:
@@ -110,25 +114,53 @@ class Checkpoints:
         return Resume()
 
 
+def _from_orbax(text: str, tb) -> bool:
+    """Whether a dropped exception belongs to Orbax's checkpoint reads (its text or its frames say so)."""
+    frames = []
+    while tb is not None:
+        frames.append(tb.tb_frame.f_code.co_filename)
+        tb = tb.tb_next
+    return any(word in text for word in ("orbax", "TensorStore", "OCDBT")) or any("orbax" in f for f in frames)
+
+
+# the "coroutine ... was never awaited" warning of Orbax's read coroutines (orbax.checkpoint serialization)
+ORBAX_READS = r"coroutine '(_read_shard|_read_array_index_and_device_put|_read_and_create_array|async_deserialize)' " \
+              r"was never awaited"
+
+
+class _AbandonedReads(logging.Filter):
+    """Drops asyncio's "<Task|Future|_GatheringFuture> exception was never retrieved" records of Orbax's
+    abandoned reads."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        text = record.getMessage()
+        if not re.match(r"\w+ exception was never retrieved", text):
+            return True
+        tb = record.exc_info[2] if record.exc_info else None
+        return not _from_orbax(text + (str(record.exc_info[1]) if record.exc_info else ""), tb)
+
+
 def _quiet_abandoned_reads() -> None:
     """Keep the reads Orbax abandons after a failed restore from printing tracebacks.
 
-    When one array of a checkpoint fails to read, Orbax leaves the other arrays' read coroutines pending;
-    when they are finalised (possibly at exit) Python prints each one's traceback as an "exception
-    ignored".  The failure itself has been handled (the checkpoint is reported as damaged), so those,
-    and only those, are dropped; every other unraisable exception still reaches the previous hook.
+    When one array of a checkpoint fails to read, Orbax leaves the other arrays' read coroutines pending.
+    When they are finalised (possibly at exit) Python prints each one's traceback as an "exception ignored",
+    warns of each one never awaited, and asyncio logs each finished task or future whose exception nobody
+    retrieved (its ``asyncio`` logger: tens to hundreds of lines).  The failure itself has been handled (the checkpoint is reported as
+    damaged), so those, and only those, are dropped; every other unraisable exception still reaches the
+    previous hook and every other asyncio record its handlers.
     """
+    asyncio_log = logging.getLogger("asyncio")
+    if not any(isinstance(f, _AbandonedReads) for f in asyncio_log.filters):
+        asyncio_log.addFilter(_AbandonedReads())
+        warnings.filterwarnings("ignore", message=ORBAX_READS, category=RuntimeWarning)
     previous = sys.unraisablehook
     if getattr(previous, "quiets_orbax", False):
         return
 
     def hook(unraisable):
-        tb, frames = unraisable.exc_traceback, []
-        while tb is not None:
-            frames.append(tb.tb_frame.f_code.co_filename)
-            tb = tb.tb_next
-        from_orbax = any("orbax" in f for f in frames) or "orbax" in getattr(
-            getattr(unraisable.object, "cr_code", None), "co_filename", "")
+        text = getattr(getattr(unraisable.object, "cr_code", None), "co_filename", "")
+        from_orbax = _from_orbax(text if "orbax" in text else "", unraisable.exc_traceback)
         closed_loop = isinstance(unraisable.exc_value, RuntimeError) and "Event loop is closed" in str(
             unraisable.exc_value)
         if not (from_orbax or closed_loop):

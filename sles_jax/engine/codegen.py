@@ -1,4 +1,12 @@
-"""How the training graph meets the CPU (issue 19).
+"""How the training graph meets the CPU (issue 19): :func:`configure`, applied by the front doors.
+
+Importing the project changes nothing of JAX.  ``configure()`` does both
+changes below, once and only where JAX still allows them; the command lines
+(``python -m sles_jax.sweep``, ``search``, ``reproduce``, the benchmarks) and
+``run_sweep`` / ``resume_sweep`` / ``run_search`` call it before they start JAX,
+and a program of one's own opts in by calling it first (``from sles_jax import
+configure``).  A program that has already configured or used JAX keeps its
+devices: JAX allows no new device count then, and ``configure`` leaves it.
 
 ``use_cpu_cores()``: XLA runs one CPU device's program on about one core, so
 a sweep on a 2-core machine left half of it idle.  The engine asks JAX for one
@@ -18,7 +26,6 @@ internal and does nothing where that internal has moved.
 from __future__ import annotations
 
 import os
-import sys
 
 import jax
 
@@ -36,20 +43,28 @@ def cpu_devices() -> int:
 
 
 def use_cpu_cores() -> bool:
-    """One CPU device per core (``cpu_devices``); False where JAX's backend already started or
-    ``XLA_FLAGS`` sets the device count itself.  A bad ``SLES_CPU_DEVICES`` is one line and exit 2."""
+    """One CPU device per core (``cpu_devices``); False where JAX's backend already started, or the program
+    (``jax_num_cpu_devices``) or ``XLA_FLAGS`` set the device count itself.  A bad ``SLES_CPU_DEVICES`` is
+    ``ConfigError`` (one line and exit 2 on a command line)."""
     if "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", ""):
         return False
-    try:
-        count = cpu_devices()
-    except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
-        raise SystemExit(2) from None
+    count = cpu_devices()
+    current = jax.config.jax_num_cpu_devices
+    if current == count:
+        return True
+    if current != -1:  # the program set its own count
+        return False
     try:
         jax.config.update("jax_num_cpu_devices", count)
     except RuntimeError:  # the backend is up: too late to change its device count
         return False
     return True
+
+
+def configure() -> dict:
+    """One CPU device per core (``use_cpu_cores``) and the unrolled Threefry lowering (``unroll_threefry``);
+    returns which took effect.  Safe to call again: the second call changes nothing."""
+    return {"cpu_devices": use_cpu_cores(), "unrolled_threefry": unroll_threefry()}
 
 
 def unroll_threefry() -> bool:
@@ -60,5 +75,10 @@ def unroll_threefry() -> bool:
         rule, primitive = threefry2x32._threefry2x32_lowering_rule, threefry2x32.threefry2x32_p
     except (ImportError, AttributeError):
         return False
-    mlir.register_lowering(primitive, rule, platform="cpu")
+    if not _UNROLLED:
+        mlir.register_lowering(primitive, rule, platform="cpu")
+        _UNROLLED.append(rule)
     return True
+
+
+_UNROLLED: list = []  # the lowering registered, once

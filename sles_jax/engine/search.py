@@ -41,7 +41,7 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm import tqdm
 
-from sles_jax.engine import exchange, memory, results, runner
+from sles_jax.engine import codegen, exchange, memory, results, runner
 from sles_jax.engine.config import FIELDS, STATIC_FIELDS, ConfigError, HParams, coerce, resolve_group, stack_hparams
 from sles_jax.engine.grid import Grid, expand
 from sles_jax.engine.placement import Placement
@@ -244,6 +244,7 @@ def lineage_of(outs: list, first_point, coder: Coder, interval: int):
 def run_search(grid: Grid, space: Space, options: Options = Options(), *, overrides: dict | None = None,
                out: str | Path | None = None, progress: bool = True, root: str | Path = "runs") -> SearchResult:
     """Search ``space`` around ``grid``'s base config; write the run directory; return what was written."""
+    codegen.configure()
     base, space, interval, exchange_at = plan(grid, space, options, overrides)
     coder, extremes = encode(space, base)
     n = options.agents

@@ -19,7 +19,7 @@ import jax
 import numpy as np
 from tqdm import tqdm
 
-from sles_jax.engine import memory, results, runner, tasks
+from sles_jax.engine import codegen, memory, results, runner, tasks
 from sles_jax.engine.checkpoint import Checkpoints, Resume, load_partial, partial_path, save_partial
 from sles_jax.engine.config import ConfigError, group_configs
 from sles_jax.engine.progress import ProgressLog, tensorboard_writer_class
@@ -84,6 +84,7 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
     ``checkpoint_every``: seconds between checkpoints (0: after every chunk, None: only when interrupted).
     ``tensorboard``: also write the live progress as TensorBoard event files (``sles_jax.engine.progress``).
     """
+    codegen.configure()  # a CPU device per core, before anything starts JAX (a program's own setup is kept)
     if out is not None and not str(out).strip():
         raise ConfigError(f"invalid output directory {str(out)!r}: must be a directory path")
     if tensorboard:
@@ -125,6 +126,7 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
 def resume_sweep(run_dir: str | Path, *, progress: bool = True,
                  checkpoint_every: float | None = CHECKPOINT_EVERY_S, tensorboard: bool = False) -> SweepResult:
     """Continue a sweep that was interrupted, from its newest intact checkpoint and finished graphs."""
+    codegen.configure()
     run_dir = Path(run_dir)
     meta = results.read_config(run_dir)
     if (run_dir / "summary.csv").is_file():

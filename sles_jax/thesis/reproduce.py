@@ -30,7 +30,7 @@ from pathlib import Path
 
 import sles_jax.thesis  # noqa: F401  (registers the thesis's task hooks)
 import sweeps
-from sles_jax.engine import memory, results, runner, tasks
+from sles_jax.engine import codegen, memory, results, runner, tasks
 from sles_jax.engine.config import ConfigError, group_configs
 from sles_jax.engine.grid import Grid, expand
 from sles_jax.engine.placement import Placement
@@ -335,6 +335,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     try:
         args = build_parser().parse_args(argv)
+        codegen.configure()
         if args.scale not in SCALES:
             raise ConfigError(f"invalid --scale {args.scale!r}: allowed are {', '.join(SCALES)}")
         if args.dry_run:

@@ -68,3 +68,19 @@ def test_the_checker_sees_an_offending_import(tmp_path):
     package.mkdir()
     (package / "m.py").write_text("def f():\n    from sles_jax.thesis import figures\nfrom algorithms import ddpg\n")
     assert imports_of(package / "m.py") >= {"sles_jax.thesis", "sles_jax.thesis.figures", "algorithms.ddpg"}
+
+
+def test_the_analyses_import_no_module_that_imports_them_back():
+    """No import cycle among the thesis's modules (at any depth of a file): the figures draw on the
+    protocol, the OU study and the rover figures, and those on the plot helpers only."""
+    import pkgutil
+
+    import sles_jax.thesis as thesis
+
+    names = [f"sles_jax.thesis.{m.name}" for m in pkgutil.iter_modules(thesis.__path__)]
+    graph = {n: {i for i in imports_of(ROOT / (n.replace(".", "/") + ".py")) if i in names} for n in names}
+
+    def reaches(a, b, seen=()):
+        return any(c == b or (c not in seen and reaches(c, b, seen + (c,))) for c in graph[a])
+
+    assert [n for n in names if reaches(n, n)] == []

@@ -36,17 +36,27 @@ def cli(*args, env=None, wait=True):
     return subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
 
 
-def same_results(a: Path, b: Path, params_rtol=0.0):
+def same_results(a: Path, b: Path, rtol=0.0):
+    """Two run directories hold the same results: every summary field and curve exactly, but where ``rtol``
+    is given the losses (summary and curve) and the parameters, which may round differently in their last
+    bits where the same arithmetic runs in another layout (agents per device) or on another CPU."""
     rows_a, rows_b = read_csv(a / "summary.csv"), read_csv(b / "summary.csv")
-    assert [{k: v for k, v in r.items() if k not in TIMING} for r in rows_a] == \
-           [{k: v for k, v in r.items() if k not in TIMING} for r in rows_b]
+    inexact = ("loss",) if rtol else ()
+    assert [{k: v for k, v in r.items() if k not in TIMING + inexact} for r in rows_a] == \
+           [{k: v for k, v in r.items() if k not in TIMING + inexact} for r in rows_b]
+    for ra, rb in zip(rows_a, rows_b):
+        for k in inexact:
+            np.testing.assert_allclose(float(ra[k]), float(rb[k]), rtol=rtol, err_msg=k)
     with np.load(a / "curves.npz") as ca, np.load(b / "curves.npz") as cb:
         for k in ca.files:
-            np.testing.assert_array_equal(ca[k], cb[k], err_msg=k)
+            if k in inexact:
+                np.testing.assert_allclose(ca[k], cb[k], rtol=rtol, err_msg=k)
+            else:
+                np.testing.assert_array_equal(ca[k], cb[k], err_msg=k)
     for f in (a / "params").iterdir():
         with np.load(f) as pa, np.load(b / "params" / f.name) as pb:
             for k in pa.files:
-                np.testing.assert_allclose(pa[k], pb[k], rtol=params_rtol, atol=params_rtol * 1e-2)
+                np.testing.assert_allclose(pa[k], pb[k], rtol=rtol, atol=rtol * 1e-2)
 
 
 @pytest.fixture(scope="module")
@@ -388,7 +398,8 @@ def test_sharded_over_four_devices_equals_one_device(tmp_path):
                           timeout=300)
     assert one.returncode == 0 and four.returncode == 0, one.stderr + four.stderr
     assert '"devices": 1' in one.stdout and '"devices": 4' in four.stdout
-    # 6 agents padded to 8 on 4 devices, padding dropped.  Summaries and curves come out identical; the
-    # parameters agree to float rounding (matrix products batched over 2 agents per device instead of 6
-    # may round differently in the last bit).
-    same_results(tmp_path / "one", tmp_path / "four", params_rtol=1e-5)
+    # 6 agents padded to 8 on 4 devices, padding dropped.  What is exactly defined comes out identical
+    # (returns, solved tests, episodes to success, status); the losses and parameters agree to float rounding:
+    # matrix products batched over 2 agents per device instead of 6 may round differently in the last bits
+    # (seen: the 7th digit of a loss on an AMD EPYC, identical on an Intel Xeon).
+    same_results(tmp_path / "one", tmp_path / "four", rtol=1e-5)

@@ -145,7 +145,7 @@ def test_pendulum_grid_one_graph_per_family_and_figures(tmp_path):
 
 
 def test_seed_band_averages_test_episodes_first_and_respects_bounds():
-    from sles_jax.thesis.figures import seed_band
+    from sles_jax.thesis.plots import seed_band
 
     # 3 seeds x 1 evaluation x 4 test episodes: per-seed success 0, 0, 1 (hand-computed below)
     solved = np.array([[[0, 0, 0, 0]], [[0, 0, 0, 0]], [[1, 1, 1, 1]]], np.float32)

@@ -36,6 +36,7 @@ from algorithms.replay import uniform
 MODES = ("none", "goal", "her", "hergd")  # hindsight=; hp.hindsight is the index
 NONE, GOAL, HER, HERGD = range(len(MODES))
 PLACEHOLDER = -1.0
+RELABEL_COIN, FUTURE_OFFSET = 0, 1  # fold_in(relabel key, .): whether a sample is relabelled, which future step
 FIELDS = (Field("her_k", 4, "HER: relabelled goals per real one (strategy future, table 3.1)", dtype="float32",
                 check=nonneg),)
 DERIVED = (  # networks see obs || goal if any agent of the graph has a goal input
@@ -55,8 +56,8 @@ def relabel(ring: uniform.State, batch, indices, key, hp, discovered, reward_fn,
     ``reward_fn(obs, action, next_obs, goal) -> reward`` is the agent's RF for one sample.
     """
     capacity = uniform.capacity_of(ring)
-    coin = uniform.uniforms(jax.random.fold_in(key, 0), indices.shape[0])
-    offset_u = uniform.uniforms(jax.random.fold_in(key, 1), indices.shape[0])
+    coin = uniform.uniforms(jax.random.fold_in(key, RELABEL_COIN), indices.shape[0])
+    offset_u = uniform.uniforms(jax.random.fold_in(key, FUTURE_OFFSET), indices.shape[0])
     relabelled = (hp.hindsight >= HER) & (coin < hp.her_k / (hp.her_k + 1.0))
     written_after = (ring.pos - 1 - indices) % capacity
     room = jnp.minimum(steps_per_episode - 1 - batch.step, written_after)

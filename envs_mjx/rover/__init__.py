@@ -124,10 +124,14 @@ def reset_to(params: Params, pose) -> tuple[State, jax.Array]:
     return State(pose, velocity, physics), _observe(params, pose, velocity)
 
 
+CURRICULUM_COIN, CURRICULUM_POSE = 1, 2  # fold_in(reset key, .): whether a reset starts from the curriculum, where
+
+
 def reset(params: Params, key) -> tuple[State, jax.Array]:
     body = geo.BODIES[params.agent]
-    near = jax.random.uniform(jax.random.fold_in(key, 1)) < params.curriculum
-    pose = jnp.where(near, sensors.curriculum_pose(jax.random.fold_in(key, 2), body), sensors.random_pose(key, body))
+    near = jax.random.uniform(jax.random.fold_in(key, CURRICULUM_COIN)) < params.curriculum
+    pose = jnp.where(near, sensors.curriculum_pose(jax.random.fold_in(key, CURRICULUM_POSE), body),
+                     sensors.random_pose(key, body))
     return reset_to(params, pose)
 
 

@@ -54,6 +54,7 @@ METHODS = ("random", "sha", "pbt")
 # seed): searches that differ only in their seed -- data -- reuse one executable within a process.
 _COMPILED: dict = {}
 TRACE_COUNT = {"search": 0}  # how many times a search chunk was traced (= compiled)
+FIRST_POINTS, EXCHANGES, RETEST = 1, 2, 3  # fold_in(PRNGKey(seed), .): the first population, exchanges, re-test
 
 
 @dataclass(frozen=True)
@@ -249,7 +250,7 @@ def run_search(grid: Grid, space: Space, options: Options = Options(), *, overri
     coder, extremes = encode(space, base)
     n = options.agents
     key = jax.random.PRNGKey(options.seed)
-    first_point = np.asarray(jax.jit(coder.sample, static_argnums=1)(jax.random.fold_in(key, 1), n))
+    first_point = np.asarray(jax.jit(coder.sample, static_argnums=1)(jax.random.fold_in(key, FIRST_POINTS), n))
     agents = [base.replace(seed=base.seed + options.seed * n + i, **coder.values(first_point[i])) for i in range(n)]
     static, resolved = resolve_group(agents + [agents[0].replace(**{k: v}) for k, v in extremes])
     configs = resolved[:n]
@@ -278,7 +279,7 @@ def run_search(grid: Grid, space: Space, options: Options = Options(), *, overri
     hp = placement.put(stack_hparams(configs))
     seeds = np.array([c.seed for c in configs], np.uint32)
     carry = placement.place(graph.train.init(hp, placement.put(np.asarray(jax.vmap(jax.random.PRNGKey)(seeds)))))
-    state = SearchState(carry, hp, placement.put(first_point), jax.random.fold_in(key, 2))
+    state = SearchState(carry, hp, placement.put(first_point), jax.random.fold_in(key, EXCHANGES))
     traces, start = TRACE_COUNT["search"], time.perf_counter()
     if compiled is None:
         compiled = _COMPILED[signature] = (
@@ -292,7 +293,7 @@ def run_search(grid: Grid, space: Space, options: Options = Options(), *, overri
             outs.append(jax.tree.map(np.asarray, placement.get(o)))
             bar.set_postfix_str(f"best interval score {np.nanmax(outs[-1]['score']):.3g}", refresh=False)
             bar.update(1)
-    retest = _retest(graph.train, state, jax.random.fold_in(key, 3), options.retests, space.score)
+    retest = _retest(graph.train, state, jax.random.fold_in(key, RETEST), options.retests, space.score)
     train_s = time.perf_counter() - start
     return _write(run_dir, meta, grid, base, static, coder, configs, outs, first_point, state, retest,
                   interval, overrides or {}, compile_count, compile_s, train_s, placement)

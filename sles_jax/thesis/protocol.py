@@ -32,7 +32,7 @@ import numpy as np  # noqa: E402
 from sles_jax.engine import results  # noqa: E402
 from sles_jax.engine.config import Config, ConfigError, coerce  # noqa: E402
 from sles_jax.thesis import stats  # noqa: E402
-from sles_jax.thesis.figures import wrap  # noqa: E402
+from sles_jax.thesis.plots import wrap  # noqa: E402
 
 METHOD_KEYS = ("algorithm", "replay", "hindsight", "exploration")
 

@@ -9,7 +9,7 @@ import math
 from pathlib import Path
 
 from sles_jax.engine import results
-from sles_jax.thesis import claims as claims_lib, figures, protocol, rover_figures, stats, timing
+from sles_jax.thesis import claims as claims_lib, figures, plots, protocol, rover_figures, stats, timing
 from sles_jax.thesis.measures import LAST_TESTS, RunData
 
 # What was checked to rule out a bug of ours, per run a claim needs: (what, command).
@@ -83,8 +83,8 @@ def draw_figures(out: Path, runs: dict[str, RunData]) -> list[str]:
                        ("pendulum_nonshaped", "fig_3_9_pendulum_nonshaped.png"), ("rover", "fig_4_17_rover.png")):
         if name in runs:
             run = runs[name]
-            written.append(figures.curve_figure(run.meta, run.curves, "eval_return",
-                                                figures.value_label(run.meta, "eval_return"), figs / file).name)
+            written.append(plots.curve_figure(run.meta, run.curves, "eval_return",
+                                              plots.value_label(run.meta, "eval_return"), figs / file).name)
     if "rover" in runs:
         written += [p.name for p in figures.rover_figures_of(runs["rover"].dir, runs["rover"].meta, figs)]
     elif written:

@@ -16,6 +16,7 @@ from matplotlib.patches import Polygon  # noqa: E402
 import envs_mjx.rover as rover  # noqa: E402
 from envs_mjx.rover import geometry as geo  # noqa: E402
 from envs_mjx.rover import sensors  # noqa: E402
+from sles_jax.thesis.plots import seed_band  # noqa: E402
 
 
 def draw_arena(ax) -> None:
@@ -138,8 +139,6 @@ def draw_start_poses(path: Path, runs: list, poses, backend: str = "kinematic", 
 def draw_learning_curves(path: Path, runs: list) -> Path:
     """Fig. 4.17 for several runs: mean greedy test return and share of test episodes that charge, each
     ``(label, run_dir, agent indices)``'s seeds averaged, with a band of +- one standard deviation over seeds."""
-    from sles_jax.thesis.figures import seed_band
-
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), layout="constrained")
     for label, run_dir, agents in runs:
         with np.load(Path(run_dir) / "curves.npz") as f:

@@ -29,7 +29,7 @@ from tqdm import tqdm  # noqa: E402
 from sles_jax.engine import results  # noqa: E402
 from sles_jax.engine.config import Config, group_configs, stack_hparams  # noqa: E402
 from sles_jax.engine.train import make_train  # noqa: E402
-from sles_jax.thesis.figures import wrap  # noqa: E402
+from sles_jax.thesis.plots import wrap  # noqa: E402
 
 MEMORIES = {"expr": {"replay": "expr", "hindsight": "none"}, "pprop": {"replay": "pprop", "hindsight": "none"},
             "her": {"replay": "expr", "hindsight": "her"}, "hergd_pprop": {"replay": "pprop", "hindsight": "hergd"}}

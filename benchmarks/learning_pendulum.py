@@ -1,23 +1,22 @@
-"""Learning check: an actor-critic learner solves the standard pendulum, judged by Gymnasium's own Pendulum-v1.
+"""Learning check: a learner solves the standard pendulum with its own defaults, judged by Gymnasium's Pendulum-v1.
 
-    python benchmarks/learning_pendulum.py [--out DIR] [--seeds 8] [--set KEY=VALUE ...] [--require -200]
+    python benchmarks/learning_pendulum.py --set algorithm=td3 [--out DIR] [--seeds 8] [--set KEY=VALUE ...]
+        [--require -170] [--require-each -200]
 
-e.g. ``--set algorithm=td3 --set ou_theta=1 --set ou_sigma=0.1`` (TD3 with its paper's Gaussian
-exploration) or ``--set algorithm=sac --set exploration=auto`` (SAC sampling its own policy).
-
-Training (sles-jax, all seeds in one graph): DDPG + OU (theta 0.15, sigma 0.2)
-+ EXPR + shaped reward (= Pendulum-v1's reward), torque +-2 N*m, 200-step
-episodes, 100 episodes = 20 000 steps per agent, batch 64, hidden 64/128,
-actor and critic lr 1e-3, gamma 0.98, tau 0.005, 1 000 warm-up steps.
-Evaluation: every seed's final greedy policy, loaded with ``load_policy``,
-drives ``gymnasium.make("Pendulum-v1")`` for 100 episodes (reset seeds
-0..99).  The claim holds if the mean over all seeds of the 100-episode mean
-return is >= ``--require`` (default -200; RL-Zoo reports -152 +- 94 for DDPG); each seed is listed.
+The task is fixed: Gymnasium's Pendulum-v1 (the shaped reward is its reward), torque +-2 N*m, 200-step
+episodes, 100 episodes = 20 000 steps per agent, a greedy test of 10 episodes after every 10th.  The
+learner is ``--set algorithm=...`` with nothing else set: its own defaults (``python -m sles_jax.sweep
+--list``), e.g. TD3's and SAC's papers'; further ``--set`` change them (``--set exploration=ou``).  All
+seeds train in one graph.  Evaluation: every seed's final greedy policy, loaded with ``load_policy``,
+drives ``gymnasium.make("Pendulum-v1")`` for 100 episodes on reset seeds 0..99, which nothing in training
+draws from.  PASS if the mean over seeds of the 100-episode means is >= ``--require`` (default -170) and
+every seed's is >= ``--require-each`` (default -200; RL-Zoo reports -152 +- 94 for DDPG); each seed is listed.
 """
 from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 
 import gymnasium
@@ -25,14 +24,13 @@ import numpy as np
 
 from sles_jax import Grid, load_policy, run_sweep
 from sles_jax.engine.config import ConfigError, parse_set
-from sles_jax.engine.results import write_csv
+from sles_jax.engine.results import device_description, write_csv
 
 GRID = Grid(
-    name="ddpg_pendulum_standard",
-    description="DDPG+OU+EXPR on Pendulum-v1 (torque 2, 200 steps), 20 000 steps",
-    base={"env": "pendulum", "algorithm": "ddpg", "exploration": "ou", "reward": "shaped", "max_torque": 2.0,
-          "steps_per_episode": 200, "episodes": 100, "eval_every": 10, "eval_episodes": 10, "batch_size": 64,
-          "tau": 0.005, "warmup_steps": 1000},
+    name="pendulum_standard",
+    description="a learner with its own defaults on Pendulum-v1 (torque 2, 200 steps), 20 000 steps",
+    base={"env": "pendulum", "reward": "shaped", "max_torque": 2.0, "steps_per_episode": 200, "episodes": 100,
+          "eval_every": 10, "eval_episodes": 10},
     seeds=8,
 )
 
@@ -56,11 +54,16 @@ def main() -> None:
     p.add_argument("--out", default=None)
     p.add_argument("--seeds", type=int, default=GRID.seeds)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config field")
-    p.add_argument("--require", type=float, default=-200.0, help="the mean Pendulum-v1 return that passes")
+    p.add_argument("--require", type=float, default=-170.0, help="the mean Pendulum-v1 return that passes")
+    p.add_argument("--require-each", type=float, default=-200.0, help="the return every seed must reach")
     args = p.parse_args()
     try:
         overrides = dict(parse_set(item) for item in args.set)
+        if "algorithm" not in overrides:
+            raise ConfigError("give the learner: --set algorithm=ddpg | td3 | sac (its own defaults train)")
+        start = time.perf_counter()
         res = run_sweep(GRID, out=args.out, seeds=args.seeds, overrides=overrides, progress=False)
+        train_s = time.perf_counter() - start
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2) from None
@@ -73,9 +76,11 @@ def main() -> None:
     write_csv(Path(res.run_dir) / "gym_eval.csv", rows)
     means = np.array([r["gym_mean"] for r in rows])
     algorithm, steps = res.configs[0].algorithm, res.configs[0].episodes * res.configs[0].steps_per_episode
-    verdict = "PASS" if means.mean() >= args.require else "FAIL"
-    print(f"{verdict}: {algorithm}, mean over {len(rows)} seeds {means.mean():.1f} (>= {args.require:g} required); "
-          f"{(means >= args.require).sum()}/{len(rows)} seeds individually >= {args.require:g}; after {steps:,} steps")
+    verdict = "PASS" if means.mean() >= args.require and means.min() >= args.require_each else "FAIL"
+    print(f"{verdict}: {algorithm} {' '.join(args.set)}, mean over {len(rows)} seeds {means.mean():.1f} "
+          f"(>= {args.require:g} required); {(means >= args.require_each).sum()}/{len(rows)} seeds >= "
+          f"{args.require_each:g} (all required); after {steps:,} steps; {train_s:.0f} s of training (with "
+          f"compilation) on {device_description()}")
 
 
 if __name__ == "__main__":

@@ -118,3 +118,14 @@ def test_actor_output_in_range_and_l2_penalty():
     p = state.params["critic"]["params"]
     by_hand = sum(float(jnp.sum(p[f"Dense_{i}"]["kernel"] ** 2)) for i in range(3))
     assert float(actor_critic.l2_penalty(state.params["critic"])) == pytest.approx(by_hand, rel=1e-6)
+
+
+@pytest.mark.slow
+def test_ddpg_learns_the_pendulum_with_the_thesis_defaults(tmp_path):
+    """Table 3.1's DDPG (tau 0.001, EGC, 128 warm-up steps; hidden 64/64 for CI).  Measured on the 2-core AMD
+    EPYC: learning -526/-547/-345, frozen -737/-691/-704 (100-step test episodes); with tau 1e-4
+    -722/-714/-649."""
+    from learning_check import learned_vs_frozen
+
+    learned, frozen = learned_vs_frozen(tmp_path, "ddpg")
+    assert learned.mean() >= -550 and learned.min() > frozen.max(), (learned, frozen)

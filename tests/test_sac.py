@@ -110,9 +110,11 @@ def test_sac_everywhere_ddpg_goes(tmp_path):
 
 
 @pytest.mark.slow
-def test_sac_learns_the_pendulum_where_the_frozen_agents_do_not(tmp_path):
-    """Measured on the 2-core CPU: learning -157/-168/-136, frozen -692/-605/-650 (100-step test episodes)."""
+def test_sac_learns_the_pendulum_with_its_own_defaults(tmp_path):
+    """SAC's paper defaults (hidden 64/64 for CI).  Measured on the 2-core AMD EPYC: learning -207/-265/-105,
+    frozen -692/-605/-650 (100-step test episodes); with tau 0.001 -692/-687/-528, with learning rates 3e-5
+    -820/-853/-733."""
     from learning_check import learned_vs_frozen
 
-    learned, frozen = learned_vs_frozen(tmp_path, "sac", exploration="none")
-    assert learned.mean() >= -500 and learned.min() > frozen.max(), (learned, frozen)
+    learned, frozen = learned_vs_frozen(tmp_path, "sac")
+    assert learned.mean() >= -400 and learned.min() > frozen.max(), (learned, frozen)

@@ -111,9 +111,11 @@ def test_td3_everywhere_ddpg_goes(tmp_path):
 
 
 @pytest.mark.slow
-def test_td3_learns_the_pendulum_where_the_frozen_agents_do_not(tmp_path):
-    """Measured on the 2-core CPU: learning -390/-351/-173, frozen -737/-691/-704 (100-step test episodes)."""
+def test_td3_learns_the_pendulum_with_its_own_defaults(tmp_path):
+    """TD3's paper defaults (hidden 64/64 for CI).  Measured on the 2-core AMD EPYC: learning -320/-283/-132,
+    frozen -737/-691/-704 (100-step test episodes); with the DDPG-inherited tau 0.001 (the regression this
+    guards against) -692/-694/-533, with tau 0.001, EGC and no uniform warm-up -650/-683/-422."""
     from learning_check import learned_vs_frozen
 
-    learned, frozen = learned_vs_frozen(tmp_path, "td3", exploration="ou", ou_theta=1.0, ou_sigma=0.1)
-    assert learned.mean() >= -500 and learned.min() > frozen.max(), (learned, frozen)
+    learned, frozen = learned_vs_frozen(tmp_path, "td3")
+    assert learned.mean() >= -400 and learned.min() > frozen.max(), (learned, frozen)

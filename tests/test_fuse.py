@@ -2,6 +2,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from sles_jax.engine.config import Config, group_configs, stack_hparams
 from sles_jax.engine.fuse import TRACE_COUNT, fuse
@@ -56,6 +57,7 @@ def test_fused_graphs_equal_separate_graphs_bitwise():
         assert len(metrics[g]) == len(alone[g][1]) and all(same(a, b) for a, b in zip(metrics[g], alone[g][1]))
 
 
+@pytest.mark.slow
 def test_every_named_grid_fuses_into_one_executable_on_an_80_gib_card(monkeypatch):
     """The thesis's grids at full size: their graphs fit one 80 GiB accelerator together, so each runs as one
     executable; on a card with room for either rover graph but not both, they run apart, saying why."""

@@ -187,6 +187,7 @@ def test_docking_reward_is_the_hybrid_less_the_energy_cost():
     assert "hybrid" == list(rover.REWARDS)[0]  # saved runs of the thesis's reward index it by position
 
 
+@pytest.mark.slow
 def test_scripted_expert_docks_from_the_thesis_start_poses():
     """The task is feasible: the expert of envs_mjx/rover/expert.py (true pose) docks from >= 90 % of 100 thesis
     start poses in the kinematic backend (benchmarks/RESULTS.md: 95.5 % of 200, and 100 % in MJX)."""

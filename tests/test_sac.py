@@ -92,6 +92,7 @@ def test_greedy_is_tanh_of_the_mean_and_the_export_head_gives_it():
     assert sampled.shape == greedy.shape and not np.allclose(sampled, greedy)  # behaviour samples the policy
 
 
+@pytest.mark.slow
 def test_sac_everywhere_ddpg_goes(tmp_path):
     """A SAC grid (autotune and entropy_scale as data: one graph), its saved policies and the export."""
     from sles_jax import Grid, load_policy, run_sweep

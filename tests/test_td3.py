@@ -88,6 +88,7 @@ def test_policy_delay_is_per_agent_data_in_one_vmapped_update():
     assert not same(actor(twice, 0), actor(once, 0)) and same(actor(twice, 1), actor(once, 1))
 
 
+@pytest.mark.slow
 def test_td3_everywhere_ddpg_goes(tmp_path):
     """A TD3 grid (policy_delay and twin_q as data: one graph), its saved policies, the export and the server."""
     from sles_jax import Grid, load_policy, run_sweep

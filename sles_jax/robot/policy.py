@@ -32,8 +32,8 @@ class Policy:
         env_params = env.params_from(static, hp)
         mask = actions.mask(env_params)
         fixed = bool(env.goal_is_fixed(env_params))
-        self.default_goal = np.asarray(env.goal(env_params, env.reset(env_params, jax.random.PRNGKey(0))[0])) \
-            if fixed else None
+        task_goal = jax.jit(lambda p, k: env.goal(p, env.reset(p, k)[0]))  # compiled: an env's reset is many ops
+        self.default_goal = np.asarray(task_goal(env_params, jax.random.PRNGKey(0))) if fixed else None
 
         def act(p, obs, goal):
             self.traces += 1  # at trace time only

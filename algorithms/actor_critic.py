@@ -30,11 +30,15 @@ FIELDS = (
 )
 
 
-def check(cfg):
-    """The action joins the critic at one of its layers."""
+def check_critic(cfg):
+    """The action joins the critic at one of its layers (each actor-critic learner's ``check``)."""
     if cfg.critic_action_layer >= len(cfg.hidden):
-        return (f"invalid critic_action_layer {cfg.critic_action_layer} for {cfg.algorithm}: must be < the "
-                f"number of hidden layers ({len(cfg.hidden)}: hidden {','.join(map(str, cfg.hidden))})")
+        layers = ",".join(map(str, cfg.hidden))
+        which = "critic_action_layer" if "critic_action_layer" not in getattr(cfg, "from_learner", ()) else "hidden"
+        value = cfg.critic_action_layer if which == "critic_action_layer" else layers
+        return (f"invalid {which} {value} for {cfg.algorithm}: the action joins the critic after "
+                f"critic_action_layer={cfg.critic_action_layer} hidden layers, so hidden needs more than that "
+                f"(hidden {layers}; --set critic_action_layer=0 joins it at the input)")
     return None
 
 

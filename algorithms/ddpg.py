@@ -35,7 +35,7 @@ CLONES = True  # the actor's loss takes behaviour cloning of demonstrations (bc_
 PASSES = 16  # network passes per minibatch row of one update (memory estimate)
 FIELDS = actor_critic.FIELDS
 DEFAULTS = {"exploration": "egc"}  # the rest is table 3.1 (the shared fields' own defaults)
-check = actor_critic.check
+check = actor_critic.check_critic
 
 
 class State(NamedTuple):

@@ -68,7 +68,8 @@ FIELDS = (
 )
 DERIVED = (  # a graph computes only the methods its agents use, and draws warm-up actions only if one takes them
     Derived("explorations", tuple, lambda configs: tuple(sorted({c.exploration for c in configs})), group=True),
-    Derived("warmup_random", bool, lambda configs: any(c.random_warmup for c in configs), group=True),
+    Derived("warmup_random", bool, lambda configs: any(c.random_warmup and c.warmup_steps > 0 for c in configs),
+            group=True),
 )
 EGC_COIN, EGC_UNIFORM, OU_NOISE = range(3)  # the streams of split(key, 3) every continuous step draws
 GAUSS_STREAM = 0x6A55  # folded into the step's key for gauss noise

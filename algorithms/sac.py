@@ -52,7 +52,7 @@ FIELDS = actor_critic.FIELDS + (
 DEFAULTS = {"actor_lr": 3e-4, "critic_lr": 3e-4, "tau": 5e-3, "gamma": 0.99, "batch_size": 256,
             "hidden": (256, 256), "critic_action_layer": 0, "exploration": "none", "warmup_steps": 1000,
             "random_warmup": True}
-check = actor_critic.check
+check = actor_critic.check_critic
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
 
 

@@ -22,8 +22,9 @@ twin_q=false`` is DDPG's update exactly (the second critic trains, unused).
 Defaults (:data:`DEFAULTS`) are the paper's (appendix C, table 3; sec. 6.1):
 Adam at 1e-3 for both networks, tau 5e-3, gamma 0.99, minibatch 100, hidden
 400-300 ReLU, exploration N(0, 0.1^2) (``gauss``), and a purely exploratory
-(uniform) policy for the first 1 000 steps before any update.  The paper's
-table lists 10^6 replay slots; the engine allocates no more than a run has steps.
+(uniform) policy for the first 1 000 steps (sec. 6.1), with no update during
+them, as the authors' code does.  The paper's table lists 10^6 replay slots;
+the engine allocates no more than a run has steps.
 """
 from __future__ import annotations
 
@@ -52,7 +53,7 @@ FIELDS = actor_critic.FIELDS + (
 DEFAULTS = {"actor_lr": 1e-3, "critic_lr": 1e-3, "tau": 5e-3, "gamma": 0.99, "batch_size": 100, "hidden": (400, 300),
             "critic_action_layer": 0, "exploration": "gauss", "gauss_sigma": 0.1, "warmup_steps": 1000,
             "random_warmup": True}
-check = actor_critic.check
+check = actor_critic.check_critic
 
 
 class State(NamedTuple):

@@ -64,7 +64,7 @@ def sb3_rate(algorithm: str, steps: int) -> float:
     return steps / (time.perf_counter() - start)
 
 
-def rejax_rate(algorithm: str, agents: int, steps: int) -> float:
+def rejax_rate(algorithm: str, agents: int, steps: int, profile: bool = False):
     import jax
     from rejax import TD3
 
@@ -80,29 +80,46 @@ def rejax_rate(algorithm: str, agents: int, steps: int) -> float:
     jax.block_until_ready(train(keys))  # warm
     start = time.perf_counter()
     jax.block_until_ready(train(keys))
-    return agents * steps / (time.perf_counter() - start)
+    rate = agents * steps / (time.perf_counter() - start)
+    if not profile:
+        return rate
+    from benchmarks.breakdown import profile_ops
+
+    op_s, ops = profile_ops(train, keys)
+    return [rate, ops / steps, op_s / (agents * steps) * 1e6]
 
 
-def ours(algorithm: str, agents: int) -> float:
-    from benchmarks.throughput import measure
+def ours(algorithm: str, agents: int, profile: bool = False):
+    import jax
+
+    from benchmarks.throughput import measure, prepare
 
     s = SETTINGS[algorithm]
-    overrides = dict(hidden=s["hidden"], gamma=s["gamma"], tau=s["tau"], ou_theta=1.0, ou_sigma=s["noise"])
+    overrides = dict(hidden=s["hidden"], gamma=s["gamma"], tau=s["tau"], exploration="gauss", gauss_sigma=s["noise"])
     if algorithm == "td3":
         overrides.update(policy_delay=s["policy_delay"], target_noise=s["target_noise"], noise_clip=s["noise_clip"])
-    return measure(algorithm, agents, steps=200, repeats=3, overrides=overrides)[0]
+    rate = measure(algorithm, agents, steps=200, repeats=3, overrides=overrides)[0]
+    if not profile:
+        return rate
+    from benchmarks.breakdown import profile_ops
+
+    _, chunk, carry, hp, _ = prepare(algorithm, agents, 200, overrides)
+    carry, m = chunk(carry, hp)
+    jax.block_until_ready(m)
+    op_s, ops = profile_ops(chunk, carry, hp)
+    return [rate, ops / 200, op_s / (agents * 200) * 1e6]
 
 
 def in_process(what: str, algorithm: str, *args) -> float | None:
     """``what``'s rate from a fresh process of this script; None where its library is missing."""
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p)}
     out = subprocess.run([sys.executable, __file__, "--algorithm", algorithm, "--only", json.dumps([what, *args])],
                          capture_output=True, text=True, env=env, cwd=ROOT)
     if out.returncode == 3:
         return None
     if out.returncode:
         raise RuntimeError(f"{what} failed:\n{out.stderr}")
-    return float(out.stdout.strip().splitlines()[-1])
+    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def main() -> None:
@@ -111,6 +128,8 @@ def main() -> None:
     p.add_argument("--agents", type=int, nargs="+", default=[1, 64])
     p.add_argument("--steps", type=int, default=2000, help="env steps per agent for rejax and SB3")
     p.add_argument("--no-sb3", action="store_true")
+    p.add_argument("--profile", action="store_true",
+                   help="also profile one call of each JAX program: ops (kernels on a GPU) per step, op time")
     p.add_argument("--only", help=argparse.SUPPRESS)  # one measurement, in the process this script starts
     args = p.parse_args()
     if args.only:
@@ -120,19 +139,25 @@ def main() -> None:
         except ImportError as e:
             print(e, file=sys.stderr)
             sys.exit(3)
-        print(rate)
+        print(json.dumps(rate))
         return
     from sles_jax.engine.results import device_description
 
     a = args.algorithm
     sb3 = None if args.no_sb3 else in_process("sb3", a, args.steps)
     print(f"{a}; device: {device_description()}\n")
-    print(f"| agents | sles-jax {a} | rejax TD3 | SB3 {a.upper()} (1 thread, 1 agent) | sles/rejax | sles/SB3 |")
-    print("|---:|---:|---:|---:|---:|---:|")
+    extra = " | ops/step sles | ops/step rejax | op us/agent-step sles | op us/agent-step rejax" if args.profile else ""
+    print(f"| agents | sles-jax {a} | rejax TD3 | SB3 {a.upper()} (1 thread, 1 agent) | sles/rejax | sles/SB3{extra} |")
+    print("|---:|---:|---:|---:|---:|---:|" + "---:|" * (4 if args.profile else 0))
     for agents in args.agents:
-        mine, theirs = in_process("ours", a, agents), in_process("rejax", a, agents, args.steps)
+        mine = in_process("ours", a, agents, args.profile)
+        theirs = in_process("rejax", a, agents, args.steps, args.profile)
+        (mine, *mine_ops), (theirs, *their_ops) = (x if isinstance(x, list) else [x] for x in (mine, theirs or 0))
         cells = [f"{mine:,.0f}", f"{theirs:,.0f}" if theirs else "-", f"{sb3:,.0f}" if sb3 else "-",
                  f"{mine / theirs:.2f}x" if theirs else "-", f"{mine / sb3:,.0f}x" if sb3 else "-"]
+        if args.profile:
+            cells += [f"{mine_ops[0]:.0f}", f"{their_ops[0]:.0f}" if their_ops else "-", f"{mine_ops[1]:.3f}",
+                      f"{their_ops[1]:.3f}" if their_ops else "-"]
         print(f"| {agents} | " + " | ".join(cells) + " |", flush=True)
 
 

@@ -127,9 +127,19 @@ def op_scopes(hlo_text: str) -> dict:
             if opcode not in ("while", "conditional", "call")}
 
 
-def profile_shares(chunk, carry, hp) -> tuple[dict, float]:
-    """Share of the profiled op time per scope over one chunk call (which consumes ``carry``), and that time
-    in seconds; the chunk's wall time beyond the op time is the runtime's dispatch between ops."""
+def _timed_lines(plane) -> list:
+    """The lines of a profile plane whose events are the executed ops: a GPU's kernels run on its stream
+    lines (its "XLA Ops" line repeats them per op); the CPU's ops are its host threads' events."""
+    lines = list(plane.lines)
+    if "/device:GPU" in plane.name:
+        return [line for line in lines if line.name.startswith("Stream")]
+    return lines
+
+
+def profile_shares(chunk, carry, hp) -> tuple[dict, float, dict]:
+    """Share of the profiled op time per scope over one chunk call (which consumes ``carry``), that time in
+    seconds, and the number of ops (on a GPU: kernels) per scope; the chunk's wall time beyond the op time is
+    the runtime's dispatch between ops."""
     scopes = op_scopes(chunk.as_text())
     with tempfile.TemporaryDirectory() as tmp:
         jax.profiler.start_trace(tmp)
@@ -137,15 +147,49 @@ def profile_shares(chunk, carry, hp) -> tuple[dict, float]:
         jax.profiler.stop_trace()
         [path] = glob.glob(f"{tmp}/**/*.xplane.pb", recursive=True)
         data = ProfileData.from_file(path)
-    total = collections.Counter()
+    total, count, seen = collections.Counter(), collections.Counter(), collections.Counter()
     for plane in data.planes:
-        for line in plane.lines:
+        for line in _timed_lines(plane):
             for event in line.events:
                 op = dict(event.stats).get("hlo_op")
+                seen[(plane.name, line.name, op in scopes)] += 1
                 if op in scopes:
                     total[scopes[op]] += event.duration_ns
+                    count[scopes[op]] += 1
+    if not total:  # a profile laid out otherwise than expected: say what it held
+        print("profile: no event named an op of the chunk; planes/lines seen:", dict(seen.most_common(12)))
     whole = sum(total.values()) or 1
-    return {s: total[s] / whole for s in (*SCOPES, "other")}, whole / 1e9
+    return {s: total[s] / whole for s in (*SCOPES, "other")}, whole / 1e9, count
+
+
+def profile_ops(fn, *args) -> tuple[float, int]:
+    """Seconds of executed ops (on a GPU: kernels) and their number over one call ``fn(*args)``, from the
+    profiler (any compiled program: rejax's too)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        jax.profiler.start_trace(tmp)
+        jax.block_until_ready(fn(*args))
+        jax.profiler.stop_trace()
+        [path] = glob.glob(f"{tmp}/**/*.xplane.pb", recursive=True)
+        data = ProfileData.from_file(path)
+    ns, count = 0, 0
+    for plane in data.planes:
+        for line in _timed_lines(plane):
+            for event in line.events:
+                if "hlo_op" in dict(event.stats):
+                    ns, count = ns + event.duration_ns, count + 1
+    return ns / 1e9, count
+
+
+def device_rates(n: int = 8192, repeats: int = 5) -> tuple[float, float]:
+    """GFLOP/s of an ``n x n`` float32 matrix product and GB/s of an elementwise pass (bytes read + written)
+    on JAX's default device, best of ``repeats`` (the card's own rates, beside the NumPy one)."""
+    a = jnp.ones((n, n), jnp.float32)
+    mm = jax.jit(lambda x: x @ x).lower(a).compile()
+    add = jax.jit(lambda x: x + 1.0).lower(a).compile()
+    mm(a).block_until_ready(), add(a).block_until_ready()
+    t_mm = min(_timed(lambda: mm(a).block_until_ready()) for _ in range(repeats))
+    t_add = min(_timed(lambda: add(a).block_until_ready()) for _ in range(repeats))
+    return 2 * n**3 / t_mm / 1e9, 2 * a.nbytes / t_add / 1e9
 
 
 def main() -> None:
@@ -158,14 +202,18 @@ def main() -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config field")
     args = p.parse_args()
     overrides = dict(parse_set(item) for item in args.set)
+    on_gpu = jax.devices()[0].platform == "gpu"
     big, small = matmul_rate(), small_matmul_rate()
+    card, bandwidth = device_rates() if on_gpu else (big, 0.0)
     print(f"device: {device_description()}; large matmul (NumPy, 2048^2 float32) {big:.0f} GFLOP/s; "
-          f"vmapped small matmuls (JAX, 1024 x 64x64 @ 64x128) {small:.0f} GFLOP/s\n")
+          f"vmapped small matmuls (JAX, 1024 x 64x64 @ 64x128) {small:.0f} GFLOP/s"
+          + (f"; on the card: 8192^2 float32 matmul {card:.0f} GFLOP/s, elementwise {bandwidth:.0f} GB/s"
+             if on_gpu else "") + "\n")
     columns = (*SCOPES, "other")
     print("| task | agents | agent-steps/s | MFLOP / agent-step | kB / agent-step | GFLOP/s | of large matmul | "
-          "op us / agent-step | "
+          "GB/s | op us / agent-step | ops / step | "
           + " | ".join(columns) + " |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|" + "---:|" * len(columns))
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|" + "---:|" * len(columns))
     for task in args.task:
         for agents in args.agents:
             rate, _ = measure(task, agents, args.steps, args.repeats, overrides)
@@ -173,12 +221,16 @@ def main() -> None:
             cost = step_cost(train, carry, hp)
             carry, m = chunk(carry, hp)  # warm
             jax.block_until_ready(m)
-            shares, op_s = profile_shares(chunk, carry, hp)
+            shares, op_s, ops = profile_shares(chunk, carry, hp)
             gflops = cost["flops"] * rate / 1e9
             print(f"| {task} | {agents} | {rate:,.0f} | {cost['flops'] / 1e6:.2f} | {cost['bytes'] / 1e3:.0f} | "
-                  f"{gflops:.1f} | {gflops / big:.0%} | {op_s / (agents * args.steps) * 1e6:.1f} | "
+                  f"{gflops:.1f} | {gflops / card:.0%} | {cost['bytes'] * rate / 1e9:.1f} | "
+                  f"{op_s / (agents * args.steps) * 1e6:.2f} | {sum(ops.values()) / args.steps:.0f} | "
                   + " | ".join(f"{shares[c]:.0%}" for c in columns) + " |",
                   flush=True)
+            if on_gpu:
+                print(f"|   kernels per step by scope: " + ", ".join(f"{c} {ops[c] / args.steps:.0f}"
+                                                                    for c in columns if ops[c]) + " |", flush=True)
 
 
 if __name__ == "__main__":

@@ -34,7 +34,9 @@ from sles_jax.engine.train import make_train
 TASKS = {
     "ddqn": dict(env="bitflip", algorithm="ddqn", n=12, reward="shaped"),
     "ddpg": dict(env="pendulum", algorithm="ddpg", exploration="ou", max_torque=2.0, reward="shaped"),
-    "td3": dict(env="pendulum", algorithm="td3", exploration="ou", max_torque=2.0, reward="shaped", hidden=(64, 128)),
+    # TD3 as it was measured before it had defaults of its own (issue 24): the thesis's networks and critic
+    "td3": dict(env="pendulum", algorithm="td3", exploration="ou", max_torque=2.0, reward="shaped", hidden=(64, 128),
+                critic_action_layer=1),
 }
 
 

@@ -62,13 +62,15 @@ def build_parser() -> argparse.ArgumentParser:
                    "samples: copy | fresh (default %(default)s)")
     p.add_argument("--retests", type=int, default=d.retests,
                    help="held-out greedy re-test at the end: rounds of eval_episodes (default %(default)s)")
+    p.add_argument("--fast-nondeterministic", action="store_true",
+                   help="on a GPU, let XLA use its faster nondeterministic scatters and reductions")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
 
 def _main(argv) -> int:
     args = build_parser().parse_args(argv)
-    codegen.configure()
+    codegen.configure(deterministic=not args.fast_nondeterministic)
     if args.list:
         for name in sweeps.names():
             if (space := sweeps.space(name)) is not None:

@@ -45,21 +45,29 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also write the live progress as TensorBoard event files in RUN_DIR/tensorboard/")
     p.add_argument("--distributed", action="store_true",
                    help="multi-host: call jax.distributed.initialize() first (run the same command on every host)")
-    p.add_argument("--no-fuse", action="store_true",
-                   help="compile and run the grid's graphs one after another instead of as one executable")
+    fusing = p.add_mutually_exclusive_group()
+    fusing.add_argument("--fuse", dest="fuse", action="store_true", default=None,
+                        help="run the grid's graphs as one executable (the CPU's default)")
+    fusing.add_argument("--no-fuse", dest="fuse", action="store_false",
+                        help="compile and run the grid's graphs one after another (a GPU's default)")
+    p.add_argument("--fast-nondeterministic", action="store_true",
+                   help="on a GPU, let XLA use its faster nondeterministic scatters and reductions (the same "
+                        "command may then give other results; config.json records the mode)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
 
 def _main(argv) -> int:
     args = build_parser().parse_args(argv)
-    codegen.configure()
+    if not args.resume:  # a resumed run keeps the determinism it started with (resume_sweep)
+        codegen.configure(deterministic=not args.fast_nondeterministic)
     if args.distributed:
         jax.distributed.initialize()
     every = None if args.checkpoint_every < 0 else args.checkpoint_every
     if args.resume:
-        if args.grid or args.set or args.seeds or args.out:
-            raise ConfigError("--resume takes no --grid, --set, --seeds or --out: the run directory has them")
+        if args.grid or args.set or args.seeds or args.out or args.fast_nondeterministic or args.fuse is not None:
+            raise ConfigError("--resume takes no --grid, --set, --seeds, --out, --fuse or --fast-nondeterministic: "
+                              "the run directory has them")
         resume_sweep(args.resume, progress=not args.no_progress, checkpoint_every=every,
                      tensorboard=args.tensorboard)
         return 0
@@ -79,7 +87,7 @@ def _main(argv) -> int:
             raise ConfigError(f"invalid --seeds {args.seeds!r}: must be an integer >= 1") from None
     overrides = dict(parse_set(item) for item in args.set)
     run_sweep(grid, out=args.out, seeds=seeds, overrides=overrides, progress=not args.no_progress,
-              checkpoint_every=every, tensorboard=args.tensorboard, fuse=not args.no_fuse)
+              checkpoint_every=every, tensorboard=args.tensorboard, fuse=args.fuse)
     return 0
 
 

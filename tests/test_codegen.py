@@ -140,7 +140,9 @@ if sys.argv[1] == "project":  # every module of the four packages, the command l
             importlib.import_module(m.name)
 config = {k: repr(v) for k, v in sorted(jax.config.values.items())}
 f = jax.jit(lambda k: jax.random.bits(k, (3,)))
-print(json.dumps({"config": config, "lowering": f.lower(jax.random.PRNGKey(0)).as_text(), "devices": jax.device_count()}))
+import matplotlib
+print(json.dumps({"config": config, "lowering": f.lower(jax.random.PRNGKey(0)).as_text(), "devices": jax.device_count(),
+                  "backend": matplotlib.get_backend()}))
 """
 
 
@@ -148,16 +150,80 @@ def jax_state(mode: str) -> dict:
     import json
 
     out = subprocess.run([sys.executable, "-c", STATE, mode], capture_output=True, text=True, timeout=300,
-                         env={**os.environ, "PYTHONPATH": str(ROOT), "XLA_FLAGS": ""})
+                         env={**os.environ, "PYTHONPATH": str(ROOT), "XLA_FLAGS": "", "MPLBACKEND": "svg"})
     assert out.returncode == 0, out.stderr
     return json.loads(out.stdout.splitlines()[-1])
 
 
 def test_importing_the_project_changes_nothing_of_jax():
     """Every module of sles_jax, algorithms, envs_mjx and sweeps imported: JAX's configuration, its CPU device
-    count and its lowering of a random draw are those of a program that imported none of them."""
+    count and its lowering of a random draw are those of a program that imported none of them, and
+    matplotlib keeps the backend the program chose (the figures draw on figures of their own)."""
     plain, project = jax_state("plain"), jax_state("project")
     changed = {k for k in plain["config"] if plain["config"][k] != project["config"].get(k)}
     assert not changed, changed
     assert project["devices"] == plain["devices"] == 1
     assert project["lowering"] == plain["lowering"]
+    assert project["backend"] == plain["backend"] == "svg"
+
+
+MODE = """
+import json, os, sys
+import sles_jax
+choice = {"default": None, "fast": False, "deterministic": True}[sys.argv[1]]
+done = sles_jax.configure(choice)
+print(json.dumps({"flags": os.environ.get("XLA_FLAGS", ""), "done": done}))
+"""
+
+
+@pytest.mark.parametrize("choice, flags, expected", [
+    ("default", "", True), ("deterministic", "", True), ("fast", "", False),
+    ("default", "--xla_gpu_deterministic_ops=false", False),  # the user's own flag wins
+])
+def test_the_engine_asks_for_deterministic_gpu_ops_unless_opted_out(choice, flags, expected):
+    import json
+
+    out = subprocess.run([sys.executable, "-c", MODE, choice], capture_output=True, text=True, timeout=120,
+                         env={**os.environ, "PYTHONPATH": str(ROOT), "XLA_FLAGS": flags})
+    assert out.returncode == 0, out.stderr
+    got = json.loads(out.stdout.splitlines()[-1])
+    assert ("--xla_gpu_deterministic_ops=true" in got["flags"].split()) == expected
+    assert got["done"]["gpu_deterministic_ops"] == expected
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fast", [False, True])
+def test_config_json_records_the_determinism_and_a_resume_keeps_it(tmp_path, fast):
+    import json
+
+    from tests.test_robust import SMALL, cli
+
+    run = tmp_path / "run"
+    args = [*SMALL, "--set", "episodes=4", "--out", str(run), "--checkpoint-every", "-1"]
+    done = cli(*args, *(["--fast-nondeterministic"] if fast else []), env={"XLA_FLAGS": ""})
+    assert done.returncode == 0, done.stderr
+    meta = json.loads((run / "config.json").read_text())
+    # the CPU is deterministic whatever the GPU flag
+    assert meta["determinism"] == {"gpu_deterministic_ops": not fast, "deterministic": True}
+    assert meta["fuse"] is True  # the CPU's default
+    again = cli("--resume", str(run), "--fast-nondeterministic")
+    assert again.returncode == 2 and "--resume takes no" in again.stderr
+
+
+def test_configure_leaves_a_program_that_already_uses_jax_as_it_is():
+    script = """
+import json, jax, sles_jax
+f = jax.jit(lambda k: jax.random.bits(k, (3,)))
+before = f.lower(jax.random.PRNGKey(0)).as_text()
+done = sles_jax.configure()
+after = jax.jit(lambda k: jax.random.bits(k, (3,))).lower(jax.random.PRNGKey(0)).as_text()
+print(json.dumps({"done": done, "same": before == after, "devices": jax.device_count()}))
+"""
+    import json
+
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120,
+                         env={**os.environ, "PYTHONPATH": str(ROOT), "XLA_FLAGS": ""})
+    assert out.returncode == 0, out.stderr
+    got = json.loads(out.stdout.splitlines()[-1])
+    assert got["same"] and got["devices"] == 1
+    assert not got["done"]["cpu_devices"] and not got["done"]["unrolled_threefry"]

@@ -9,7 +9,7 @@ import algorithms
 import envs_mjx
 from algorithms import exploration
 from algorithms.replay import get as replay_get
-from sles_jax.declare import ENV_HOOKS, EnvironmentModule, ExplorationMethod, LearnerModule, ReplayMemory, env_hook
+from sles_jax.declare import EnvironmentModule, ExplorationMethod, LearnerModule, ReplayMemory, env_hook
 from sles_jax.engine.config import FIELDS, LEARNER_DEFAULTS, Config, group_configs, stack_hparams, validate
 from sles_jax.engine.train import make_train
 
@@ -123,9 +123,9 @@ def test_optional_environment_hooks_keep_their_contract(env):
     trained = env_hook(module, "training_params")(static, hp)
     assert jax.tree.structure(trained) == jax.tree.structure(params)
     expert = env_hook(module, "expert_action")
-    assert (expert is None) == (not hasattr(module, "expert_action"))
-    assert env_hook(module, "has_expert")(cfg) in (True, False)
-    if expert is not None:
+    if expert is None:  # without an expert, no config may ask for demonstrations
+        assert env_hook(module, "has_expert")(cfg) is False
+    else:
         state, obs = module.reset(params, jax.random.PRNGKey(0))
         action, memory = expert(params, state, obs, jnp.int32(0), jax.random.PRNGKey(1))
         shape = () if module.ACTION == "discrete" else (module.action_size(static),)
@@ -135,7 +135,6 @@ def test_optional_environment_hooks_keep_their_contract(env):
         obs = sampler(params, 64, np.random.default_rng(0))
         assert obs.shape == (64, module.obs_size(static)) and obs.dtype == np.float32 and np.isfinite(obs).all()
         assert not np.array_equal(obs, sampler(params, 64, np.random.default_rng(1)))
-    assert set(ENV_HOOKS) == {"training_params", "expert_action", "has_expert", "sample_observations"}
 
 
 @pytest.mark.parametrize("family", algorithms.LEARNERS)

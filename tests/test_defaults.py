@@ -75,3 +75,28 @@ def test_config_json_records_the_values_each_agent_ran_with(tmp_path):
     agent = json.loads((out / "config.json").read_text())["agents"][0]
     assert (agent["tau"], agent["gamma"], agent["exploration"], agent["batch_size"], agent["random_warmup"]) == \
         (0.005, 0.99, "gauss", 100, True)
+
+
+def test_replacing_the_learner_takes_the_new_learners_defaults_but_keeps_explicit_values():
+    """A config that changes its algorithm does not keep what the old learner's defaults filled in."""
+    td3 = Config(env="pendulum").replace(algorithm="td3")
+    assert (td3.tau, td3.batch_size, td3.hidden, td3.exploration, td3.critic_action_layer) == \
+        (0.005, 100, (400, 300), "gauss", 0)
+    back = Config(algorithm="td3").replace(algorithm="ddpg")
+    assert (back.tau, back.hidden, back.exploration, back.critic_action_layer) == (0.001, (64, 128), "egc", 1)
+    assert Config(algorithm="td3", tau=0.02).replace(algorithm="sac").tau == 0.02
+    old = from_record({"env": "pendulum", "algorithm": "td3", "tau": 0.001})
+    assert old.replace(seed=3).tau == 0.001  # a recorded value is explicit
+
+
+def test_a_grid_that_sets_a_learners_default_field_says_so(capsys, tmp_path):
+    from sles_jax.engine.grid import Grid, expand
+    from sles_jax.engine.sweep import overridden_defaults
+
+    grid = Grid(name="g", description="", base={"env": "pendulum", "algorithm": "td3", "tau": 0.001},
+                axes={"batch_size": [16, 64]}, seeds=1)
+    lines = overridden_defaults(expand(grid), {})
+    assert lines == ["td3: the grid sets tau=0.001 (its own: 0.005), batch_size=16/64 (its own: 100); "
+                     "--set KEY=auto takes the learner's own"]
+    assert overridden_defaults(expand(grid, {"tau": 0.001}), {"tau": 0.001})[0].startswith("td3: the grid sets "
+                                                                                            "batch_size")

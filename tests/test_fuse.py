@@ -92,3 +92,14 @@ def test_every_named_grid_fuses_into_one_executable_on_an_80_gib_card(monkeypatc
     monkeypatch.setattr(memory, "available", lambda device: (between, "a small card"))
     batches, line = plan("rover_quick")
     assert batches == [[0], [1]] and "run one after another: together they need" in line
+
+
+def test_fusing_is_the_cpus_default_and_not_a_gpus():
+    """The rule (engine/sweep.py: fuse_by_default): one executable on the CPU, where it saves compilations at
+    the same training time; graphs apart on a GPU, where the one measurement compiled slower fused."""
+    from types import SimpleNamespace
+
+    from sles_jax.engine.sweep import fuse_by_default
+
+    assert fuse_by_default([SimpleNamespace(platform="cpu")]) is True
+    assert fuse_by_default([SimpleNamespace(platform="gpu")]) is False

@@ -10,15 +10,22 @@ ROOT = Path(__file__).resolve().parents[1]
 PROJECT = ("sles_jax", "algorithms", "envs_mjx", "sweeps", "benchmarks")
 
 
-def imports_of(path: Path) -> set[str]:
-    """Every module name a file imports (absolute), at any depth of the file."""
+def imports_of(path: Path, package: str = "") -> set[str]:
+    """Every module name a file imports, at any depth of the file; relative imports resolved against its
+    ``package`` (by default the one its path under the repository names)."""
+    if not package and path.resolve().is_relative_to(ROOT):
+        parts = path.resolve().relative_to(ROOT).with_suffix("").parts
+        package = ".".join(parts if parts[-1] == "__init__" else parts[:-1]).removesuffix(".__init__")
     out = set()
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.Import):
             out |= {a.name for a in node.names}
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            out.add(node.module)
-            out |= {f"{node.module}.{a.name}" for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            base = package.split(".")[:len(package.split(".")) - node.level + 1] if node.level else []
+            module = ".".join([*base, *([node.module] if node.module else [])])
+            if module:
+                out.add(module)
+                out |= {f"{module}.{a.name}" for a in node.names}
     return out
 
 
@@ -61,13 +68,44 @@ def test_no_learner_module_imports_another():
         assert offenders(f"algorithms/{name}.py", others) == [], name
 
 
-def test_the_checker_sees_an_offending_import(tmp_path):
-    """The tests above can fail: an engine-style file importing the analyses is found, at any depth, in both
-    spellings (``from algorithms import ddpg`` names ``algorithms.ddpg``)."""
-    package = tmp_path / "pkg"
+def test_the_checker_sees_an_offending_import(tmp_path, monkeypatch):
+    """The tests above can fail: an offending import is found at any depth of a file, in every spelling
+    (``from algorithms import ddpg`` names ``algorithms.ddpg``; a relative one is resolved)."""
+    package = tmp_path / "algorithms"
     package.mkdir()
-    (package / "m.py").write_text("def f():\n    from sles_jax.thesis import figures\nfrom algorithms import ddpg\n")
-    assert imports_of(package / "m.py") >= {"sles_jax.thesis", "sles_jax.thesis.figures", "algorithms.ddpg"}
+    (package / "m.py").write_text("def f():\n    from sles_jax.thesis import figures\nfrom algorithms import ddpg\n"
+                                  "from . import td3\nfrom .sac import make\nfrom ..envs_mjx import rover\n")
+    found = imports_of(package / "m.py", package="algorithms")
+    assert found >= {"sles_jax.thesis.figures", "algorithms.ddpg", "algorithms.td3", "algorithms.sac", "envs_mjx"}
+    monkeypatch.setattr(__import__(__name__), "ROOT", tmp_path)
+    assert offenders("algorithms", ("algorithms.ddpg",)) == ["algorithms/m.py imports algorithms.ddpg"]
+
+
+def test_a_learner_module_loads_no_other_learner_and_no_environment():
+    """At run time too: each learner imported afresh (the project's modules dropped from sys.modules between
+    them) brings in no other learner and nothing of envs_mjx."""
+    import json
+    import subprocess
+    import sys
+
+    script = """
+import importlib, json, sys
+import algorithms
+out = {}
+for name in algorithms.LEARNERS:
+    for m in [m for m in sys.modules if m.startswith(("algorithms.", "envs_mjx"))]:
+        del sys.modules[m]
+    importlib.import_module(f"algorithms.{name}")
+    out[name] = sorted(m for m in sys.modules if m.startswith(("algorithms.", "envs_mjx")))
+print(json.dumps(out))
+"""
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    import algorithms
+
+    for name, loaded in json.loads(done.stdout.splitlines()[-1]).items():
+        others = [m for m in loaded if m.split(".")[1] in algorithms.LEARNERS and m != f"algorithms.{name}"]
+        assert others == [] and not any(m.startswith("envs_mjx") for m in loaded), (name, loaded)
 
 
 def test_the_analyses_import_no_module_that_imports_them_back():

@@ -1,12 +1,13 @@
-"""How the training graph meets the CPU (issue 19): :func:`configure`, applied by the front doors.
+"""How the training graph meets the device (issues 19, 31): :func:`configure`, applied by the front doors.
 
-Importing the project changes nothing of JAX.  ``configure()`` does both
+Importing the project changes nothing of JAX.  ``configure()`` does the
 changes below, once and only where JAX still allows them; the command lines
 (``python -m sles_jax.sweep``, ``search``, ``reproduce``, the benchmarks) and
 ``run_sweep`` / ``resume_sweep`` / ``run_search`` call it before they start JAX,
 and a program of one's own opts in by calling it first (``from sles_jax import
-configure``).  A program that has already configured or used JAX keeps its
-devices: JAX allows no new device count then, and ``configure`` leaves it.
+configure``).  A program that has already used JAX keeps its devices and its
+lowering of random draws (``configure`` then changes neither), and one that
+set ``jax_num_cpu_devices`` or an ``XLA_FLAGS`` device count keeps that.
 
 ``use_cpu_cores()``: XLA runs one CPU device's program on about one core, so
 a sweep on a 2-core machine left half of it idle.  The engine asks JAX for one
@@ -22,6 +23,15 @@ share of the step (``benchmarks/breakdown.py``).  ``unroll_threefry()`` gives
 the CPU the unrolled lowering: the same 20 rounds on the same integers, so
 every draw is bit-identical and only the kernel count changes.  It uses a JAX
 internal and does nothing where that internal has moved.
+
+``gpu_determinism()``: on a GPU, XLA's scatters (the replay memory's writes, the
+sum tree's priority updates) and some reductions use atomics, so the same
+command gave different returns run to run (issue 31: 8 of 8 PPROP agents).  By
+default the engine asks XLA for deterministic GPU ops
+(``--xla_gpu_deterministic_ops=true`` in ``XLA_FLAGS``, before the backend
+starts); ``configure(deterministic=False)`` (``--fast-nondeterministic``) does
+not, and an ``XLA_FLAGS`` that names the flag itself is left alone.  The CPU is
+deterministic either way.  ``mode()`` says what a run got (``config.json``).
 """
 from __future__ import annotations
 
@@ -61,23 +71,60 @@ def use_cpu_cores() -> bool:
     return True
 
 
-def configure() -> dict:
-    """One CPU device per core (``use_cpu_cores``) and the unrolled Threefry lowering (``unroll_threefry``);
-    returns which took effect.  Safe to call again: the second call changes nothing."""
-    return {"cpu_devices": use_cpu_cores(), "unrolled_threefry": unroll_threefry()}
+DETERMINISTIC_FLAG = "--xla_gpu_deterministic_ops=true"
+_CHOICE: dict = {}  # the last explicit choice of determinism, kept by later calls that make none
+
+
+def gpu_determinism(deterministic: bool) -> bool:
+    """Ask XLA for deterministic GPU ops (``deterministic``) before the backend starts; returns whether the
+    flag is in force.  An ``XLA_FLAGS`` that sets the flag itself wins."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_gpu_deterministic_ops" not in flags and deterministic:
+        os.environ["XLA_FLAGS"] = f"{flags} {DETERMINISTIC_FLAG}".strip()
+    return DETERMINISTIC_FLAG in os.environ.get("XLA_FLAGS", "").split()
+
+
+def configure(deterministic: bool | None = None) -> dict:
+    """One CPU device per core (``use_cpu_cores``), the unrolled Threefry lowering (``unroll_threefry``) and
+    deterministic GPU ops unless ``deterministic`` is False (``gpu_determinism``); returns which took effect.
+    ``deterministic=None`` keeps an earlier call's choice (default: deterministic).  Safe to call again."""
+    if deterministic is not None:
+        _CHOICE["deterministic"] = deterministic
+    return {"cpu_devices": use_cpu_cores(), "unrolled_threefry": unroll_threefry(),
+            "gpu_deterministic_ops": gpu_determinism(_CHOICE.get("deterministic", True))}
+
+
+def mode() -> dict:
+    """What the devices guarantee, for ``config.json``: whether the same command gives the same results."""
+    on_gpu = any(d.platform == "gpu" for d in jax.devices())
+    forced = DETERMINISTIC_FLAG in os.environ.get("XLA_FLAGS", "").split()
+    return {"gpu_deterministic_ops": forced, "deterministic": forced or not on_gpu}
+
+
+def backend_started() -> bool:
+    """Whether JAX's backends are up (a program has already used JAX); False where JAX does not say."""
+    try:
+        from jax._src import xla_bridge
+        return bool(xla_bridge.backends_are_initialized())
+    except (ImportError, AttributeError):
+        return False
 
 
 def unroll_threefry() -> bool:
-    """Register JAX's unrolled Threefry lowering for the CPU; returns whether it could."""
+    """Register JAX's unrolled Threefry lowering for the CPU, unless a program already uses JAX (its programs
+    keep compiling as they did); returns whether it is registered."""
+    if _UNROLLED:
+        return True
+    if backend_started():
+        return False
     try:
         from jax._src.interpreters import mlir
         from jax._src.random import threefry2x32
         rule, primitive = threefry2x32._threefry2x32_lowering_rule, threefry2x32.threefry2x32_p
     except (ImportError, AttributeError):
         return False
-    if not _UNROLLED:
-        mlir.register_lowering(primitive, rule, platform="cpu")
-        _UNROLLED.append(rule)
+    mlir.register_lowering(primitive, rule, platform="cpu")
+    _UNROLLED.append(rule)
     return True
 
 

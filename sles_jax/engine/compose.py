@@ -27,13 +27,28 @@ def actions(cfg):
     return None
 
 
+def learner_statics(cfg):
+    """A learner's static field (it shapes that learner's networks) set for a learner that has no such field
+    would split graphs for nothing: refused."""
+    own = {f.name for f in _learner(cfg).FIELDS}
+    for m in algorithms.learners():
+        for f in m.FIELDS:
+            if f.static and f.name not in own and getattr(cfg, f.name) != f.default:
+                users = [a for other in algorithms.learners() if f in other.FIELDS for a in other.ALGORITHMS]
+                return (f"invalid {f.name} {getattr(cfg, f.name)!r} for {cfg.algorithm}: it is a field of "
+                        f"{', '.join(users)} only (leave it unset)")
+    return None
+
+
 def demos(cfg):
     """Demonstrations need the environment's expert for this config, in the learner's kind of action; cloning
     them needs a learner that declares ``CLONES`` (``algorithms/demonstrations.py``)."""
-    if cfg.bc_weight > 0 and (not getattr(_learner(cfg), "CLONES", False) or cfg.demo_prob == 0):
+    if cfg.bc_weight > 0 and not getattr(_learner(cfg), "CLONES", False):
         cloners = [a for m in algorithms.learners() if getattr(m, "CLONES", False) for a in m.ALGORITHMS]
-        return (f"invalid bc_weight {cfg.bc_weight}: needs a learner that clones ({', '.join(cloners)}) and "
-                "demo_prob > 0 (else bc_weight 0)")
+        return (f"invalid bc_weight {cfg.bc_weight} for {cfg.algorithm}: only a learner that clones "
+                f"demonstrations takes it ({', '.join(cloners)}); else bc_weight 0")
+    if cfg.bc_weight > 0 and cfg.demo_prob == 0:
+        return f"invalid bc_weight {cfg.bc_weight}: it clones demonstrations, so it needs demo_prob > 0"
     if cfg.demo_prob == 0:
         return None
     env = envs_mjx.get(cfg.env)
@@ -46,7 +61,7 @@ def demos(cfg):
     return None
 
 
-RULES = (actions, demos)
+RULES = (actions, learner_statics, demos)
 
 
 def check(cfg):

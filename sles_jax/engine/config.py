@@ -37,7 +37,7 @@ import numpy as np
 
 import algorithms
 import envs_mjx
-from algorithms import actions, demonstrations, exploration, learner, networks
+from algorithms import actions, actor_critic, demonstrations, exploration, learner, networks
 from algorithms import replay as replay_lib
 from algorithms.replay import hindsight
 from sles_jax.declare import Derived, Field, nonneg, positive
@@ -98,8 +98,8 @@ def check(cfg):
 
 def components() -> list[tuple[str, object]]:
     """``(where, module)`` of everything that declares fields, in ``--help`` order."""
-    out = [("engine", sys.modules[__name__]), ("learners", learner), ("networks", networks),
-           ("actions", actions)]
+    out = [("engine", sys.modules[__name__]), ("learners", learner), ("actor-critic learners", actor_critic),
+           ("networks", networks), ("actions", actions)]
     out += [(f"learner {m.__name__.split('.')[-1]}", m) for m in algorithms.learners()]
     out += [("exploration", exploration)]
     out += [(f"replay {name}", replay_lib.structure(name)) for name in replay_lib.STRUCTURES]
@@ -140,8 +140,9 @@ def coerce_declared(f: Field, value):
 
 
 def _per_learner(fields: dict, defaults: dict) -> dict:
-    """``fields`` with every field a learner has a default for made 'auto': resolved from the agent's learner,
-    else the field's own default (else its own resolution, as ``exploration``'s first method of the kind)."""
+    """``fields`` with every field a learner has a default for made 'auto' (``--set tau=auto``): resolved, as a
+    ``Config`` is built, from the agent's learner, else the field's own default (else its own resolution, as
+    ``exploration``'s first method of the kind)."""
     out = dict(fields)
     for name, by_family in defaults.items():
         f = fields[name]
@@ -161,17 +162,21 @@ STATIC_FIELDS = tuple(n for n, f in FIELDS.items() if f.static)
 
 
 def _replace(self, **changes):
-    return dataclasses.replace(self, **changes)
+    """A copy with ``changes``.  The fields this config took from its learner's defaults take them again, from
+    the new learner's where ``algorithm`` changes; values given explicitly stay as they are."""
+    again = {name: None for name in self.from_learner if name not in changes}
+    return dataclasses.replace(self, **again, **changes)
 
 
 def _take_learner_defaults(self):
-    """Fill the fields left unset (None) that the agent's learner has a default for."""
-    if self.algorithm not in algorithms.algorithm_names():
-        return  # validate() names the bad algorithm
-    family = algorithms.family_of(self.algorithm)
-    for name, by_family in LEARNER_DEFAULTS.items():
-        if getattr(self, name) is None:
-            object.__setattr__(self, name, by_family.get(family, DECLARED[name].default))
+    """Fill the fields left unset (None) that the agent's learner has a default for (``from_learner``)."""
+    filled = []
+    if self.algorithm in algorithms.algorithm_names():  # else validate() names the bad algorithm
+        for name in LEARNER_DEFAULTS:
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, FIELDS[name].resolve(self))
+                filled.append(name)
+    object.__setattr__(self, "from_learner", frozenset(filled))
 
 
 def _to_dict(self) -> dict:
@@ -341,7 +346,10 @@ def validate(cfg) -> None:
         value = getattr(cfg, name)
         if f.choices is not None and value is not None and value not in (allowed := f.choices(cfg)):
             scope = f" for {cfg.algorithm}" if name == "exploration" else ""
-            raise ConfigError(f"invalid {name} {value!r}{scope}: allowed are {', '.join(allowed)}")
+            hint = ""
+            if name in LEARNER_DEFAULTS and cfg.algorithm in algorithms.algorithm_names():
+                hint = f" (--set {name}=auto takes {cfg.algorithm}'s own: {FIELDS[name].resolve(cfg)})"
+            raise ConfigError(f"invalid {name} {value!r}{scope}: allowed are {', '.join(allowed)}{hint}")
         if value is not None and ((f.check and (msg := f.check(value))) or (msg := _range_error(f, value))):
             raise ConfigError(f"invalid {name} {value!r}: {msg}")
     env, learner_module = envs_mjx.get(cfg.env), _family(cfg)

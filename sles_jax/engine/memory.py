@@ -89,7 +89,7 @@ def plan(estimates: list[Estimate], devices, agents: int, slots: int, fuse: bool
                 + (f"{len(estimates)} graphs in one executable" if len(estimates) > 1 else "graph")
                 + f"; the largest: {estimates[largest].describe()}")
         return [list(range(len(estimates)))], line
-    why = ("fusing is off (--no-fuse)" if not fuse else
+    why = ("fusing is off (--no-fuse, or a GPU's default: --fuse asks for it)" if not fuse else
            f"together they need {size(need_all)} per device, {what} has {size(have)}")
     return [[i] for i in range(len(estimates))], (
         f"memory: {size(need_one)} per device of {what} ({size(have)}) for the largest graph: "

@@ -270,7 +270,7 @@ def run_search(grid: Grid, space: Space, options: Options = Options(), *, overri
                        "exchange_episodes": exchange_at},
             "varied": [*space.dims, "seed"], "overrides": {k: str(v) for k, v in (overrides or {}).items()},
             "command": sys.argv if progress else None, "started": datetime.now().isoformat(timespec="seconds"),
-            "device": results.device_description(), "versions": results.versions(),
+            "device": results.device_description(), "determinism": codegen.mode(), "versions": results.versions(),
             "graphs": [{"static": vars(static), "agents": list(range(n))}], "agents": [c.to_dict() for c in configs]}
     results.write_json(run_dir / "config.json", meta)
     print(f"{grid.name}: {options.method} search, {n} agents x {base.episodes} episodes, exchanges after episodes "

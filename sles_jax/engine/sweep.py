@@ -19,9 +19,10 @@ import jax
 import numpy as np
 from tqdm import tqdm
 
+import algorithms
 from sles_jax.engine import codegen, memory, results, runner, tasks
 from sles_jax.engine.checkpoint import Checkpoints, Resume, load_partial, partial_path, save_partial
-from sles_jax.engine.config import ConfigError, group_configs
+from sles_jax.engine.config import ConfigError, group_configs, learner_defaults, show
 from sles_jax.engine.progress import ProgressLog, tensorboard_writer_class
 from sles_jax.engine.grid import Grid, expand, varied_fields
 from sles_jax.engine.interrupt import Interrupted, Interrupts
@@ -76,15 +77,18 @@ def agent_summary(curves: dict, i: int, episodes: int) -> dict:
 def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = None,
               overrides: dict | None = None, progress: bool = True, root: str | Path = "runs",
               checkpoint_every: float | None = CHECKPOINT_EVERY_S, tensorboard: bool = False,
-              fuse: bool = True) -> SweepResult:
+              fuse: bool | None = None, deterministic: bool | None = None) -> SweepResult:
     """Run every agent of ``grid`` and write its run directory; returns what was written.
 
     The grid's graphs (one per static config) run as one compiled executable (``engine/fuse.py``) when
-    they fit the device together; ``fuse=False`` runs them one after another instead.
+    they fit the device together and fusing pays there (``fuse=None``: :func:`fuse_by_default`);
+    ``fuse=True`` / ``False`` asks for it or against it.  ``deterministic=False`` lets a GPU use its faster,
+    nondeterministic scatters and reductions (``engine/codegen.py``; None: as configured, by default
+    deterministic).
     ``checkpoint_every``: seconds between checkpoints (0: after every chunk, None: only when interrupted).
     ``tensorboard``: also write the live progress as TensorBoard event files (``sles_jax.engine.progress``).
     """
-    codegen.configure()  # a CPU device per core, before anything starts JAX (a program's own setup is kept)
+    codegen.configure(deterministic)  # before anything starts JAX (a program's own setup is kept)
     if out is not None and not str(out).strip():
         raise ConfigError(f"invalid output directory {str(out)!r}: must be a directory path")
     if tensorboard:
@@ -93,6 +97,8 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
     if task.prepare:
         grid = task.prepare(grid, overrides or {})
     configs = expand(grid, overrides, seeds)
+    for line in overridden_defaults(configs, overrides or {}):
+        print(line, file=sys.stderr)
     groups = group_configs(configs)
     resolved = list(configs)
     for _, indices, group in groups:
@@ -101,6 +107,7 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
     placement = Placement(graphs=[len(indices) for _, indices, _ in groups])
     graphs = [runner.prepare(g, static, indices, group, placement)
               for g, (static, indices, group) in enumerate(groups)] if not task.run else []
+    fuse = fuse_by_default(placement.devices) if fuse is None else fuse
     batches, memory_line = memory.plan([runner.estimate(g) for g in graphs], placement.devices, len(configs),
                                        max(g.static.slots for g in graphs), fuse) if graphs else ([], None)
     run_dir = results.make_run_dir(Path(out) if out is not None else
@@ -110,7 +117,7 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
             "command": sys.argv if progress else None, "started": datetime.now().isoformat(timespec="seconds"),
             "device": results.device_description(), "versions": results.versions(),
             "tensorboard": tensorboard, "graphs": [{"static": vars(s), "agents": idx} for s, idx, _ in groups],
-            "devices": placement.count,
+            "devices": placement.count, "determinism": codegen.mode(), "fuse": fuse,
             "batches": batches,
             "agents": [c.to_dict() for c in resolved]}
     results.write_json(run_dir / "config.json", meta)
@@ -123,12 +130,35 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
     return _execute(run_dir, meta, resolved, graphs, placement, progress, checkpoint_every, tensorboard)
 
 
+def overridden_defaults(configs: list, overrides: dict) -> list[str]:
+    """A line per learner whose own defaults the grid (not the user's ``--set``) sets otherwise, so a grid
+    written for the thesis's DDPG does not silently run TD3 with DDPG's settings."""
+    by_family: dict = {}
+    for c in configs:
+        family = algorithms.family_of(c.algorithm)
+        for name, value in learner_defaults(family).items():
+            if name not in overrides and name not in c.from_learner and getattr(c, name) != value:
+                by_family.setdefault(family, {}).setdefault(name, set()).add(getattr(c, name))
+    return [f"{family}: the grid sets " + ", ".join(f"{name}={'/'.join(map(show, sorted(values)))} (its own: "
+                                                      f"{show(learner_defaults(family)[name])})"
+                                                      for name, values in fields.items())
+            + "; --set KEY=auto takes the learner's own" for family, fields in by_family.items()]
+
+
+def fuse_by_default(devices) -> bool:
+    """Whether a grid's graphs share one executable unless asked otherwise: on the CPU, yes (one compilation
+    instead of one per graph, and the same training time: benchmarks/RESULTS.md, fuse_cost); on a GPU, no
+    (the one measurement, pendulum_shaped on an H100: fused 15.8 s of compilation against 11.5 s for the two
+    graphs apart, the same 44.3 s of training, issue 31)."""
+    return devices[0].platform == "cpu"
+
+
 def resume_sweep(run_dir: str | Path, *, progress: bool = True,
                  checkpoint_every: float | None = CHECKPOINT_EVERY_S, tensorboard: bool = False) -> SweepResult:
     """Continue a sweep that was interrupted, from its newest intact checkpoint and finished graphs."""
-    codegen.configure()
     run_dir = Path(run_dir)
     meta = results.read_config(run_dir)
+    codegen.configure(meta.get("determinism", {}).get("gpu_deterministic_ops", True))  # as it started
     if (run_dir / "summary.csv").is_file():
         raise ConfigError(f"{str(run_dir)!r} is complete (summary.csv exists): nothing to resume")
     if tasks.get(meta.get("task", "train")).run:

@@ -12,12 +12,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from sles_jax.engine import results  # noqa: E402
+from sles_jax.engine import results
+from sles_jax.thesis.plots import subplots
 
 
 def draw(run_dir: str | Path) -> Path:
@@ -28,8 +26,8 @@ def draw(run_dir: str | Path) -> Path:
         score, episode, lineage = f["score"], f["score_episode"][0], f["lineage"]
     events = {(int(r["episode"]), int(r["agent"])): r for r in results.read_csv(run_dir / "lineage.csv")
               if r["event"] != "start"}
-    colours = plt.get_cmap("tab20")
-    fig, ax = plt.subplots(figsize=(8, 4.5), layout="constrained")
+    colours = matplotlib.colormaps["tab20"]
+    fig, ax = subplots(figsize=(8, 4.5), layout="constrained")
     for i in range(score.shape[0]):
         for c in range(score.shape[1] - 1):
             event = events.get((int(episode[c]), i))
@@ -45,5 +43,4 @@ def draw(run_dir: str | Path) -> Path:
     ax.legend(loc="best", fontsize=8)
     path = run_dir / "lineage.png"
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path

@@ -31,15 +31,12 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from algorithms import exploration  # noqa: E402
-from sles_jax.engine import results  # noqa: E402
-from sles_jax.engine.config import ConfigError, stack_hparams  # noqa: E402
+from algorithms import exploration
+from sles_jax.engine import results
+from sles_jax.engine.config import ConfigError, stack_hparams
+from sles_jax.thesis.plots import subplots
 
 BINS = np.linspace(-1.0, 1.0, 2001)  # 2000 bins of 0.001
 WINDOWS = 20  # mean |x| per twentieth of the run
@@ -165,7 +162,7 @@ def draw(run_dir: Path, out_dir: Path | None = None) -> list[Path]:
         if not len(rows):
             continue
         cols = 3 if method == "oua" else 2
-        fig, axes = plt.subplots(len(rows), cols, figsize=(4.2 * cols, 2.7 * len(rows)), squeeze=False,
+        fig, axes = subplots(len(rows), cols, figsize=(4.2 * cols, 2.7 * len(rows)), squeeze=False,
                                  layout="constrained")
         for ax_row, r in zip(axes, rows):
             setting = f"theta={d['theta'][r]:g}, sigma={d['sigma'][r]:g}"
@@ -197,6 +194,5 @@ def draw(run_dir: Path, out_dir: Path | None = None) -> list[Path]:
         fig.suptitle(f"fig {number}: {method.upper()} noise alone on a zero action, clipped to [-1, 1], "
                      f"{steps:,} steps, {len(d['near_zero_runs'][rows[0]])} runs per setting", fontsize=10)
         fig.savefig(out_dir / fig_name, dpi=110)
-        plt.close(fig)
         out.append(out_dir / fig_name)
     return out

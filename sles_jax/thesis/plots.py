@@ -5,11 +5,15 @@ from __future__ import annotations
 import textwrap
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+
+def subplots(*grid, figsize, layout="constrained", **kw):
+    """``(figure, axes)`` as pyplot's ``subplots`` gives them, on a ``Figure`` of its own: no pyplot, so no
+    backend is chosen or changed (a notebook's stays as it is) and nothing needs closing."""
+    fig = Figure(figsize=figsize, layout=layout)
+    return fig, fig.subplots(*grid, **kw)
 
 
 def _label(agent: dict, keys: list[str]) -> str:
@@ -67,7 +71,7 @@ def curve_figure(meta: dict, curves: dict, value: str, ylabel: str, path: Path, 
     panel_key, line_keys = panels_and_lines(meta)
     panel_values = sorted({a[panel_key] for a in agents}) if panel_key else [None]
     width = max(8.0, 4.6 * len(panel_values) + 1)
-    fig, axes = plt.subplots(1, len(panel_values), figsize=(width, 4.6), squeeze=False, sharey=True,
+    fig, axes = subplots(1, len(panel_values), figsize=(width, 4.6), squeeze=False, sharey=True,
                              layout="constrained")
     for ax, pv in zip(axes[0], panel_values):
         members = [i for i, a in enumerate(agents) if panel_key is None or a[panel_key] == pv]
@@ -88,5 +92,4 @@ def curve_figure(meta: dict, curves: dict, value: str, ylabel: str, path: Path, 
     handles, labels = axes[0][0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside lower center", ncols=min(4, len(labels)), fontsize=8)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path

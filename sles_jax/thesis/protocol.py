@@ -23,16 +23,12 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from sles_jax.engine import results  # noqa: E402
-from sles_jax.engine.config import Config, ConfigError, coerce  # noqa: E402
-from sles_jax.thesis import stats  # noqa: E402
-from sles_jax.thesis.plots import wrap  # noqa: E402
+from sles_jax.engine import results
+from sles_jax.engine.config import Config, ConfigError, coerce
+from sles_jax.thesis import stats
+from sles_jax.thesis.plots import subplots, wrap
 
 METHOD_KEYS = ("algorithm", "replay", "hindsight", "exploration")
 
@@ -146,7 +142,7 @@ def draw(run_dir: Path, rows: list[dict] | None = None, meta: dict | None = None
     out = []
     for key, name in names.items():
         label = labels[key]
-        fig, ax = plt.subplots(figsize=(max(6, 1.1 * len(methods)), 3.8), layout="constrained")
+        fig, ax = subplots(figsize=(max(6, 1.1 * len(methods)), 3.8), layout="constrained")
         width = 0.8 / len(batches)
         for j, b in enumerate(batches):
             cells = [next(r for r in rows if r["method"] == m and int(r["batch_size"]) == b) for m in methods]
@@ -165,6 +161,5 @@ def draw(run_dir: Path, rows: list[dict] | None = None, meta: dict | None = None
         ax.legend(fontsize=8)
         ax.grid(axis="y", alpha=0.3)
         fig.savefig(out_dir / name, dpi=110)
-        plt.close(fig)
         out.append(out_dir / name)
     return out

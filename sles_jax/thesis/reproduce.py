@@ -328,6 +328,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"seconds between checkpoints of a running stage (default {CHECKPOINT_EVERY_S:g})")
     p.add_argument("--stages", nargs="+", default=None, metavar="STAGE",
                    help="run only these stages (e.g. one per GPU lease); the report covers every finished stage")
+    p.add_argument("--fast-nondeterministic", action="store_true",
+                   help="on a GPU, let XLA use its faster nondeterministic scatters and reductions")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     return p
 
@@ -335,7 +337,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     try:
         args = build_parser().parse_args(argv)
-        codegen.configure()
+        codegen.configure(deterministic=not args.fast_nondeterministic)
         if args.scale not in SCALES:
             raise ConfigError(f"invalid --scale {args.scale!r}: allowed are {', '.join(SCALES)}")
         if args.dry_run:

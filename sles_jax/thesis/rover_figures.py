@@ -6,17 +6,13 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
-import matplotlib
+import numpy as np
+from matplotlib.patches import Polygon
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.patches import Polygon  # noqa: E402
-
-import envs_mjx.rover as rover  # noqa: E402
-from envs_mjx.rover import geometry as geo  # noqa: E402
-from envs_mjx.rover import sensors  # noqa: E402
-from sles_jax.thesis.plots import seed_band  # noqa: E402
+import envs_mjx.rover as rover
+from envs_mjx.rover import geometry as geo
+from envs_mjx.rover import sensors
+from sles_jax.thesis.plots import seed_band, subplots
 
 
 def draw_arena(ax) -> None:
@@ -65,7 +61,7 @@ def ideal_reward_map(cell: float = 0.3) -> np.ndarray:
 def draw_reward_maps(path: Path, agent: str = "simple") -> Path:
     """Fig. 4.19: the hybrid reward (eq. 4.2) over the arena pointing away from (a) and towards (b) the
     station, and (c) the distance-based reward the thesis calls ideal."""
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.8), layout="constrained")
+    fig, axes = subplots(1, 3, figsize=(15, 4.8), layout="constrained")
     for ax, towards, letter in zip(axes, (False, True), "ab"):
         image = ax.imshow(reward_map(agent, towards), origin="lower", extent=(0, geo.ARENA, 0, geo.ARENA),
                           vmin=-10, vmax=0, cmap="viridis")
@@ -82,7 +78,6 @@ def draw_reward_maps(path: Path, agent: str = "simple") -> Path:
     fig.suptitle("fig 4.19: reward over the arena (0.1 m cells in (a), (b)); station in the top-right corner, "
                  "dashed: the LED's beam axis", fontsize=9)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
@@ -104,7 +99,7 @@ def greedy_trajectory(policy, agent: str, backend: str, steps: int, seed: int = 
 
 def draw_trajectories(path: Path, runs: list) -> Path:
     """Fig. 4.18: one greedy episode per (label, policy, agent, backend, steps) over the arena."""
-    fig, axes = plt.subplots(1, len(runs), figsize=(5 * len(runs), 4.8), squeeze=False, layout="constrained")
+    fig, axes = subplots(1, len(runs), figsize=(5 * len(runs), 4.8), squeeze=False, layout="constrained")
     for ax, (label, policy, agent, backend, steps) in zip(axes[0], runs):
         poses, total, _ = greedy_trajectory(policy, agent, backend, steps)
         draw_arena(ax)
@@ -114,13 +109,12 @@ def draw_trajectories(path: Path, runs: list) -> Path:
         ax.set_title(f"{label}: return {total:.0f} over {steps} steps", fontsize=9)
     fig.suptitle("fig 4.18: one greedy episode from the reset pose of seed 0 (green: start, x: end)", fontsize=9)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
 def draw_start_poses(path: Path, runs: list, poses, backend: str = "kinematic", steps: int = 500) -> Path:
     """Fig. 4.18 for several policies: one panel per ``(label, policy)``, greedy episodes from the same ``poses``."""
-    fig, axes = plt.subplots(1, len(runs), figsize=(5 * len(runs), 4.8), squeeze=False, layout="constrained")
+    fig, axes = subplots(1, len(runs), figsize=(5 * len(runs), 4.8), squeeze=False, layout="constrained")
     for ax, (label, policy) in zip(axes[0], runs):
         draw_arena(ax)
         docked = 0
@@ -132,14 +126,13 @@ def draw_start_poses(path: Path, runs: list, poses, backend: str = "kinematic", 
             ax.plot(*track[-1, :2], "x" if charged else "s", ms=6, color="k")
         ax.set_title(f"{label}: {docked} of {len(poses)} dock ({backend})", fontsize=9)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
 def draw_learning_curves(path: Path, runs: list) -> Path:
     """Fig. 4.17 for several runs: mean greedy test return and share of test episodes that charge, each
     ``(label, run_dir, agent indices)``'s seeds averaged, with a band of +- one standard deviation over seeds."""
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), layout="constrained")
+    fig, axes = subplots(1, 2, figsize=(10, 3.8), layout="constrained")
     for label, run_dir, agents in runs:
         with np.load(Path(run_dir) / "curves.npz") as f:
             x, keep = f["eval_episode"][agents[0]], f["eval_episode"][agents[0]] > 0
@@ -155,5 +148,4 @@ def draw_learning_curves(path: Path, runs: list) -> Path:
         ax.grid(alpha=0.3)
     axes[1].legend(fontsize=8)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path

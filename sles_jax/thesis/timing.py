@@ -19,17 +19,13 @@ import time
 from pathlib import Path
 
 import jax
-import matplotlib
+import numpy as np
+from tqdm import tqdm
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from tqdm import tqdm  # noqa: E402
-
-from sles_jax.engine import results  # noqa: E402
-from sles_jax.engine.config import Config, group_configs, stack_hparams  # noqa: E402
-from sles_jax.engine.train import make_train  # noqa: E402
-from sles_jax.thesis.plots import wrap  # noqa: E402
+from sles_jax.engine import results
+from sles_jax.engine.config import Config, group_configs, stack_hparams
+from sles_jax.engine.train import make_train
+from sles_jax.thesis.plots import subplots, wrap
 
 MEMORIES = {"expr": {"replay": "expr", "hindsight": "none"}, "pprop": {"replay": "pprop", "hindsight": "none"},
             "her": {"replay": "expr", "hindsight": "her"}, "hergd_pprop": {"replay": "pprop", "hindsight": "hergd"}}
@@ -129,7 +125,7 @@ def draw_fig_3_5(path: Path, rows: list[dict], protocol_rows: list[dict] | None,
     batches = sorted({k[2] for k in per})
     methods = [f"{a}, {m}" for a in ("DQN", "DDQN", "DDPG") for m in PROGRAM_OF]
     panels = 2 if protocol_rows else 1
-    fig, axes = plt.subplots(panels, 1, figsize=(11, 3.4 * panels), squeeze=False, layout="constrained")
+    fig, axes = subplots(panels, 1, figsize=(11, 3.4 * panels), squeeze=False, layout="constrained")
     width = 0.8 / len(batches)
     x = np.arange(len(methods))
     for j, b in enumerate(batches):
@@ -157,5 +153,4 @@ def draw_fig_3_5(path: Path, rows: list[dict], protocol_rows: list[dict] | None,
         ax.legend(fontsize=8, ncols=len(batches))
         ax.grid(axis="y", alpha=0.3)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path

@@ -1,0 +1,80 @@
+"""The same command twice: do the results agree?  With deterministic GPU ops (the default) and without.
+
+    python -m benchmarks.determinism [--grid pendulum_shaped] [--set KEY=VALUE ...] [--seeds 2] [--repeats 2]
+
+For each replay memory (``--replays``, default PPROP and EXPR) and each mode (the default, then
+``--fast-nondeterministic``), runs ``python -m sles_jax.sweep --grid GRID --set replay=R ...`` ``--repeats``
+times, each in a fresh process, and prints per (memory, mode) how many agents' summaries (final and best
+greedy return, solved episode) differ from the first run's, the largest difference of any curve, and the
+training seconds of each run (``config.json``: the graphs' ``train_s``), with the device.  On the CPU both
+modes are deterministic; on a GPU the fast mode's atomic scatters and reductions may differ run to run.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from sles_jax.engine.results import read_csv
+
+ROOT = Path(__file__).resolve().parents[1]
+COMPARED = ("final_return", "best_return", "solved_episode", "final_solved")
+
+
+def run(out: Path, grid: str, sets: list, seeds: int, fast: bool) -> Path:
+    cmd = [sys.executable, "-m", "sles_jax.sweep", "--grid", grid, "--seeds", str(seeds), "--out", str(out),
+           "--no-progress", "--checkpoint-every", "-1", *sum((["--set", s] for s in sets), [])]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p)}
+    done = subprocess.run(cmd + (["--fast-nondeterministic"] if fast else []), capture_output=True, text=True,
+                          env=env, cwd=ROOT)
+    if done.returncode:
+        raise SystemExit(f"{' '.join(cmd)} failed:\n{done.stderr[-3000:]}")
+    return out
+
+
+def compare(first: Path, other: Path) -> tuple[int, float]:
+    """Agents whose summary differs from ``first``'s, and the largest difference of any curve."""
+    a, b = read_csv(first / "summary.csv"), read_csv(other / "summary.csv")
+    differ = sum(any(ra[k] != rb[k] for k in COMPARED) for ra, rb in zip(a, b))
+    with np.load(first / "curves.npz") as ca, np.load(other / "curves.npz") as cb:
+        largest = max((float(np.nanmax(np.abs(ca[k].astype(np.float64) - cb[k]))) if ca[k].size else 0.0)
+                      for k in ca.files)
+    return differ, largest
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--grid", default="pendulum_shaped")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--replays", nargs="+", default=["pprop", "expr"])
+    p.add_argument("--seeds", type=int, default=2)
+    p.add_argument("--repeats", type=int, default=2)
+    args = p.parse_args()
+    sets = args.set or ["episodes=30"]
+    print(f"{args.grid} --seeds {args.seeds} {' '.join('--set ' + s for s in sets)}; {args.repeats} runs each")
+    print("| replay | mode | agents differing from run 1 | largest curve difference | training s per run | device |")
+    print("|---|---|---|---:|---|---|")
+    with tempfile.TemporaryDirectory() as tmp:
+        for replay in args.replays:
+            for fast in (False, True):
+                dirs = [run(Path(tmp) / f"{replay}-{fast}-{r}", args.grid, [f"replay={replay}", *sets], args.seeds,
+                            fast) for r in range(args.repeats)]
+                found = [compare(dirs[0], d) for d in dirs[1:]]
+                agents = len(read_csv(dirs[0] / "summary.csv"))
+                train = [sum(g["train_s"] for g in json.loads((d / "config.json").read_text())["graphs"]) for d in dirs]
+                meta = json.loads((dirs[0] / "config.json").read_text())
+                mode = "fast-nondeterministic" if fast else "deterministic (default)"
+                print(f"| {replay} | {mode} | {', '.join(f'{n}/{agents}' for n, _ in found)} | "
+                      f"{max(x for _, x in found):.3g} | {', '.join(f'{t:.1f}' for t in train)} | {meta['device']} |",
+                      flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

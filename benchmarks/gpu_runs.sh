@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Every GPU measurement recorded in benchmarks/RESULTS.md, by stage:
 #   bash benchmarks/gpu_runs.sh OUT_DIR STAGE...
-# Stages: throughput breakdown anchors replay fuse rover_speed rover_grid pendulum bitflip her search (HER_DEADLINE: see her)
+# Stages: throughput breakdown anchors determinism replay fuse rover_speed rover_grid pendulum bitflip her search
+# (HER_DEADLINE: see her; BREAKDOWN_TASKS / BREAKDOWN_AGENTS narrow the breakdown; STAGE_TIMEOUT (s) caps each stage)
 # reproduce (REPRODUCE_STAGES: which stages of `python -m sles_jax.reproduce --scale thesis`, default all but the rover).
 # Each writes OUT_DIR/<stage>.log and, for grids, OUT_DIR/<stage>.tar.gz with the run directories (without per-agent
 # parameters, finished-graph partials or checkpoints).
@@ -15,8 +16,13 @@ for stage in "$@"; do
   echo "== $stage $(date -u +%FT%TZ)" | tee "$log"
   case $stage in
     throughput) python3 benchmarks/throughput.py --task ddpg ddqn td3 --agents 1 64 1024 4096 2>&1 | tee -a "$log" ;;
-    breakdown) python3 -m benchmarks.breakdown --task ddqn ddpg td3 --agents 1 64 1024 4096 2>&1 | tee -a "$log" ;;
-    anchors) python3 benchmarks/anchors.py --agents 1 64 1024 --steps 2000 2>&1 | grep -vi warn | tee -a "$log" ;;
+    breakdown) timeout "${STAGE_TIMEOUT:-86400}" python3 -m benchmarks.breakdown --task ${BREAKDOWN_TASKS:-ddqn ddpg td3} \
+                 --agents ${BREAKDOWN_AGENTS:-1 64 1024 4096} 2>&1 | tee -a "$log" ;;
+    anchors)  # TD3 like for like with rejax, with the profile of both programs (ops = kernels per step)
+      timeout "${STAGE_TIMEOUT:-86400}" python3 benchmarks/anchors.py --agents 1 64 1024 --steps 1000 --no-sb3 \
+        --profile 2>&1 | grep -vi warn | tee -a "$log" ;;
+    determinism)  # issue 31: the same command twice, PPROP and EXPR, deterministic (default) and fast
+      timeout "${STAGE_TIMEOUT:-86400}" python3 -m benchmarks.determinism 2>&1 | tee -a "$log" ;;
     replay) python3 benchmarks/replay_cost.py --agents 1024 2>&1 | tee -a "$log" ;;
     fuse) python3 benchmarks/fuse_cost.py --grid pendulum_shaped 2>&1 | grep -v "^memory\|^compiling\|^graph " \
           | tee -a "$log" ;;  # the full grid (160 agents, 2 graphs) fused and apart, side by side

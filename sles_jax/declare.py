@@ -77,6 +77,7 @@ class Derived:
     dtype: Any
     of: Callable
     group: bool = False
+    default: Any = None  # per graph: the value a run directory written before it existed ran with
 
 
 @runtime_checkable
@@ -122,6 +123,7 @@ class ReplayMemory(Protocol):
     sample: Callable
     update: Callable
     end_episode: Callable
+    add_many: Callable
 
 
 @runtime_checkable

@@ -51,8 +51,9 @@ def test_many_agents_are_logged_per_method(tmp_path, monkeypatch):
     from sles_jax.engine.config import Config
 
     monkeypatch.setattr(progress, "PER_AGENT", 3)
-    configs = [Config(batch_size=b, seed=s) for b in (8, 16, 32) for s in range(2)]
-    graph = SimpleNamespace(index=0, agents=list(range(6)), static=SimpleNamespace(eval_every=1))
+    configs = [Config(batch_size=b, seed=s, updates_per_step=1 + s) for b in (8, 16, 32) for s in range(2)]
+    static = SimpleNamespace(eval_every=1, steps_per_episode=10, warmup_steps=4, train_every=3, actors=2)
+    graph = SimpleNamespace(index=0, agents=list(range(6)), static=static)
     log = progress.ProgressLog(tmp_path, ["batch_size", "seed"], configs, [graph])
     rng = np.random.default_rng(0)
     metrics = {"train_return": rng.normal(size=(2, 8)), "loss": rng.random((2, 8)),
@@ -70,6 +71,10 @@ def test_many_agents_are_logged_per_method(tmp_path, monkeypatch):
         assert r["agents"] == "2" and int(r["diverged"]) == int(metrics["diverged"][e, seeds].sum())
         assert number(r["train_return"]) == pytest.approx(sum(finite) / len(finite), rel=1e-5)
         assert number(r["eval_solved"]) == pytest.approx(metrics["eval_solved"][e, seeds].mean(), rel=1e-5)
+        # through episode e + 1: 10 (e + 1) vector steps of 2 actors; learning at steps 4, 7, 10, ... (warm-up 4,
+        # every 3rd), 1 and 2 gradient steps each for seeds 0 and 1: 1.5 on average
+        assert int(r["env_steps"]) == 20 * (e + 1)
+        assert number(r["learner_steps"]) == pytest.approx(1.5 * len(range(4, 10 * (e + 1), 3)))
 
 
 def read_events(path):

@@ -21,17 +21,22 @@ def loop_and_agent(seed=0, **kw):
     return loop, hp, train.init_agent(loop, hp, jax.random.PRNGKey(seed))
 
 
+def act(loop, agent, hp, t, key):
+    """The act stage for an agent's one actor."""
+    return train.act(loop, agent.learner.params, train.actor_of(agent), agent.discovered, hp, t, key)
+
+
 def test_env_step_is_gymnasiums_pendulum_and_rewards_as_it_does():
     loop, hp, agent = loop_and_agent()
     gym = gymnasium.make("Pendulum-v1").unwrapped
     gym.reset(seed=0)
     gym.state = np.array([float(agent.env_state.theta), float(agent.env_state.theta_dot)])
     for a in (0.5, -1.0, 0.25, 1.0):  # the learner's [-1, 1] action, scaled onto +-2 N*m
-        stepped = train.env_step(loop, agent, hp, jnp.array([a]), jax.random.PRNGKey(0))
+        stepped = train.env_step(loop, train.actor_of(agent), hp, jnp.array([a]), jax.random.PRNGKey(0))
         obs, reward, *_ = gym.step(np.array([2.0 * a]))
         np.testing.assert_allclose(stepped.next_obs, obs, atol=1e-5)
         np.testing.assert_allclose(stepped.reward, reward, rtol=1e-5, atol=1e-5)
-        assert not bool(stepped.terminal) and not bool(stepped.discovered)
+        assert not bool(stepped.terminal) and not bool(stepped.reached)
         agent = agent._replace(env_state=stepped.env_state, obs=stepped.next_obs)
 
 
@@ -42,21 +47,21 @@ def test_act_draws_uniform_warmup_actions_then_explores():
 
     loop, hp, agent = loop_and_agent(random_warmup=True, exploration="none")
     keys = jax.random.split(jax.random.PRNGKey(3), 4000)
-    during = jax.vmap(lambda k: train.act(loop, agent, hp, jnp.int32(0), k).action[0])(keys)
+    during = jax.vmap(lambda k: act(loop, agent, hp, jnp.int32(0), k).action[0])(keys)
     assert stats.kstest(np.asarray(during), stats.uniform(-1, 2).cdf).pvalue > 1e-3
     greedy = loop.learner.greedy(agent.learner.params, train.features(loop, agent.obs, None, hp, agent.discovered),
                                  None)
-    after = jax.vmap(lambda k: train.act(loop, agent, hp, jnp.int32(8), k).action)(keys[:5])
+    after = jax.vmap(lambda k: act(loop, agent, hp, jnp.int32(8), k).action)(keys[:5])
     np.testing.assert_array_equal(after, jnp.broadcast_to(greedy, after.shape))
     plain_loop, plain_hp, plain = loop_and_agent(exploration="none")  # without it: the same action at step 0
-    np.testing.assert_array_equal(train.act(plain_loop, plain, plain_hp, jnp.int32(0), keys[0]).action, greedy)
+    np.testing.assert_array_equal(act(plain_loop, plain, plain_hp, jnp.int32(0), keys[0]).action, greedy)
 
 
 def test_store_writes_the_transition_into_the_next_slot():
     loop, hp, agent = loop_and_agent()
-    acted = train.act(loop, agent, hp, jnp.int32(0), jax.random.PRNGKey(1))
-    stepped = train.env_step(loop, agent, hp, acted.action, jax.random.PRNGKey(2))
-    item = train.transition(loop, agent, hp, acted, stepped)
+    acted = act(loop, agent, hp, jnp.int32(0), jax.random.PRNGKey(1))
+    stepped = train.env_step(loop, train.actor_of(agent), hp, acted.action, jax.random.PRNGKey(2))
+    item = train.transition(loop, train.actor_of(agent), agent.step, hp, acted, stepped)
     replay = train.store(loop, agent.replay, item, hp)
     assert int(replay.size) == 1 and int(replay.pos) == 1
     np.testing.assert_array_equal(replay.data.obs[0], agent.obs)
@@ -69,9 +74,10 @@ def test_learn_takes_a_step_only_after_the_warmup_and_every_train_every_th_step(
     loop, hp, agent = loop_and_agent(train_every=3)
     replay = agent.replay
     for t in range(8):  # fill 8 slots with the agent's own steps
-        acted = train.act(loop, agent, hp, jnp.int32(t), jax.random.PRNGKey(t))
-        stepped = train.env_step(loop, agent, hp, acted.action, jax.random.PRNGKey(100 + t))
-        replay = train.store(loop, replay, train.transition(loop, agent, hp, acted, stepped), hp)
+        acted = act(loop, agent, hp, jnp.int32(t), jax.random.PRNGKey(t))
+        stepped = train.env_step(loop, train.actor_of(agent), hp, acted.action, jax.random.PRNGKey(100 + t))
+        replay = train.store(loop, replay, train.transition(loop, train.actor_of(agent), agent.step, hp, acted, stepped),
+                             hp)
         agent = agent._replace(env_state=stepped.env_state, obs=stepped.next_obs)
     moved = []
     for t in (7, 8, 9, 10, 11):
@@ -108,7 +114,7 @@ def test_restart_resets_the_task_after_a_terminal_state_only():
     agent = train.init_agent(loop, hp, jax.random.PRNGKey(0))
     right = jnp.int32(1)
     for _ in range(2):  # two steps right reach the end of a 3-cell corridor
-        stepped = train.env_step(loop, agent, hp, right, jax.random.PRNGKey(0))
+        stepped = train.env_step(loop, train.actor_of(agent), hp, right, jax.random.PRNGKey(0))
         env_state, obs, _ = train.restart(loop, hp, stepped, jnp.int32(-1), jax.random.PRNGKey(1))
         agent = agent._replace(env_state=env_state, obs=obs)
         if not bool(stepped.terminal):

@@ -2,6 +2,7 @@
 
 ``init(example_transition, capacity) -> state``
 ``add(state, transition, hp) -> state``
+``add_many(state, transitions, hp) -> state``           a step's transitions of ``E`` actors (leading axis ``E``)
 ``sample(state, key, batch, hp, progress) -> (transitions, indices, importance_weights)``
 ``update(state, indices, td_error, mask, hp) -> state``  priorities of the used samples
 ``end_episode(state, hp) -> state``                       periodic upkeep (PRANK's re-ranking)
@@ -38,6 +39,7 @@ class Replay(NamedTuple):
     sample: Any
     update: Any
     end_episode: Any
+    add_many: Any
 
 
 STRUCTURES = ("uniform", "prioritized")  # modules of this package, each naming the memories it provides (NAMES)

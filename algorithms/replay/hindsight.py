@@ -23,7 +23,10 @@ any memory (EXPR, PPROP: a relabelled sample keeps its slot's priority), and
 for HERGD a goal discovered later applies to everything already stored.
 The same episode: each slot records its step in the episode, and the ring
 holds every agent's steps in order, so the future of slot ``i`` at step ``t``
-is slots ``i .. i + min(T - 1 - t, written after i)``.
+is slots ``i .. i + min(T - 1 - t, written after i)``; with ``E`` actors the
+ring holds each step's ``E`` transitions side by side (``uniform.add_many``),
+so the same actor's future is every ``E``-th slot: ``i + E k`` for
+``k = 0 .. min(T - 1 - t, written after i // E)``.
 """
 from __future__ import annotations
 
@@ -50,18 +53,24 @@ def goal_input(goal: jax.Array, hp, discovered) -> jax.Array:
     return jnp.where(shown, goal.astype(jnp.float32), PLACEHOLDER)
 
 
-def relabel(ring: uniform.State, batch, indices, key, hp, discovered, reward_fn, steps_per_episode: int):
+def relabel(ring: uniform.State, batch, indices, key, hp, discovered, reward_fn, steps_per_episode: int,
+            actors: int = 1):
     """Give sampled ``batch`` its network goals: relabelled (future) or as stored; recompute relabelled rewards.
 
-    ``reward_fn(obs, action, next_obs, goal) -> reward`` is the agent's RF for one sample.
+    ``reward_fn(obs, action, next_obs, goal) -> reward`` is the agent's RF for one sample; ``actors``: the
+    transitions the ring holds per step (the same actor's next step is that many slots on).
     """
     capacity = uniform.capacity_of(ring)
     coin = uniform.uniforms(jax.random.fold_in(key, RELABEL_COIN), indices.shape[0])
     offset_u = uniform.uniforms(jax.random.fold_in(key, FUTURE_OFFSET), indices.shape[0])
     relabelled = (hp.hindsight >= HER) & (coin < hp.her_k / (hp.her_k + 1.0))
     written_after = (ring.pos - 1 - indices) % capacity
+    if actors > 1:  # steps of the same actor written after it
+        written_after = written_after // actors
     room = jnp.minimum(steps_per_episode - 1 - batch.step, written_after)
     offset = jnp.minimum((offset_u * (room + 1)).astype(jnp.int32), room)
+    if actors > 1:
+        offset = offset * actors
     future_goal = ring.data.next_obs[(indices + offset) % capacity]  # achieved goal = observation
     goal = jnp.where(relabelled[:, None], future_goal.astype(jnp.float32), goal_input(batch.goal, hp, discovered))
     new_reward = jax.vmap(reward_fn)(batch.obs, batch.action, batch.next_obs, future_goal)

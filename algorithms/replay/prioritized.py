@@ -69,6 +69,16 @@ def add(state: State, transition, hp) -> State:
                  state.priority.at[pos].set(state.max_priority), state.max_priority)
 
 
+def add_many(state: State, transitions, hp) -> State:
+    """A step's ``E`` transitions into the ring's next block, each at the largest priority seen so far."""
+    count = jax.tree.leaves(transitions)[0].shape[0]
+    slots = state.ring.pos + jnp.arange(count)
+    q = jnp.where(hp.rank_based, 1.0, _weight(state.max_priority, hp))
+    return State(uniform.add_many(state.ring, transitions, hp),
+                 sumtree.set_leaves(state.trees, slots, jnp.broadcast_to(q, (count,))),
+                 state.priority.at[slots].set(state.max_priority), state.max_priority)
+
+
 def beta(hp, progress):
     """Importance-sampling exponent, linear from ``beta0`` to 1 over the run."""
     return hp.per_beta0 + (1.0 - hp.per_beta0) * jnp.clip(progress, 0.0, 1.0)
@@ -105,4 +115,4 @@ def end_episode(state: State, hp) -> State:
     return state._replace(trees=jax.tree.map(lambda a, b: jnp.where(hp.rank_based, a, b), rebuilt, state.trees))
 
 
-PRIORITIZED = Replay(init=init, add=add, sample=sample, update=update, end_episode=end_episode)
+PRIORITIZED = Replay(init=init, add=add, sample=sample, update=update, end_episode=end_episode, add_many=add_many)

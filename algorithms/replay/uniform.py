@@ -2,7 +2,11 @@
 
 A ring buffer of the last ``capacity`` transitions: new ones go after the
 newest, the oldest is overwritten once the buffer is full, and minibatches are
-drawn uniformly (with replacement) from the filled slots only.
+drawn uniformly (with replacement) from the filled slots only.  With ``E``
+actors an agent adds its ``E`` transitions of a step together (``add_many``):
+a block of ``E`` consecutive slots, actor ``e`` at ``block + e``; the slots are a
+multiple of ``E``, so a block never wraps and actor ``e``'s transitions sit at
+slots ``e, e + E, e + 2 E, ...`` (HER finds an episode's future there).
 """
 from __future__ import annotations
 
@@ -20,17 +24,23 @@ FIELDS = (
     Field("max_batch", None, "slots sampled per step ('auto' = largest batch)", static=True, type=int,
           check=positive_or_auto, resolve_group=lambda configs: max(c.batch_size for c in configs)),
 )
-DERIVED = (  # replay slots actually allocated: never more than the run has steps
-    Derived("slots", int, lambda configs: min(configs[0].capacity, configs[0].episodes * configs[0].steps_per_episode),
-            group=True),
-)
+def slots_of(cfg) -> int:
+    """Replay slots actually allocated: never more than the run has transitions, a multiple of the actors."""
+    n = min(cfg.capacity, cfg.episodes * cfg.steps_per_episode * cfg.actors)
+    return n - n % cfg.actors
+
+
+DERIVED = (Derived("slots", int, lambda configs: slots_of(configs[0]), group=True),)
 
 
 def check(cfg):
-    slots = min(cfg.capacity, cfg.episodes * cfg.steps_per_episode)
+    slots = slots_of(cfg)
+    if cfg.capacity < cfg.actors:
+        return f"invalid capacity {cfg.capacity}: must be >= actors ({cfg.actors}), a step's transitions"
     if cfg.batch_size > slots:
         return (f"invalid batch_size {cfg.batch_size}: must be <= the replay slots ({slots:,} = min(capacity "
-                f"{cfg.capacity:,}, episodes x steps_per_episode {cfg.episodes * cfg.steps_per_episode:,}))")
+                f"{cfg.capacity:,}, episodes x steps_per_episode x actors "
+                f"{cfg.episodes * cfg.steps_per_episode * cfg.actors:,}))")
     if cfg.max_batch is not None and cfg.batch_size > cfg.max_batch:
         return f"invalid batch_size {cfg.batch_size}: must be <= max_batch ({cfg.max_batch})"
     return None
@@ -57,6 +67,14 @@ def add(state: State, transition, hp=None) -> State:
     capacity = capacity_of(state)
     data = jax.tree.map(lambda buf, x: buf.at[state.pos].set(x), state.data, transition)
     return State(data, (state.pos + 1) % capacity, jnp.minimum(state.size + 1, capacity))
+
+
+def add_many(state: State, transitions, hp=None) -> State:
+    """Write a step's ``E`` transitions (a leading axis of ``E``) into the block at ``pos`` (a multiple of ``E``)."""
+    capacity, count = capacity_of(state), jax.tree.leaves(transitions)[0].shape[0]
+    data = jax.tree.map(lambda buf, x: jax.lax.dynamic_update_slice_in_dim(buf, x.astype(buf.dtype), state.pos, 0),
+                        state.data, transitions)
+    return State(data, (state.pos + count) % capacity, jnp.minimum(state.size + count, capacity))
 
 
 def uniforms(key: jax.Array, batch: int) -> jax.Array:
@@ -90,4 +108,4 @@ def end_episode(state: State, hp=None) -> State:
     return state
 
 
-UNIFORM = Replay(init=init, add=add, sample=sample, update=update, end_episode=end_episode)
+UNIFORM = Replay(init=init, add=add, sample=sample, update=update, end_episode=end_episode, add_many=add_many)

@@ -81,11 +81,21 @@ CORE = (  # the method RL = (M, E, RM, RF), thesis eq. 3.3, and the schedule
     Field("warmup_steps", 128, "environment steps before the first gradient step", static=True, check=nonneg),
     Field("train_every", 1, "environment steps per gradient step (thesis: 1; HER paper: 20)", static=True,
           check=positive),
+    Field("actors", 1, "environments each agent steps at once, all into its one replay memory (parallel actors: "
+          "the thesis's A3C-style future work)", static=True, check=positive),
+    Field("updates_per_step", 1, "gradient steps per learning step of the actors together (the replay ratio)",
+          check=positive),
+    Field("actor_noise_alpha", 0.0, "Ape-X's exploration ladder over the actors: actor i's epsilon and noise "
+          "times 0.4^(alpha i / (actors - 1)) (Ape-X: 7; 0: all actors alike)", check=nonneg),
     Field("chunk_episodes", 1, "episodes per compiled chunk call (must divide episodes)", static=True,
           check=positive),
     Field("seed", 0, "random seed (grids add 0..seeds-1)", dtype=np.uint32, check=nonneg),
 )
 FAMILY = Derived("family", str, lambda configs: algorithms.family_of(configs[0].algorithm), group=True)
+MAX_UPDATES = Derived("max_updates", int, lambda configs: max(c.updates_per_step for c in configs), group=True,
+                      default=1)
+LADDER = Derived("noise_ladder", bool, lambda configs: any(c.actor_noise_alpha > 0 and c.actors > 1
+                                                              for c in configs), group=True)
 
 
 def check(cfg):
@@ -110,7 +120,7 @@ def components() -> list[tuple[str, object]]:
 
 def _declared():
     """Every field once (components may share a declaration), every derived value, every check."""
-    fields, owner, derived, checks = {}, {}, [FAMILY], []
+    fields, owner, derived, checks = {}, {}, [FAMILY, MAX_UPDATES, LADDER], []
     for where, module in components():
         for f in CORE if module.__name__ == __name__ else getattr(module, "FIELDS", ()):
             if f.name in fields and fields[f.name] != f:
@@ -220,7 +230,8 @@ _GROUP_DERIVED = [d for d in DERIVED if d.group]
 # field's own declared default, the behaviour before it existed.
 Static = dataclasses.make_dataclass(
     "Static", [(n, object, dataclasses.field(default=DECLARED[n].default)) for n in STATIC_FIELDS]
-    + [(d.name, object, dataclasses.field(default=False if d.dtype is bool else None)) for d in _GROUP_DERIVED],
+    + [(d.name, object, dataclasses.field(default=d.default if d.default is not None else
+                                          False if d.dtype is bool else None)) for d in _GROUP_DERIVED],
     bases=(_StaticProperties,), frozen=True,
     namespace={"__doc__": "The shape-fixing part of a config: one compiled graph per distinct value."})
 Static.__module__ = __name__

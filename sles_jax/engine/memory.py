@@ -4,8 +4,9 @@ Per graph, the estimate is its carried state -- replay memories, network
 parameters, optimizer and exploration states, environment states, computed
 exactly from ``jax.eval_shape`` of ``init`` -- plus a working set for one
 step's minibatch activations and gradients (every agent, ``max_batch`` rows,
-every layer's width, for each network pass the learner declares: 8 for DQN/DDQN, 16 for DDPG) and
-for the greedy test episodes.  The chunk donates its state, so the state is
+every layer's width, for each network pass the learner declares: 8 for DQN/DDQN, 16 for DDPG; a learning
+step's several gradient steps run one after another) and for every actor's and greedy test episode's action.  The actors'
+environment states and their transitions' replay slots are part of the carried state.  The chunk donates its state, so the state is
 counted once.  Graphs run one after another, so the largest one decides;
 with the agent axis sharded, each device holds its share.
 """
@@ -51,7 +52,8 @@ def estimate(static: Static, abstract_carry, agents: int, obs_size: int) -> Esti
     other = nbytes(abstract_carry) - replay
     width = sum(static.hidden) + 4 * obs_size  # hidden layers plus inputs (obs, goal) and outputs
     per_row = width * 4 * static.learner.PASSES
-    working = agents * (static.max_batch * per_row + static.eval_episodes * width * 4 * 4)
+    acting = (static.actors + static.eval_episodes) * width * 4 * 4  # every actor's and test episode's forward pass
+    working = agents * (static.max_batch * per_row + acting)
     return Estimate(replay, other, working)
 
 

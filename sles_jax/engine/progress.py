@@ -10,7 +10,9 @@ metrics averaged over the seeds (``agents`` says over how many).  Columns:
 ``graph``, ``episode``  the graph and the episode (1-based) within it
 ``agent``       the agent (per-agent series only); then the fields the grid varies
 ``agents``      agents in the series; ``diverged`` how many of them have diverged
-``train_return``, ``loss``  the training episode's return and mean loss
+``env_steps``, ``learner_steps``  per agent, through the episode: environment steps (all its actors') and
+                gradient steps (``updates_per_step`` on every learning step)
+``train_return``, ``loss``  the training episode's return (an actor's) and mean loss
 ``eval_return``, ``eval_solved``  the greedy test after the episode (empty where none ran)
 ``elapsed_s``   seconds since this session of the sweep started (not kept across a resume)
 
@@ -55,7 +57,7 @@ class ProgressLog:
         self.per_agent = len(configs) <= PER_AGENT
         keys = list(varied) if self.per_agent else [k for k in varied if k != "seed"]
         self.columns = ["chunk", "graph", "episode", *(["agent"] if self.per_agent else []), *keys, "agents",
-                        "diverged", *METRICS, "elapsed_s"]
+                        "diverged", "env_steps", "learner_steps", *METRICS, "elapsed_s"]
         self.series = {}  # graph -> [(label fields, positions of its agents in the graph)]
         for g in graphs:
             groups: dict[tuple, list[int]] = {}
@@ -63,6 +65,8 @@ class ProgressLog:
                 fields = ({"agent": i} if self.per_agent else {}) | {k: getattr(configs[i], k) for k in keys}
                 groups.setdefault(tuple(fields.items()), []).append(j)
             self.series[g.index] = [(dict(f), idx) for f, idx in groups.items()]
+        self.statics = {g.index: g.static for g in graphs}
+        self.updates = {g.index: np.array([configs[i].updates_per_step for i in g.agents], np.float64) for g in graphs}
         self.eval_every = {g.index: g.static.eval_every for g in graphs}
         self.writer_class = tensorboard_writer_class() if tensorboard else None
         self.tensorboard_dir = Path(run_dir) / "tensorboard"
@@ -90,14 +94,18 @@ class ProgressLog:
         for e in range(metrics["train_return"].shape[0]):
             episode = first_episode + e
             evaluated = episode % self.eval_every[graph.index] == 0
+            static = self.statics[graph.index]
+            env_steps, learning = episode * static.steps_per_episode, learning_steps(static, episode)
             for fields, idx in self.series[graph.index]:
+                steps = {"env_steps": env_steps * static.actors,
+                         "learner_steps": _number(learning * float(np.mean(self.updates[graph.index][idx])))}
                 values = {"train_return": _mean(metrics["train_return"][e, idx]),
                           "loss": _mean(metrics["loss"][e, idx])}
                 if evaluated:
                     values["eval_return"] = _mean(metrics["eval_return"][e, idx])
                     values["eval_solved"] = _mean(metrics["eval_solved"][e, idx])
                 rows.append({"chunk": chunk, "graph": graph.index, "episode": episode, **fields, "agents": len(idx),
-                             "diverged": int(np.sum(metrics["diverged"][e, idx])),
+                             "diverged": int(np.sum(metrics["diverged"][e, idx])), **steps,
                              **{k: _number(values.get(k)) for k in METRICS}, "elapsed_s": elapsed})
                 if self.writer_class:
                     self._scalars(graph.index, fields, episode, values)
@@ -131,6 +139,12 @@ class ProgressLog:
         for w in self.writers.values():
             w.close()
         self.writers.clear()
+
+
+def learning_steps(static, episodes: int) -> int:
+    """The learning steps (``engine/train.py: learns``) among an agent's first ``episodes`` episodes."""
+    steps = episodes * static.steps_per_episode - static.warmup_steps
+    return max(0, -(-steps // static.train_every))
 
 
 def _mean(x) -> float:

@@ -35,8 +35,19 @@ calls); a sweep's graphs (one per ``Static``) are compiled together as one
 executable (``engine/fuse.py``).  With goal inputs (``static.goal_input``) the
 networks see ``obs || goal`` (``algorithms/replay/hindsight.py`` says which goal).
 
+Actors (``static.actors`` = E, the thesis's parallel-agents future work): an
+agent steps E copies of its environment at once, each an :class:`Actor` of its
+own (exploration state, environment, observation, the expert's memory; a
+leading axis of E on those fields of :class:`AgentState`), acting through the
+one learner and storing all E transitions into the one replay memory; on each
+learning step the learner takes ``updates_per_step`` gradient steps.  With one
+actor there is no actor axis and the graph is the one-environment loop of
+algorithms 3-5.  Optionally the actors explore on Ape-X's ladder
+(``actor_noise_alpha``: actor i's epsilon and noise times 0.4^(alpha i/(E-1))).
+
 Random streams: a step splits the agent's key into :data:`STEP_KEYS` and draws
-from those through the named streams below; the same seed gives the same run.
+from those through the named streams below (with E actors, each stage key is
+split once more, one per actor); the same seed gives the same run.
 """
 from __future__ import annotations
 
@@ -54,20 +65,35 @@ from sles_jax.engine.config import Static
 STEP_KEYS = ("carry", "act", "env", "reset", "learn")  # jax.random.split(agent.key, 5), in this order
 ACT_LEARNER, ACT_EXPERT, ACT_WARMUP = 1, 2, 3  # fold_in(act key, .): the learner's own sampling, the expert's, warm-up
 LEARN_UPDATE = 2  # fold_in(learn key, .): the learner's update (its sampling: split(learn key) -> sample, relabel)
+UPDATE_STREAM = 0x0B5  # fold_in(learn key, UPDATE_STREAM + i): the i-th extra gradient step of a learning step
+LADDER_BASE = 0.4  # Ape-X's epsilon base: actor i explores with 0.4^(alpha i / (E - 1)) of the schedule's noise
 EVAL_STREAM = 1  # fold_in(agent key, .): the greedy test episodes
 
 
 class AgentState(NamedTuple):
     learner: Any
     replay: Any
-    explore: Any
-    env_state: Any
-    obs: jax.Array
+    explore: Any  # per actor
+    env_state: Any  # per actor
+    obs: jax.Array  # per actor
     step: jax.Array  # int32 step within the episode
     discovered: jax.Array  # bool: the environment's goal has been reached once (HERGD)
     diverged_at: jax.Array  # int32 global step at which the agent went non-finite and froze; -1 if never
     key: jax.Array
-    expert: jax.Array  # int32: the env expert's memory while it drives the episode (a demonstration), else -1
+    expert: jax.Array  # per actor, int32: the env expert's memory while it drives the episode, else -1
+
+
+class Actor(NamedTuple):
+    """One actor's part of an agent (with E actors, each field has a leading actor axis in ``AgentState``)."""
+
+    explore: Any
+    env_state: Any
+    obs: jax.Array
+    expert: jax.Array
+
+
+def actor_of(agent: AgentState) -> Actor:
+    return Actor(agent.explore, agent.env_state, agent.obs, agent.expert)
 
 
 class Carry(NamedTuple):
@@ -112,6 +138,29 @@ def tree_where(cond, a, b):
     return jax.tree.map(lambda x, y: jnp.where(cond, x, y), a, b)
 
 
+def over_actors(loop: Loop, fn, in_axes):
+    """``fn`` for every actor: ``fn`` itself with one actor (no actor axis), else vmapped over the actor axis
+    of the arguments ``in_axes`` marks with 0."""
+    return fn if loop.static.actors == 1 else jax.vmap(fn, in_axes=in_axes)
+
+
+def actor_keys(loop: Loop, key):
+    """A stage's key, one per actor with several."""
+    return key if loop.static.actors == 1 else jax.random.split(key, loop.static.actors)
+
+
+def actor_hparams(loop: Loop, hp):
+    """``hp`` as each actor explores with it, and its ``in_axes``: the same for all actors, or on Ape-X's ladder
+    (``actor_noise_alpha``) epsilon and the noise scales of actor i times 0.4^(alpha i / (E - 1))."""
+    if not loop.static.noise_ladder:
+        return hp, None
+    e = loop.static.actors
+    scale = LADDER_BASE ** (hp.actor_noise_alpha * jnp.arange(e) / (e - 1))
+    each = jax.tree.map(lambda x: jnp.broadcast_to(x, (e, *jnp.shape(x))), hp)
+    return each._replace(**{k: getattr(each, k) * scale for k in ("eps_start", "eps_end", "ou_sigma",
+                                                                   "gauss_sigma")}), 0
+
+
 def net_input(obs, goal_in, hp):
     """``obs`` (``|| goal_in`` with goal inputs) through the input map (``networks.input_map``)."""
     x = obs.astype(jnp.float32)
@@ -149,39 +198,44 @@ def init_agent(loop: Loop, hp, key) -> AgentState:
     static, env, actions = loop.static, loop.env, loop.actions
     params = env.params_from(static, hp)
     key, k_net, k_env = jax.random.split(key, 3)
-    env_state, obs = env.reset(params, k_env)
-    goal = goal_of(loop, params, env_state)
+    env_state, obs = over_actors(loop, lambda k: env.reset(params, k), 0)(actor_keys(loop, k_env))
+    first = (lambda x: x) if static.actors == 1 else (lambda x: jax.tree.map(lambda y: y[0], x))
+    goal = goal_of(loop, params, first(env_state))
     action = jnp.zeros(() if actions.discrete else (actions.size,), actions.dtype)
     demo = (jnp.bool_(False), action) if static.demos else (None, None)
-    example = Transition(obs, action, jnp.float32(0), obs, jnp.bool_(False), goal, jnp.int32(0), *demo)
-    x = features(loop, obs, goal, hp, jnp.bool_(False))
-    return AgentState(loop.learner.init(k_net, x, hp), loop.memory.init(example, static.slots),
-                      loop.explore.init(actions.size), env_state, obs, jnp.int32(0), jnp.bool_(False),
-                      jnp.int32(-1), key, jnp.int32(-1))
+    example = Transition(first(obs), action, jnp.float32(0), first(obs), jnp.bool_(False), goal, jnp.int32(0), *demo)
+    x = features(loop, first(obs), goal, hp, jnp.bool_(False))
+    explore = loop.explore.init(actions.size)
+    expert = jnp.int32(-1)
+    if static.actors > 1:
+        explore, expert = jax.tree.map(lambda x: jnp.broadcast_to(x, (static.actors, *jnp.shape(x))), (explore, expert))
+    return AgentState(loop.learner.init(k_net, x, hp), loop.memory.init(example, static.slots), explore, env_state,
+                      obs, jnp.int32(0), jnp.bool_(False), jnp.int32(-1), key, expert)
 
 
 class Acted(NamedTuple):
-    action: jax.Array  # what the agent executes, in the learner's action space
+    action: jax.Array  # what the actor executes, in the learner's action space
     behaviour: jax.Array  # before exploration: the learner's action, or the expert's in a demonstration
     explore: Any  # the exploration state after this step
     expert: jax.Array  # the expert's memory after this step (-1: the learner drives)
 
 
-def act(loop: Loop, agent: AgentState, hp, t, key) -> Acted:
-    """The action the agent executes at global step ``t`` (thesis eq. 2.20-3.2 on the learner's action)."""
+def act(loop: Loop, params, actor: Actor, discovered, hp, t, key) -> Acted:
+    """The action an actor executes at global step ``t`` (thesis eq. 2.20-3.2 on the learner's action);
+    ``params``: the learner's."""
     static, actions = loop.static, loop.actions
-    params = loop.env.params_from(static, hp)
-    mask = actions.mask(params)
-    x = features(loop, agent.obs, goal_of(loop, params, agent.env_state), hp, agent.discovered)
-    behaviour = loop.learner.act(agent.learner.params, x, mask, jax.random.fold_in(key, ACT_LEARNER))
-    expert = agent.expert
+    env_params = loop.env.params_from(static, hp)
+    mask = actions.mask(env_params)
+    x = features(loop, actor.obs, goal_of(loop, env_params, actor.env_state), hp, discovered)
+    behaviour = loop.learner.act(params, x, mask, jax.random.fold_in(key, ACT_LEARNER))
+    expert = actor.expert
     if static.demos:  # a demonstration episode: the env's expert acts instead (algorithms/demonstrations.py)
-        behaviour, expert = demonstrations.act(loop.env, actions, params, expert, agent.env_state, agent.obs,
+        behaviour, expert = demonstrations.act(loop.env, actions, env_params, expert, actor.env_state, actor.obs,
                                                behaviour, jax.random.fold_in(key, ACT_EXPERT))
-    action, explore_state = loop.explore.act(agent.explore, key, behaviour, mask, hp, t)
+    action, explore_state = loop.explore.act(actor.explore, key, behaviour, mask, hp, t)
     if static.warmup_random:  # TD3's and SAC's start steps: uniform actions until learning starts
         uniform = exploration.uniform_action(jax.random.fold_in(key, ACT_WARMUP), action, mask)
-        action = jnp.where(hp.random_warmup & (t < static.warmup_steps) & (agent.expert < 0), uniform, action)
+        action = jnp.where(hp.random_warmup & (t < static.warmup_steps) & (actor.expert < 0), uniform, action)
     return Acted(action, behaviour, explore_state, expert)
 
 
@@ -190,33 +244,36 @@ class Stepped(NamedTuple):
     next_obs: jax.Array
     terminal: jax.Array  # bool: the task ended in this step (not a time limit)
     reward: jax.Array  # the agent's reward (RF) for this step
-    discovered: jax.Array  # the agent's HERGD flag, set once a step reaches the environment's goal
+    reached: jax.Array  # bool: the step reached the environment's goal (HERGD's discovery)
 
 
-def env_step(loop: Loop, agent: AgentState, hp, action, key) -> Stepped:
+def env_step(loop: Loop, actor: Actor, hp, action, key) -> Stepped:
     """The environment executes ``action``; the agent rewards itself from what it senses (thesis 3.1)."""
     env = loop.env
     params = env.params_from(loop.static, hp)
     env_action = loop.actions.to_env(action, params)
-    env_state, next_obs, terminal = env.step(params, agent.env_state, env_action, key)
-    goal = env.goal(params, agent.env_state)
-    r = reward(loop, hp, params, agent.obs, env_action, next_obs, goal)
-    discovered = agent.discovered | env.success(params, next_obs, goal)
-    return Stepped(env_state, next_obs, terminal, r, discovered)
+    env_state, next_obs, terminal = env.step(params, actor.env_state, env_action, key)
+    goal = env.goal(params, actor.env_state)
+    r = reward(loop, hp, params, actor.obs, env_action, next_obs, goal)
+    return Stepped(env_state, next_obs, terminal, r, env.success(params, next_obs, goal))
 
 
-def transition(loop: Loop, agent: AgentState, hp, acted: Acted, stepped: Stepped) -> Transition:
-    """What the replay memory keeps of a step (with goal inputs the goal; in demonstrations the expert's action)."""
-    goal = goal_of(loop, loop.env.params_from(loop.static, hp), agent.env_state)
+def transition(loop: Loop, actor: Actor, step, hp, acted: Acted, stepped: Stepped) -> Transition:
+    """What the replay memory keeps of an actor's step (with goal inputs the goal; in demonstrations the
+    expert's action); ``step``: the step within the episode."""
+    goal = goal_of(loop, loop.env.params_from(loop.static, hp), actor.env_state)
     dtype = loop.actions.dtype
-    demo = (agent.expert >= 0, acted.behaviour.astype(dtype)) if loop.static.demos else (None, None)
-    return Transition(agent.obs, acted.action.astype(dtype), stepped.reward, stepped.next_obs, stepped.terminal,
-                      goal, agent.step, *demo)
+    demo = (actor.expert >= 0, acted.behaviour.astype(dtype)) if loop.static.demos else (None, None)
+    return Transition(actor.obs, acted.action.astype(dtype), stepped.reward, stepped.next_obs, stepped.terminal,
+                      goal, step, *demo)
 
 
 def store(loop: Loop, replay_state, item: Transition, hp):
+    """The step's transition into the replay memory; with E actors their E transitions (a leading axis)."""
     with jax.named_scope("replay_add"):
-        return loop.memory.add(replay_state, item, hp)
+        if loop.static.actors == 1:
+            return loop.memory.add(replay_state, item, hp)
+        return loop.memory.add_many(replay_state, item, hp)
 
 
 def _update(loop: Loop, agent: AgentState, replay_state, key, hp, t):
@@ -233,7 +290,7 @@ def _update(loop: Loop, agent: AgentState, replay_state, key, hp, t):
         rf = lambda o, a, o2, g: reward(loop, hp, params, o, loop.actions.to_env(a, params), o2, g)
         with jax.named_scope("relabel"):
             batch = hindsight.relabel(ring, batch, indices, k_relabel, hp, agent.discovered, rf,
-                                      static.steps_per_episode)
+                                      static.steps_per_episode, static.actors)
     goal_in = batch.goal if static.goal_input else None  # relabelled: already the network's goal input
     batch = batch._replace(obs=net_input(batch.obs, goal_in, hp), next_obs=net_input(batch.next_obs, goal_in, hp))
     mask = jnp.arange(static.max_batch) < hp.batch_size
@@ -248,9 +305,8 @@ def _no_update(loop: Loop, agent: AgentState, replay_state, key, hp, t):
     return agent.learner, zeros.astype(jnp.int32), zeros, zeros.astype(jnp.bool_), jnp.float32(jnp.nan)
 
 
-def learn(loop: Loop, agent: AgentState, replay_state, key, hp, t):
-    """``(learner state, replay state, loss)`` after global step ``t``: a gradient step if :func:`learns`,
-    then the sampled slots' priorities; else as they were (loss NaN)."""
+def _gradient_step(loop: Loop, agent: AgentState, replay_state, key, hp, t):
+    """A learning step's gradient step and the sampled slots' priorities: ``(learner, replay, loss)``."""
     # The replay memory stays outside the cond, so its (large) buffers are never copied between branches.
     learner_state, indices, td, used, loss = jax.lax.cond(
         learns(loop.static, t), lambda *a: _update(loop, *a), lambda *a: _no_update(loop, *a),
@@ -258,6 +314,29 @@ def learn(loop: Loop, agent: AgentState, replay_state, key, hp, t):
     with jax.named_scope("replay_update"):
         replay_state = loop.memory.update(replay_state, indices, td, used, hp)
     return learner_state, replay_state, loss
+
+
+def learn(loop: Loop, agent: AgentState, replay_state, key, hp, t):
+    """``(learner state, replay state, loss)`` after global step ``t``: if :func:`learns`, ``updates_per_step``
+    gradient steps (each on a fresh minibatch, then its slots' priorities); else as they were (loss NaN).
+    The loss is the mean over the gradient steps taken."""
+    learner_state, replay_state, loss = _gradient_step(loop, agent, replay_state, key, hp, t)
+    if loop.static.max_updates == 1:
+        return learner_state, replay_state, loss
+
+    def more(i, carry):
+        """Gradient step ``i`` (from 1) for the agents that take that many, the others as they are."""
+        learner_state, replay_state, total = carry
+        k = jax.random.fold_in(key, UPDATE_STREAM + i)
+        takes = i < hp.updates_per_step
+        new, replay_new, l = _gradient_step(loop, agent._replace(learner=learner_state), replay_state, k, hp, t)
+        learner_state = tree_where(takes, new, learner_state)
+        replay_state = tree_where(takes, replay_new, replay_state)
+        return learner_state, replay_state, total + jnp.where(takes, l, 0.0)
+
+    learner_state, replay_state, total = jax.lax.fori_loop(1, loop.static.max_updates, more,
+                                                           (learner_state, replay_state, loss))
+    return learner_state, replay_state, total / jnp.minimum(hp.updates_per_step, loop.static.max_updates)
 
 
 def restart(loop: Loop, hp, stepped: Stepped, expert, key):
@@ -272,19 +351,28 @@ def restart(loop: Loop, hp, stepped: Stepped, expert, key):
 
 
 def live_step(loop: Loop, agent: AgentState, hp, t):
-    """One step of a live agent: act, environment and reward, store, learn, restart."""
+    """One step of a live agent: every actor acts, steps its environment and rewards itself; the transitions
+    are stored; the learner learns; terminal states restart."""
     with jax.named_scope("keys"):
         key, k_act, k_env, k_reset, k_learn = jax.random.split(agent.key, len(STEP_KEYS))
+    actor = actor_of(agent)
     with jax.named_scope("act"):
-        acted = act(loop, agent, hp, t, k_act)
+        each_hp, hp_axis = actor_hparams(loop, hp)
+        acted = over_actors(loop, lambda a, h, k: act(loop, agent.learner.params, a, agent.discovered, h, t, k),
+                            (0, hp_axis, 0))(actor, each_hp, actor_keys(loop, k_act))
     with jax.named_scope("env"):
-        stepped = env_step(loop, agent, hp, acted.action, k_env)
-    replay_state = store(loop, agent.replay, transition(loop, agent, hp, acted, stepped), hp)
-    learner_state, replay_state, loss = learn(loop, agent._replace(discovered=stepped.discovered), replay_state,
-                                              k_learn, hp, t)
-    env_state, obs, expert = restart(loop, hp, stepped, acted.expert, k_reset)
-    agent = AgentState(learner_state, replay_state, acted.explore, env_state, obs, agent.step + 1,
-                       stepped.discovered, agent.diverged_at, key, expert)
+        stepped = over_actors(loop, lambda a, u, k: env_step(loop, a, hp, u, k), (0, 0, 0))(
+            actor, acted.action, actor_keys(loop, k_env))
+        discovered = agent.discovered | (stepped.reached if loop.static.actors == 1 else jnp.any(stepped.reached))
+    items = over_actors(loop, lambda a, x, y: transition(loop, a, agent.step, hp, x, y), (0, 0, 0))(
+        actor, acted, stepped)
+    replay_state = store(loop, agent.replay, items, hp)
+    learner_state, replay_state, loss = learn(loop, agent._replace(discovered=discovered), replay_state, k_learn,
+                                              hp, t)
+    env_state, obs, expert = over_actors(loop, lambda y, e, k: restart(loop, hp, y, e, k), (0, 0, 0))(
+        stepped, acted.expert, actor_keys(loop, k_reset))
+    agent = AgentState(learner_state, replay_state, acted.explore, env_state, obs, agent.step + 1, discovered,
+                       agent.diverged_at, key, expert)
     return agent, (stepped.reward, loss)
 
 
@@ -354,11 +442,15 @@ def _no_evaluation(loop: Loop, agent: AgentState, hp):
 
 
 def run_episode(loop: Loop, agent: AgentState, hp, episode):
-    """Training episode ``episode`` (from 0) of one agent, then its greedy tests if one is due."""
+    """Training episode ``episode`` (from 0) of one agent (each of its actors starting its own), then its greedy
+    tests if one is due."""
     static = loop.static
     key, k_reset = jax.random.split(agent.key)
-    env_state, obs = loop.env.reset(training_params(loop, hp), k_reset)  # may differ from the tests' starts
-    expert = demonstrations.start(k_reset, hp, episode) if static.demos else jnp.int32(-1)
+    keys = actor_keys(loop, k_reset)
+    start = training_params(loop, hp)  # may differ from the tests' starts
+    env_state, obs = over_actors(loop, lambda k: loop.env.reset(start, k), 0)(keys)
+    no_expert = jnp.int32(-1) if static.actors == 1 else jnp.full((static.actors,), -1, jnp.int32)
+    expert = over_actors(loop, lambda k: demonstrations.start(k, hp, episode), 0)(keys) if static.demos else no_expert
     agent = agent._replace(env_state=env_state, obs=obs, step=jnp.int32(0), explore=loop.explore.reset(agent.explore),
                            key=key, expert=expert)
     ts = episode * static.steps_per_episode + jnp.arange(static.steps_per_episode)
@@ -369,7 +461,7 @@ def run_episode(loop: Loop, agent: AgentState, hp, episode):
         eval_return, eval_steps, eval_solved = jax.lax.cond(
             do_eval, lambda a, h: evaluate(loop, a, h), lambda a, h: _no_evaluation(loop, a, h), agent, hp)
     metrics = {
-        "train_return": rewards.sum(),
+        "train_return": rewards.sum() if static.actors == 1 else rewards.sum(0).mean(),  # an actor's episode
         "loss": jnp.nanmean(losses),
         "eval_return": eval_return,
         "eval_steps_to_success": eval_steps,

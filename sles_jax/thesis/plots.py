@@ -35,29 +35,32 @@ def seed_band(y: np.ndarray, bounds=(-np.inf, np.inf)) -> tuple[np.ndarray, np.n
     return mean, np.maximum(mean - std, bounds[0]), np.minimum(mean + std, bounds[1])
 
 
-UNITS = {"bitflip": "flips", "pendulum": "steps", "rover": "steps"}
+UNITS = {"bitflip": "flips"}  # what an environment's steps are called, where not "steps"
+SOLVED = {"bitflip": "share of tests solved within n flips", "pendulum": "share of tests reaching upright",
+          "rover": "share of tests that charge"}
 
 
 def value_label(meta: dict, value: str) -> str:
-    """The y-axis label of a curve, with its unit."""
+    """The y-axis label of a curve, with its unit (any environment; the thesis's have their own words)."""
     a = meta["agents"][0]
     if value == "eval_solved":
-        return {"bitflip": "share of tests solved within n flips", "pendulum": "share of tests reaching upright",
-                "rover": "share of tests that charge"}[a["env"]]
-    return f"greedy test return\n(sum of {a['reward']} rewards over {a['steps_per_episode']} {UNITS[a['env']]})"
+        return SOLVED.get(a["env"], "share of tests solved")
+    return (f"greedy test return\n(sum of {a['reward']} rewards over {a['steps_per_episode']} "
+            f"{UNITS.get(a['env'], 'steps')})")
 
 
 def figure_title(meta: dict) -> str:
     """Environment, reward, n, seeds and budget of a run, and what the band means."""
     agents = meta["agents"]
     a = agents[0]
-    what = {"bitflip": f"bit-flip, n = {'/'.join(map(str, sorted({x['n'] for x in agents})))}",
-            "pendulum": f"pendulum, torque +-{a['max_torque']:g} N m",
-            "rover": f"rover ({a['rover_backend']} backend)"}[a["env"]]
+    what = {"bitflip": lambda: f"bit-flip, n = {'/'.join(map(str, sorted({x['n'] for x in agents})))}",
+            "pendulum": lambda: f"pendulum, torque +-{a['max_torque']:g} N m",
+            "rover": lambda: f"rover ({a['rover_backend']} backend)"}.get(a["env"], lambda: a["env"])()
     seeds = len({x["seed"] for x in agents})
-    return (f"{what}, {a['reward']} reward, {seeds} seed(s), {a['episodes']} episodes x {a['steps_per_episode']} "
-            f"{UNITS[a['env']]}, {a['eval_episodes']} greedy test episode(s) after every {a['eval_every']}. "
-            "Line: mean over seeds; band: +- 1 std over seeds of each seed's test mean")
+    actors = f", {a['actors']} actors per agent" if a.get("actors", 1) > 1 else ""
+    return (f"{what}, {a['reward']} reward, {seeds} seed(s){actors}, {a['episodes']} episodes x "
+            f"{a['steps_per_episode']} {UNITS.get(a['env'], 'steps')}, {a['eval_episodes']} greedy test episode(s) "
+            f"after every {a['eval_every']}. Line: mean over seeds; band: +- 1 std over seeds of each seed's test mean")
 
 
 def wrap(text: str, width_in: float, fontsize: float = 8) -> str:

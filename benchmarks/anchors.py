@@ -64,14 +64,17 @@ def sb3_rate(algorithm: str, steps: int) -> float:
     return steps / (time.perf_counter() - start)
 
 
-def rejax_rate(algorithm: str, agents: int, steps: int, profile: bool = False):
+def rejax_rate(algorithm: str, agents: int, steps: int, profile: bool = False, num_envs: int = 1):
+    """rejax's env-steps/s (all agents, ``num_envs`` environments each, one critic update per vector step)."""
     import jax
     from rejax import TD3
 
     s = SETTINGS[algorithm]
+    steps = max(steps, 200 * num_envs)  # at least as many vector steps as our timed chunk
     algo = TD3.create(env="Pendulum-v1", policy_delay=s["policy_delay"], target_noise=s["target_noise"],
-                      target_noise_clip=s["noise_clip"], exploration_noise=s["noise"], batch_size=64, num_envs=1,
-                      fill_buffer=64, buffer_size=max(steps, 1024), learning_rate=1e-3, gamma=s["gamma"],
+                      target_noise_clip=s["noise_clip"], exploration_noise=s["noise"], batch_size=64,
+                      num_envs=num_envs, fill_buffer=64 * num_envs, buffer_size=max(steps, 1024),
+                      learning_rate=1e-3, gamma=s["gamma"],
                       polyak=1.0 - s["tau"], total_timesteps=steps, eval_freq=steps, skip_initial_evaluation=True,
                       actor_kwargs={"activation": "relu"}, critic_kwargs={"activation": "relu"})
     algo = algo.replace(eval_callback=lambda algo, ts, rng: ())
@@ -86,19 +89,21 @@ def rejax_rate(algorithm: str, agents: int, steps: int, profile: bool = False):
     from benchmarks.breakdown import profile_ops
 
     op_s, ops = profile_ops(train, keys)
-    return [rate, ops / steps, op_s / (agents * steps) * 1e6]
+    return [rate, ops / (steps / num_envs), op_s / (agents * steps) * 1e6]
 
 
-def ours(algorithm: str, agents: int, profile: bool = False):
+def ours(algorithm: str, agents: int, profile: bool = False, actors: int = 1):
+    """Our env-steps/s (all agents, ``actors`` environments each, one gradient step per vector step)."""
     import jax
 
     from benchmarks.throughput import measure, prepare
 
     s = SETTINGS[algorithm]
-    overrides = dict(hidden=s["hidden"], gamma=s["gamma"], tau=s["tau"], exploration="gauss", gauss_sigma=s["noise"])
+    overrides = dict(hidden=s["hidden"], gamma=s["gamma"], tau=s["tau"], exploration="gauss", gauss_sigma=s["noise"],
+                     actors=actors)
     if algorithm == "td3":
         overrides.update(policy_delay=s["policy_delay"], target_noise=s["target_noise"], noise_clip=s["noise_clip"])
-    rate = measure(algorithm, agents, steps=200, repeats=3, overrides=overrides)[0]
+    rate = measure(algorithm, agents, steps=200, repeats=3, overrides=overrides)[0] * actors
     if not profile:
         return rate
     from benchmarks.breakdown import profile_ops
@@ -107,7 +112,7 @@ def ours(algorithm: str, agents: int, profile: bool = False):
     carry, m = chunk(carry, hp)
     jax.block_until_ready(m)
     op_s, ops = profile_ops(chunk, carry, hp)
-    return [rate, ops / 200, op_s / (agents * 200) * 1e6]
+    return [rate, ops / 200, op_s / (agents * 200 * actors) * 1e6]
 
 
 def in_process(what: str, algorithm: str, *args) -> float | None:
@@ -128,6 +133,8 @@ def main() -> None:
     p.add_argument("--agents", type=int, nargs="+", default=[1, 64])
     p.add_argument("--steps", type=int, default=2000, help="env steps per agent for rejax and SB3")
     p.add_argument("--no-sb3", action="store_true")
+    p.add_argument("--num-envs", type=int, nargs="+", default=[1],
+                   help="environments per agent: rejax's num_envs, our actors (one gradient step per vector step)")
     p.add_argument("--profile", action="store_true",
                    help="also profile one call of each JAX program: ops (kernels on a GPU) per step, op time")
     p.add_argument("--only", help=argparse.SUPPRESS)  # one measurement, in the process this script starts
@@ -146,19 +153,22 @@ def main() -> None:
     a = args.algorithm
     sb3 = None if args.no_sb3 else in_process("sb3", a, args.steps)
     print(f"{a}; device: {device_description()}\n")
-    extra = " | ops/step sles | ops/step rejax | op us/agent-step sles | op us/agent-step rejax" if args.profile else ""
-    print(f"| agents | sles-jax {a} | rejax TD3 | SB3 {a.upper()} (1 thread, 1 agent) | sles/rejax | sles/SB3{extra} |")
-    print("|---:|---:|---:|---:|---:|---:|" + "---:|" * (4 if args.profile else 0))
-    for agents in args.agents:
-        mine = in_process("ours", a, agents, args.profile)
-        theirs = in_process("rejax", a, agents, args.steps, args.profile)
+    extra = " | ops/step sles | ops/step rejax | op us/env-step sles | op us/env-step rejax" if args.profile else ""
+    print(f"Rates: environment steps per second, all agents together (one gradient step per vector step of "
+          f"num_envs environments).\n")
+    print(f"| agents | num_envs | sles-jax {a} | rejax TD3 | SB3 {a.upper()} (1 thread, 1 agent) | sles/rejax | "
+          f"sles/SB3{extra} |")
+    print("|---:|---:|---:|---:|---:|---:|---:|" + "---:|" * (4 if args.profile else 0))
+    for agents, envs in ((n, e) for n in args.agents for e in args.num_envs):
+        mine = in_process("ours", a, agents, args.profile, envs)
+        theirs = in_process("rejax", a, agents, args.steps, args.profile, envs)
         (mine, *mine_ops), (theirs, *their_ops) = (x if isinstance(x, list) else [x] for x in (mine, theirs or 0))
         cells = [f"{mine:,.0f}", f"{theirs:,.0f}" if theirs else "-", f"{sb3:,.0f}" if sb3 else "-",
                  f"{mine / theirs:.2f}x" if theirs else "-", f"{mine / sb3:,.0f}x" if sb3 else "-"]
         if args.profile:
             cells += [f"{mine_ops[0]:.0f}", f"{their_ops[0]:.0f}" if their_ops else "-", f"{mine_ops[1]:.3f}",
                       f"{their_ops[1]:.3f}" if their_ops else "-"]
-        print(f"| {agents} | " + " | ".join(cells) + " |", flush=True)
+        print(f"| {agents} | {envs} | " + " | ".join(cells) + " |", flush=True)
 
 
 if __name__ == "__main__":

@@ -229,3 +229,33 @@ def test_docking_evaluation_refuses_bad_input(argv, message, capsys):
     assert rover_docking.main(argv) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and message in err and err.count("\n") == 1
+
+
+def test_randomised_resets_draw_each_rovers_physics_within_the_ranges_and_tests_stay_nominal():
+    """rover_randomize 1: 2 000 resets' slip, wheel gains and sensor noise lie in RANGES around the nominal
+    rover and spread over them; a rover with gains (0.8, 1.2) sent straight turns left; its sensor noise has
+    the drawn std; the greedy tests' params draw none (nominal dynamics, exact sensing)."""
+    from sles_jax.engine.config import Config, group_configs, stack_hparams
+
+    cfg = Config(env="rover", algorithm="ddpg", reward="docking", rover_agent="real", rover_randomize=1.0)
+    (static, _, (cfg,)), = group_configs([cfg])
+    hp = jax.tree.map(lambda x: jnp.asarray(x)[0], stack_hparams([cfg]))
+    train, test = rover.training_params(static, hp), rover.params_from(static, hp)
+    states, _ = jax.vmap(lambda k: rover.reset(train, k))(jax.random.split(jax.random.PRNGKey(0), 2000))
+    d = jax.tree.map(np.asarray, states.dynamics)
+    assert np.all(np.abs(d.slip - 0.8) <= 0.15 + 1e-6) and np.ptp(d.slip) > 0.25
+    assert np.all(np.abs(d.gains - 1.0) <= 0.2 + 1e-6) and np.ptp(d.gains) > 0.35
+    limits = np.array([rover.RANGES["range_noise"], rover.RANGES["ir_noise"], rover.RANGES["velocity_noise"]])
+    assert np.all((d.noise >= 0) & (d.noise <= limits + 1e-7)) and np.all(d.noise.max(0) > 0.9 * limits)
+    start = rover.State(jnp.array([1.0, 1.0, 0.0]), jnp.zeros(2), None,
+                        rover.Dynamics(jnp.float32(0.8), jnp.array([0.8, 1.2]), jnp.array([0.05, 0.0, 0.0])))
+    after, _, _ = rover.step(train, start, jnp.array([1.0, 1.0]), jax.random.PRNGKey(1))
+    assert float(after.pose[2]) > 0.01  # the right wheel pushes harder: a left turn
+    clean = rover.sensors.observe(after.pose, after.velocity, REAL)
+    noisy = jax.vmap(lambda k: rover.step(train, start, jnp.array([1.0, 1.0]), k)[1])(
+        jax.random.split(jax.random.PRNGKey(2), 4000))
+    assert np.std(np.asarray(noisy)[:, 0]) == pytest.approx(0.05, rel=0.1)  # the front range finder
+    np.testing.assert_array_equal(np.asarray(noisy)[:, 2:], np.broadcast_to(clean[2:], noisy[:, 2:].shape))
+    tested, obs = rover.reset(test, jax.random.PRNGKey(3))
+    np.testing.assert_array_equal(np.asarray(tested.dynamics.gains), [1.0, 1.0])
+    assert float(tested.dynamics.slip) == pytest.approx(0.8) and not np.asarray(tested.dynamics.noise).any()

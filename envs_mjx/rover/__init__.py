@@ -23,6 +23,13 @@ found); evaluation always starts from the thesis's distribution.
 Reward (agent side, thesis 3.1): ``hybrid`` (eq. 4.2); issue 16 adds ``docking`` (the same
 less an energy cost).  Expert (demonstrations, issue 16): the real rover's scripted docking
 controller (``expert.py``, true pose).
+
+Domain randomisation (issue 25, the thesis's "the simulation model should be improved to be
+even closer to the real agent"): with ``rover_randomize`` r > 0 every training reset draws the
+rover's own physics from :data:`RANGES` scaled by r -- the kinematic slip, each wheel's gain
+(motor strength), and the noise of its range finders, IR receiver and velocity sensing -- and
+keeps them in its state for the episode (with E actors each draws its own).  The greedy tests
+run the nominal model unless ``rover_eval_randomized``.
 """
 from __future__ import annotations
 
@@ -51,7 +58,13 @@ FIELDS = (
     Field("rover_slip", 0.8, "kinematic real rover: share of the turn lost to wheel slip", check=unit),
     Field("rover_curriculum", 0.0, "rover: share of training episodes that start between docked and a thesis "
           "start (0 = the thesis's resets; tests always use those)", check=unit),
+    Field("rover_randomize", 0.0, "rover: each training reset draws its physics and sensor noise from RANGES "
+          "scaled by this (0: the nominal model)", static=True, check=unit),
+    Field("rover_eval_randomized", False, "rover: the greedy tests draw randomised physics too", static=True),
 )
+# Domain randomisation at rover_randomize = 1: slip (kinematic) nominal +- 0.15; each wheel's gain 1 +- 0.2;
+# sensor noise (std, per step) up to 0.05 m on a range finder, 0.05 on the IR value, 0.05 m/s on a velocity.
+RANGES = {"slip": 0.15, "wheel_gain": 0.2, "range_noise": 0.05, "ir_noise": 0.05, "velocity_noise": 0.05}
 
 
 @struct.dataclass
@@ -61,12 +74,23 @@ class Params:
     agent: str = struct.field(pytree_node=False, default="simple")
     backend: str = struct.field(pytree_node=False, default="kinematic")
     substeps: int = struct.field(pytree_node=False, default=5)
+    randomize: float = struct.field(pytree_node=False, default=0.0)  # share of RANGES a reset draws from
+    randomized: bool = struct.field(pytree_node=False, default=False)  # the state carries drawn physics
+
+
+class Dynamics(NamedTuple):
+    """A rover's own physics, drawn at a randomised reset (:data:`RANGES`)."""
+
+    slip: jax.Array
+    gains: jax.Array  # float32[2]: left and right wheel command scale
+    noise: jax.Array  # float32[3]: std of range finder, IR and velocity readings
 
 
 class State(NamedTuple):
     pose: jax.Array  # (x, y, yaw)
     velocity: jax.Array  # body-frame (vx, vy) of the last step
     physics: Any  # the MJX Data (mjx backend) or None
+    dynamics: Any = None  # Dynamics where the graph randomises (``Params.randomized``), else None
 
 
 def default_config() -> dict:
@@ -80,12 +104,16 @@ def default_params(agent: str = "simple", backend: str = "kinematic", slip=0.8, 
 
 
 def params_from(static, hp) -> Params:
-    return default_params(static.rover_agent, static.rover_backend, hp.rover_slip, static.rover_substeps)
+    """The task as the greedy tests run it: the nominal rover, unless ``rover_eval_randomized``."""
+    randomized = static.rover_randomize > 0
+    return default_params(static.rover_agent, static.rover_backend, hp.rover_slip, static.rover_substeps).replace(
+        randomize=static.rover_randomize if static.rover_eval_randomized else 0.0, randomized=randomized)
 
 
 def training_params(static, hp) -> Params:
-    """The task as training episodes start it: from the curriculum with probability ``hp.rover_curriculum``."""
-    return params_from(static, hp).replace(curriculum=hp.rover_curriculum)
+    """The task as training episodes start it: from the curriculum with probability ``hp.rover_curriculum``, each
+    reset drawing its physics with ``rover_randomize``."""
+    return params_from(static, hp).replace(curriculum=hp.rover_curriculum, randomize=static.rover_randomize)
 
 
 def obs_size(static) -> int:
@@ -107,24 +135,44 @@ def _mjx():
     return mjx_backend
 
 
-def _observe(params: Params, pose, velocity):
+def _observe(params: Params, pose, velocity, dynamics=None, key=None):
     body = geo.BODIES[params.agent]
     if params.backend == "mjx":
         ranges = _mjx().ranges(params.agent, pose)
-        return jnp.concatenate([ranges, sensors.observe(pose, velocity, body)[len(body.rangers):]])
-    return sensors.observe(pose, velocity, body)
+        obs = jnp.concatenate([ranges, sensors.observe(pose, velocity, body)[len(body.rangers):]])
+    else:
+        obs = sensors.observe(pose, velocity, body)
+    if dynamics is None or key is None:
+        return obs
+    return sensors.noisy(obs, body, dynamics.noise, key)
 
 
-def reset_to(params: Params, pose) -> tuple[State, jax.Array]:
-    """The rover at rest at ``pose`` (x, y, yaw)."""
+def nominal_dynamics(params: Params) -> Dynamics:
+    return Dynamics(params.slip, jnp.ones(2, jnp.float32), jnp.zeros(3, jnp.float32))
+
+
+def draw_dynamics(params: Params, key) -> Dynamics:
+    """A rover's physics for one episode: nominal, perturbed within ``params.randomize`` x :data:`RANGES`."""
+    r, u = params.randomize, jax.random.uniform(key, (6,), minval=-1.0, maxval=1.0)
+    slip = jnp.clip(params.slip + r * RANGES["slip"] * u[0], 0.0, 1.0)
+    gains = 1.0 + r * RANGES["wheel_gain"] * u[1:3]
+    noise = r * (u[3:] + 1.0) / 2 * jnp.asarray([RANGES["range_noise"], RANGES["ir_noise"],
+                                                  RANGES["velocity_noise"]], jnp.float32)
+    return Dynamics(slip.astype(jnp.float32), gains.astype(jnp.float32), noise.astype(jnp.float32))
+
+
+def reset_to(params: Params, pose, dynamics=None) -> tuple[State, jax.Array]:
+    """The rover at rest at ``pose`` (x, y, yaw), with ``dynamics`` where the graph randomises (else nominal)."""
     velocity = jnp.zeros(2, jnp.float32)
     physics = None
     if params.backend == "mjx":
         physics = _mjx().reset(params.agent, pose)
-    return State(pose, velocity, physics), _observe(params, pose, velocity)
+    if params.randomized and dynamics is None:
+        dynamics = nominal_dynamics(params)
+    return State(pose, velocity, physics, dynamics), _observe(params, pose, velocity)
 
 
-CURRICULUM_COIN, CURRICULUM_POSE = 1, 2  # fold_in(reset key, .): whether a reset starts from the curriculum, where
+CURRICULUM_COIN, CURRICULUM_POSE, DYNAMICS = 1, 2, 3  # fold_in(reset key, .): curriculum or not, where, physics
 
 
 def reset(params: Params, key) -> tuple[State, jax.Array]:
@@ -132,17 +180,21 @@ def reset(params: Params, key) -> tuple[State, jax.Array]:
     near = jax.random.uniform(jax.random.fold_in(key, CURRICULUM_COIN)) < params.curriculum
     pose = jnp.where(near, sensors.curriculum_pose(jax.random.fold_in(key, CURRICULUM_POSE), body),
                      sensors.random_pose(key, body))
-    return reset_to(params, pose)
+    dynamics = draw_dynamics(params, jax.random.fold_in(key, DYNAMICS)) if params.randomize > 0 else None
+    return reset_to(params, pose, dynamics)
 
 
 def step(params: Params, state: State, action, key):
-    del key
+    if state.dynamics is not None:  # randomised: this rover's slip and wheel gains
+        action = action * state.dynamics.gains
     if params.backend == "mjx":
         physics, pose, velocity = _mjx().step(params.agent, state.physics, action, params.substeps)
     else:
         physics = None
-        pose, velocity = kinematic.step(state.pose, action, params.agent, params.slip, params.substeps)
-    return State(pose, velocity, physics), _observe(params, pose, velocity), jnp.bool_(False)
+        slip = params.slip if state.dynamics is None else state.dynamics.slip
+        pose, velocity = kinematic.step(state.pose, action, params.agent, slip, params.substeps)
+    obs = _observe(params, pose, velocity, state.dynamics, key)
+    return State(pose, velocity, physics, state.dynamics), obs, jnp.bool_(False)
 
 
 def charging_of(obs) -> jax.Array:

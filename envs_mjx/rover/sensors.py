@@ -112,6 +112,18 @@ def observe(pose, body_velocity, body: geo.Body):
                             charging(pose, body).astype(jnp.float32)[None]]).astype(jnp.float32)
 
 
+def noisy(obs, body: geo.Body, noise, key):
+    """``obs`` with Gaussian sensor noise of std ``noise`` = (range finders in m, IR value, velocity in m/s):
+    ranges kept in [0, RANGE_MAX], the IR value in [0, 1]; the compass and the charging flag exact."""
+    n = len(body.rangers)
+    eps = jax.random.normal(key, obs.shape)
+    scale = jnp.concatenate([jnp.full((n,), noise[0]), noise[1:2], jnp.full((2,), noise[2]),
+                             jnp.zeros(obs.shape[0] - n - 3)])
+    out = obs + scale * eps
+    out = out.at[:n].set(jnp.clip(out[:n], 0.0, geo.RANGE_MAX)).at[n].set(jnp.clip(out[n], 0.0, 1.0))
+    return out.astype(obs.dtype)
+
+
 def observe_parts(obs, body: geo.Body) -> dict:
     """Named entries of an observation vector."""
     k = len(body.rangers)

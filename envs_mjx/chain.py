@@ -8,7 +8,10 @@ environment contract on an environment unlike the others.
 
 Cells ``0 .. chain_length - 1``; the agent starts at cell 0.  Action 0 steps
 left, 1 right (a wall at both ends).  Reaching the last cell is terminal and
-a success.  Observation: ``uint8[chain_length]``, the one-hot of the cell.
+a success.  With ``chain_time_limit`` T > 0 the corridor also has a time limit
+of its own: its episode is truncated after T steps (an ``EnvStep`` with
+``truncated``; the learners bootstrap through it, not through the goal).
+Observation: ``uint8[chain_length]``, the one-hot of the cell.
 Rewards (agent side, thesis 3.1): ``sparse`` +1 on reaching the end, else 0;
 ``step_cost`` -1 per step that does not reach it, 0 when it does.
 """
@@ -19,34 +22,38 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from sles_jax.declare import Field
+from sles_jax.declare import EnvStep, Field, nonneg
 
 OBS_DTYPE = jnp.uint8
 HAS_TERMINAL = True
 ACTION = "discrete"
 FIELDS = (Field("chain_length", 8, "chain: cells of the corridor (observation size)", static=True,
-                check=lambda v: None if v >= 2 else "must be >= 2"),)
+                check=lambda v: None if v >= 2 else "must be >= 2"),
+          Field("chain_time_limit", 0, "chain: its own episodes are truncated after this many steps (0: never)",
+                static=True, check=nonneg))
 
 
 class Params(NamedTuple):
     length: int  # static: the observation's size
+    time_limit: int = 0  # static: steps before the corridor truncates its episode (0: never)
 
 
 class State(NamedTuple):
     cell: jax.Array  # int32
+    t: jax.Array = None  # int32 steps of the corridor's own episode (with a time limit)
 
 
 def default_config() -> dict:
     return {"steps_per_episode": 50, "reward": "sparse"}
 
 
-def default_params(length: int = 8) -> Params:
-    return Params(length)
+def default_params(length: int = 8, time_limit: int = 0) -> Params:
+    return Params(length, time_limit)
 
 
 def params_from(static, hp) -> Params:
     del hp
-    return default_params(static.chain_length)
+    return default_params(static.chain_length, static.chain_time_limit)
 
 
 def obs_size(static) -> int:
@@ -67,13 +74,17 @@ def observe(params: Params, cell) -> jax.Array:
 
 def reset(params: Params, key) -> tuple[State, jax.Array]:
     del key
-    return State(jnp.int32(0)), observe(params, 0)
+    return State(jnp.int32(0), jnp.int32(0) if params.time_limit else None), observe(params, 0)
 
 
 def step(params: Params, state: State, action, key):
     del key
     cell = jnp.clip(state.cell + 2 * jnp.asarray(action, jnp.int32) - 1, 0, params.length - 1)
-    return State(cell), observe(params, cell), cell == params.length - 1
+    terminated = cell == params.length - 1
+    if not params.time_limit:
+        return State(cell), observe(params, cell), terminated
+    t = state.t + 1
+    return EnvStep(State(cell, t), observe(params, cell), terminated, (t >= params.time_limit) & ~terminated)
 
 
 def goal_is_fixed(params: Params) -> bool:

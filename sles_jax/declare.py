@@ -22,8 +22,9 @@ component packages import nothing of each other or of the rest of
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable, Optional, Protocol, runtime_checkable
+from typing import Any, Callable, NamedTuple, Optional, Protocol, runtime_checkable
 
+import jax.numpy as jnp
 import numpy as np
 
 ArrayFn = Callable[[Any], Any]
@@ -147,19 +148,40 @@ class EnvironmentModule(Protocol):
 
     def reset(self, params, key) -> tuple: ...
 
-    def step(self, params, state, action, key) -> tuple: ...
-
-    def goal(self, params, state) -> Any: ...
-
-    def goal_is_fixed(self, params) -> Any: ...
-
-    def success(self, params, achieved, goal) -> Any: ...
-
-    def solved(self, params, steps_to_success) -> Any: ...
+    def step(self, params, state, action, key) -> tuple: ...  # (state, obs, terminated) or an EnvStep
 
 
 def _no_expert(cfg) -> bool:
     return False
+
+
+class EnvStep(NamedTuple):
+    """What an environment's ``step`` may return instead of ``(state, obs, terminated)``."""
+
+    state: Any
+    obs: Any
+    terminated: Any  # the task ended: no value beyond this step (the learners' target stops here)
+    truncated: Any = None  # cut short by a limit of the environment's own (None: never): bootstrapped through
+    reward: Any = None  # the environment's own reward, where it computes one (reward function ``env``)
+
+
+def env_step(out) -> EnvStep:
+    """An environment's ``step`` result, whichever of the two forms it returned."""
+    return out if isinstance(out, EnvStep) else EnvStep(*out)
+
+
+def own_reward(params, obs, action, next_obs, goal):
+    """Stands in ``REWARDS`` for the reward an environment's ``step`` returns itself (``EnvStep.reward``);
+    the loop passes that value on (it cannot be recomputed for another goal, so HER refuses it)."""
+    raise TypeError("own_reward marks an environment's own reward; the loop reads EnvStep.reward")
+
+
+def _no_goal(params, state):
+    return jnp.zeros((), jnp.float32)
+
+
+def _never(params, *_):
+    return jnp.bool_(False)
 
 
 ENV_HOOKS = {  # optional calls of an environment module: name -> what stands in where the module has none
@@ -174,6 +196,12 @@ ENV_HOOKS = {  # optional calls of an environment module: name -> what stands in
     # (params, count, rng: numpy Generator) -> float32[count, obs_size]: observations over the env's whole
     # range (the int8 export's calibration, sles_jax/robot/quantize.py); None: no sampler
     "sample_observations": lambda env: None,
+    # goals, success and solved (thesis 3.1, HER, the protocol's solved tests): an environment without them
+    # reports returns only -- no goal, never a success
+    "goal": lambda env: _no_goal,
+    "goal_is_fixed": lambda env: (lambda params: True),
+    "success": lambda env: _never,
+    "solved": lambda env: _never,
 }
 
 

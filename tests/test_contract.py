@@ -9,21 +9,27 @@ import algorithms
 import envs_mjx
 from algorithms import exploration
 from algorithms.replay import get as replay_get
-from sles_jax.declare import EnvironmentModule, ExplorationMethod, LearnerModule, ReplayMemory, env_hook
+from sles_jax.declare import (EnvironmentModule, ExplorationMethod, LearnerModule, ReplayMemory, env_hook, env_step,
+                              own_reward)
 from sles_jax.engine.config import FIELDS, LEARNER_DEFAULTS, Config, group_configs, stack_hparams, validate
 from sles_jax.engine.train import make_train
 
-# Each registered environment with a config that runs it small, and a learner that fits its actions.
+# Each registered environment with a config that runs it small, and a learner that fits its actions; then
+# environments of other libraries through their adapters (their test extras install gymnax and Brax).
 CASES = {
     "bitflip": {"n": 5, "algorithm": "ddqn"},
     "pendulum": {"algorithm": "ddpg"},
     "rover": {"algorithm": "ddpg", "rover_agent": "real"},
     "chain": {"chain_length": 4, "algorithm": "ddqn"},
+    "gymnax:CartPole-v1": {"algorithm": "ddqn"},
+    "gymnax:Pendulum-v1": {"algorithm": "ddpg"},
+    "brax:inverted_pendulum": {"algorithm": "td3"},
 }
 
 
 def test_every_registered_environment_has_a_case():
-    assert set(CASES) == set(envs_mjx.ENVS)
+    assert set(envs_mjx.ENVS) <= set(CASES)
+    assert {name.partition(":")[0] for name in CASES if ":" in name} >= {"gymnax", "brax"}
 
 
 def static_and_hp(env: str, **extra):
@@ -33,11 +39,12 @@ def static_and_hp(env: str, **extra):
     return static, resolved[0]
 
 
-@pytest.mark.parametrize("env", envs_mjx.ENVS)
+@pytest.mark.parametrize("env", CASES)
 def test_environment_follows_the_contract(env):
     module = envs_mjx.get(env)
     assert isinstance(module, EnvironmentModule)
     assert {f.name for f in module.FIELDS} <= set(FIELDS) and set(module.default_config()) <= set(FIELDS)
+    assert module.default_config().get("reward", next(iter(module.REWARDS))) in module.REWARDS
     static, cfg = static_and_hp(env)
     hp = jax.tree.map(jnp.asarray, stack_hparams([cfg]))
     hp = jax.tree.map(lambda x: x[0], hp)
@@ -58,17 +65,20 @@ def test_environment_follows_the_contract(env):
             state, obs = carry
             k_a, k_env = jax.random.split(k)
             action = draw(k_a)
-            goal = module.goal(params, state)
-            state2, obs2, done = module.step(params, state, action, k_env)
-            rewards = jnp.stack([fn(params, obs, action, obs2, goal) for fn in module.REWARDS.values()])
-            return (state2, obs2), (obs2, done, rewards, module.success(params, goal, goal))
+            goal = env_hook(module, "goal")(params, state)
+            out = env_step(module.step(params, state, action, k_env))
+            rewards = jnp.stack([jnp.asarray(out.reward, jnp.float32) if fn is own_reward else
+                                 fn(params, obs, action, out.obs, goal) for fn in module.REWARDS.values()])
+            done = out.terminated if out.truncated is None else out.terminated | out.truncated
+            reached = env_hook(module, "success")(params, goal, goal) if hasattr(module, "success") else True
+            return (out.state, out.obs), (out.obs, done, rewards, reached)
 
         return obs, jax.lax.scan(step, (state, obs), jax.random.split(k_steps, 30))[1]
 
     obs0, (obs, done, rewards, goal_reached) = jax.jit(jax.vmap(rollout))(jax.random.split(jax.random.PRNGKey(0), 3))
     assert obs0.shape == (3, size) and obs0.dtype == module.OBS_DTYPE
     assert obs.shape == (3, 30, size) and obs.dtype == module.OBS_DTYPE
-    assert done.shape == (3, 30) and done.dtype == jnp.bool_
+    assert done.shape == (3, 30) and jnp.asarray(done).dtype == jnp.bool_
     assert rewards.dtype == jnp.float32 and rewards.shape == (3, 30, len(module.REWARDS))
     assert bool(jnp.all(jnp.isfinite(rewards)))
     assert bool(jnp.all(goal_reached)), "an achieved goal equal to the goal must count as success"
@@ -78,7 +88,7 @@ def test_environment_follows_the_contract(env):
     np.testing.assert_array_equal(np.asarray(again[1][0]), np.asarray(obs))  # same key, same rollout
 
 
-@pytest.mark.parametrize("env", envs_mjx.ENVS)
+@pytest.mark.parametrize("env", CASES)
 def test_environment_trains_in_the_loop(env):
     static, cfg = static_and_hp(env)
     train = make_train(static)
@@ -113,7 +123,7 @@ def test_terminal_state_restarts_the_task_within_the_episode():
     assert set(np.flatnonzero(data.reward[:size] == 1.0)) == set(terminal)
 
 
-@pytest.mark.parametrize("env", envs_mjx.ENVS)
+@pytest.mark.parametrize("env", CASES)
 def test_optional_environment_hooks_keep_their_contract(env):
     """Each optional hook an environment has (``ENV_HOOKS``) answers as declared; without it, what stands in."""
     module = envs_mjx.get(env)
@@ -155,3 +165,31 @@ def test_every_exploration_method_and_memory_follows_the_contract():
     assert all(isinstance(m, ExplorationMethod) for m in exploration.METHODS)
     assert all(isinstance(replay_get(p), ReplayMemory) for p in (False, True))
     assert not isinstance(object(), ReplayMemory)  # the protocol check can fail
+
+
+def test_learners_bootstrap_through_a_truncation_and_not_through_the_goal():
+    """A 3-cell corridor with a time limit of its own of 2 steps, inside a 40-step window, random actions:
+    every corridor episode lasts two steps (the goal is two steps away), so the window holds 20 of them, and
+    each second step either reaches the goal (terminal, reward 1) or is cut by the limit (stored as not
+    terminal: its target bootstraps) -- and either way the next one starts afresh at cell 0.  DQN's targets
+    from the stored transitions: r at the goal, r + gamma max Q(s') after a truncation (hand-computed)."""
+    from algorithms import dqn
+
+    static, cfg = static_and_hp("chain", chain_length=3, chain_time_limit=2, eps_start=1.0, eps_end=1.0,
+                                steps_per_episode=40, episodes=1, warmup_steps=1000)
+    train = make_train(static)
+    hp = stack_hparams([cfg])
+    carry, _ = train.chunk(train.init(hp, jax.random.PRNGKey(3)[None]), hp)
+    data = jax.tree.map(lambda x: np.asarray(x[0]), carry.agents.replay.data)
+    cell = np.argmax(data.obs, -1)
+    assert (cell[0::2] == 0).all() and not data.terminal[0::2].any()  # first steps start at 0, never done
+    second = np.arange(1, 40, 2)
+    goal, cut = second[data.terminal[second]], second[~data.terminal[second]]
+    assert len(goal) >= 3 and len(cut) >= 3  # both endings happen
+    assert (np.argmax(data.next_obs[goal], -1) == 2).all() and (data.reward[goal] == 1).all()
+    assert (np.argmax(data.next_obs[cut], -1) != 2).all() and (data.reward[cut] == 0).all()
+    q_next = np.array([[0.3, 0.7]] * 40, np.float32)
+    y = np.asarray(dqn.td_targets(jnp.asarray(q_next), jnp.asarray(q_next), jnp.asarray(data.reward),
+                                  jnp.asarray(data.terminal), jnp.ones(2, bool), 0.9, 1.0))
+    np.testing.assert_allclose(y[goal], 1.0)  # y = r at the goal
+    np.testing.assert_allclose(y[cut], 0.9 * 0.7, rtol=1e-6)  # r + gamma max Q(s'): bootstrapped through

@@ -10,6 +10,7 @@ from __future__ import annotations
 import algorithms
 import envs_mjx
 from algorithms import demonstrations
+from sles_jax.declare import own_reward
 
 
 def _learner(cfg):
@@ -61,7 +62,19 @@ def demos(cfg):
     return None
 
 
-RULES = (actions, learner_statics, demos)
+def hindsight(cfg):
+    """HER and HERGD relabel goals and recompute the agent's reward for them: they need an environment with a
+    goal and a success test, and a reward function of the agent's (not the environment's own)."""
+    if cfg.hindsight in ("none", "goal"):
+        return None
+    env = envs_mjx.get(cfg.env)
+    if env.REWARDS.get(cfg.reward) is own_reward or not hasattr(env, "success"):
+        return (f"invalid hindsight {cfg.hindsight!r} for {cfg.env}: relabelling recomputes the reward for another "
+                "goal, which needs the environment's goal and success and an agent-side reward (hindsight none)")
+    return None
+
+
+RULES = (actions, learner_statics, demos, hindsight)
 
 
 def check(cfg):

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import importlib
 import sys
 from typing import NamedTuple
 
@@ -58,8 +59,9 @@ def explorations(algorithm: str) -> tuple:
 
 
 CORE = (  # the method RL = (M, E, RM, RF), thesis eq. 3.3, and the schedule
-    Field("env", "bitflip", f"environment: {', '.join(envs_mjx.ENVS)}", static=True,
-          choices=lambda cfg: envs_mjx.ENVS),
+    Field("env", "bitflip", f"environment: {', '.join(envs_mjx.ENVS)}, or another library's: "
+          f"{', '.join(a + ':NAME' for a in envs_mjx.ADAPTERS)} (e.g. gymnax:CartPole-v1)", static=True,
+          check=envs_mjx.known),
     Field("algorithm", "ddqn", "M: " + " | ".join(algorithms.algorithm_names())
           + " (one graph per learner family; DQN/DDQN share one, double is data)", dtype=None,
           choices=lambda cfg: algorithms.algorithm_names()),
@@ -115,6 +117,7 @@ def components() -> list[tuple[str, object]]:
     out += [(f"replay {name}", replay_lib.structure(name)) for name in replay_lib.STRUCTURES]
     out += [("hindsight", hindsight), ("demonstrations", demonstrations)]
     out += [(f"env {name}", envs_mjx.get(name)) for name in envs_mjx.ENVS]
+    out += [(f"env {name}", importlib.import_module(f"envs_mjx.{module}")) for name, module in envs_mjx.ADAPTERS.items()]
     return out
 
 
@@ -283,7 +286,12 @@ def describe_components() -> str:
 def _type_name(f: Field) -> str:
     name = {int: "an integer", float: "a number", str: "a string", bool: "true or false",
             tuple: "a comma-separated list of integers"}[f.value_type]
-    return name + (" or 'auto'" if f.auto else "")
+    return name + (" or 'auto'" if f.auto else "") + (" or nan (its own)" if _nan_default(f) else "")
+
+
+def _nan_default(f: Field) -> bool:
+    """Whether NaN is the field's default, meaning 'the environment's own value' (an adapter's fields)."""
+    return isinstance(f.default, float) and np.isnan(f.default)
 
 
 def coerce(key: str, value):
@@ -318,7 +326,7 @@ def coerce(key: str, value):
             if isinstance(value, bool):
                 raise ValueError
             out = float(value)
-            if not np.isfinite(out):
+            if not np.isfinite(out) and not (np.isnan(out) and _nan_default(f)):
                 raise ValueError
             return out
         if not isinstance(value, str):

@@ -47,8 +47,8 @@ def expand(grid: Grid, overrides: dict | None = None, seeds: int | None = None) 
         raise ConfigError(f"invalid seeds {seeds!r}: must be an integer >= 1")
     base = {k: coerce(k, v) for k, v in grid.base.items()}
     env = overrides.get("env", base.get("env", Config.env))
-    if env not in envs_mjx.ENVS:
-        raise ConfigError(f"invalid env {env!r}: allowed are {', '.join(envs_mjx.ENVS)}")
+    if why := envs_mjx.known(env):
+        raise ConfigError(f"invalid env {env!r}: {why}")
     fixed = {**envs_mjx.get(env).default_config(), **base, **overrides}
     axes = [axis_points(k, v) for k, v in grid.axes.items()]
     axes = [points for points in axes if not set(points[0]) & set(overrides)]

@@ -210,7 +210,8 @@ def encode(space: Space, base) -> tuple[Coder, list]:
             for c in configs:
                 validate(c)
             rows = [hparams(c)._asdict() for c in configs]
-            changed = [n for n in base_row if any(np.asarray(r[n]) != np.asarray(base_row[n]) for r in rows)]
+            changed = [n for n in base_row  # NaN (an adapter's 'its own value') equals NaN
+                       if any(not np.array_equal(r[n], base_row[n], equal_nan=True) for r in rows)]
             cols = tuple((n, np.array([r[n] for r in rows], np.float32)) for n in changed)
             kinds.append(CHOICE), lows.append(0.0), highs.append(len(values) - 1.0), integer.append(True)
             choices.append(values)

@@ -59,7 +59,7 @@ import jax.numpy as jnp
 import envs_mjx
 from algorithms import actions as actions_lib, demonstrations, exploration, networks, replay as replay_lib
 from algorithms.replay import Transition, hindsight
-from sles_jax.declare import env_hook
+from sles_jax.declare import env_hook, env_step as step_result, own_reward
 from sles_jax.engine.config import Static
 
 STEP_KEYS = ("carry", "act", "env", "reset", "learn")  # jax.random.split(agent.key, 5), in this order
@@ -174,9 +174,11 @@ def features(loop: Loop, obs, goal, hp, discovered):
     return net_input(obs, hindsight.goal_input(goal, hp, discovered) if loop.static.goal_input else None, hp)
 
 
-def reward(loop: Loop, hp, params, obs, action, next_obs, goal):
-    """The agent's reward function RF, chosen per agent by ``hp.reward``; ``action`` as the env takes it."""
-    return jax.lax.switch(hp.reward, loop.rewards, params, obs, action, next_obs, goal)
+def reward(loop: Loop, hp, params, obs, action, next_obs, goal, own=None):
+    """The agent's reward function RF, chosen per agent by ``hp.reward``; ``action`` as the env takes it.
+    ``own``: the environment's own reward of the step, for an env whose ``REWARDS`` name it (``own_reward``)."""
+    fns = [(lambda *a: jnp.asarray(own, jnp.float32)) if fn is own_reward else fn for fn in loop.rewards]
+    return jax.lax.switch(hp.reward, fns, params, obs, action, next_obs, goal)
 
 
 def training_params(loop: Loop, hp):
@@ -186,7 +188,7 @@ def training_params(loop: Loop, hp):
 
 def goal_of(loop: Loop, params, env_state):
     """The goal stored with transitions and fed to the networks; nothing without goal inputs."""
-    return loop.env.goal(params, env_state) if loop.static.goal_input else None
+    return env_hook(loop.env, "goal")(params, env_state) if loop.static.goal_input else None
 
 
 def learns(static: Static, t):
@@ -242,20 +244,23 @@ def act(loop: Loop, params, actor: Actor, discovered, hp, t, key) -> Acted:
 class Stepped(NamedTuple):
     env_state: Any
     next_obs: jax.Array
-    terminal: jax.Array  # bool: the task ended in this step (not a time limit)
+    terminal: jax.Array  # bool: the task ended in this step (not a time limit): nothing to bootstrap from
     reward: jax.Array  # the agent's reward (RF) for this step
     reached: jax.Array  # bool: the step reached the environment's goal (HERGD's discovery)
+    truncated: Any = None  # bool: a limit of the environment's own cut the episode here (bootstrapped through)
 
 
 def env_step(loop: Loop, actor: Actor, hp, action, key) -> Stepped:
-    """The environment executes ``action``; the agent rewards itself from what it senses (thesis 3.1)."""
+    """The environment executes ``action``; the agent rewards itself from what it senses (thesis 3.1), or takes
+    the environment's own reward where its reward function says so."""
     env = loop.env
     params = env.params_from(loop.static, hp)
     env_action = loop.actions.to_env(action, params)
-    env_state, next_obs, terminal = env.step(params, actor.env_state, env_action, key)
-    goal = env.goal(params, actor.env_state)
-    r = reward(loop, hp, params, actor.obs, env_action, next_obs, goal)
-    return Stepped(env_state, next_obs, terminal, r, env.success(params, next_obs, goal))
+    out = step_result(env.step(params, actor.env_state, env_action, key))
+    goal = env_hook(env, "goal")(params, actor.env_state)
+    r = reward(loop, hp, params, actor.obs, env_action, out.obs, goal, out.reward)
+    return Stepped(out.state, out.obs, out.terminated, r, env_hook(env, "success")(params, out.obs, goal),
+                   out.truncated)
 
 
 def transition(loop: Loop, actor: Actor, step, hp, acted: Acted, stepped: Stepped) -> Transition:
@@ -340,14 +345,15 @@ def learn(loop: Loop, agent: AgentState, replay_state, key, hp, t):
 
 
 def restart(loop: Loop, hp, stepped: Stepped, expert, key):
-    """``(env state, observation, expert memory)`` to go on from: a terminal state restarts the task inside
-    the fixed-length episode window (an expert driving the episode starts over)."""
+    """``(env state, observation, expert memory)`` to go on from: a terminal state, or a truncation of the
+    environment's own, restarts the task inside the fixed-length episode window (an expert driving the episode
+    starts over)."""
     if not loop.env.HAS_TERMINAL:
         return stepped.env_state, stepped.next_obs, expert
+    done = stepped.terminal if stepped.truncated is None else stepped.terminal | stepped.truncated
     reset_state, reset_obs = loop.env.reset(training_params(loop, hp), key)
-    return (tree_where(stepped.terminal, reset_state, stepped.env_state),
-            jnp.where(stepped.terminal, reset_obs, stepped.next_obs),
-            jnp.where(stepped.terminal & (expert >= 0), 0, expert))
+    return (tree_where(done, reset_state, stepped.env_state), jnp.where(done, reset_obs, stepped.next_obs),
+            jnp.where(done & (expert >= 0), 0, expert))
 
 
 def live_step(loop: Loop, agent: AgentState, hp, t):
@@ -416,21 +422,22 @@ def evaluate(loop: Loop, agent: AgentState, hp):
         def one(c, x):
             env_state, obs, done, ret, first = c
             i, k = x
-            goal = env.goal(params, env_state)
+            goal = env_hook(env, "goal")(params, env_state)
             inputs = features(loop, obs, goal_of(loop, params, env_state), hp, agent.discovered)
             action = actions.to_env(loop.learner.greedy(agent.learner.params, inputs, mask), params)
-            env_state2, obs2, terminal = env.step(params, env_state, action, k)
-            r = reward(loop, hp, params, obs, action, obs2, goal)
+            out = step_result(env.step(params, env_state, action, k))
+            r = reward(loop, hp, params, obs, action, out.obs, goal, out.reward)
             ret = ret + jnp.where(done, 0.0, r)
-            hit = ~done & (first < 0) & env.success(params, obs2, goal)
+            hit = ~done & (first < 0) & env_hook(env, "success")(params, out.obs, goal)
             first = jnp.where(hit, i + 1, first)
-            return (env_state2, obs2, done | terminal, ret, first), None
+            ended = out.terminated if out.truncated is None else out.terminated | out.truncated
+            return (out.state, out.obs, done | ended, ret, first), None
 
         steps = static.steps_per_episode
         xs = (jnp.arange(steps), jax.random.split(key, steps))
         init = (env_state, obs, jnp.bool_(False), jnp.float32(0), jnp.int32(-1))
         (_, _, _, ret, first), _ = jax.lax.scan(one, init, xs)
-        return ret, first, env.solved(params, first)
+        return ret, first, env_hook(env, "solved")(params, first)
 
     keys = jax.random.split(jax.random.fold_in(agent.key, EVAL_STREAM), static.eval_episodes)
     return jax.vmap(episode)(keys)

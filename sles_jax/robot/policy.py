@@ -7,6 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from sles_jax.declare import env_hook
 from sles_jax.engine import results
 from sles_jax.engine.config import Config, ConfigError, Static, hparams
 from sles_jax.engine.train import features, loop_of
@@ -31,8 +32,8 @@ class Policy:
         hp = jax.tree.map(jnp.asarray, hparams(config))
         env_params = env.params_from(static, hp)
         mask = actions.mask(env_params)
-        fixed = bool(env.goal_is_fixed(env_params))
-        task_goal = jax.jit(lambda p, k: env.goal(p, env.reset(p, k)[0]))  # compiled: an env's reset is many ops
+        fixed, goal = bool(env_hook(env, "goal_is_fixed")(env_params)), env_hook(env, "goal")
+        task_goal = jax.jit(lambda p, k: goal(p, env.reset(p, k)[0]))  # compiled: an env's reset is many ops
         self.default_goal = np.asarray(task_goal(env_params, jax.random.PRNGKey(0))) if fixed else None
 
         def act(p, obs, goal):

@@ -26,6 +26,7 @@ import numpy as np
 
 import envs_mjx
 
+from sles_jax.declare import env_hook, env_step, own_reward
 from sles_jax.engine import cli
 from sles_jax.engine.config import ConfigError, hparams
 from sles_jax.robot import wire
@@ -118,11 +119,12 @@ def run_episode(run_dir, index: int, act, seed: int = 0) -> tuple[float, int, li
     for t in range(static.steps_per_episode):
         action = np.asarray(act(np.asarray(obs)))
         env_action = jnp.asarray(action, jnp.float32) if env.ACTION == "continuous" else jnp.int32(round(action[0]))
-        goal = env.goal(params, state)
-        new_state, next_obs, done = step(params, state, env_action, jax.random.PRNGKey(t))
-        total += float(reward_fn(params, obs, env_action, next_obs, goal))
+        goal = env_hook(env, "goal")(params, state)
+        out = env_step(step(params, state, env_action, jax.random.PRNGKey(t)))
+        total += float(out.reward if reward_fn is own_reward else reward_fn(params, obs, env_action, out.obs, goal))
         actions.append(action)
-        state, obs = new_state, next_obs
+        state, obs = out.state, out.obs
+        done = out.terminated if out.truncated is None else out.terminated | out.truncated
         if bool(done):
             break
     return total, t + 1, actions

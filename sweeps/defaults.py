@@ -1,0 +1,14 @@
+"""One learner on one environment with every field its default: the environment's ``default_config()``
+(its steps per episode, its reward) and the learner's own ``DEFAULTS``; name both with ``--set``, e.g.
+``--grid defaults --set env=gymnax:CartPole-v1 --set algorithm=ddqn``.  Without ``--set`` it is the
+thesis's DQN (table 3.1) on the 12-bit flip task.  5 seeds.
+"""
+from sles_jax.engine.grid import Grid
+
+GRID = Grid(
+    name="defaults",
+    description="one learner on one environment, every field its default: name them with --set env=... "
+                "--set algorithm=...",
+    base={},
+    seeds=5,
+)

@@ -15,6 +15,8 @@ LEARNERS = (
     "ddpg",
     "td3",
     "sac",
+    "ppo",
+    "a2c",
 )
 
 

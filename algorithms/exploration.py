@@ -141,6 +141,7 @@ def uniform_action(key, action, action_mask):
 
 METHODS = (
     Method("eg", True, eg),
+    Method("none", True, none),  # a learner that samples its own actions (PPO, A2C)
     Method("egc", False, egc),
     Method("ou", False, ou),
     Method("oua", False, oua),

@@ -40,7 +40,11 @@ SETTINGS = {
                 tau=0.005),
     "ddpg": dict(hidden=(64, 128), policy_delay=1, target_noise=0.0, noise_clip=0.0, noise=0.2, gamma=0.98,
                  tau=0.001),
+    # PPO's defaults on both sides (algorithms/ppo.py): T 128 per environment, 4 epochs of 4 minibatches,
+    # 64-64 networks, on gymnax's CartPole-v1 object; num_envs = our actors
+    "ppo": dict(rollout=128, epochs=4, minibatches=4),
 }
+REJAX = {"td3": "TD3", "ddpg": "TD3", "ppo": "PPO"}  # what rejax runs against each of ours
 
 
 def sb3_rate(algorithm: str, steps: int) -> float:
@@ -67,9 +71,19 @@ def sb3_rate(algorithm: str, steps: int) -> float:
 def rejax_rate(algorithm: str, agents: int, steps: int, profile: bool = False, num_envs: int = 1):
     """rejax's env-steps/s (all agents, ``num_envs`` environments each, one critic update per vector step)."""
     import jax
-    from rejax import TD3
+    from rejax import PPO, TD3
 
     s = SETTINGS[algorithm]
+    if algorithm == "ppo":
+        import gymnax
+
+        env, env_params = gymnax.make("CartPole-v1")
+        steps = max(steps, 2 * s["rollout"] * num_envs)  # at least two rollouts
+        algo = PPO.create(env=env, env_params=env_params, num_envs=num_envs, num_steps=s["rollout"],
+                          num_epochs=s["epochs"], num_minibatches=s["minibatches"], total_timesteps=steps,
+                          eval_freq=steps, skip_initial_evaluation=True, learning_rate=2.5e-4, gamma=0.99,
+                          gae_lambda=0.95, clip_eps=0.2, ent_coef=0.01, vf_coef=0.5, max_grad_norm=0.5)
+        return _timed(algo.replace(eval_callback=lambda algo, ts, rng: ()), agents, steps, profile, num_envs)
     steps = max(steps, 200 * num_envs)  # at least as many vector steps as our timed chunk
     algo = TD3.create(env="Pendulum-v1", policy_delay=s["policy_delay"], target_noise=s["target_noise"],
                       target_noise_clip=s["noise_clip"], exploration_noise=s["noise"], batch_size=64,
@@ -77,7 +91,13 @@ def rejax_rate(algorithm: str, agents: int, steps: int, profile: bool = False, n
                       learning_rate=1e-3, gamma=s["gamma"],
                       polyak=1.0 - s["tau"], total_timesteps=steps, eval_freq=steps, skip_initial_evaluation=True,
                       actor_kwargs={"activation": "relu"}, critic_kwargs={"activation": "relu"})
-    algo = algo.replace(eval_callback=lambda algo, ts, rng: ())
+    return _timed(algo.replace(eval_callback=lambda algo, ts, rng: ()), agents, steps, profile, num_envs)
+
+
+def _timed(algo, agents: int, steps: int, profile: bool, num_envs: int):
+    """A rejax program's env-steps/s (all agents; compiled and run once before the timed run)."""
+    import jax
+
     keys = jax.random.split(jax.random.PRNGKey(0), agents)
     train = jax.jit(jax.vmap(algo.train)).lower(keys).compile()
     jax.block_until_ready(train(keys))  # warm
@@ -99,6 +119,8 @@ def ours(algorithm: str, agents: int, profile: bool = False, actors: int = 1):
     from benchmarks.throughput import measure, prepare
 
     s = SETTINGS[algorithm]
+    if algorithm == "ppo":  # its defaults; timed over two rollouts
+        return measure(algorithm, agents, steps=2 * s["rollout"], repeats=3, overrides=dict(actors=actors))[0] * actors
     overrides = dict(hidden=s["hidden"], gamma=s["gamma"], tau=s["tau"], exploration="gauss", gauss_sigma=s["noise"],
                      actors=actors)
     if algorithm == "td3":
@@ -151,12 +173,12 @@ def main() -> None:
     from sles_jax.engine.results import device_description
 
     a = args.algorithm
-    sb3 = None if args.no_sb3 else in_process("sb3", a, args.steps)
+    sb3 = None if args.no_sb3 or a == "ppo" else in_process("sb3", a, args.steps)
     print(f"{a}; device: {device_description()}\n")
     extra = " | ops/step sles | ops/step rejax | op us/env-step sles | op us/env-step rejax" if args.profile else ""
     print(f"Rates: environment steps per second, all agents together (one gradient step per vector step of "
           f"num_envs environments).\n")
-    print(f"| agents | num_envs | sles-jax {a} | rejax TD3 | SB3 {a.upper()} (1 thread, 1 agent) | sles/rejax | "
+    print(f"| agents | num_envs | sles-jax {a} | rejax {REJAX[a]} | SB3 {a.upper()} (1 thread, 1 agent) | sles/rejax | "
           f"sles/SB3{extra} |")
     print("|---:|---:|---:|---:|---:|---:|---:|" + "---:|" * (4 if args.profile else 0))
     for agents, envs in ((n, e) for n in args.agents for e in args.num_envs):

@@ -37,6 +37,7 @@ TASKS = {
     # TD3 as it was measured before it had defaults of its own (issue 24): the thesis's networks and critic
     "td3": dict(env="pendulum", algorithm="td3", exploration="ou", max_torque=2.0, reward="shaped", hidden=(64, 128),
                 critic_action_layer=1),
+    "ppo": dict(env="gymnax:CartPole-v1", algorithm="ppo", reward="env"),  # its defaults: 8 actors, T 128
 }
 
 

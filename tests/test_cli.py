@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
     (["--grid", "batch_sizes", "--set", "lr=-0.1"], "invalid lr -0.1: must be >= 0"),
     (["--grid", "batch_sizes", "--set", "gamma=1.5"], "invalid gamma 1.5: must be in [0, 1]"),
     (["--grid", "batch_sizes", "--set", "n_max=8"], "invalid n 12: must be <= n_max (8)"),
-    (["--grid", "batch_sizes", "--set", "algorithm=ppo"], "invalid algorithm 'ppo': allowed are dqn, ddqn"),
+    (["--grid", "batch_sizes", "--set", "algorithm=a3c"], "invalid algorithm 'a3c': allowed are dqn, ddqn, ddpg, td3, sac, ppo, a2c"),
     (["--grid", "batch_sizes", "--set", "reward=hybrid"], "invalid reward 'hybrid': allowed are shaped, nonshaped"),
     (["--grid", "batch_sizes", "--set", "chunk_episodes=7"], "invalid chunk_episodes 7: must divide episodes (50)"),
     (["--grid", "rover_quick", "--set", "algorithm=ddqn", "--set", "exploration=eg"],

@@ -31,6 +31,7 @@ class Transition(NamedTuple):
     step: jax.Array = None  # int32 step within its episode (HER draws future goals from the same episode)
     demo: jax.Array = None  # bool: the environment's expert drove this step (None without demonstrations)
     expert_action: jax.Array = None  # a demonstration's action before exploration noise: the cloning target
+    done: jax.Array = None  # bool: the episode ended after this step (a rollout's GAE; None in replay memories)
 
 
 class Replay(NamedTuple):

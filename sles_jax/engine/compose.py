@@ -17,12 +17,20 @@ def _learner(cfg):
     return algorithms.get(algorithms.family_of(cfg.algorithm))
 
 
+def acts_discretely(learner, env: str) -> bool:
+    """Whether ``learner`` (a module) acts by an index on environment ``env``: its ``DISCRETE``, or, where that is
+    None (PPO, A2C: categorical or Gaussian policies), the environment's own kind of action."""
+    if learner.DISCRETE is not None:
+        return learner.DISCRETE
+    return envs_mjx.known(env) is None and envs_mjx.get(env).ACTION == "discrete"
+
+
 def actions(cfg):
     """A discrete learner spreads its K outputs over one actuator's range; it cannot drive several
     (``algorithms/actions.py``)."""
     env = envs_mjx.get(cfg.env)
-    if _learner(cfg).DISCRETE and env.ACTION == "continuous" and env.action_size(cfg) > 1:
-        continuous = [a for m in algorithms.learners() if not m.DISCRETE for a in m.ALGORITHMS]
+    if _learner(cfg).DISCRETE is True and env.ACTION == "continuous" and env.action_size(cfg) > 1:
+        continuous = [a for m in algorithms.learners() if m.DISCRETE is not True for a in m.ALGORITHMS]
         return (f"invalid algorithm {cfg.algorithm!r} for {cfg.env}: its {env.action_size(cfg)} actuators need a "
                 f"continuous learner ({', '.join(continuous)})")
     return None
@@ -56,7 +64,7 @@ def demos(cfg):
     if not demonstrations.has_expert(env, cfg):
         which = " for this config" if hasattr(env, "expert_action") else ""
         return f"invalid demo_prob {cfg.demo_prob}: {cfg.env} has no expert{which} (demo_prob must be 0)"
-    if _learner(cfg).DISCRETE != (env.ACTION == "discrete"):
+    if acts_discretely(_learner(cfg), cfg.env) != (env.ACTION == "discrete"):
         return (f"invalid demo_prob {cfg.demo_prob}: {cfg.algorithm}'s actions cannot hold {cfg.env}'s "
                 f"{env.ACTION} expert actions (demo_prob must be 0)")
     return None

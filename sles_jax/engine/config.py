@@ -53,9 +53,9 @@ def _family(cfg):
     return algorithms.get(algorithms.family_of(cfg.algorithm))
 
 
-def explorations(algorithm: str) -> tuple:
-    """The exploration methods an algorithm's learner can use (it acts discretely or not)."""
-    return exploration.for_learner(algorithms.get(algorithms.family_of(algorithm)).DISCRETE).names
+def explorations(cfg) -> tuple:
+    """The exploration methods an agent's learner can use (it acts discretely or not)."""
+    return exploration.for_learner(compose.acts_discretely(_family(cfg), cfg.env)).names
 
 
 CORE = (  # the method RL = (M, E, RM, RF), thesis eq. 3.3, and the schedule
@@ -66,9 +66,8 @@ CORE = (  # the method RL = (M, E, RM, RF), thesis eq. 3.3, and the schedule
           + " (one graph per learner family; DQN/DDQN share one, double is data)", dtype=None,
           choices=lambda cfg: algorithms.algorithm_names()),
     Field("exploration", None, "E: eg (DQN/DDQN); egc | ou | oua | gauss | none (actor-critic); 'auto': the "
-          "learner's", type=str, dtype=np.int32, choices=lambda cfg: explorations(cfg.algorithm),
-          data=lambda cfg: explorations(cfg.algorithm).index(cfg.exploration),
-          resolve=lambda cfg: explorations(cfg.algorithm)[0]),
+          "learner's", type=str, dtype=np.int32, choices=explorations,
+          data=lambda cfg: explorations(cfg).index(cfg.exploration), resolve=lambda cfg: explorations(cfg)[0]),
     Field("replay", "expr", "RM memory: " + " | ".join(replay_lib.names())
           + " (a sum tree if any agent prioritizes)", dtype=None, choices=lambda cfg: replay_lib.names()),
     Field("hindsight", "none", "RM relabelling: none | goal (goal input only) | her | hergd", dtype=np.int32,
@@ -212,8 +211,18 @@ class _StaticProperties:
 
     @property
     def discrete(self) -> bool:
-        """Whether the learner acts discretely (DQN/DDQN) or continuously (DDPG, ...)."""
-        return self.learner.DISCRETE
+        """Whether the learner acts discretely (DQN/DDQN; PPO on a discrete env) or continuously (DDPG, ...)."""
+        return compose.acts_discretely(self.learner, self.env)
+
+    @property
+    def on_policy(self) -> bool:
+        """Whether the learner learns from its own rollouts (PPO, A2C) instead of a replay memory."""
+        return getattr(self.learner, "ROLLOUT", False)
+
+    @property
+    def memory_slots(self) -> int:
+        """Transitions the agent's memory holds: a rollout's (``rollout_steps`` x actors) or the replay's."""
+        return self.rollout_steps * self.actors if self.on_policy else self.slots
 
     @property
     def total_steps(self) -> int:
@@ -277,7 +286,7 @@ def describe_components() -> str:
            for family in algorithms.LEARNERS if learner_defaults(family)]
     return "\n".join([f"learners (M)        {learners}",
                       "learner defaults    (where a learner differs from the field's own, --help)", *own,
-                      f"exploration (E)     {', '.join(m.name for m in exploration.METHODS)}",
+                      f"exploration (E)     {', '.join(dict.fromkeys(m.name for m in exploration.METHODS))}",
                       f"replay (RM)         {', '.join(replay_lib.names())}; hindsight {', '.join(hindsight.MODES)}",
                       "environments (RF)   " + "; ".join(f"{e} ({', '.join(envs_mjx.get(e).REWARDS)})"
                                                           for e in envs_mjx.ENVS)])

@@ -129,7 +129,8 @@ def loop_of(static: Static) -> Loop:
     """The environment, action mapping, learner (M), replay memory (RM), exploration (E) and rewards (RF)."""
     env = envs_mjx.get(static.env)
     actions = actions_lib.make(env, static, static.discrete)
-    learner = static.learner.make(static.hidden, actions.size, **learner_statics(static))
+    own = learner_statics(static) | ({"discrete": actions.discrete} if static.learner.DISCRETE is None else {})
+    learner = static.learner.make(static.hidden, actions.size, **own)
     return Loop(static, env, actions, learner, replay_lib.get(static.prioritized),
                 exploration.for_learner(static.discrete, static.explorations), tuple(env.REWARDS.values()))
 
@@ -192,7 +193,10 @@ def goal_of(loop: Loop, params, env_state):
 
 
 def learns(static: Static, t):
-    """Whether global step ``t`` takes a gradient step: after warm-up, every ``train_every``-th step."""
+    """Whether global step ``t`` takes a gradient step: after warm-up, every ``train_every``-th step; an
+    on-policy learner after every ``rollout_steps``-th step (its rollout complete)."""
+    if static.on_policy:
+        return (t + 1) % static.rollout_steps == 0
     return (t >= static.warmup_steps) & ((t - static.warmup_steps) % static.train_every == 0)
 
 
@@ -205,13 +209,14 @@ def init_agent(loop: Loop, hp, key) -> AgentState:
     goal = goal_of(loop, params, first(env_state))
     action = jnp.zeros(() if actions.discrete else (actions.size,), actions.dtype)
     demo = (jnp.bool_(False), action) if static.demos else (None, None)
-    example = Transition(first(obs), action, jnp.float32(0), first(obs), jnp.bool_(False), goal, jnp.int32(0), *demo)
+    example = Transition(first(obs), action, jnp.float32(0), first(obs), jnp.bool_(False), goal, jnp.int32(0), *demo,
+                         jnp.bool_(False) if static.on_policy else None)
     x = features(loop, first(obs), goal, hp, jnp.bool_(False))
     explore = loop.explore.init(actions.size)
     expert = jnp.int32(-1)
     if static.actors > 1:
         explore, expert = jax.tree.map(lambda x: jnp.broadcast_to(x, (static.actors, *jnp.shape(x))), (explore, expert))
-    return AgentState(loop.learner.init(k_net, x, hp), loop.memory.init(example, static.slots), explore, env_state,
+    return AgentState(loop.learner.init(k_net, x, hp), loop.memory.init(example, static.memory_slots), explore, env_state,
                       obs, jnp.int32(0), jnp.bool_(False), jnp.int32(-1), key, expert)
 
 
@@ -268,9 +273,14 @@ def transition(loop: Loop, actor: Actor, step, hp, acted: Acted, stepped: Steppe
     expert's action); ``step``: the step within the episode."""
     goal = goal_of(loop, loop.env.params_from(loop.static, hp), actor.env_state)
     dtype = loop.actions.dtype
-    demo = (actor.expert >= 0, acted.behaviour.astype(dtype)) if loop.static.demos else (None, None)
+    static = loop.static
+    demo = (actor.expert >= 0, acted.behaviour.astype(dtype)) if static.demos else (None, None)
+    done = None
+    if static.on_policy:  # the rollout's GAE cuts here: the next stored step starts another episode
+        done = stepped.terminal | (step == static.steps_per_episode - 1)
+        done = done if stepped.truncated is None else done | stepped.truncated
     return Transition(actor.obs, acted.action.astype(dtype), stepped.reward, stepped.next_obs, stepped.terminal,
-                      goal, step, *demo)
+                      goal, step, *demo, done)
 
 
 def store(loop: Loop, replay_state, item: Transition, hp):
@@ -310,8 +320,26 @@ def _no_update(loop: Loop, agent: AgentState, replay_state, key, hp, t):
     return agent.learner, zeros.astype(jnp.int32), zeros, zeros.astype(jnp.bool_), jnp.float32(jnp.nan)
 
 
+def _rollout_update(loop: Loop, agent: AgentState, replay_state, key, hp):
+    """An on-policy learner's update on its rollout: the memory's ``rollout_steps x actors`` slots, written in
+    step order (actor e of step s at ``s E + e``), as ``[T, E]`` (``[T, 1]`` with one actor)."""
+    static = loop.static
+    batch = jax.tree.map(lambda x: x.reshape((static.rollout_steps, static.actors) + x.shape[1:]), replay_state.data)
+    goal_in = batch.goal if static.goal_input else None
+    batch = batch._replace(obs=net_input(batch.obs, goal_in, hp), next_obs=net_input(batch.next_obs, goal_in, hp))
+    action_mask = loop.actions.mask(loop.env.params_from(static, hp))
+    with jax.named_scope("learner_update"):
+        learner_state, _, loss = loop.learner.update(agent.learner, batch, None, None, action_mask, hp,
+                                                     jax.random.fold_in(key, LEARN_UPDATE))
+    return learner_state, loss
+
+
 def _gradient_step(loop: Loop, agent: AgentState, replay_state, key, hp, t):
     """A learning step's gradient step and the sampled slots' priorities: ``(learner, replay, loss)``."""
+    if loop.static.on_policy:  # a rollout complete: the learner's update on it; nothing to re-prioritise
+        learner_state, loss = jax.lax.cond(learns(loop.static, t), lambda a, r: _rollout_update(loop, a, r, key, hp),
+                                           lambda a, r: (a.learner, jnp.float32(jnp.nan)), agent, replay_state)
+        return learner_state, replay_state, loss
     # The replay memory stays outside the cond, so its (large) buffers are never copied between branches.
     learner_state, indices, td, used, loss = jax.lax.cond(
         learns(loop.static, t), lambda *a: _update(loop, *a), lambda *a: _no_update(loop, *a),

@@ -1,0 +1,205 @@
+"""The on-policy actor-critic pieces PPO and A2C share: a policy and a value network trained on the agent's own
+rollouts (the engine's rollout stage, ``sles_jax/engine/train.py``: T steps of the agent's E actors, then one
+update; no replay memory).
+
+* **Policy.** Discrete actions: a categorical over the actor's logits (greedy: the argmax of the valid ones).
+  Continuous: a tanh-squashed Gaussian, ``a = tanh(u)``, ``u ~ N(mean(s), exp(log_std)^2)`` with a
+  state-independent ``log_std`` (PPO sec. 6.1), ``log pi(a|s) = log N(u) - sum log(1 - tanh(u)^2)``
+  (greedy: ``tanh(mean)``); its entropy term is the Gaussian's.
+* **Advantages** by GAE(lambda) (Schulman et al. 2016, eq. 16) over the rollout, with the value of every
+  step's own next observation: ``delta_t = r_t + gamma (1 - terminal_t) V(s'_t) - V(s_t)``,
+  ``A_t = delta_t + gamma lambda (1 - done_t) A_{t+1}``, ``done`` where the episode ended after step t
+  (terminated, truncated by the environment or by the episode window): a truncation bootstraps, a
+  termination does not.  Returns ``A + V(s)``.
+* **Loss** (PPO eq. 9): ``-min(rho A, clip(rho, 1 -+ eps) A) + vf_coef Lv - ent_coef H``, ``rho`` the
+  probability ratio to the rollout's policy, advantages normalised per minibatch (``norm_adv``), ``Lv`` the
+  squared error to the returns, clipped around the rollout's values where ``clip_value`` (the PPO
+  implementations' variant).  ``epochs`` passes over the rollout in ``minibatches`` random minibatches,
+  gradients clipped to global norm ``max_grad_norm``, the learning rate annealed linearly to 0 over the run
+  (``anneal_lr``).  One epoch of one minibatch is A2C: the ratio is 1 there, so the clipped surrogate's
+  gradient is the policy gradient ``A grad log pi``.
+"""
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from algorithms.learner import Learner
+from algorithms.networks import MLP
+from sles_jax.declare import Derived, Field, nonneg, positive, unit
+
+ROLLOUT = True  # the engine feeds this learner its rollouts, not replay minibatches
+DISCRETE = None  # categorical on a discrete environment, Gaussian on a continuous one
+PASSES = 6  # per rollout row and epoch: the actor and critic forward and backward, the rollout's own passes
+FIELDS = (
+    Field("rollout_steps", 128, "PPO/A2C: steps each actor collects per update (T)", static=True, check=positive),
+    Field("epochs", 4, "PPO/A2C: passes over each rollout", static=True, check=positive),
+    Field("minibatches", 4, "PPO/A2C: minibatches per epoch (must divide rollout_steps x actors)", static=True,
+          check=positive),
+    Field("pg_lr", 2.5e-4, "PPO/A2C: learning rate", check=nonneg),
+    Field("anneal_lr", True, "PPO/A2C: anneal the learning rate linearly to 0 over the run"),
+    Field("gae_lambda", 0.95, "PPO/A2C: GAE lambda (1: Monte-Carlo returns bootstrapped at the rollout's end)",
+          check=unit),
+    Field("clip_eps", 0.2, "PPO: the surrogate's clip range epsilon", check=nonneg),
+    Field("clip_value", True, "PPO: clip the value loss around the rollout's values (by clip_eps)"),
+    Field("ent_coef", 0.01, "PPO/A2C: entropy bonus coefficient", check=nonneg),
+    Field("vf_coef", 0.5, "PPO/A2C: value loss coefficient", check=nonneg),
+    Field("max_grad_norm", 0.5, "PPO/A2C: gradients clipped to this global norm", check=nonneg),
+    Field("norm_adv", True, "PPO/A2C: normalise advantages per minibatch"),
+)
+DERIVED = (Derived("pg_updates", np.float32,  # rollouts in the run: the learning-rate annealing's horizon
+                   lambda cfg: max(cfg.episodes * cfg.steps_per_episode // cfg.rollout_steps, 1)),)
+
+
+def check(cfg):
+    if getattr(cfg, "rollout_steps", None) is None or not hasattr(cfg, "minibatches"):
+        return None
+    rows = cfg.rollout_steps * cfg.actors
+    if rows % cfg.minibatches:
+        return (f"invalid minibatches {cfg.minibatches}: must divide rollout_steps x actors "
+                f"({cfg.rollout_steps} x {cfg.actors} = {rows})")
+    return None
+
+
+class State(NamedTuple):
+    params: Any  # {"actor": ..., "critic": ..., "log_std": [d] (continuous)}
+    opt: Any
+    updates: jax.Array  # float32: rollouts learnt from so far (the annealing's clock)
+
+
+def gae(reward, terminal, done, value, next_value, gamma, lam):
+    """``(advantages, returns)`` of a rollout, every array time-major ``[T, ...]`` (see the module docstring)."""
+    delta = reward + gamma * (1.0 - terminal) * next_value - value
+
+    def back(later, x):
+        d, cut = x
+        adv = d + gamma * lam * (1.0 - cut) * later
+        return adv, adv
+
+    _, adv = jax.lax.scan(back, jnp.zeros_like(delta[0]), (delta, done), reverse=True)
+    return adv, adv + value
+
+
+def clipped_surrogate(logp, old_logp, adv, clip_eps):
+    """PPO's eq. 7, to be minimised: ``-mean(min(rho A, clip(rho, 1 - eps, 1 + eps) A))``."""
+    ratio = jnp.exp(logp - old_logp)
+    return -jnp.mean(jnp.minimum(ratio * adv, jnp.clip(ratio, 1.0 - clip_eps, 1.0 + clip_eps) * adv))
+
+
+def value_loss(value, old_value, returns, clip_eps, clip):
+    """``0.5 mean (V - R)^2``; where ``clip``, the larger of that and the error of V clipped to ``old +- eps``."""
+    plain = (value - returns) ** 2
+    clipped = (old_value + jnp.clip(value - old_value, -clip_eps, clip_eps) - returns) ** 2
+    return 0.5 * jnp.mean(jnp.where(clip, jnp.maximum(plain, clipped), plain))
+
+
+class Policy(NamedTuple):
+    sample: Any  # (params, obs, mask, key) -> action
+    greedy: Any  # (params, obs, mask) -> action
+    log_prob: Any  # (params, obs, action, mask) -> log pi(a|s)
+    entropy: Any  # (params, obs, mask) -> H
+
+
+def categorical(actor) -> Policy:
+    def logits(params, obs, mask):
+        return jnp.where(mask, actor.apply(params["actor"], obs), -1e9)
+
+    def log_prob(params, obs, action, mask):
+        logp = jax.nn.log_softmax(logits(params, obs, mask))
+        return jnp.take_along_axis(logp, action[..., None].astype(jnp.int32), axis=-1)[..., 0]
+
+    def entropy(params, obs, mask):
+        logp = jax.nn.log_softmax(logits(params, obs, mask))
+        return -jnp.sum(jnp.exp(logp) * logp, axis=-1)
+
+    return Policy(lambda p, o, m, k: jax.random.categorical(k, logits(p, o, m)),
+                  lambda p, o, m: jnp.argmax(logits(p, o, m), axis=-1), log_prob, entropy)
+
+
+ATANH_LIMIT = 1.0 - 1e-6  # tanh's output kept off +-1 before inverting it
+
+
+def squashed_gaussian(actor) -> Policy:
+    def sample(params, obs, mask, key):
+        mean = actor.apply(params["actor"], obs)
+        return jnp.tanh(mean + jnp.exp(params["log_std"]) * jax.random.normal(key, mean.shape))
+
+    def log_prob(params, obs, action, mask):
+        mean, log_std = actor.apply(params["actor"], obs), params["log_std"]
+        u = jnp.arctanh(jnp.clip(action, -ATANH_LIMIT, ATANH_LIMIT))
+        log_normal = -0.5 * ((u - mean) / jnp.exp(log_std)) ** 2 - log_std - 0.5 * jnp.log(2 * jnp.pi)
+        log_det = 2.0 * (jnp.log(2.0) - u - jax.nn.softplus(-2.0 * u))  # log(1 - tanh(u)^2), stable
+        return jnp.sum(log_normal - log_det, axis=-1)
+
+    def entropy(params, obs, mask):
+        return jnp.sum(params["log_std"] + 0.5 * jnp.log(2 * jnp.pi * jnp.e)) * jnp.ones(obs.shape[:-1])
+
+    return Policy(sample, lambda p, o, m: jnp.tanh(actor.apply(p["actor"], o)), log_prob, entropy)
+
+
+def make(hidden, action_size: int, discrete: bool, rollout_steps: int, epochs: int, minibatches: int,
+         optimizer=None) -> Learner:
+    """A policy-gradient learner: ``epochs`` x ``minibatches`` steps of ``optimizer`` (default Adam's scaling)
+    per rollout (``update``'s batch: the rollout's transitions with leading axes ``[T, E]``)."""
+    actor, critic = MLP(hidden=tuple(hidden), out=action_size), MLP(hidden=tuple(hidden), out=1)
+    policy = categorical(actor) if discrete else squashed_gaussian(actor)
+    optimizer = optimizer or optax.scale_by_adam(eps=1e-5)
+
+    def init(key, obs_example, hp) -> State:
+        del hp
+        k_actor, k_critic = jax.random.split(key)
+        params = {"actor": actor.init(k_actor, obs_example), "critic": critic.init(k_critic, obs_example)}
+        if not discrete:
+            params["log_std"] = jnp.zeros((action_size,), jnp.float32)
+        return State(params, optimizer.init(params), jnp.float32(0))
+
+    def value(params, obs):
+        return critic.apply(params["critic"], obs)[..., 0]
+
+    def loss_fn(params, mb, mask, hp):
+        logp = policy.log_prob(params, mb["obs"], mb["action"], mask)
+        adv = mb["adv"]
+        adv = jnp.where(hp.norm_adv, (adv - adv.mean()) / (adv.std() + 1e-8), adv)
+        pg = clipped_surrogate(logp, mb["logp"], adv, hp.clip_eps)
+        vf = value_loss(value(params, mb["obs"]), mb["value"], mb["ret"], hp.clip_eps, hp.clip_value)
+        ent = jnp.mean(policy.entropy(params, mb["obs"], mask))
+        return pg + hp.vf_coef * vf - hp.ent_coef * ent
+
+    def update(state: State, batch, weights, mask, action_mask, hp, key):
+        del weights, mask
+        params = state.params
+        v, v_next = value(params, batch.obs), value(params, batch.next_obs)
+        old_logp = policy.log_prob(params, batch.obs, batch.action, action_mask)
+        adv, ret = gae(batch.reward, batch.terminal.astype(jnp.float32), batch.done.astype(jnp.float32), v, v_next,
+                       hp.gamma, hp.gae_lambda)
+        rows = {"obs": batch.obs, "action": batch.action, "logp": old_logp, "value": v, "adv": adv, "ret": ret}
+        rows = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), rows)
+        n = rows["adv"].shape[0]
+        lr = hp.pg_lr * jnp.where(hp.anneal_lr, 1.0 - state.updates / hp.pg_updates, 1.0)
+
+        def step(carry, idx):
+            params, opt = carry
+            mb = jax.tree.map(lambda x: x[idx], rows)
+            loss, grads = jax.value_and_grad(loss_fn)(params, mb, action_mask, hp)
+            norm = optax.global_norm(grads)
+            grads = jax.tree.map(lambda g: g * jnp.minimum(1.0, hp.max_grad_norm / (norm + 1e-6)), grads)
+            updates, opt = optimizer.update(grads, opt, params)
+            return (jax.tree.map(lambda p, u: p - lr * u, params, updates), opt), loss
+
+        def epoch(carry, k):
+            order = jax.random.permutation(k, n).reshape(minibatches, n // minibatches)
+            return jax.lax.scan(step, carry, order)
+
+        (params, opt), losses = jax.lax.scan(epoch, (params, state.opt), jax.random.split(key, epochs))
+        return State(params, opt, state.updates + 1.0), adv.reshape(-1), jnp.mean(losses)
+
+    return Learner(init, policy.greedy, policy.sample, update)
+
+
+def acting_network(params):
+    """The actor: its logits' argmax, or ``tanh`` of its mean, is the greedy action."""
+    return params["actor"]

@@ -72,7 +72,8 @@ def gym_returns(policy, env_id: str, episodes: int = 100, first_seed: int = 0) -
 
 
 def mean_interval(values: np.ndarray) -> str:
-    """Mean and a t-interval of 95 % over seeds (its coverage at 5 seeds: RESULTS.md, issue 30's check)."""
+    """Mean and the 95 % t interval over seeds: a description of the seeds' spread, not a comparison (its
+    coverage at 5 seeds of skewed returns is unchecked; issue 30 is where intervals get checked)."""
     from scipy import stats
     n = len(values)
     if n < 2:

@@ -176,8 +176,9 @@ def main() -> None:
     sb3 = None if args.no_sb3 or a == "ppo" else in_process("sb3", a, args.steps)
     print(f"{a}; device: {device_description()}\n")
     extra = " | ops/step sles | ops/step rejax | op us/env-step sles | op us/env-step rejax" if args.profile else ""
-    print(f"Rates: environment steps per second, all agents together (one gradient step per vector step of "
-          f"num_envs environments).\n")
+    cadence = ("one update of 4 epochs x 4 minibatches per 128-step rollout" if a == "ppo" else
+               "one gradient step per vector step")
+    print(f"Rates: environment steps per second, all agents together ({cadence} of num_envs environments).\n")
     print(f"| agents | num_envs | sles-jax {a} | rejax {REJAX[a]} | SB3 {a.upper()} (1 thread, 1 agent) | sles/rejax | "
           f"sles/SB3{extra} |")
     print("|---:|---:|---:|---:|---:|---:|---:|" + "---:|" * (4 if args.profile else 0))

@@ -43,7 +43,8 @@ TASKS = {
                     base={"steps_per_episode": 500, "episodes": 100, **DISCRETE, **REPLAY,
                           "capacity": 10_000, "lr": 1e-4, "tau": 0.005, "batch_size": 128}),  # cartpole's
     "cartpole-pg": dict(env="gymnax:CartPole-v1", gym="CartPole-v1", require=475.0,  # PPO/A2C: their defaults,
-                        base={"steps_per_episode": 500, "episodes": 125, **REPLAY}),  # 500 000 steps at 8 actors
+                        base={"steps_per_episode": 500, "episodes": 125, "chunk_episodes": 25, "eval_every": 25,
+                              "eval_episodes": 2}),  # 500 000 steps at 8 actors
     "pendulum": dict(env="gymnax:Pendulum-v1", gym="Pendulum-v1", require=-200.0,
                      base={"steps_per_episode": 200, "episodes": 100, **REPLAY}),  # the learner's own defaults
     "mountaincar": dict(env="gymnax:MountainCarContinuous-v0", gym="MountainCarContinuous-v0", require=90.0,

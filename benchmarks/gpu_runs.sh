@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Every GPU measurement recorded in benchmarks/RESULTS.md, by stage:
 #   bash benchmarks/gpu_runs.sh OUT_DIR STAGE...
-# Stages: throughput breakdown anchors determinism replay fuse rover_speed rover_grid pendulum bitflip her search
+# Stages: throughput breakdown anchors determinism time_to_solve replay fuse rover_speed rover_grid pendulum bitflip her search
 # (HER_DEADLINE: see her; BREAKDOWN_TASKS / BREAKDOWN_AGENTS narrow the breakdown; STAGE_TIMEOUT (s) caps each stage)
 # reproduce (REPRODUCE_STAGES: which stages of `python -m sles_jax.reproduce --scale thesis`, default all but the rover).
 # Each writes OUT_DIR/<stage>.log and, for grids, OUT_DIR/<stage>.tar.gz with the run directories (without per-agent
@@ -23,6 +23,9 @@ for stage in "$@"; do
         --profile 2>&1 | grep -vi warn | tee -a "$log" ;;
     determinism)  # issue 31: the same command twice, PPROP and EXPR, deterministic (default) and fast
       timeout "${STAGE_TIMEOUT:-86400}" python3 -m benchmarks.determinism 2>&1 | tee -a "$log" ;;
+    time_to_solve)  # issue 25 on a GPU: time to -200 in Pendulum-v1 against the actors per agent
+      for a in td3 sac ddpg; do timeout "${STAGE_TIMEOUT:-86400}" python3 -m benchmarks.time_to_solve --algorithm "$a" \
+        --actors 1 16 64 256 1024 4096 2>&1 | tee -a "$log"; done ;;
     replay) python3 benchmarks/replay_cost.py --agents 1024 2>&1 | tee -a "$log" ;;
     fuse) python3 benchmarks/fuse_cost.py --grid pendulum_shaped 2>&1 | grep -v "^memory\|^compiling\|^graph " \
           | tee -a "$log" ;;  # the full grid (160 agents, 2 graphs) fused and apart, side by side

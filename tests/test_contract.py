@@ -23,7 +23,7 @@ CASES = {
     "chain": {"chain_length": 4, "algorithm": "ddqn"},
     "gymnax:CartPole-v1": {"algorithm": "ddqn"},
     "gymnax:Pendulum-v1": {"algorithm": "ddpg"},
-    "brax:inverted_pendulum": {"algorithm": "td3"},
+    "brax:inverted_pendulum": {"algorithm": "ddpg"},
 }
 
 

@@ -112,7 +112,7 @@ def test_ppo_interrupted_mid_rollout_and_resumed_equals_uninterrupted(tmp_path):
     from tests.test_robust import SMALL, cli, same_results, stopped_at, wait_for_chunks
 
     # 40-step episodes, rollouts of 32: every chunk ends inside a rollout (the buffer is in the checkpoint)
-    args = [*SMALL, "--set", "algorithm=ppo", "--set", "rollout_steps=32", "--set", "actors=2"]
+    args = [*SMALL, "--seeds", "1", "--set", "algorithm=ppo", "--set", "rollout_steps=32", "--set", "actors=2"]
     reference = cli(*args, "--out", str(tmp_path / "ref"), "--checkpoint-every", "-1")
     assert reference.returncode == 0, reference.stderr
     run = tmp_path / "run"
@@ -149,3 +149,19 @@ def test_export_of_a_continuous_ppo_policy_acts_as_load_policy(tmp_path):
     exported = export.exported(res.run_dir, 0)
     obs = np.random.default_rng(0).uniform(-1, 1, (16, 3)).astype(np.float32)
     np.testing.assert_allclose(export.numpy_act(exported, obs), policy(obs), rtol=1e-4, atol=1e-5)
+
+
+def test_a_diverging_ppo_agent_is_frozen_and_the_others_are_untouched(tmp_path):
+    base = {"env": "gymnax:CartPole-v1", "algorithm": "ppo", "episodes": 3, "steps_per_episode": 64,
+            "rollout_steps": 32, "actors": 2, "hidden": (16, 16), "max_grad_norm": 1e30, "norm_adv": False}
+    bad = run_sweep(Grid(name="bad", description="", base=base, axes={"pg_lr": [1e-3, 1e38, 3e-4]}, seeds=1),
+                    out=tmp_path / "bad", progress=False, checkpoint_every=None)
+    good = run_sweep(Grid(name="good", description="", base=base, axes={"pg_lr": [1e-3, 1e-3, 3e-4]}, seeds=1),
+                     out=tmp_path / "good", progress=False, checkpoint_every=None)
+    assert [r["status"] for r in bad.summary] == ["ok", "diverged", "ok"]
+    assert int(bad.summary[1]["diverged_step"]) % 32 == 31  # at a rollout's end, where the parameters change
+    for k in bad.curves:
+        for i in (0, 2):
+            np.testing.assert_array_equal(bad.curves[k][i], good.curves[k][i], err_msg=k)
+    with np.load(bad.run_dir / "params" / "agent_00001.npz") as p:
+        assert all(np.isfinite(p[k]).all() for k in p.files)

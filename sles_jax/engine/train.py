@@ -418,8 +418,20 @@ def guard(loop: Loop, before: AgentState, after: AgentState, r, loss, t):
     a frozen agent -- its target networks, optimiser state, replay memory,
     environment, exploration -- runs on unobserved, since nothing it does
     reaches its actions, tests or saved policy again (a search's exchange
-    replaces the whole agent).
+    replaces the whole agent).  An on-policy learner's parameters change only where a rollout ends, so
+    elsewhere only the masking of a frozen agent's reward runs (no scan of its parameters).
     """
+    if loop.static.on_policy:
+        def hold(before, after, r, loss):
+            frozen = before.diverged_at >= 0
+            return after, jnp.where(frozen, jnp.nan, r), jnp.where(frozen, jnp.nan, loss)
+
+        return jax.lax.cond(learns(loop.static, t), lambda *a: _freeze(loop, *a, t), hold, before, after, r, loss)
+    return _freeze(loop, before, after, r, loss, t)
+
+
+def _freeze(loop: Loop, before: AgentState, after: AgentState, r, loss, t):
+    """:func:`guard`'s check and hold of the parameters."""
     with jax.named_scope("freeze"):
         finite = jnp.isfinite(loss) & jnp.isfinite(sum(jnp.sum(x) for x in jax.tree.leaves(after.learner.params)))
         bad = (before.diverged_at < 0) & learns(loop.static, t) & ~finite

@@ -32,21 +32,27 @@ import numpy as np
 from sles_jax.declare import EnvStep, Field, own_reward
 
 PREFIX = "gymnax:"
-CLASSIC = ("cartpole", "pendulum", "acrobot", "mountain_car", "continuous_mountain_car")  # classic_control modules
+CLASSIC = {  # gymnax.environments.classic_control module -> the float fields of its EnvParams (0.0.9 and 1.x)
+    "cartpole": ("force_mag", "gravity", "length", "masscart", "masspole", "polemass_length", "tau",
+                 "theta_threshold_radians", "total_mass", "x_threshold"),
+    "pendulum": ("dt", "g", "l", "m", "max_speed", "max_torque"),
+    "acrobot": ("dt", "link_com_pos_1", "link_com_pos_2", "link_length_1", "link_length_2", "link_mass_1",
+                "link_mass_2", "link_moi", "max_vel_1", "max_vel_2", "torque_noise_max"),
+    "mountain_car": ("force", "goal_position", "goal_velocity", "gravity", "max_position", "max_speed",
+                     "min_position"),
+    "continuous_mountain_car": ("goal_position", "goal_velocity", "gravity", "max_action", "max_position",
+                                "max_speed", "min_action", "min_position", "power"),
+}
 
 
 def _classic_fields() -> tuple:
-    """``gymnax_<field>`` for every float field of the classic-control environments' EnvParams (none without
-    gymnax installed), read from the dataclasses' declared defaults: making an environment would start JAX."""
-    try:
-        import gymnax.environments.classic_control as classic
-    except ImportError:
-        return ()
+    """``gymnax_<field>`` for every float field of the classic-control environments' EnvParams.  Written out,
+    not read from gymnax: importing gymnax 1.x starts JAX's backend, and the fields exist with or without it
+    (``tests/test_contract.py`` checks the table against the installed gymnax)."""
     names = {}
-    for module in CLASSIC:
-        for f in dataclasses.fields(getattr(classic, module).EnvParams):
-            if isinstance(f.default, float):
-                names.setdefault(f.name, []).append(module)
+    for module, fields in CLASSIC.items():
+        for name in fields:
+            names.setdefault(name, []).append(module)
     return tuple(Field(f"gymnax_{n}", math.nan, f"gymnax EnvParams {n} of {', '.join(envs)} (NaN: its own)")
                  for n, envs in sorted(names.items()))
 

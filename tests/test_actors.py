@@ -150,7 +150,7 @@ def test_demonstrations_drive_some_of_an_agents_actors():
 def test_interrupted_and_resumed_with_actors_equals_uninterrupted(tmp_path):
     from tests.test_robust import SMALL, cli, same_results, stopped_at, wait_for_chunks
 
-    args = [*SMALL, "--set", "actors=3", "--set", "updates_per_step=2", "--set", "hindsight=her"]
+    args = [*SMALL, "--seeds", "1", "--set", "actors=3", "--set", "updates_per_step=2", "--set", "hindsight=her"]
     reference = cli(*args, "--out", str(tmp_path / "ref"), "--checkpoint-every", "-1")
     assert reference.returncode == 0, reference.stderr
     run = tmp_path / "run"

@@ -88,8 +88,8 @@ def test_environment_follows_the_contract(env):
     np.testing.assert_array_equal(np.asarray(again[1][0]), np.asarray(obs))  # same key, same rollout
 
 
-@pytest.mark.parametrize("env", CASES)
-def test_environment_trains_in_the_loop(env):
+@pytest.mark.parametrize("env", [e for e in CASES if e not in ("gymnax:Pendulum-v1", "brax:inverted_pendulum")])
+def test_environment_trains_in_the_loop(env):  # the adapters' learning: test_gymnax_learning.py, RESULTS.md
     static, cfg = static_and_hp(env)
     train = make_train(static)
     hp = stack_hparams([cfg, cfg.replace(seed=1)])
@@ -193,3 +193,16 @@ def test_learners_bootstrap_through_a_truncation_and_not_through_the_goal():
                                   jnp.asarray(data.terminal), jnp.ones(2, bool), 0.9, 1.0))
     np.testing.assert_allclose(y[goal], 1.0)  # y = r at the goal
     np.testing.assert_allclose(y[cut], 0.9 * 0.7, rtol=1e-6)  # r + gamma max Q(s'): bootstrapped through
+
+
+def test_the_gymnax_field_table_matches_the_installed_gymnax():
+    pytest.importorskip("gymnax")
+    import dataclasses
+
+    import gymnax.environments.classic_control as classic
+
+    from envs_mjx.gymnax import CLASSIC
+
+    for module, fields in CLASSIC.items():
+        floats = {f.name for f in dataclasses.fields(getattr(classic, module).EnvParams) if isinstance(f.default, float)}
+        assert set(fields) == floats, module

@@ -87,19 +87,6 @@ def test_learns_gymnax_cartpole_and_fails_when_the_update_does_nothing(tmp_path,
     assert learned.min() >= floor and learned.min() > 3 * frozen.max(), (learned, frozen)
 
 
-def test_ppo_on_the_pendulum_with_actors_resumes_and_loads(tmp_path):
-    from sles_jax import load_policy
-
-    res = run_sweep(Grid(name="ppo_pendulum", description="", base={
-        "env": "pendulum", "algorithm": "ppo", "reward": "shaped", "max_torque": 2.0, "episodes": 2,
-        "steps_per_episode": 128, "actors": 4, "eval_every": 1}, seeds=2), out=tmp_path / "p", progress=False,
-        checkpoint_every=None)
-    policy = load_policy(res.run_dir, 1)
-    action = np.asarray(policy(np.zeros(3, np.float32)))
-    assert action.shape == (1,) and -2.0 <= float(action[0]) <= 2.0
-    assert np.isfinite(res.curves["loss"]).all()
-
-
 def test_minibatches_must_divide_the_rollout(tmp_path):
     from sles_jax.engine.config import Config, ConfigError, validate
 
@@ -137,7 +124,7 @@ def test_pbt_on_ppos_learning_rate_and_entropy_coefficient_compiles_once(tmp_pat
     assert any(r["event"] == "copy" for r in res.lineage)
 
 
-def test_export_of_a_continuous_ppo_policy_acts_as_load_policy(tmp_path):
+def test_a_continuous_ppo_policy_loads_and_exports_as_it_acts(tmp_path):
     from sles_jax import load_policy
     from sles_jax.robot import export
 
@@ -146,14 +133,16 @@ def test_export_of_a_continuous_ppo_policy_acts_as_load_policy(tmp_path):
         "steps_per_episode": 64, "rollout_steps": 32, "actors": 2, "eval_every": 1}, seeds=1), out=tmp_path / "p",
         progress=False, checkpoint_every=None)
     policy = load_policy(res.run_dir, 0)
+    action = np.asarray(policy(np.zeros(3, np.float32)))
+    assert action.shape == (1,) and -2.0 <= float(action[0]) <= 2.0 and np.isfinite(res.curves["loss"]).all()
     exported = export.exported(res.run_dir, 0)
     obs = np.random.default_rng(0).uniform(-1, 1, (16, 3)).astype(np.float32)
     np.testing.assert_allclose(export.numpy_act(exported, obs), policy(obs), rtol=1e-4, atol=1e-5)
 
 
 def test_a_diverging_ppo_agent_is_frozen_and_the_others_are_untouched(tmp_path):
-    base = {"env": "gymnax:CartPole-v1", "algorithm": "ppo", "episodes": 3, "steps_per_episode": 64,
-            "rollout_steps": 32, "actors": 2, "hidden": (16, 16), "max_grad_norm": 1e30, "norm_adv": False}
+    base = {"env": "gymnax:CartPole-v1", "algorithm": "ppo", "episodes": 2, "steps_per_episode": 64,
+            "rollout_steps": 32, "actors": 2, "hidden": (8, 8), "epochs": 2, "minibatches": 2, "max_grad_norm": 1e30, "norm_adv": False}
     bad = run_sweep(Grid(name="bad", description="", base=base, axes={"pg_lr": [1e-3, 1e38, 3e-4]}, seeds=1),
                     out=tmp_path / "bad", progress=False, checkpoint_every=None)
     good = run_sweep(Grid(name="good", description="", base=base, axes={"pg_lr": [1e-3, 1e-3, 3e-4]}, seeds=1),

@@ -19,12 +19,14 @@ import sys
 import time
 from pathlib import Path
 
-import gymnasium
 import numpy as np
 
-from sles_jax import Grid, load_policy, run_sweep
-from sles_jax.engine.config import ConfigError, parse_set
-from sles_jax.engine.results import device_description, write_csv
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: benchmarks/ is a package of the root
+
+from benchmarks.learning_gymnax import gym_returns  # noqa: E402
+from sles_jax import Grid, load_policy, run_sweep  # noqa: E402
+from sles_jax.engine.config import ConfigError, parse_set  # noqa: E402
+from sles_jax.engine.results import device_description, write_csv  # noqa: E402
 
 GRID = Grid(
     name="pendulum_standard",
@@ -33,20 +35,6 @@ GRID = Grid(
           "eval_every": 10, "eval_episodes": 10},
     seeds=8,
 )
-
-
-def gym_returns(policy, episodes: int = 100) -> np.ndarray:
-    env = gymnasium.make("Pendulum-v1")
-    out = []
-    for k in range(episodes):
-        obs, _ = env.reset(seed=k)
-        total, done = 0.0, False
-        while not done:
-            obs, r, terminated, truncated, _ = env.step(policy(obs))
-            total += r
-            done = terminated or truncated
-        out.append(total)
-    return np.array(out)
 
 
 def main() -> None:
@@ -69,7 +57,7 @@ def main() -> None:
         raise SystemExit(2) from None
     rows = []
     for i, cfg in enumerate(res.configs):
-        returns = gym_returns(load_policy(res.run_dir, i))
+        returns = gym_returns(load_policy(res.run_dir, i), "Pendulum-v1")
         rows.append({"seed": cfg.seed, "gym_mean": returns.mean(), "gym_std": returns.std(),
                      "in_graph_final": res.summary[i]["final_return"]})
         print(f"seed {cfg.seed}: Pendulum-v1 return over 100 episodes {returns.mean():8.1f} +- {returns.std():5.1f}")

@@ -1,7 +1,6 @@
 """Many robots, one learner (issue 25): E actors per agent step E environments into its one replay memory,
 each with its own exploration, resets and expert; HER relabels within each actor's episode; the learner takes
 ``updates_per_step`` gradient steps per learning step; Ape-X's exploration ladder; resume and search with actors."""
-import signal
 
 import jax
 import jax.numpy as jnp
@@ -148,19 +147,10 @@ def test_demonstrations_drive_some_of_an_agents_actors():
 
 @pytest.mark.slow
 def test_interrupted_and_resumed_with_actors_equals_uninterrupted(tmp_path):
-    from tests.test_robust import SMALL, cli, same_results, stopped_at, wait_for_chunks
+    from tests.test_robust import SMALL, interrupted_and_resumed_equals_uninterrupted
 
-    args = [*SMALL, "--seeds", "1", "--set", "actors=3", "--set", "updates_per_step=2", "--set", "hindsight=her"]
-    reference = cli(*args, "--out", str(tmp_path / "ref"), "--checkpoint-every", "-1")
-    assert reference.returncode == 0, reference.stderr
-    run = tmp_path / "run"
-    proc = cli(*args, "--out", str(run), "--checkpoint-every", "-1", wait=False)
-    wait_for_chunks(run, 2, proc)
-    proc.send_signal(signal.SIGINT)
-    stopped_at(proc, run)
-    done = cli("--resume", str(run), "--checkpoint-every", "-1", "--no-progress")
-    assert done.returncode == 0, done.stderr
-    same_results(tmp_path / "ref", run)
+    interrupted_and_resumed_equals_uninterrupted(tmp_path, *SMALL, "--seeds", "1", "--set", "actors=3",
+                                                 "--set", "updates_per_step=2", "--set", "hindsight=her")
 
 
 @pytest.mark.slow

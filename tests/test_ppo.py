@@ -1,7 +1,5 @@
 """PPO and A2C (issue 27): GAE and the clipped objective against independent references, the rollout stage,
 and a CI-size learning check on gymnax's CartPole-v1."""
-import signal
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -71,6 +69,7 @@ def test_value_loss_clips_around_the_rollouts_values():
     assert float(value_loss(*args, False)) == pytest.approx(0.5)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algorithm,floor", [("ppo", 150), ("a2c", 60)])
 def test_learns_gymnax_cartpole_and_fails_when_the_update_does_nothing(tmp_path, algorithm, floor):
     pytest.importorskip("gymnax")
@@ -96,22 +95,14 @@ def test_minibatches_must_divide_the_rollout(tmp_path):
 
 @pytest.mark.slow
 def test_ppo_interrupted_mid_rollout_and_resumed_equals_uninterrupted(tmp_path):
-    from tests.test_robust import SMALL, cli, same_results, stopped_at, wait_for_chunks
+    from tests.test_robust import SMALL, interrupted_and_resumed_equals_uninterrupted
 
     # 40-step episodes, rollouts of 32: every chunk ends inside a rollout (the buffer is in the checkpoint)
-    args = [*SMALL, "--seeds", "1", "--set", "algorithm=ppo", "--set", "rollout_steps=32", "--set", "actors=2"]
-    reference = cli(*args, "--out", str(tmp_path / "ref"), "--checkpoint-every", "-1")
-    assert reference.returncode == 0, reference.stderr
-    run = tmp_path / "run"
-    proc = cli(*args, "--out", str(run), "--checkpoint-every", "-1", wait=False)
-    wait_for_chunks(run, 2, proc)
-    proc.send_signal(signal.SIGINT)
-    stopped_at(proc, run)
-    done = cli("--resume", str(run), "--checkpoint-every", "-1", "--no-progress")
-    assert done.returncode == 0, done.stderr
-    same_results(tmp_path / "ref", run)
+    interrupted_and_resumed_equals_uninterrupted(tmp_path, *SMALL, "--seeds", "1", "--set", "algorithm=ppo",
+                                                 "--set", "rollout_steps=32", "--set", "actors=2")
 
 
+@pytest.mark.slow
 def test_pbt_on_ppos_learning_rate_and_entropy_coefficient_compiles_once(tmp_path):
     from sles_jax import LogUniform, Space, Uniform, run_search
 
@@ -140,6 +131,7 @@ def test_a_continuous_ppo_policy_loads_and_exports_as_it_acts(tmp_path):
     np.testing.assert_allclose(export.numpy_act(exported, obs), policy(obs), rtol=1e-4, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_a_diverging_ppo_agent_is_frozen_and_the_others_are_untouched(tmp_path):
     base = {"env": "gymnax:CartPole-v1", "algorithm": "ppo", "episodes": 2, "steps_per_episode": 64,
             "rollout_steps": 32, "actors": 2, "hidden": (8, 8), "epochs": 2, "minibatches": 2, "max_grad_norm": 1e30, "norm_adv": False}

@@ -95,6 +95,20 @@ def stopped_at(proc, run: Path, chunks: int = CHUNKS) -> tuple[int, str]:
     return int(match[1]), err.decode()
 
 
+def interrupted_and_resumed_equals_uninterrupted(tmp_path: Path, *args):
+    """The sweep ``args`` run whole and, apart, stopped by SIGINT after two chunks and resumed: the same results."""
+    reference = cli(*args, "--out", str(tmp_path / "ref"), "--checkpoint-every", "-1")
+    assert reference.returncode == 0, reference.stderr
+    run = tmp_path / "run"
+    proc = cli(*args, "--out", str(run), "--checkpoint-every", "-1", wait=False)
+    wait_for_chunks(run, 2, proc)
+    proc.send_signal(signal.SIGINT)
+    stopped_at(proc, run)
+    done = cli("--resume", str(run), "--checkpoint-every", "-1", "--no-progress")
+    assert done.returncode == 0, done.stderr
+    same_results(tmp_path / "ref", run)
+
+
 def steps(run: Path) -> list:
     return sorted(int(p.name) for p in (run / "checkpoints").iterdir() if p.name.isdigit())
 

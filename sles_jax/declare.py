@@ -94,10 +94,13 @@ class LearnerModule(Protocol):
     (``tau``, learning rates, exploration, ...; ``sles_jax/engine/config.py``),
     and ``CLONES = True`` when its update takes behaviour cloning of
     demonstrations (``bc_weight``).
+    ``ROLLOUT = True``: an on-policy learner, whose ``update`` gets the agent's
+    whole rollout (``[rollout_steps, actors]`` transitions, ``done`` marking episode
+    ends) instead of replay minibatches (``sles_jax/engine/train.py``'s rollout stage).
     """
 
     ALGORITHMS: tuple  # the names ``algorithm=`` takes (DQN and DDQN share one learner)
-    DISCRETE: bool  # acts by an index into Q-values, or by a vector in [-1, 1]^d
+    DISCRETE: bool | None  # acts by an index, or by a vector in [-1, 1]^d; None: as the environment's actions
     PASSES: int
     FIELDS: tuple
 

@@ -56,8 +56,6 @@ DERIVED = (Derived("pg_updates", np.float32,  # rollouts in the run: the learnin
 
 
 def check(cfg):
-    if getattr(cfg, "rollout_steps", None) is None or not hasattr(cfg, "minibatches"):
-        return None
     rows = cfg.rollout_steps * cfg.actors
     if rows % cfg.minibatches:
         return (f"invalid minibatches {cfg.minibatches}: must divide rollout_steps x actors "

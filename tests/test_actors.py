@@ -146,14 +146,6 @@ def test_demonstrations_drive_some_of_an_agents_actors():
 
 
 @pytest.mark.slow
-def test_interrupted_and_resumed_with_actors_equals_uninterrupted(tmp_path):
-    from tests.test_robust import SMALL, interrupted_and_resumed_equals_uninterrupted
-
-    interrupted_and_resumed_equals_uninterrupted(tmp_path, *SMALL, "--seeds", "1", "--set", "actors=3",
-                                                 "--set", "updates_per_step=2", "--set", "hindsight=her")
-
-
-@pytest.mark.slow
 def test_a_search_with_actors_copies_learners_and_keeps_every_actors_environment(tmp_path):
     from sles_jax import Grid, LogUniform, Space, run_search
 

@@ -94,15 +94,6 @@ def test_minibatches_must_divide_the_rollout(tmp_path):
 
 
 @pytest.mark.slow
-def test_ppo_interrupted_mid_rollout_and_resumed_equals_uninterrupted(tmp_path):
-    from tests.test_robust import SMALL, interrupted_and_resumed_equals_uninterrupted
-
-    # 40-step episodes, rollouts of 32: every chunk ends inside a rollout (the buffer is in the checkpoint)
-    interrupted_and_resumed_equals_uninterrupted(tmp_path, *SMALL, "--seeds", "1", "--set", "algorithm=ppo",
-                                                 "--set", "rollout_steps=32", "--set", "actors=2")
-
-
-@pytest.mark.slow
 def test_pbt_on_ppos_learning_rate_and_entropy_coefficient_compiles_once(tmp_path):
     from sles_jax import LogUniform, Space, Uniform, run_search
 

@@ -95,8 +95,15 @@ def stopped_at(proc, run: Path, chunks: int = CHUNKS) -> tuple[int, str]:
     return int(match[1]), err.decode()
 
 
-def interrupted_and_resumed_equals_uninterrupted(tmp_path: Path, *args):
-    """The sweep ``args`` run whole and, apart, stopped by SIGINT after two chunks and resumed: the same results."""
+@pytest.mark.slow
+@pytest.mark.parametrize("extra", [
+    ["--set", "actors=3", "--set", "updates_per_step=2", "--set", "hindsight=her"],  # actors, HER per actor
+    # PPO: 40-step episodes, rollouts of 32, so every chunk ends inside a rollout (the buffer is in the checkpoint)
+    ["--set", "algorithm=ppo", "--set", "rollout_steps=32", "--set", "actors=2"],
+], ids=["actors", "ppo"])
+def test_interrupted_mid_episode_and_resumed_equals_uninterrupted(tmp_path, extra):
+    """A sweep stopped by SIGINT after two chunks and resumed gives the uninterrupted run's results."""
+    args = [*SMALL, "--seeds", "1", *extra]
     reference = cli(*args, "--out", str(tmp_path / "ref"), "--checkpoint-every", "-1")
     assert reference.returncode == 0, reference.stderr
     run = tmp_path / "run"

@@ -262,7 +262,7 @@ def run_search(grid: Grid, space: Space, options: Options = Options(), *, overri
                  dataclasses.replace(options, seed=0, retests=0))
     compiled = _COMPILED.get(signature)
     graph = runner.prepare(0, static, list(range(n)), configs, placement) if compiled is None else compiled[0]
-    _, memory_line = memory.plan([runner.estimate(graph)], placement.devices, n, static.slots)
+    _, memory_line = memory.plan([runner.estimate(graph)], placement.devices, n, static.memory_slots)
     run_dir = results.make_run_dir(Path(out) if out else
                                    Path(root) / f"{grid.name}-{options.method}-{datetime.now():%Y%m%d-%H%M%S}")
     meta = {"grid": grid.name, "description": grid.description, "task": "search",

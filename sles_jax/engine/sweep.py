@@ -109,7 +109,7 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
               for g, (static, indices, group) in enumerate(groups)] if not task.run else []
     fuse = fuse_by_default(placement.devices) if fuse is None else fuse
     batches, memory_line = memory.plan([runner.estimate(g) for g in graphs], placement.devices, len(configs),
-                                       max(g.static.slots for g in graphs), fuse) if graphs else ([], None)
+                                       max(g.static.memory_slots for g in graphs), fuse) if graphs else ([], None)
     run_dir = results.make_run_dir(Path(out) if out is not None else
                                    Path(root) / f"{grid.name}-{datetime.now():%Y%m%d-%H%M%S}")
     meta = {"grid": grid.name, "description": grid.description, "task": grid.task,

@@ -88,7 +88,8 @@ class LearnerModule(Protocol):
     ``make(hidden, action_size, **static) -> Learner`` gives the pure functions
     (``algorithms.learner.Learner``; ``static``: the module's own static
     fields, e.g. ``critic_action_layer``); ``acting_network(params)`` the flax
-    parameters of the acting MLP (export, serving); ``PASSES`` the network
+    parameters of the acting MLP (export, serving), with ``"input_bounds": (low, high)`` where the network
+    clips its inputs first (PPO's observation normalisation); ``PASSES`` the network
     passes per minibatch row of one update (the memory estimate).  Optional:
     ``DEFAULTS``, the learner's own defaults for fields every learner shares
     (``tau``, learning rates, exploration, ...; ``sles_jax/engine/config.py``),

@@ -60,7 +60,9 @@ def trained(tmp_path_factory):
     root = tmp_path_factory.mktemp("trained")
     pend = run_sweep(Grid(name="pend", description="", base={
         "env": "pendulum", "max_torque": 2.0, "episodes": 4, "steps_per_episode": 50, "eval_every": 4,
-        "warmup_steps": 32, "hidden": (32, 32)}, axes={"algorithm": ["ddpg", "dqn"]}, seeds=1),
+        "warmup_steps": 32, "hidden": (32, 32)}, axes={"method": [
+            {"algorithm": "ddpg"}, {"algorithm": "dqn"},
+            {"algorithm": "ppo", "norm_obs": True, "rollout_steps": 25, "actors": 4}]}, seeds=1),  # clips inputs
         out=root / "pend", progress=False, checkpoint_every=None)
     bits = run_sweep(Grid(name="bits", description="", base={
         "env": "bitflip", "n": 6, "n_max": 8, "episodes": 4, "steps_per_episode": 50, "warmup_steps": 32,
@@ -68,6 +70,6 @@ def trained(tmp_path_factory):
                                               {"algorithm": "ddqn", "hindsight": "her"},
                                               {"algorithm": "ddqn", "hindsight": "her", **BIPOLAR}]}, seeds=1),
         out=root / "bits", progress=False, checkpoint_every=None)
-    return {"ddpg_pendulum": (pend.run_dir, 0), "dqn_pendulum": (pend.run_dir, 1),
+    return {"ddpg_pendulum": (pend.run_dir, 0), "dqn_pendulum": (pend.run_dir, 1), "ppo_pendulum": (pend.run_dir, 2),
             "ddqn_bitflip": (bits.run_dir, 0), "ddpg_bitflip": (bits.run_dir, 1), "her_bitflip": (bits.run_dir, 2),
             "her_bitflip_bipolar": (bits.run_dir, 3)}

@@ -27,7 +27,8 @@ int main(void) {
     }
 }
 """
-AGENTS = ["ddpg_pendulum", "dqn_pendulum", "ddqn_bitflip", "ddpg_bitflip", "her_bitflip", "her_bitflip_bipolar"]
+AGENTS = ["ddpg_pendulum", "dqn_pendulum", "ppo_pendulum", "ddqn_bitflip", "ddpg_bitflip", "her_bitflip",
+          "her_bitflip_bipolar"]
 
 
 def states(run_dir, index, count=500, seed=0):

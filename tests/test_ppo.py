@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from algorithms.policy_gradient import clipped_surrogate, gae, value_loss
+from algorithms.policy_gradient import clipped_surrogate, gae, normalised, obs_norm_add, obs_norm_init, value_loss
 from sles_jax import Grid, run_sweep
 
 
@@ -62,6 +62,14 @@ def test_clipped_surrogate_and_its_gradient_by_hand():
     np.testing.assert_allclose(np.asarray(grad), [0.0, -2.0 * r[1] / 4, r[2] / 4, 0.0], rtol=1e-5, atol=1e-7)
 
 
+def test_a_runaway_ratio_stays_finite_in_the_loss_and_its_gradient():
+    """A saturated tanh action whose log-probability moved by 500 nats (A < 0: the unclipped branch binds)."""
+    loss, grad = jax.value_and_grad(clipped_surrogate)(jnp.array([500.0, 0.0]), jnp.zeros(2), jnp.array([-1.0, 1.0]),
+                                                        0.2)
+    assert np.isfinite(float(loss)) and np.isfinite(np.asarray(grad)).all()
+    np.testing.assert_allclose(float(loss), np.mean([np.exp(20.0), -1.0]), rtol=1e-5)
+
+
 def test_value_loss_clips_around_the_rollouts_values():
     # V = 2, old 1, R = 3, eps 0.5: plain (2 - 3)^2 = 1; clipped V = 1.5, (1.5 - 3)^2 = 2.25; 0.5 max = 1.125
     args = jnp.array([2.0]), jnp.array([1.0]), jnp.array([3.0]), 0.5
@@ -106,19 +114,41 @@ def test_pbt_on_ppos_learning_rate_and_entropy_coefficient_compiles_once(tmp_pat
     assert any(r["event"] == "copy" for r in res.lineage)
 
 
-def test_a_continuous_ppo_policy_loads_and_exports_as_it_acts(tmp_path):
+def test_running_observation_statistics_match_numpy_over_all_batches():
+    rng = np.random.default_rng(5)
+    batches = [rng.normal(3.0, 2.0, (n, 4, 3)).astype(np.float32) * [1, 10, 0.1] for n in (7, 1, 30)]
+    stats = obs_norm_init(jnp.zeros(3), True)
+    for b in batches:
+        stats = obs_norm_add(stats, jnp.asarray(b))
+    every = np.concatenate([b.reshape(-1, 3) for b in batches])
+    np.testing.assert_allclose(stats["mean"], every.mean(0), rtol=1e-4)
+    np.testing.assert_allclose(stats["var"], every.var(0), rtol=1e-4)
+    x = jnp.asarray(every[:5])
+    np.testing.assert_allclose(normalised(stats, x), (every[:5] - every.mean(0)) / every.std(0), rtol=1e-3,
+                               atol=1e-4)
+    np.testing.assert_array_equal(normalised({**stats, "on": jnp.float32(0)}, x), x)
+
+
+@pytest.mark.parametrize("norm_obs", [False, True])
+def test_a_continuous_ppo_policy_loads_and_exports_as_it_acts(tmp_path, norm_obs):
     from sles_jax import load_policy
     from sles_jax.robot import export
 
     res = run_sweep(Grid(name="p", description="", base={
         "env": "pendulum", "algorithm": "ppo", "reward": "shaped", "max_torque": 2.0, "episodes": 2,
-        "steps_per_episode": 64, "rollout_steps": 32, "actors": 2, "eval_every": 1}, seeds=1), out=tmp_path / "p",
-        progress=False, checkpoint_every=None)
+        "steps_per_episode": 64, "rollout_steps": 32, "actors": 2, "eval_every": 1, "norm_obs": norm_obs},
+        seeds=1), out=tmp_path / "p", progress=False, checkpoint_every=None)
     policy = load_policy(res.run_dir, 0)
+    stats = policy.params["obs_norm"]
+    assert float(stats["count"]) == pytest.approx(4 * 32 * 2, abs=1e-3)  # 4 rollouts of 32 steps x 2 actors
+    assert (np.abs(np.asarray(stats["mean"])) > 1e-3).any() and (np.asarray(stats["on"]) == norm_obs)
     action = np.asarray(policy(np.zeros(3, np.float32)))
     assert action.shape == (1,) and -2.0 <= float(action[0]) <= 2.0 and np.isfinite(res.curves["loss"]).all()
     exported = export.exported(res.run_dir, 0)
-    obs = np.random.default_rng(0).uniform(-1, 1, (16, 3)).astype(np.float32)
+    obs = np.random.default_rng(0).uniform(-1, 1, (16, 3)).astype(np.float32) * np.repeat([[1], [100]], 8, 0)
+    assert (exported.bounds is not None) == norm_obs
+    if norm_obs:
+        assert (obs < exported.bounds[0]).any() and (obs > exported.bounds[1]).any()
     np.testing.assert_allclose(export.numpy_act(exported, obs), policy(obs), rtol=1e-4, atol=1e-5)
 
 

@@ -422,24 +422,24 @@ def guard(loop: Loop, before: AgentState, after: AgentState, r, loss, t):
     elsewhere only the masking of a frozen agent's reward runs (no scan of its parameters).
     """
     if loop.static.on_policy:
-        def hold(before, after, r, loss):
-            frozen = before.diverged_at >= 0
-            return after, jnp.where(frozen, jnp.nan, r), jnp.where(frozen, jnp.nan, loss)
-
-        return jax.lax.cond(learns(loop.static, t), lambda *a: _freeze(loop, *a, t), hold, before, after, r, loss)
-    return _freeze(loop, before, after, r, loss, t)
-
-
-def _freeze(loop: Loop, before: AgentState, after: AgentState, r, loss, t):
-    """:func:`guard`'s check and hold of the parameters."""
-    with jax.named_scope("freeze"):
-        finite = jnp.isfinite(loss) & jnp.isfinite(sum(jnp.sum(x) for x in jax.tree.leaves(after.learner.params)))
-        bad = (before.diverged_at < 0) & learns(loop.static, t) & ~finite
-        frozen = (before.diverged_at >= 0) | bad
-        params = tree_where(frozen, before.learner.params, after.learner.params)
-        agent = after._replace(learner=after.learner._replace(params=params),
-                               diverged_at=jnp.where(bad, t, before.diverged_at))
+        params, diverged_at = jax.lax.cond(
+            learns(loop.static, t), lambda *a: _held(loop, *a, t), lambda b, a, d, l: (a, d),
+            before.learner.params, after.learner.params, before.diverged_at, loss)
+    else:
+        params, diverged_at = _held(loop, before.learner.params, after.learner.params, before.diverged_at, loss, t)
+    frozen = diverged_at >= 0
+    agent = after._replace(learner=after.learner._replace(params=params), diverged_at=diverged_at)
     return agent, jnp.where(frozen, jnp.nan, r), jnp.where(frozen, jnp.nan, loss)
+
+
+def _held(loop: Loop, before, after, diverged_at, loss, t):
+    """:func:`guard`'s check: ``(parameters, diverged_at)``, ``before``'s parameters from the step the loss or
+    ``after``'s parameters turn non-finite."""
+    with jax.named_scope("freeze"):
+        finite = jnp.isfinite(loss) & jnp.isfinite(sum(jnp.sum(x) for x in jax.tree.leaves(after)))
+        bad = (diverged_at < 0) & learns(loop.static, t) & ~finite
+        frozen = (diverged_at >= 0) | bad
+        return tree_where(frozen, before, after), jnp.where(bad, t, diverged_at)
 
 
 def step(loop: Loop, agent: AgentState, hp, t):

@@ -117,6 +117,9 @@ def ours(algorithm: str, agents: int, profile: bool = False, actors: int = 1):
     import jax
 
     from benchmarks.throughput import measure, prepare
+    from sles_jax.engine import codegen
+
+    codegen.configure()  # as a sweep runs: one CPU device per core (SLES_CPU_DEVICES=1 for one), unrolled Threefry
 
     s = SETTINGS[algorithm]
     if algorithm == "ppo":  # its defaults; timed over two rollouts

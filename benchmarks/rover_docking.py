@@ -1,4 +1,4 @@
-"""Docking rate of the real rover from the thesis's start distribution (issue 16), kinematic and MJX.
+"""Docking rate of a rover from the thesis's start distribution (issue 16), kinematic and MJX.
 
     python -m benchmarks.rover_docking --expert [--poses 200] [--backend kinematic mjx]
     python -m benchmarks.rover_docking RUN_DIR [RUN_DIR ...] [--agents 0 1 2] [--poses 200]
@@ -12,7 +12,10 @@ on the station's pads (table 4.1's success, the charging flag) at some step;
 *stays*: still charging at the last step.  ``--expert`` drives the scripted
 controller of ``envs_mjx/rover/expert.py`` (true pose), else every agent of
 every run directory drives its saved greedy policy (``load_policy``) from
-its sensed state.  Prints one Markdown row per (policy, backend).
+its sensed state, real and simple rovers alike (``--agents`` picks; by
+default every real-rover agent, or every agent of a run with none): each
+from the start poses of its own rover's reset.  Prints one Markdown row per
+(policy, backend).
 """
 from __future__ import annotations
 
@@ -33,17 +36,17 @@ from sles_jax.engine.results import device_description
 POSE_SEED = 20_161
 
 
-def start_poses(n: int, seed: int = POSE_SEED):
-    """``n`` start poses of the real rover's reset distribution, from a key of their own."""
-    params = rover.default_params("real")
+def start_poses(n: int, seed: int = POSE_SEED, agent: str = "real"):
+    """``n`` start poses of ``agent``'s reset distribution, from a key of their own."""
+    params = rover.default_params(agent)
     states, _ = jax.vmap(lambda k: rover.reset(params, k))(jax.random.split(jax.random.PRNGKey(seed), n))
     return states.pose
 
 
-def rollout(backend: str, poses, steps: int, act, slip: float = 0.8):
+def rollout(backend: str, poses, steps: int, act, slip: float = 0.8, agent: str = "real"):
     """Charging flags ``[steps, n]`` and final poses of ``act(obs, pose, memory) -> (action, memory)`` from
     ``poses`` (memory starts at 0: the expert's stage; a learned policy ignores it)."""
-    params = rover.default_params("real", backend, slip=slip)
+    params = rover.default_params(agent, backend, slip=slip)
 
     def one_step(carry, _):
         state, obs, memory = carry
@@ -74,7 +77,7 @@ def policy_act(policy):
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("runs", nargs="*", help="run directories with saved real-rover agents")
+    p.add_argument("runs", nargs="*", help="run directories with saved rover agents")
     p.add_argument("--expert", action="store_true", help="the scripted controller (true pose) instead")
     p.add_argument("--agents", type=int, nargs="+", help="agent indices (default: every real-rover agent)")
     p.add_argument("--poses", type=int, default=200)
@@ -87,30 +90,31 @@ def main(argv=None) -> int:
             raise ConfigError("give run directories or --expert")
         if args.poses < 1 or args.steps < 1:
             raise ConfigError(f"invalid --poses {args.poses} / --steps {args.steps}: must be >= 1")
-        drivers = [("expert", lambda o, pose, m: expert.action(pose, o, m), 0.8)] if args.expert else []
+        drivers = [("expert", lambda o, pose, m: expert.action(pose, o, m), 0.8, "real")] if args.expert else []
         from sles_jax.engine import results
         from sles_jax.robot.policy import load_policy
 
         for run in args.runs:
             meta = results.read_config(Path(run))
-            agents = args.agents if args.agents is not None else [
-                i for i, a in enumerate(meta["agents"]) if a["env"] == "rover" and a["rover_agent"] == "real"]
-            for i in agents:
+            rovers = [i for i, a in enumerate(meta["agents"]) if a["env"] == "rover"]
+            real = [i for i in rovers if meta["agents"][i]["rover_agent"] == "real"]
+            for i in args.agents if args.agents is not None else (real or rovers):
                 policy = load_policy(run, i)
-                if policy.config.env != "rover" or policy.config.rover_agent != "real":
-                    raise ConfigError(f"invalid agent {i} of {run}: not a real-rover agent")
-                drivers.append((f"{Path(run).name} agent {i} (seed {policy.config.seed})", policy_act(policy),
-                                policy.config.rover_slip))
+                if policy.config.env != "rover":
+                    raise ConfigError(f"invalid agent {i} of {run}: not a rover agent")
+                drivers.append((f"{Path(run).name} agent {i} ({policy.config.rover_agent}, seed "
+                                f"{policy.config.seed})", policy_act(policy), policy.config.rover_slip,
+                                policy.config.rover_agent))
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    poses = start_poses(args.poses, args.pose_seed)
+    poses = {agent: start_poses(args.poses, args.pose_seed, agent) for agent in {d[3] for d in drivers}}
     print(f"{args.poses} start poses (seed {args.pose_seed}), {args.steps} steps; {device_description()}")
     print("| policy | backend | docked | stays charging | s |\n|---|---|---:|---:|---:|")
     for backend in args.backend:
-        for name, act, slip in drivers:
+        for name, act, slip, agent in drivers:
             start = time.perf_counter()
-            charging, _ = rollout(backend, poses, args.steps, act, slip)
+            charging, _ = rollout(backend, poses[agent], args.steps, act, slip, agent)
             docked, stays = rates(charging)
             print(f"| {name} | {backend} | {docked:.3f} | {stays:.3f} | {time.perf_counter() - start:.0f} |",
                   flush=True)

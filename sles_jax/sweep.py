@@ -10,11 +10,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-import jax
-
 import sles_jax.thesis  # noqa: F401  (registers the thesis's task hooks: figures, protocol, OU study)
 import sweeps
-from sles_jax.engine import cli, codegen
+from sles_jax.engine import cli, codegen, distributed
 from sles_jax.engine.config import ConfigError, describe_components, describe_fields, parse_set
 from sles_jax.engine.interrupt import Interrupted
 from sles_jax.engine.sweep import CHECKPOINT_EVERY_S, SweepResult, resume_sweep, run_sweep
@@ -36,6 +34,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config field; repeatable")
     p.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted sweep from its checkpoint")
+    p.add_argument("--slice", metavar="I/N",
+                   help="run only the I-th (from 0) of N balanced ranges of the grid's agents, e.g. a job array's "
+                        "task; python -m sles_jax.merge joins the N run directories into one")
     p.add_argument("--checkpoint-every", default=CHECKPOINT_EVERY_S, metavar="SECONDS",
                    type=cli.checked(float, lambda v: True, "a number of seconds (0: after every chunk; "
                                     "negative: only when interrupted)"),
@@ -44,7 +45,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tensorboard", action="store_true",
                    help="also write the live progress as TensorBoard event files in RUN_DIR/tensorboard/")
     p.add_argument("--distributed", action="store_true",
-                   help="multi-host: call jax.distributed.initialize() first (run the same command on every host)")
+                   help="several processes, one sweep: run the same command in every process (each host); "
+                        "settings from the three flags below, else JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES, "
+                        "JAX_PROCESS_ID, else JAX's cluster detection (SLURM, Open MPI)")
+    p.add_argument("--coordinator", metavar="HOST:PORT", help="with --distributed: process 0's address")
+    p.add_argument("--num-processes", metavar="N", help="with --distributed: how many processes")
+    p.add_argument("--process-id", metavar="I", help="with --distributed: this process's index (0 writes)")
     fusing = p.add_mutually_exclusive_group()
     fusing.add_argument("--fuse", dest="fuse", action="store_true", default=None,
                         help="run the grid's graphs as one executable (the CPU's default)")
@@ -57,19 +63,31 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def slice_arg(text: str) -> tuple[int, int]:
+    """``'I/N'`` -> ``(I, N)`` with ``0 <= I < N``."""
+    index, _, count = text.partition("/")
+    if not (index.strip().isdigit() and count.strip().isdigit()) or not 0 <= int(index) < int(count):
+        raise ConfigError(f"invalid --slice {text!r}: must be I/N with 0 <= I < N, e.g. 0/4")
+    return int(index), int(count)
+
+
 def _main(argv) -> int:
     args = build_parser().parse_args(argv)
     if not args.resume:  # a resumed run keeps the determinism it started with (resume_sweep)
         codegen.configure(deterministic=not args.fast_nondeterministic)
     if args.distributed:
-        jax.distributed.initialize()
+        distributed.initialize(args.coordinator, args.num_processes, args.process_id)
+    elif args.coordinator or args.num_processes or args.process_id:
+        raise ConfigError("--coordinator, --num-processes and --process-id need --distributed")
     every = None if args.checkpoint_every < 0 else args.checkpoint_every
     if args.resume:
-        if args.grid or args.set or args.seeds or args.out or args.fast_nondeterministic or args.fuse is not None:
-            raise ConfigError("--resume takes no --grid, --set, --seeds, --out, --fuse or --fast-nondeterministic: "
-                              "the run directory has them")
-        resume_sweep(args.resume, progress=not args.no_progress, checkpoint_every=every,
-                     tensorboard=args.tensorboard)
+        if (args.grid or args.set or args.seeds or args.out or args.fast_nondeterministic or args.fuse is not None
+                or args.slice):
+            raise ConfigError("--resume takes no --grid, --set, --seeds, --out, --slice, --fuse or "
+                              "--fast-nondeterministic: the run directory has them")
+        with distributed.partners_lost():
+            resume_sweep(args.resume, progress=not args.no_progress, checkpoint_every=every,
+                         tensorboard=args.tensorboard)
         return 0
     if args.list:
         for name in sweeps.names():
@@ -86,8 +104,10 @@ def _main(argv) -> int:
         except ValueError:
             raise ConfigError(f"invalid --seeds {args.seeds!r}: must be an integer >= 1") from None
     overrides = dict(parse_set(item) for item in args.set)
-    run_sweep(grid, out=args.out, seeds=seeds, overrides=overrides, progress=not args.no_progress,
-              checkpoint_every=every, tensorboard=args.tensorboard, fuse=args.fuse)
+    with distributed.partners_lost():
+        run_sweep(grid, out=args.out, seeds=seeds, overrides=overrides, progress=not args.no_progress,
+                  checkpoint_every=every, tensorboard=args.tensorboard, fuse=args.fuse,
+                  slice_=slice_arg(args.slice) if args.slice is not None else None)
     return 0
 
 

@@ -419,6 +419,12 @@ def resolve_group(configs: list) -> tuple:
     return Static(**values, **{d.name: d.of(resolved) for d in _GROUP_DERIVED}), resolved
 
 
+def static_of(graph: dict) -> "Static":
+    """A graph's ``Static`` as ``config.json`` records it (fields it predates take their defaults)."""
+    return Static(**{k: tuple(v) if isinstance(v, list) else v for k, v in graph["static"].items()
+                     if k in Static.__dataclass_fields__})
+
+
 def group_configs(configs: list) -> list[tuple]:
     """Split agents into graphs: ``[(static, agent_indices, resolved_configs), ...]`` in first-seen order."""
     groups: dict[tuple, list[int]] = {}

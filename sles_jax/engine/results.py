@@ -39,16 +39,28 @@ def atomic_write(path: Path, data: bytes) -> None:
 
 
 def make_run_dir(path: Path) -> Path:
-    """Create a new run directory; refuse one that already exists."""
-    if path.exists():
-        raise ConfigError(f"output directory {str(path)!r} already exists: choose a new --out")
-    if jax.process_index() != 0:
-        return path
-    try:
-        path.mkdir(parents=True)
-        (path / "params").mkdir()
-    except OSError as e:
-        raise ConfigError(f"cannot create output directory {str(path)!r}: {e.strerror}") from None
+    """Create a new run directory; refuse one that already exists.  With several processes, process 0
+    creates it and tells the others whether it could (they would otherwise find it made)."""
+    error = None
+    if jax.process_index() == 0:
+        try:
+            if path.exists():
+                raise ConfigError(f"output directory {str(path)!r} already exists: choose a new --out")
+            try:
+                path.mkdir(parents=True)
+                (path / "params").mkdir()
+            except OSError as e:
+                raise ConfigError(f"cannot create output directory {str(path)!r}: {e.strerror}") from None
+        except ConfigError as e:
+            error = e
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+
+        if int(multihost_utils.broadcast_one_to_all(np.int32(error is not None))) and error is None:
+            error = ConfigError(f"process 0 could not create the output directory {str(path)!r} (its own error "
+                                "says why)")
+    if error is not None:
+        raise error
     return path
 
 

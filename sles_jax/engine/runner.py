@@ -10,7 +10,7 @@ import numpy as np
 from tqdm import tqdm
 
 import envs_mjx
-from sles_jax.engine import memory
+from sles_jax.engine import distributed, memory
 from sles_jax.engine.checkpoint import Checkpoints, Resume
 from sles_jax.engine.config import Config, Static, stack_hparams
 from sles_jax.engine.fuse import fuse
@@ -87,8 +87,10 @@ def compile_batch(batch: Batch, placement: Placement) -> Batch:
 
 
 def device_peak_bytes(placement: Placement) -> int | None:
-    """The accelerator's peak memory in use so far (None on the CPU, which does not report it)."""
-    stats = placement.devices[0].memory_stats()
+    """The accelerator's peak memory in use so far on this process's first device (None on the CPU, which does
+    not report it; another process's devices cannot be asked)."""
+    mine = [d for d in placement.devices if d.process_index == jax.process_index()]
+    stats = mine[0].memory_stats() if mine else None
     return stats.get("peak_bytes_in_use") if stats else None
 
 
@@ -180,8 +182,8 @@ def train_batch(batch: Batch, b: int, placement: Placement, session: Session, st
         now = time.perf_counter()
         pending, last_t = (c, metrics, now - last_t), now
         ending = [j for j in active(c) if c + 1 == graphs[j].static.num_chunks]
-        stop = session.interrupts.requested is not None
-        due = session.every_s is not None and now - last_save >= session.every_s
+        stop, due = distributed.agree(session.interrupts.requested is not None,
+                                      session.every_s is not None and now - last_save >= session.every_s)
         if ending or ((stop or due) and c + 1 < batch.calls):
             jax.block_until_ready(carries)
             pending = (c, metrics, pending[2] + time.perf_counter() - now)

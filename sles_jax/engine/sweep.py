@@ -17,12 +17,13 @@ from pathlib import Path
 
 import jax
 import numpy as np
+from jax.experimental import multihost_utils
 from tqdm import tqdm
 
 import algorithms
-from sles_jax.engine import codegen, memory, results, runner, tasks
+from sles_jax.engine import codegen, distributed, memory, results, runner, tasks
 from sles_jax.engine.checkpoint import Checkpoints, Resume, load_partial, partial_path, save_partial
-from sles_jax.engine.config import ConfigError, group_configs, learner_defaults, show
+from sles_jax.engine.config import ConfigError, group_configs, learner_defaults, show, static_of
 from sles_jax.engine.progress import ProgressLog, tensorboard_writer_class
 from sles_jax.engine.grid import Grid, expand, varied_fields
 from sles_jax.engine.interrupt import Interrupted, Interrupts
@@ -42,7 +43,7 @@ class SweepResult:
     compile_count: int
 
 
-def _pad_stack(parts: list[tuple[list, dict]], n_agents: int) -> dict:
+def pad_stack(parts: list[tuple[list, dict]], n_agents: int) -> dict:
     """Curves of all graphs ``[(agent indices, curves)]`` in one array per name, padded where lengths differ."""
     out = {}
     for k, first in parts[0][1].items():
@@ -77,7 +78,8 @@ def agent_summary(curves: dict, i: int, episodes: int) -> dict:
 def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = None,
               overrides: dict | None = None, progress: bool = True, root: str | Path = "runs",
               checkpoint_every: float | None = CHECKPOINT_EVERY_S, tensorboard: bool = False,
-              fuse: bool | None = None, deterministic: bool | None = None) -> SweepResult:
+              fuse: bool | None = None, deterministic: bool | None = None,
+              slice_: tuple[int, int] | None = None) -> SweepResult:
     """Run every agent of ``grid`` and write its run directory; returns what was written.
 
     The grid's graphs (one per static config) run as one compiled executable (``engine/fuse.py``) when
@@ -87,6 +89,8 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
     deterministic).
     ``checkpoint_every``: seconds between checkpoints (0: after every chunk, None: only when interrupted).
     ``tensorboard``: also write the live progress as TensorBoard event files (``sles_jax.engine.progress``).
+    ``slice_=(i, n)``: only the i-th of n balanced ranges of the grid's agents (:func:`slice_of`; a job
+    array's task), recorded in ``config.json`` for ``python -m sles_jax.merge``.
     """
     codegen.configure(deterministic)  # before anything starts JAX (a program's own setup is kept)
     if out is not None and not str(out).strip():
@@ -100,6 +104,12 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
     for line in overridden_defaults(configs, overrides or {}):
         print(line, file=sys.stderr)
     groups = group_configs(configs)
+    picked, total = None, len(configs)
+    if slice_ is not None:
+        if task.run:
+            raise ConfigError(f"invalid --slice for grid {grid.name!r}: a {grid.task} run trains no agents to split")
+        picked = slice_of(total, *slice_)
+        configs, groups = sliced(configs, groups, picked)
     resolved = list(configs)
     for _, indices, group in groups:
         for i, c in zip(indices, group):
@@ -120,6 +130,8 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
             "devices": placement.count, "determinism": codegen.mode(), "fuse": fuse,
             "batches": batches,
             "agents": [c.to_dict() for c in resolved]}
+    if picked is not None:
+        meta["slice"] = {"index": slice_[0], "count": slice_[1], "agents": list(picked), "of": total}
     results.write_json(run_dir / "config.json", meta)
     print(f"{grid.name}: {len(configs)} agents in {len(groups)} graph(s) on {meta['device']} -> {run_dir}",
           file=sys.stderr)
@@ -128,6 +140,25 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
         return SweepResult(run_dir, resolved, rows, {}, 0)
     print(memory_line, file=sys.stderr)
     return _execute(run_dir, meta, resolved, graphs, placement, progress, checkpoint_every, tensorboard)
+
+
+def sliced(configs: list, groups: list, picked: range) -> tuple[list, list]:
+    """The agents ``picked`` of a grid and their graphs, each graph compiled as the whole grid's (its statics
+    resolved over all its agents, so an agent runs the same program in a slice as in the whole run)."""
+    local = {i: j for j, i in enumerate(picked)}
+    kept = [(static, [local[i] for i in idx if i in local], [c for i, c in zip(idx, group) if i in local])
+            for static, idx, group in groups]
+    return [configs[i] for i in picked], [g for g in kept if g[1]]
+
+
+def slice_of(agents: int, index: int, count: int) -> range:
+    """The ``index``-th of ``count`` contiguous ranges of ``agents`` agents, their sizes within one of each
+    other; ``ConfigError`` where there are fewer agents than slices or ``index`` is out of range."""
+    if not 0 <= index < count:
+        raise ConfigError(f"invalid --slice {index}/{count}: the index must be in [0, {count - 1}]")
+    if count > agents:
+        raise ConfigError(f"invalid --slice {index}/{count}: the grid has {agents} agents, fewer than {count} slices")
+    return range(index * agents // count, (index + 1) * agents // count)
 
 
 def overridden_defaults(configs: list, overrides: dict) -> list[str]:
@@ -168,6 +199,8 @@ def resume_sweep(run_dir: str | Path, *, progress: bool = True,
     groups = group_configs(configs)
     if [idx for _, idx, _ in groups] != [g["agents"] for g in meta["graphs"]]:
         raise ConfigError(f"{str(run_dir)!r}: its graphs do not match its agents (config.json was edited?)")
+    if "slice" in meta:  # its graphs are the whole grid's: statics as recorded, not from the slice's agents
+        groups = [(static_of(g), idx, group) for g, (_, idx, group) in zip(meta["graphs"], groups)]
     # the devices it started on, so its checkpoints' padded agent axis reads back (runs from before the
     # engine made a CPU device per core used one CPU device)
     cpu = jax.devices()[0].platform == "cpu"
@@ -209,7 +242,7 @@ def _execute(run_dir: Path, meta: dict, configs: list, graphs: list, placement: 
             print(f"compiling {len(batches[b].graphs)} graph(s) as one executable ({sum(len(g.agents) for g in batches[b].graphs)} "
                   f"agents) ...", file=sys.stderr)
             runner.compile_batch(batches[b], placement)
-            if interrupts.requested:
+            if distributed.agree(interrupts.requested is not None)[0]:
                 raise Interrupted(done, total, run_dir)
         compile_count = TRACE_COUNT["fused"] - traces_before
         # the bar starts at the chunks already done, so its rate and ETA count only the chunks run from here
@@ -232,11 +265,13 @@ def _execute(run_dir: Path, meta: dict, configs: list, graphs: list, placement: 
 
                 begin = start if b == todo[0] else Resume()
                 runner.train_batch(batch, b, placement, session, begin, finished)
-                if interrupts.requested and b != todo[-1]:
+                if b != todo[-1] and distributed.agree(interrupts.requested is not None)[0]:
                     raise Interrupted(offsets[b + 1], total, run_dir)
         finally:
             bar.close()
             log.close()
+        if jax.process_count() > 1:  # process 0 writes the partials; the others read them once it has
+            multihost_utils.sync_global_devices("partials written")
         parts = [load_partial(run_dir, g.index) for g in graphs]
         return _write_results(run_dir, meta, configs, graphs, parts, compile_count)
 
@@ -259,7 +294,7 @@ def _say_where(batches: list, todo: list, start: Resume, done: int, total: int) 
 
 
 def _write_results(run_dir, meta, configs, graphs, parts, compile_count) -> SweepResult:
-    curves = _pad_stack([(g.agents, p[0]) for g, p in zip(graphs, parts)], len(configs))
+    curves = pad_stack([(g.agents, p[0]) for g, p in zip(graphs, parts)], len(configs))
     for g, (_, params, _) in zip(graphs, parts):
         for j, i in enumerate(g.agents):
             results.save_params(run_dir, i, jax.tree.map(lambda x: x[j], params))
@@ -277,7 +312,7 @@ def _write_results(run_dir, meta, configs, graphs, parts, compile_count) -> Swee
     results.write_json(run_dir / "config.json", meta)
     results.write_csv(run_dir / "summary.csv", rows)  # last: its presence marks the run complete
     report = tasks.get(meta["task"]).report
-    if report:
+    if report and jax.process_index() == 0:  # figures and tables: written where the results are
         report(run_dir, configs, rows, meta)
     if meta["task"] == "train":
         print_summary(rows, [k for k in meta["varied"] if k != "seed"])

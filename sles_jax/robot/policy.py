@@ -9,7 +9,7 @@ import numpy as np
 
 from sles_jax.declare import env_hook
 from sles_jax.engine import results
-from sles_jax.engine.config import Config, ConfigError, Static, hparams
+from sles_jax.engine.config import Config, ConfigError, Static, hparams, static_of
 from sles_jax.engine.train import features, loop_of
 from sles_jax.robot import wire
 
@@ -73,8 +73,7 @@ def saved_agent(run_dir: str | Path, index: int) -> tuple[Config, Static]:
     if graph is None:
         raise results.damaged(Path(run_dir) / "config.json", f"without a graph for agent {index}")
     try:
-        static = Static(**{k: tuple(v) if isinstance(v, list) else v for k, v in graph["static"].items()
-                           if k in Static.__dataclass_fields__})
+        static = static_of(graph)
     except TypeError as e:
         raise results.damaged(Path(run_dir) / "config.json", f"with a broken graph ({e})") from None
     return config, static

@@ -1,0 +1,168 @@
+"""Several processes, one sweep (issue 28): ``--distributed`` and where its settings come from.
+
+JAX's multi-controller model: every process runs the same command, sees its
+own devices, and ``jax.devices()`` spans all of them once
+``jax.distributed.initialize`` has connected the processes to process 0's
+coordinator.  The engine's placement (``engine/placement.py``) shards the
+agent axis over that global mesh, so nothing else changes; process 0 writes
+the results.
+
+Settings, first found wins: the command line (``--coordinator HOST:PORT
+--num-processes N --process-id I``), then ``JAX_COORDINATOR_ADDRESS``,
+``JAX_NUM_PROCESSES``, ``JAX_PROCESS_ID`` (``jax.distributed.initialize``
+reads only the first of those itself), and with none of them JAX's own
+cluster detection (SLURM, Open MPI, Kubernetes-style environments).  On CPUs
+the processes exchange arrays through gloo collectives.
+
+With explicit settings the processes first meet on the coordinator's port
+(:func:`rendezvous`): JAX's own client ends a process with a fatal C++ log
+when a partner never registers, so the engine finds that out itself and says
+it in one line.  A process that dies *during* a run still takes the others
+down through JAX's heartbeat (after ``SLES_DISTRIBUTED_TIMEOUT`` seconds),
+with JAX's message, not ours.
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import socket
+import time
+
+import jax
+import numpy as np
+
+from sles_jax.engine.config import ConfigError
+
+ENV = {"coordinator": "JAX_COORDINATOR_ADDRESS", "num_processes": "JAX_NUM_PROCESSES", "process_id": "JAX_PROCESS_ID"}
+TIMEOUT_S = 120  # how long a process waits for the others to join, and a lost one's heartbeat
+# (SLES_DISTRIBUTED_TIMEOUT=SECONDS overrides)
+
+
+def settings(coordinator=None, num_processes=None, process_id=None) -> dict:
+    """The coordinator address, process count and id from the arguments or :data:`ENV`; an empty dict where
+    none is given (JAX's cluster detection decides).  A partial or malformed set is a ``ConfigError``."""
+    given = {"coordinator": coordinator, "num_processes": num_processes, "process_id": process_id}
+    for key, var in ENV.items():
+        if given[key] is None and os.environ.get(var, "") != "":
+            given[key] = os.environ[var]
+    if all(v is None for v in given.values()):
+        return {}
+    missing = [f"--{k.replace('_', '-')} ({ENV[k]})" for k, v in given.items() if v is None]
+    if missing:
+        raise ConfigError(f"--distributed needs a coordinator, a process count and a process id together; "
+                          f"missing: {', '.join(missing)}")
+    address = str(given["coordinator"])
+    if not re.fullmatch(r"[^\s:]+:\d{1,5}", address):
+        raise ConfigError(f"invalid coordinator {address!r}: must be HOST:PORT")
+    count, index = _whole(given["num_processes"], "process count"), _whole(given["process_id"], "process id")
+    if count < 1 or not 0 <= index < count:
+        raise ConfigError(f"invalid process id {index} of {count} processes: must be in [0, {count - 1}]")
+    return {"coordinator_address": address, "num_processes": count, "process_id": index}
+
+
+def _whole(value, what: str) -> int:
+    text = str(value).strip()
+    if not text.isdigit():
+        raise ConfigError(f"invalid {what} {value!r}: must be a whole number")
+    return int(text)
+
+
+def initialize(coordinator=None, num_processes=None, process_id=None, timeout_s: int | None = None) -> None:
+    """Join the other processes (see the module docstring); a process that cannot is a one-line
+    ``ConfigError`` after at most ``timeout_s`` seconds, not a hang."""
+    kwargs = settings(coordinator, num_processes, process_id)
+    if timeout_s is None:
+        timeout_s = _whole(os.environ.get("SLES_DISTRIBUTED_TIMEOUT", TIMEOUT_S), "SLES_DISTRIBUTED_TIMEOUT")
+    if jax.distributed.is_initialized():
+        return
+    if kwargs:
+        rendezvous(kwargs["coordinator_address"], kwargs["num_processes"], kwargs["process_id"], timeout_s)
+    try:
+        jax.config.update("jax_cpu_collectives_implementation", "gloo")
+        jax.distributed.initialize(**kwargs, initialization_timeout=timeout_s, heartbeat_timeout_seconds=timeout_s)
+    except (RuntimeError, ValueError) as e:
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        where = f" (process {kwargs['process_id']} of {kwargs['num_processes']} at {kwargs['coordinator_address']})" \
+            if kwargs else ""
+        raise ConfigError(f"could not join the other processes{where}: {first[:200]}") from None
+
+
+def rendezvous(address: str, count: int, index: int, timeout_s: float) -> None:
+    """Every process reaches process 0 at ``address`` within ``timeout_s`` seconds, or a ``ConfigError`` names
+    who is missing.  Process 0 listens there until the others have said their ids and closes before JAX's
+    coordinator takes the port; the others retry until it answers."""
+    host, port = address.rsplit(":", 1)
+    deadline = time.monotonic() + timeout_s
+    if index == 0:
+        _gather(socket.create_server((host, int(port))), count, deadline, address, timeout_s)
+        return
+    while True:
+        try:
+            with socket.create_connection((host, int(port)), timeout=max(deadline - time.monotonic(), 0.1)) as c:
+                c.sendall(f"{index}\n".encode())
+                if c.recv(16) == b"go":
+                    return
+        except OSError:
+            pass
+        if time.monotonic() > deadline:
+            raise ConfigError(f"could not join the other processes (process {index} of {count} at {address}): "
+                              f"process 0 did not answer within {timeout_s:g} s")
+        time.sleep(0.2)
+
+
+def _gather(server, count: int, deadline: float, address: str, timeout_s: float) -> None:
+    peers: dict = {}
+    with server:
+        while len(peers) < count - 1:
+            server.settimeout(max(deadline - time.monotonic(), 0.01))
+            try:
+                conn, _ = server.accept()
+                conn.settimeout(5)
+                text = conn.recv(16).decode().strip()
+            except (socket.timeout, OSError, UnicodeDecodeError):
+                if time.monotonic() < deadline:
+                    continue
+                missing = sorted(set(range(1, count)) - set(peers))
+                for c in peers.values():
+                    c.close()
+                raise ConfigError(f"could not join the other processes (process 0 of {count} at {address}): "
+                                  f"process(es) {', '.join(map(str, missing))} did not come within {timeout_s:g} s"
+                                  ) from None
+            if not text.isdigit() or not 0 < int(text) < count or int(text) in peers:
+                conn.close()
+                for c in peers.values():
+                    c.close()
+                raise ConfigError(f"could not join the other processes (process 0 of {count} at {address}): "
+                                  f"a process said it is {text!r} (ids must be 1..{count - 1}, each once)")
+            peers[int(text)] = conn
+        for conn in peers.values():  # each partner closes first, so the port is free for JAX's coordinator
+            conn.sendall(b"go")
+            conn.recv(16)
+            conn.close()
+
+
+@contextlib.contextmanager
+def partners_lost():
+    """With several processes, a collective that fails because another process stopped or never came (gloo's
+    or the coordinator's timeout) is a one-line ``ConfigError`` instead of XLA's traceback."""
+    try:
+        yield
+    except jax.errors.JaxRuntimeError as e:
+        if jax.process_count() == 1:
+            raise
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise ConfigError(f"process {jax.process_index()} of {jax.process_count()} lost the others (one stopped, "
+                          f"or they run different commands): {first[:200]}") from None
+
+
+def agree(*flags: bool) -> tuple[bool, ...]:
+    """Each flag true on every process where it is true on any: a stop (a signal reached one process) or a
+    checkpoint that is due (each process has its own clock) happens on all of them at the same chunk, as the
+    collectives inside need.  One process: the flags as they are."""
+    if jax.process_count() == 1:
+        return tuple(bool(f) for f in flags)
+    from jax.experimental import multihost_utils
+
+    gathered = np.asarray(multihost_utils.process_allgather(np.asarray(flags, np.int32)))
+    return tuple(bool(x) for x in gathered.reshape(-1, len(flags)).any(axis=0))

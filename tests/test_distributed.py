@@ -80,6 +80,10 @@ def test_a_signal_to_one_process_stops_both_at_one_checkpoint_and_they_resume(tm
     codes = [p.wait(timeout=300) for p in procs]
     assert codes == [130, 130], [p.stderr.read() for p in procs]
     assert not (run / "summary.csv").exists()
+    alone = launch(["--resume", str(run), "--no-progress"], devices=2)
+    _, err = alone.communicate(timeout=120)
+    assert alone.returncode == 2
+    assert_one_line_error(err, "ran in 2 process(es): resume it in as many (this is 1;")
     port = free_port()
     again = [launch(["--resume", str(run), "--no-progress", *dist(i, port)], devices=1) for i in range(2)]
     for p in (one, *again):

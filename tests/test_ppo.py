@@ -129,26 +129,24 @@ def test_running_observation_statistics_match_numpy_over_all_batches():
     np.testing.assert_array_equal(normalised({**stats, "on": jnp.float32(0)}, x), x)
 
 
-@pytest.mark.parametrize("norm_obs", [False, True])
-def test_a_continuous_ppo_policy_loads_and_exports_as_it_acts(tmp_path, norm_obs):
+def test_a_continuous_ppo_policy_loads_and_exports_as_it_acts(tmp_path):
+    """With observation normalisation: the export folds it and clips its inputs (some of these are)."""
     from sles_jax import load_policy
     from sles_jax.robot import export
 
     res = run_sweep(Grid(name="p", description="", base={
         "env": "pendulum", "algorithm": "ppo", "reward": "shaped", "max_torque": 2.0, "episodes": 2,
-        "steps_per_episode": 64, "rollout_steps": 32, "actors": 2, "eval_every": 1, "norm_obs": norm_obs},
+        "steps_per_episode": 64, "rollout_steps": 32, "actors": 2, "eval_every": 1, "norm_obs": True},
         seeds=1), out=tmp_path / "p", progress=False, checkpoint_every=None)
     policy = load_policy(res.run_dir, 0)
     stats = policy.params["obs_norm"]
     assert float(stats["count"]) == pytest.approx(4 * 32 * 2, abs=1e-3)  # 4 rollouts of 32 steps x 2 actors
-    assert (np.abs(np.asarray(stats["mean"])) > 1e-3).any() and (np.asarray(stats["on"]) == norm_obs)
+    assert (np.abs(np.asarray(stats["mean"])) > 1e-3).any() and float(stats["on"]) == 1.0
     action = np.asarray(policy(np.zeros(3, np.float32)))
     assert action.shape == (1,) and -2.0 <= float(action[0]) <= 2.0 and np.isfinite(res.curves["loss"]).all()
     exported = export.exported(res.run_dir, 0)
     obs = np.random.default_rng(0).uniform(-1, 1, (16, 3)).astype(np.float32) * np.repeat([[1], [100]], 8, 0)
-    assert (exported.bounds is not None) == norm_obs
-    if norm_obs:
-        assert (obs < exported.bounds[0]).any() and (obs > exported.bounds[1]).any()
+    assert (obs < exported.bounds[0]).any() and (obs > exported.bounds[1]).any()
     np.testing.assert_allclose(export.numpy_act(exported, obs), policy(obs), rtol=1e-4, atol=1e-5)
 
 

@@ -127,7 +127,8 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
             "command": sys.argv if progress else None, "started": datetime.now().isoformat(timespec="seconds"),
             "device": results.device_description(), "versions": results.versions(),
             "tensorboard": tensorboard, "graphs": [{"static": vars(s), "agents": idx} for s, idx, _ in groups],
-            "devices": placement.count, "determinism": codegen.mode(), "fuse": fuse,
+            "devices": placement.count, "processes": jax.process_count(), "determinism": codegen.mode(),
+            "fuse": fuse,
             "batches": batches,
             "agents": [c.to_dict() for c in resolved]}
     if picked is not None:
@@ -203,6 +204,10 @@ def resume_sweep(run_dir: str | Path, *, progress: bool = True,
         groups = [(static_of(g), idx, group) for g, (_, idx, group) in zip(meta["graphs"], groups)]
     # the devices it started on, so its checkpoints' padded agent axis reads back (runs from before the
     # engine made a CPU device per core used one CPU device)
+    started = meta.get("processes", 1)
+    if started != jax.process_count():
+        raise ConfigError(f"{str(run_dir)!r} ran in {started} process(es): resume it in as many "
+                          f"(this is {jax.process_count()}; --distributed starts more)")
     cpu = jax.devices()[0].platform == "cpu"
     placement = Placement(jax.devices()[:meta.get("devices", 1 if cpu else len(jax.devices()))])
     graphs = [runner.prepare(g, static, indices, group, placement)

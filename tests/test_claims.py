@@ -171,3 +171,23 @@ def test_table_3_3_names_every_candidate_tied_at_the_top():
                    "| undecided |")
     tests[0].b = 0.9
     assert report.table_3_3([claims.ClaimResult(cell, "undecided", tests)])[2].endswith("| DDQN, PPROP | undecided |")
+
+
+def test_interval_coverage_at_five_seeds_t_holds_and_the_percentile_bootstrap_falls_short():
+    """Issue 30's coverage check on synthetic data with a known mean (0): 4 000 samples of 5 units, normal and
+    a skewed 0/1 mixture (success with probability 0.3, centred).  For normal units a t interval covers
+    >= 93 % (0.957 here); the percentile bootstrap the report uses today covers 0.850 (its width is about
+    sqrt((n-1)/n) z / t(n-1) = 0.63 of the t interval's) -- the check fails an interval that is too narrow,
+    as it must.  For the 0/1 units neither reaches 93 % at 5 units (t 0.83, bootstrap 0.80): success rates
+    over 5 seeds need another interval (a binomial one) or more seeds."""
+    rng_draws = {"normal": None,
+                 "skewed": lambda r, shape: (r.random(shape) < 0.3).astype(np.float64) - 0.3}
+    for name, draw in rng_draws.items():
+        t = stats.coverage(lambda v, r: stats.t_bounds(v), 5, 4000, seed=1, draw=draw)
+        boot = stats.coverage(lambda v, r: stats.percentile_bounds(v, r, n_boot=1000), 5, 4000, seed=1, draw=draw)
+        if name == "normal":
+            assert 0.93 <= t <= 0.97, t
+        assert boot < 0.90, (name, boot)
+    narrow = stats.coverage(lambda v, r: (v.mean(-1) - 0.5 * v.std(-1, ddof=1), v.mean(-1) + 0.5 * v.std(-1, ddof=1)),
+                            5, 4000, seed=2)
+    assert narrow < 0.93

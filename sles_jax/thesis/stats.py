@@ -104,6 +104,37 @@ def interval(a: Sample, b: Sample | None, rng: np.random.Generator, n_boot: int 
     return Interval(float(value), float(low), float(high), pair)
 
 
+def t_bounds(values: np.ndarray, level: float = LEVEL) -> tuple[np.ndarray, np.ndarray]:
+    """Student-t interval of the mean over the last axis: ``mean +- t(1 - a/2, n - 1) s / sqrt(n)``."""
+    from scipy import stats as scipy_stats  # a dependency of jax
+
+    v = np.asarray(values, np.float64)
+    n = v.shape[-1]
+    half = scipy_stats.t.ppf(0.5 + level / 2, n - 1) * v.std(axis=-1, ddof=1) / np.sqrt(n)
+    return v.mean(axis=-1) - half, v.mean(axis=-1) + half
+
+
+def percentile_bounds(values: np.ndarray, rng: np.random.Generator, n_boot: int = N_BOOT,
+                      level: float = LEVEL) -> tuple[np.ndarray, np.ndarray]:
+    """The percentile bootstrap interval of the mean over the last axis (what :func:`interval` gives a mean)."""
+    v = np.asarray(values, np.float64)
+    idx = rng.integers(0, v.shape[-1], size=(*v.shape[:-1], n_boot, v.shape[-1]))
+    boot = np.take_along_axis(v[..., None, :], idx, axis=-1).mean(axis=-1)
+    tail = 100 * (1 - level) / 2
+    low, high = np.percentile(boot, [tail, 100 - tail], axis=-1)
+    return low, high
+
+
+def coverage(bounds: Callable, n: int, trials: int, seed: int, draw=None) -> float:
+    """The share of ``trials`` synthetic samples of ``n`` units whose interval ``bounds(values [trials, n],
+    rng) -> (low, high)`` holds the true mean; ``draw(rng, shape)`` makes the units (default: standard
+    normal, mean 0) and must have mean 0."""
+    rng = np.random.default_rng(seed)
+    values = (draw or (lambda r, shape: r.standard_normal(shape)))(rng, (trials, n))
+    low, high = bounds(values, rng)
+    return float(np.mean((low <= 0.0) & (0.0 <= high)))
+
+
 def verdict(iv: Interval, relation: str, threshold: float = 0.0, margin: float = 0.0) -> str:
     """agrees / disagrees / undecided: where the interval lies against the thesis's ``relation``."""
     lo, hi = iv.low, iv.high

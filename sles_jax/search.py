@@ -14,7 +14,7 @@ import dataclasses
 import sys
 
 import sweeps
-from sles_jax.engine import cli, codegen, search as engine
+from sles_jax.engine import cli, codegen, distributed, search as engine
 from sles_jax.engine.config import ConfigError, parse_set
 from sles_jax.engine.space import SCORES, Space, parse_dim
 from sles_jax.thesis import lineage
@@ -65,12 +65,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fast-nondeterministic", action="store_true",
                    help="on a GPU, let XLA use its faster nondeterministic scatters and reductions")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    distributed.add_arguments(p)
     return p
 
 
 def _main(argv) -> int:
     args = build_parser().parse_args(argv)
     codegen.configure(deterministic=not args.fast_nondeterministic)
+    distributed.from_arguments(args)
     if args.list:
         for name in sweeps.names():
             if (space := sweeps.space(name)) is not None:
@@ -88,10 +90,11 @@ def _main(argv) -> int:
         raise ConfigError(f"grid {args.grid!r} declares no search space (SPACE in sweeps/{args.grid}.py): "
                           "give one with --space KEY=SPEC")
     overrides = dict(parse_set(item) for item in args.set)
-    run_search(grid, space, overrides=overrides, out=args.out, progress=not args.no_progress,
-               method=args.method, agents=args.agents, budget=args.budget, seed=args.seed,
-               interval=args.interval, quantile=args.quantile, resample=args.resample, eta=args.eta,
-               rungs=args.rungs, replace=args.replace, retests=args.retests)
+    with distributed.partners_lost():
+        run_search(grid, space, overrides=overrides, out=args.out, progress=not args.no_progress,
+                   method=args.method, agents=args.agents, budget=args.budget, seed=args.seed,
+                   interval=args.interval, quantile=args.quantile, resample=args.resample, eta=args.eta,
+                   rungs=args.rungs, replace=args.replace, retests=args.retests)
     return 0
 
 

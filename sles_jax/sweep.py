@@ -44,13 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "-1: only when interrupted, as Ctrl-C and SIGTERM always save one)")
     p.add_argument("--tensorboard", action="store_true",
                    help="also write the live progress as TensorBoard event files in RUN_DIR/tensorboard/")
-    p.add_argument("--distributed", action="store_true",
-                   help="several processes, one sweep: run the same command in every process (each host); "
-                        "settings from the three flags below, else JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES, "
-                        "JAX_PROCESS_ID, else JAX's cluster detection (SLURM, Open MPI)")
-    p.add_argument("--coordinator", metavar="HOST:PORT", help="with --distributed: process 0's address")
-    p.add_argument("--num-processes", metavar="N", help="with --distributed: how many processes")
-    p.add_argument("--process-id", metavar="I", help="with --distributed: this process's index (0 writes)")
+    distributed.add_arguments(p)
     fusing = p.add_mutually_exclusive_group()
     fusing.add_argument("--fuse", dest="fuse", action="store_true", default=None,
                         help="run the grid's graphs as one executable (the CPU's default)")
@@ -75,10 +69,7 @@ def _main(argv) -> int:
     args = build_parser().parse_args(argv)
     if not args.resume:  # a resumed run keeps the determinism it started with (resume_sweep)
         codegen.configure(deterministic=not args.fast_nondeterministic)
-    if args.distributed:
-        distributed.initialize(args.coordinator, args.num_processes, args.process_id)
-    elif args.coordinator or args.num_processes or args.process_id:
-        raise ConfigError("--coordinator, --num-processes and --process-id need --distributed")
+    distributed.from_arguments(args)
     every = None if args.checkpoint_every < 0 else args.checkpoint_every
     if args.resume:
         if (args.grid or args.set or args.seeds or args.out or args.fast_nondeterministic or args.fuse is not None

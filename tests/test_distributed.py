@@ -61,6 +61,32 @@ def test_two_processes_give_what_one_process_gives(tmp_path):
 
 
 @pytest.mark.slow
+def test_pbt_across_two_processes_exchanges_what_one_process_would(tmp_path):
+    """The population's exchange is a collective over the global agent axis: the lineage (every copy and
+    perturbation) and the re-tested scores of 2 processes x 1 device are those of 1 process x 2 devices."""
+    search = ["--grid", "search_pendulum_ddpg", "--method", "pbt", "--agents", "4", "--interval", "1",
+              "--set", "episodes=3", "--set", "steps_per_episode=48", "--set", "warmup_steps=16", "--set", "eval_every=1",
+              "--no-progress"]
+
+    def run(args, devices):
+        env = {**os.environ, "SLES_CPU_DEVICES": str(devices), "PYTHONPATH": str(ROOT)}
+        return subprocess.Popen([sys.executable, "-m", "sles_jax.search", *search, *args], cwd=ROOT, env=env,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+    port = free_port()
+    procs = [run(["--out", str(tmp_path / "one")], 2)] + [
+        run(["--out", str(tmp_path / "two"), "--distributed", "--coordinator", f"127.0.0.1:{port}",
+             "--num-processes", "2", "--process-id", str(i)], 1) for i in range(2)]
+    for p in procs:
+        assert p.wait(timeout=300) == 0, p.stderr.read()
+    assert (tmp_path / "one" / "lineage.csv").read_text() == (tmp_path / "two" / "lineage.csv").read_text()
+    timing = {"compile_s", "wall_time_s"}
+    one, two = summary(tmp_path / "one"), summary(tmp_path / "two")
+    assert [{k: v for k, v in r.items() if k not in timing} for r in one] == \
+        [{k: v for k, v in r.items() if k not in timing} for r in two]
+
+
+@pytest.mark.slow
 def test_a_signal_to_one_process_stops_both_at_one_checkpoint_and_they_resume(tmp_path):
     """SIGTERM reaches process 1 only: both stop after the same chunk with one checkpoint (exit 130), both
     resume from it, and the results are those of an uninterrupted one-process run."""

@@ -39,6 +39,25 @@ TIMEOUT_S = 120  # how long a process waits for the others to join, and a lost o
 # (SLES_DISTRIBUTED_TIMEOUT=SECONDS overrides)
 
 
+def add_arguments(p) -> None:
+    """``--distributed`` and its three settings on a command line's parser (the sweep's and the search's)."""
+    p.add_argument("--distributed", action="store_true",
+                   help="several processes, one run: the same command in every process (each host); settings "
+                        "from the three flags below, else JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES, "
+                        "JAX_PROCESS_ID, else JAX's cluster detection (SLURM, Open MPI)")
+    p.add_argument("--coordinator", metavar="HOST:PORT", help="with --distributed: process 0's address")
+    p.add_argument("--num-processes", metavar="N", help="with --distributed: how many processes")
+    p.add_argument("--process-id", metavar="I", help="with --distributed: this process's index (0 writes)")
+
+
+def from_arguments(args) -> None:
+    """Join the other processes where ``args`` (of :func:`add_arguments`) say ``--distributed``."""
+    if args.distributed:
+        initialize(args.coordinator, args.num_processes, args.process_id)
+    elif args.coordinator or args.num_processes or args.process_id:
+        raise ConfigError("--coordinator, --num-processes and --process-id need --distributed")
+
+
 def settings(coordinator=None, num_processes=None, process_id=None) -> dict:
     """The coordinator address, process count and id from the arguments or :data:`ENV`; an empty dict where
     none is given (JAX's cluster detection decides).  A partial or malformed set is a ``ConfigError``."""

@@ -293,20 +293,21 @@ def run_search(grid: Grid, space: Space, options: Options = Options(), *, overri
             outs.append(jax.tree.map(np.asarray, placement.get(o)))
             bar.set_postfix_str(f"best interval score {np.nanmax(outs[-1]['score']):.3g}", refresh=False)
             bar.update(1)
-    retest = _retest(graph.train, state, jax.random.fold_in(key, RETEST), options.retests, space.score)
+    retest = _retest(graph.train, state, jax.random.fold_in(key, RETEST), options.retests, space.score, placement)
     train_s = time.perf_counter() - start
     return _write(run_dir, meta, grid, base, static, coder, configs, outs, first_point, state, retest,
                   interval, overrides or {}, compile_count, compile_s, train_s, placement)
 
 
-def _retest(train, state: SearchState, key, rounds: int, score: str) -> np.ndarray:
-    """Every agent's mean over ``rounds`` x eval_episodes greedy episodes from held-out keys."""
+def _retest(train, state: SearchState, key, rounds: int, score: str, placement) -> np.ndarray:
+    """Every agent's mean over ``rounds`` x eval_episodes greedy episodes from held-out keys (gathered from
+    every process's devices)."""
     agents, n = state.carry.agents, state.point.shape[0]
     tests = []
     for r in range(rounds):
         ret, _, solved = train.evaluate(agents._replace(key=jax.random.split(jax.random.fold_in(key, r), n)),
                                         state.hp)
-        tests.append(np.asarray(ret if score == "return" else solved, np.float64).mean(axis=-1))
+        tests.append(np.asarray(placement.get(ret if score == "return" else solved), np.float64).mean(axis=-1))
     return np.mean(tests, axis=0)
 
 

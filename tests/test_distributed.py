@@ -38,29 +38,6 @@ def summary(run_dir: Path) -> list[dict]:
 
 
 @pytest.mark.slow
-def test_two_processes_give_what_one_process_gives(tmp_path):
-    """2 processes x 1 CPU device against 1 process x 2 devices: the same two-device program per agent, so
-    the same numbers; process 0 alone writes the results.  Process 0 is told by the flags, process 1 by the
-    environment variables (both ways the README gives)."""
-    one = launch([*SMALL, "--out", str(tmp_path / "one")], devices=2)
-    port = free_port()
-    flags = ["--distributed", "--coordinator", f"127.0.0.1:{port}", "--num-processes", "2", "--process-id", "0"]
-    env = {"JAX_COORDINATOR_ADDRESS": f"127.0.0.1:{port}", "JAX_NUM_PROCESSES": "2", "JAX_PROCESS_ID": "1"}
-    procs = [launch([*SMALL, "--out", str(tmp_path / "two"), *flags], devices=1),
-             launch([*SMALL, "--out", str(tmp_path / "two"), "--distributed"], devices=1, extra_env=env)]
-    for p in (one, *procs):
-        assert p.wait(timeout=300) == 0, p.stderr.read()
-    ones, twos = summary(tmp_path / "one"), summary(tmp_path / "two")
-    assert len(twos) == 4
-    for a, b in zip(ones, twos):
-        for key in ("seed", "final_return", "best_return", "train_return", "status"):
-            assert a[key] == b[key], (key, a, b)
-        np.testing.assert_allclose(float(a["loss"]), float(b["loss"]), rtol=1e-5)
-    for name in ("config.json", "curves.npz"):
-        assert (tmp_path / "two" / name).exists()
-
-
-@pytest.mark.slow
 def test_pbt_across_two_processes_exchanges_what_one_process_would(tmp_path):
     """The population's exchange is a collective over the global agent axis: the lineage (every copy and
     perturbation) and the re-tested scores of 2 processes x 1 device are those of 1 process x 2 devices."""
@@ -87,9 +64,12 @@ def test_pbt_across_two_processes_exchanges_what_one_process_would(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_signal_to_one_process_stops_both_at_one_checkpoint_and_they_resume(tmp_path):
-    """SIGTERM reaches process 1 only: both stop after the same chunk with one checkpoint (exit 130), both
-    resume from it, and the results are those of an uninterrupted one-process run."""
+def test_two_processes_stop_together_resume_and_give_what_one_process_gives(tmp_path):
+    """2 processes x 1 CPU device (process 0 told by the flags, process 1 by the environment variables: both
+    ways the README gives) against 1 process x 2 devices, the same two-device program per agent.  SIGTERM
+    reaches process 1 only: both stop after the same chunk with one checkpoint (exit 130); a resume in one
+    process is refused in one line; both resume, and the results are the one-process run's (returns exactly,
+    losses within 1e-5), written by process 0."""
     import signal
     import time
 
@@ -98,7 +78,9 @@ def test_a_signal_to_one_process_stops_both_at_one_checkpoint_and_they_resume(tm
     port, run = free_port(), tmp_path / "two"
     dist = lambda i, p: ["--distributed", "--coordinator", f"127.0.0.1:{p}", "--num-processes", "2",
                          "--process-id", str(i)]
-    procs = [launch([*longer, "--out", str(run), *dist(i, port)], devices=1) for i in range(2)]
+    env = {"JAX_COORDINATOR_ADDRESS": f"127.0.0.1:{port}", "JAX_NUM_PROCESSES": "2", "JAX_PROCESS_ID": "1"}
+    procs = [launch([*longer, "--out", str(run), *dist(0, port)], devices=1),
+             launch([*longer, "--out", str(run), "--distributed"], devices=1, extra_env=env)]
     deadline = time.monotonic() + 240
     while not list((run / "checkpoints").glob("[0-9]*")) and time.monotonic() < deadline:
         time.sleep(0.2)
@@ -114,9 +96,13 @@ def test_a_signal_to_one_process_stops_both_at_one_checkpoint_and_they_resume(tm
     again = [launch(["--resume", str(run), "--no-progress", *dist(i, port)], devices=1) for i in range(2)]
     for p in (one, *again):
         assert p.wait(timeout=300) == 0, p.stderr.read()
-    for a, b in zip(summary(tmp_path / "one"), summary(run)):
+    ones, twos = summary(tmp_path / "one"), summary(run)
+    assert len(twos) == 4
+    for a, b in zip(ones, twos):
         for key in ("seed", "final_return", "best_return", "train_return", "status"):
             assert a[key] == b[key], (key, a, b)
+        np.testing.assert_allclose(float(a["loss"]), float(b["loss"]), rtol=1e-5)
+    assert (run / "curves.npz").exists()
 
 
 @pytest.mark.slow

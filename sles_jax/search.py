@@ -13,6 +13,8 @@ import argparse
 import dataclasses
 import sys
 
+import jax
+
 import sweeps
 from sles_jax.engine import cli, codegen, distributed, search as engine
 from sles_jax.engine.config import ConfigError, parse_set
@@ -28,7 +30,8 @@ def run_search(grid, space: Space, *, overrides=None, out=None, progress=True, r
     ``method="pbt", agents=16, budget=40_000, seed=0``); writes the run directory and its figure."""
     result = engine.run_search(grid, space, Options(**options), overrides=overrides, out=out, progress=progress,
                                root=root)
-    lineage.draw(result.run_dir)
+    if jax.process_index() == 0:  # the figure is written where the results are
+        lineage.draw(result.run_dir)
     return result
 
 

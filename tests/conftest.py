@@ -5,11 +5,14 @@ import tempfile
 
 # Tests run on the CPU (CI has no GPU); keep XLA from grabbing every core's threads for tiny graphs.
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
-# The suite's graphs are tiny and mostly compiled, not run: LLVM's optimisations cost more than they save
-# (about 40 % of the CPU time of a compile-bound test). XLA's graph passes are unchanged; code generation may
-# round differently in the last bits, so stored references are compared with tolerances. Subprocesses inherit it.
+# The suite's graphs are small: LLVM's full optimisation (level 3, the default) costs more compile time than it
+# saves. Level 2 compiles about as fast as level 0 (tests/test_fuse.py + test_sweep.py: 101 s against 96 s) and
+# runs about as fast as level 3 (SAC's learning check: 6.1 s against 22.3 s at level 0), so compile-bound and
+# run-bound tests both gain. (Level 1 crashed LLVM's instruction selection on PPO's graph on the AMD EPYC:
+# "Cannot select: X86ISD::SUBV_BROADCAST_LOAD".) XLA's graph passes are unchanged; code generation may round
+# differently in the last bits, so stored references are compared with tolerances. Subprocesses inherit it.
 if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=2").strip()
 # Many tests (and the sweeps they start as subprocesses, which inherit the environment) compile the same
 # small graphs: one XLA compilation cache for the session compiles each once.  Fresh per session.
 if "JAX_COMPILATION_CACHE_DIR" not in os.environ:

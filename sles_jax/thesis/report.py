@@ -61,13 +61,24 @@ def _run_family(name: str) -> str:
     return name.split("_")[0] if name.startswith(("bitflip", "pendulum")) else name
 
 
+def _copied_or_drawn(run_dir: Path, figs: Path, names: tuple, draw) -> list[str]:
+    """The figures a run drew when it finished (the OU study's, the rover's greedy trajectories: seconds each),
+    copied; drawn afresh where the run directory lacks one."""
+    if all((run_dir / name).is_file() for name in names):
+        for name in names:
+            shutil.copyfile(run_dir / name, figs / name)
+        return list(names)
+    return [p.name for p in draw()]
+
+
 def draw_figures(out: Path, runs: dict[str, RunData]) -> list[str]:
     """Every figure the runs allow, into ``out/figures``; returns the files written."""
     figs = out / "figures"
     figs.mkdir(exist_ok=True)
     written = []
     if "ou_params" in runs:
-        written += [p.name for p in figures.draw(runs["ou_params"].dir, figs)]
+        written += _copied_or_drawn(runs["ou_params"].dir, figs, ("fig_3_2_ou.png", "fig_3_3_oua.png"),
+                                    lambda: figures.draw(runs["ou_params"].dir, figs))
     for name, number in (("bitflip_nonshaped", "3_4"), ("bitflip_shaped", "3_6")):
         if name in runs:
             reward = name.split("_")[1]
@@ -86,7 +97,8 @@ def draw_figures(out: Path, runs: dict[str, RunData]) -> list[str]:
             written.append(plots.curve_figure(run.meta, run.curves, "eval_return",
                                               plots.value_label(run.meta, "eval_return"), figs / file).name)
     if "rover" in runs:
-        written += [p.name for p in figures.rover_figures_of(runs["rover"].dir, runs["rover"].meta, figs)]
+        written += _copied_or_drawn(runs["rover"].dir, figs, ("fig_4_18_trajectory.png", "fig_4_19_reward_map.png"),
+                                    lambda: figures.rover_figures_of(runs["rover"].dir, runs["rover"].meta, figs))
     elif written:
         written.append(rover_figures.draw_reward_maps(figs / "fig_4_19_reward_map.png").name)
     return written

@@ -85,8 +85,8 @@ def greedy_trajectory(policy, agent: str, backend: str, steps: int, seed: int = 
     """Poses, hybrid return and whether it charged, of one greedy episode of ``policy`` (a ``load_policy``
     callable) from the reset of ``seed`` or from ``pose``."""
     params = rover.default_params(agent, backend, slip=policy.config.rover_slip)
-    state, obs = (rover.reset(params, jax.random.PRNGKey(seed)) if pose is None else
-                  rover.reset_to(params, jnp.asarray(pose, jnp.float32)))
+    state, obs = (jax.jit(lambda key: rover.reset(params, key))(jax.random.PRNGKey(seed)) if pose is None else
+                  rover.reset_to(params, jnp.asarray(pose, jnp.float32)))  # jitted: the curriculum's draw is a loop
     step = jax.jit(lambda s, a: rover.step(params, s, a, None))
     poses, total, charged = [np.asarray(state.pose)], 0.0, False
     for _ in range(steps):

@@ -51,31 +51,70 @@ def test_pairing_uses_the_same_seeds_for_both_arms():
     assert not iv.paired and iv.low < 0 < iv.high
 
 
-def test_bootstrap_interval_of_a_mean_matches_numpy_and_is_reproducible():
+def test_interval_of_a_mean_is_students_t_and_is_reproducible():
+    """For a mean the bootstrap standard error times sqrt(k / (k - 1)) is s / sqrt(k): the interval is the
+    textbook t interval (to the bootstrap's noise at 4 000 draws, about 1 %)."""
+    from scipy import stats as scipy_stats
+
     v = np.array([1.0, 2.0, 4.0, 8.0, 16.0])
     s = stats.mean_sample(v, ("seed", tuple(range(5))))
     first, again = (stats.interval(s, None, stats.rng_for("x")) for _ in range(2))
-    assert first == again and first.value == pytest.approx(6.2)
-    rng = np.random.default_rng(0)
-    means = v[rng.integers(0, 5, size=(20000, 5))].mean(axis=1)
-    assert first.low == pytest.approx(np.percentile(means, 2.5), abs=0.15)
-    assert first.high == pytest.approx(np.percentile(means, 97.5), abs=0.3)
+    assert first == again and first.value == pytest.approx(6.2) and first.df == 4
+    half = scipy_stats.t.ppf(0.975, 4) * v.std(ddof=1) / np.sqrt(5)  # 7.26
+    assert (first.high - first.low) / 2 == pytest.approx(half, rel=0.03)
+    assert (first.high + first.low) / 2 == pytest.approx(6.2)
     assert not np.array_equal(s.draw(stats.rng_for("x"), 50), s.draw(stats.rng_for("y"), 50))  # other claim, draws
 
 
-def test_protocol_statistic_by_hand():
+def test_zero_spread_in_five_zero_one_units_is_not_certainty():
+    """Five seeds that never reach the goal: the Jeffreys floor sqrt(p (1 - p) / 5), p = 0.5 / 6, gives the
+    interval +- 2.776 * 0.1236; values that vary, or equal values strictly inside (0, 1), get no floor."""
+    iv = stats.interval(stats.mean_sample(np.zeros(5), ("seed", tuple(range(5))), proportion=True), None,
+                        stats.rng_for("z"))
+    p = 0.5 / 6
+    assert iv.se == pytest.approx(np.sqrt(p * (1 - p) / 5)) and iv.high == pytest.approx(2.7764 * 0.12359, rel=1e-3)
+    assert stats.jeffreys_floor(np.full(5, 0.4)) == 0 and stats.jeffreys_floor(np.array([0, 1, 0, 0, 0.0])) == 0
+    assert stats.mean_sample(np.zeros(5), ("seed",)).floor == 0  # not a proportion: no floor
+
+
+def test_protocol_outcome_by_hand():
     # n=1: both attempts solve; n=2: one does; n=3: none -> the protocol stops after n=3 (its attempts count)
     success = np.array([[[True, True], [False, True], [False, False], [True, True]]])
-    idx = np.broadcast_to(np.arange(2), (1, 4, 2))
-    assert stats.protocol_statistic(success, idx, "success_rate")[0] == pytest.approx(3 / 6)
-    assert stats.protocol_statistic(success, idx, "max_n")[0] == 2
+    assert stats.protocol_outcome(success[:, None], "success_rate")[0] == pytest.approx(3 / 6)
+    assert stats.protocol_outcome(success[:, None], "max_n")[0] == 2
     assert sequential_outcome({n + 1: list(s) for n, s in enumerate(success[0])}) == [1, 2, 3]
-    # resampling attempt 0 of every n: n=1 solves, n=2 does not -> stop after n=2, 1 success in 2 attempts
-    zeros = np.zeros((1, 4, 2), int)
-    assert stats.protocol_statistic(success, zeros, "success_rate")[0] == pytest.approx(2 / 4)
-    assert stats.protocol_statistic(success, zeros, "max_n")[0] == 1
+    # attempt 0 alone: n=1 solves, n=2 does not -> stop after n=2, 1 success in 2 attempts
+    assert stats.protocol_outcome(success[:, None, :, :1], "success_rate")[0] == pytest.approx(2 / 4)
+    assert stats.protocol_outcome(success[:, None, :, :1], "max_n")[0] == 1
     # a cell that solves everything reaches the cap: success 1, max n = N
-    assert stats.protocol_statistic(np.ones((1, 4, 2), bool), idx, "max_n")[0] == 4
+    assert stats.protocol_outcome(np.ones((1, 1, 4, 2), bool), "max_n")[0] == 4
+
+
+def test_the_largest_solved_n_has_an_interval_on_both_sides():
+    """Every attempt solves n <= 3 and none solves n = 4: resampling attempts could never exceed 3 (the old
+    bootstrap's ceiling); redrawn outcomes at the smoothed rate 0.5 / 6 solve n = 4 in about 35 % of draws."""
+    success = np.zeros((1, 6, 5), bool)
+    success[:, :3] = True
+    sample = stats.protocol_sample(success, "max_n", ("attempt",), "")
+    iv = stats.interval(sample, None, stats.rng_for("m"))
+    assert sample.point() == 3 and iv.low < 3 < iv.high
+    draws = sample.stat(sample.draw(stats.rng_for("m"), 4000))
+    assert 0.30 < np.mean(draws > 3) < 0.40 and np.mean(draws < 3) < 0.01
+    assert sample.less(0).k == 4 and stats.paired(sample.less(2), sample.less(2))
+
+
+def test_p_values_decide_as_the_interval_does_and_holm_by_hand():
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        v, se = rng.normal(0, 2), rng.uniform(0.1, 2)
+        half = 2.7764451 * se
+        iv = stats.Interval(v, v - half, v + half, False, se, 4)
+        for relation, margin in ((">", 0.0), ("<", 0.0), ("~", 1.5)):
+            p_agree, p_disagree = stats.p_values(iv, relation, 0.3, margin)
+            verdict = stats.verdict(iv, relation, 0.3, margin)
+            assert (verdict == "agrees") == (p_agree < 0.025) and (verdict == "disagrees") == (p_disagree < 0.025)
+    # m = 4: sorted 0.01, 0.02, 0.03, 0.5 -> 4 x 0.01, 3 x 0.02, max(0.06, 2 x 0.03), 0.5
+    assert stats.holm([0.03, 0.5, 0.01, 0.02]) == pytest.approx([0.06, 0.5, 0.04, 0.06])
 
 
 # ---------------------------------------------------------------------------------------------- claims
@@ -88,10 +127,13 @@ def normalise(text: str) -> str:
     return re.sub(r"\s+([.,;:)])", r"\1", re.sub(r"\(\s+", "(", " ".join(text.split())))
 
 
-def test_there_are_at_least_25_claims_each_with_its_words_section_and_test():
-    assert len(claims.CLAIMS) >= 25 and len({c.id for c in claims.CLAIMS}) == len(claims.CLAIMS)
+def test_there_are_at_least_57_claims_each_with_its_words_section_test_and_kind():
+    assert len(claims.CLAIMS) >= 57 and len({c.id for c in claims.CLAIMS}) == len(claims.CLAIMS)
     for c in claims.CLAIMS:
-        assert c.quote and c.section and c.figure and c.reading and c.runs and c.tests, c.id
+        assert c.quote and c.section and c.figure and c.reading and c.runs and c.tests and c.kind in claims.KINDS, c.id
+    kinds = {k: [c.id for c in claims.CLAIMS if c.kind == k] for k in claims.KINDS}
+    assert set(kinds[claims.SANITY]) == {"ou_abrupt", "ou_fine", "ou_entire", "oua_decreases", "time_batch"}
+    assert set(kinds[claims.OURS]) == {"oua_feedback_late_rise", "oua_overrun_late_rise"}
 
 
 @pytest.mark.skipif(not THESIS.is_file(), reason="the thesis text is not on this machine")
@@ -112,12 +154,12 @@ def test_every_claim_agrees_in_the_thesis_world(worlds):
 
 def _mutated(claim):
     """The claim with every predicate reversed: directions flipped, 'similar' moved off its value, the table's
-    pick replaced by another candidate."""
+    pick replaced by another candidate that must beat the others outright."""
     tests = []
     for t in claim.tests:
-        if isinstance(t, claims.Best):
+        if isinstance(t, claims.Best):  # another pick, which must beat the rest outright
             other = dict(t.expected, replay="expr" if t.expected.get("replay") == "pprop" else "pprop")
-            tests.append(dataclasses.replace(t, expected=other))
+            tests.append(dataclasses.replace(t, expected=other, noninferior=0.0))
         elif t.relation == "~":
             tests.append(dataclasses.replace(t, threshold=t.threshold + 10 * t.margin))
         else:
@@ -173,21 +215,69 @@ def test_table_3_3_names_every_candidate_tied_at_the_top():
     assert report.table_3_3([claims.ClaimResult(cell, "undecided", tests)])[2].endswith("| DDQN, PPROP | undecided |")
 
 
-def test_interval_coverage_at_five_seeds_t_holds_and_the_percentile_bootstrap_falls_short():
-    """Issue 30's coverage check on synthetic data with a known mean (0): 4 000 samples of 5 units, normal and
-    a skewed 0/1 mixture (success with probability 0.3, centred).  For normal units a t interval covers
-    >= 93 % (0.957 here); the percentile bootstrap the report uses today covers 0.850 (its width is about
-    sqrt((n-1)/n) z / t(n-1) = 0.63 of the t interval's) -- the check fails an interval that is too narrow,
-    as it must.  For the 0/1 units neither reaches 93 % at 5 units (t 0.83, bootstrap 0.80): success rates
-    over 5 seeds need another interval (a binomial one) or more seeds."""
-    rng_draws = {"normal": None,
-                 "skewed": lambda r, shape: (r.random(shape) < 0.3).astype(np.float64) - 0.3}
-    for name, draw in rng_draws.items():
-        t = stats.coverage(lambda v, r: stats.t_bounds(v), 5, 4000, seed=1, draw=draw)
-        boot = stats.coverage(lambda v, r: stats.percentile_bounds(v, r, n_boot=1000), 5, 4000, seed=1, draw=draw)
-        if name == "normal":
-            assert 0.93 <= t <= 0.97, t
-        assert boot < 0.90, (name, boot)
+def _coverage_of(make, truth, trials, seed):
+    """The share of ``trials`` samples ``make(rng)`` whose report interval holds ``truth``."""
+    rng = np.random.default_rng(seed)
+    hits = 0
+    for _ in range(trials):
+        iv = stats.interval(make(rng), None, rng, n_boot=1000)
+        hits += iv.low <= truth <= iv.high
+    return hits / trials
+
+
+def test_interval_coverage_at_five_units_holds_and_a_narrow_interval_fails():
+    """Issue 30's coverage check on synthetic data with known answers, 5 units as the quick report has.
+    Measured (more trials than here): normal means 0.955; 0/1 units with the Jeffreys floor 0.94-1.00 for
+    p = 0.05 .. 0.95; the bit-flip protocol on a logistic success curve (p_n = 1 / (1 + e^(n - 4)), n = 1..8,
+    5 attempts) 0.96 (success rate) and 0.99 (largest n), on a flat p = 0.5 0.93 / 0.94.  Known short: a
+    lognormal mean covers 0.82 at 5 units (heavy skew needs more seeds).  The percentile bootstrap the report
+    used before covers 0.850 of normal means -- the check fails an interval that is too narrow, as it must."""
+    seeds = ("seed", tuple(range(5)))
+    normal = _coverage_of(lambda r: stats.mean_sample(r.standard_normal(5), seeds), 0.0, 1500, seed=1)
+    assert 0.93 <= normal <= 0.97, normal
+    for p in (0.1, 0.5, 0.9):
+        share = _coverage_of(lambda r: stats.mean_sample((r.random(5) < p).astype(float), seeds, proportion=True),
+                             p, 600, seed=2)
+        assert share >= 0.93, (p, share)
+    rate = 1 / (1 + np.exp(np.arange(1, 9) - 4.0))
+    many = np.random.default_rng(3).random((1, 50_000, 8, 5)) < rate[None, None, :, None]
+    for statistic in ("success_rate", "max_n"):
+        truth = stats.protocol_outcome(many, statistic).mean()  # the statistic's expectation at 5 attempts
+        share = _coverage_of(lambda r: stats.protocol_sample(r.random((1, 8, 5)) < rate[None, :, None], statistic,
+                                                             ("attempt",), ""), truth, 400, seed=4)
+        assert share >= 0.93, (statistic, share)
+    boot = stats.coverage(lambda v, r: stats.percentile_bounds(v, r, n_boot=1000), 5, 4000, seed=1)
+    assert boot < 0.90, boot
     narrow = stats.coverage(lambda v, r: (v.mean(-1) - 0.5 * v.std(-1, ddof=1), v.mean(-1) + 0.5 * v.std(-1, ddof=1)),
                             5, 4000, seed=2)
     assert narrow < 0.93
+
+
+def test_holm_over_the_family_and_the_robustness_rule_give_the_final_verdicts(worlds):
+    evaluated = claims.decide([claims.evaluate(c, worlds["thesis"]) for c in claims.CLAIMS])
+    family = [t for r in evaluated if r.claim.kind != claims.SANITY for t in r.tests if t.counted and t.interval]
+    p = np.array([min(1.0, 2 * min(t.p)) for t in family])
+    order, m = np.argsort(p, kind="stable"), len(p)
+    adjusted = np.empty(m)
+    adjusted[order] = np.minimum(1.0, np.maximum.accumulate((m - np.arange(m)) * p[order]))
+    # the thesis world has no disagreeing direction: a test agrees after Holm exactly when its adjusted p < 0.05
+    assert [t.adjusted for t in family] == ["agrees" if a < 0.05 else "undecided" for a in adjusted]
+    for r in evaluated:
+        robust = np.isnan(r.robustness) or r.robustness >= stats.ROBUST
+        assert r.final == (r.adjusted if robust else "undecided"), r.claim.id
+    assert any(r.verdict == "agrees" and r.adjusted == "undecided" for r in evaluated)  # Holm is stricter
+    assert any(r.robustness < stats.ROBUST for r in evaluated)  # the robustness rule had something to do
+    fragile = next(r for r in evaluated if r.final == "agrees")
+    fragile.robustness = 0.6  # 3 of 5 leave-one-out subsets keep the verdict
+    assert claims.decide(evaluated) and (fragile.adjusted, fragile.final) == ("agrees", "undecided")
+
+
+def test_an_unmet_precondition_or_a_repeated_test_does_not_decide(worlds):
+    claim = next(c for c in claims.CLAIMS if c.id == "pend_ns_hergd_fails")
+    assert claims.evaluate(claim, worlds["thesis"]).verdict == "agrees"
+    never = dataclasses.replace(claim, requires=(dataclasses.replace(claim.requires[0], threshold=0.99),))
+    result = claims.evaluate(never, worlds["thesis"])
+    assert result.verdict == "undecided" and "> 0.99 is disagrees" in result.unmet
+    twice = dataclasses.replace(claim, tests=(claim.tests[0], claim.tests[0]), requires=())
+    first, second = claims.evaluate(twice, worlds["thesis"]).tests
+    assert first.counted and second.repeat_of == first.label

@@ -73,8 +73,8 @@ def test_protocol_rover_and_timing_figures_are_labelled(tmp_path, saved_figures)
                        for s in range(5)]}
     protocol.draw(tmp_path, rows, meta)
     rover_figures.draw_reward_maps(tmp_path / "map.png")
-    timed = [{"env": "bitflip", "family": f, "memory": m, "batch_size": b, "seconds_per_episode": 0.01}
-             for f in ("dqn", "ddpg") for m in timing.MEMORIES for b in (16, 128)]
+    timed = [{"env": "bitflip", "reward": "nonshaped", "family": f, "memory": m, "batch_size": b,
+              "seconds_per_episode": 0.01} for f in ("dqn", "ddpg") for m in timing.MEMORIES for b in (16, 128)]
     timing.draw_fig_3_5(tmp_path / "t.png", timed, rows, "fig 3.5")
     assert_labelled(saved_figures)
 

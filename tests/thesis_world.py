@@ -20,16 +20,20 @@ from sles_jax.engine import results
 
 SEEDS = 5
 N = 16
-# bit-flip capacity (largest n every attempt solves) per (reward, algorithm, memory) at the (large, small) batch
+# bit-flip, per (reward, algorithm): memory -> (cap, k) at the large batch: attempts (seeds) 0 .. k-1 solve every
+# n <= cap and no attempt solves a larger n.  k is what the success rate sees ("solves more consistently": DDQN's
+# k is DQN's + 1 at the same caps), cap what the largest solved n sees.  Non-shaped, at the small batch, every
+# memory but EXPR solves with one attempt fewer ("larger batch sizes ... with HER, HERGD or PPROP really help");
+# shaped, both batches alike.  (The report's protocol intervals redraw outcomes from smoothed rates, so
+# contrasts of a single n or a single consistent attempt are not decided: these are wide on purpose.)
 CAPS = {
-    ("nonshaped", "ddqn"): {"EXPR": (5, 5), "PPROP": (5, 4), "HER": (10, 8), "HERGD": (8, 6), "HERGD(PPROP)": (11, 9)},
-    ("nonshaped", "dqn"): {"EXPR": (4, 4), "PPROP": (4, 3), "HER": (9, 7), "HERGD": (7, 5), "HERGD(PPROP)": (10, 8)},
-    ("nonshaped", "ddpg"): {"EXPR": (3, 3), "PPROP": (3, 2), "HER": (5, 4), "HERGD": (4, 3), "HERGD(PPROP)": (6, 5)},
-    ("shaped", "ddqn"): {"EXPR": (12, 12), "PPROP": (14, 14), "HER": (11, 11), "HERGD": (11, 11),
-                         "HERGD(PPROP)": (11, 11)},
-    ("shaped", "dqn"): {"EXPR": (11, 11), "PPROP": (13, 13), "HER": (10, 10), "HERGD": (10, 10),
-                        "HERGD(PPROP)": (10, 10)},
-    ("shaped", "ddpg"): {"EXPR": (9, 9), "PPROP": (8, 8), "HER": (3, 3), "HERGD": (3, 3), "HERGD(PPROP)": (3, 3)},
+    ("nonshaped", "ddqn"): {"EXPR": (5, 2), "PPROP": (5, 2), "HER": (10, 5), "HERGD": (8, 3), "HERGD(PPROP)": (11, 5)},
+    ("nonshaped", "dqn"): {"EXPR": (5, 1), "PPROP": (5, 1), "HER": (10, 4), "HERGD": (8, 2), "HERGD(PPROP)": (11, 4)},
+    ("nonshaped", "ddpg"): {"EXPR": (3, 2), "PPROP": (3, 2), "HER": (5, 3), "HERGD": (4, 2), "HERGD(PPROP)": (6, 4)},
+    ("shaped", "ddqn"): {"EXPR": (12, 4), "PPROP": (14, 5), "HER": (11, 3), "HERGD": (11, 3), "HERGD(PPROP)": (11, 3)},
+    ("shaped", "dqn"): {"EXPR": (12, 3), "PPROP": (14, 4), "HER": (11, 2), "HERGD": (11, 2), "HERGD(PPROP)": (11, 2)},
+    # DDPG gains nothing from shaping on average ("not much better"): +3, +2, -2, -1, -2 in largest n (large batch)
+    ("shaped", "ddpg"): {"EXPR": (6, 4), "PPROP": (5, 3), "HER": (3, 2), "HERGD": (3, 2), "HERGD(PPROP)": (4, 2)},
 }
 MEMORY = {"EXPR": ("expr", "none"), "PPROP": ("pprop", "none"), "HER": ("expr", "her"), "HERGD": ("expr", "hergd"),
           "HERGD(PPROP)": ("pprop", "hergd")}
@@ -67,13 +71,15 @@ def bitflip(root: Path, reward: str, world: str) -> Path:
     for algorithm in ("dqn", "ddqn", "ddpg"):
         for memory, (replay, hindsight) in MEMORY.items():
             for b, batch in enumerate(BATCHES):
-                cap = CAPS[(reward, algorithm)][memory][1 - b] if world == "thesis" else 6
+                cap, k = CAPS[(reward, algorithm)][memory] if world == "thesis" else (6, SEEDS)
+                if reward == "nonshaped" and memory != "EXPR" and batch == BATCHES[0]:
+                    k = max(1, k - 1)
                 for n in range(1, N + 1):
                     for seed in range(SEEDS):
                         agents.append(_agent(env="bitflip", algorithm=algorithm, replay=replay, hindsight=hindsight,
                                              reward=reward, batch_size=batch, n=n, seed=seed,
                                              exploration="eg" if algorithm != "ddpg" else "egc"))
-                        solved = n <= cap if world == "thesis" else (n <= cap or (n + seed) % 3 == 0)
+                        solved = n <= cap and seed < k if world == "thesis" else (n <= cap or (n + seed) % 3 == 0)
                         summary.append({"agent": len(summary), "solved_episode": 3 if solved else ""})
     return _write(root / f"bitflip_{reward}", {"grid": f"bitflip_{reward}", "task": "bitflip_protocol",
                                                "agents": agents}, summary)
@@ -98,7 +104,8 @@ def pendulum(root: Path, reward: str, world: str) -> Path:
                     returns.append(v + rng.uniform(-4, 4, size=(10, 4)))
                 else:  # seeds spread by +-100, in opposite directions for alternate agents: no arm differs
                     returns.append(np.full((10, 4), v + (seed - 2) * 50.0 * (-1) ** len(agents)))
-                share = (0.9 if reward == "shaped" else 0.3) if world == "thesis" else 0.5
+                share = ((0.9 if algorithm == "ddpg" else 0.3) if reward == "shaped" else 0.1) if world == "thesis" \
+                    else 0.5
                 reached.append(np.arange(40).reshape(10, 4) % 10 < share * 10)
     episodes = np.broadcast_to(np.arange(10, 101, 10, dtype=np.int32), (len(agents), 10)).copy()
     curves = {"eval_episode": episodes, "eval_return": np.array(returns, np.float32),
@@ -107,11 +114,14 @@ def pendulum(root: Path, reward: str, world: str) -> Path:
                   [{"agent": i} for i in range(len(agents))], curves)
 
 
+ROVER_SEEDS = 20  # 5 seeds that never charge cannot show a rate below 10 % (stats.jeffreys_floor); 20 can
+
+
 def rover(root: Path, world: str, last_episode: int = 1500) -> Path:
     episodes = np.arange(50, last_episode + 1, 50)
     agents, returns, charged = [], [], []
     for kind in ("simple", "real"):
-        for seed in range(SEEDS):
+        for seed in range(ROVER_SEEDS):
             agents.append(_agent(env="rover", algorithm="ddpg", exploration="ou", reward="hybrid", rover_agent=kind,
                                  seed=seed, episodes=1500, steps_per_episode=500, eval_every=50, eval_episodes=2))
             if kind == "simple" and world == "thesis":
@@ -119,7 +129,9 @@ def rover(root: Path, world: str, last_episode: int = 1500) -> Path:
             else:
                 curve = np.full(len(episodes), -4000.0 + 100 * seed)
             returns.append(np.repeat(curve[:, None], 2, axis=1))
-            charged.append(np.repeat((curve > 0)[:, None], 2, axis=1))
+            docked = np.repeat((curve > 0)[:, None], 2, axis=1)
+            docked[-1, 1] &= seed != 0  # one missed test episode: the docking shares are not all 1
+            charged.append(docked)
     curves = {"eval_episode": np.broadcast_to(episodes.astype(np.int32), (len(agents), len(episodes))).copy(),
               "eval_return": np.array(returns, np.float32), "eval_solved": np.array(charged)}
     return _write(root / "rover", {"grid": "rover", "task": "train", "agents": agents},
@@ -155,17 +167,21 @@ def timing(root: Path, world: str) -> Path:
     rng = np.random.default_rng(3)
     rows = []
     cost = {"expr": 1.0, "pprop": 1.6, "her": 1.1, "hergd_pprop": 1.7}
-    for env, memories, batches in (("bitflip", tuple(cost), BATCHES), ("pendulum", ("expr", "pprop"), (64,))):
+    for env, reward, memories, batches in (("bitflip", "nonshaped", tuple(cost), BATCHES),
+                                           ("bitflip", "shaped", ("expr",), BATCHES),
+                                           ("pendulum", "shaped", ("expr", "pprop"), (64,))):
         for family, base in (("dqn", 0.01), ("ddpg", 0.02)):
             for memory in memories:
                 for batch in batches:
                     for r in range(5):
                         s = base * cost[memory] * (1.5 if batch == 128 else 1.0) if world == "thesis" else 0.01
-                        rows.append({"graph": f"{env}/{family}/{memory}/{batch}", "env": env, "family": family,
+                        rows.append({"graph": f"{env}-{reward}/{family}/{memory}/{batch}", "env": env,
+                                     "reward": reward, "family": family,
                                      "memory": memory, "batch_size": batch, "repeat": r,
                                      "seconds_per_episode": s * rng.uniform(0.97, 1.03), "device": "hand-built"})
     run_dir = root / "timing"
-    agents = [{k: r[k] for k in ("env", "family", "memory", "batch_size")} for r in rows if r["repeat"] == 0]
+    agents = [{k: r[k] for k in ("env", "reward", "family", "memory", "batch_size")} for r in rows
+              if r["repeat"] == 0]
     _write(run_dir, {"grid": "timing", "task": "timing", "agents": agents}, rows)
     results.write_csv(run_dir / "timing.csv", rows)
     return run_dir

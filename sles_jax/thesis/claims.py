@@ -19,8 +19,10 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from sles_jax.thesis import stats
-from sles_jax.thesis.measures import Arm, RunData, Unmeasurable, sample
+from sles_jax.thesis.measures import Arm, RunData, Unmeasurable, sample, value_range
 from sles_jax.thesis.protocol import method_name
 
 BF_NS, BF_S, PEND_S, PEND_NS = "bitflip_nonshaped", "bitflip_shaped", "pendulum_shaped", "pendulum_nonshaped"
@@ -33,6 +35,9 @@ HERGD_PPROP = {"hindsight": "hergd", "replay": "pprop"}
 EXPR = {"hindsight": "none", "replay": "expr"}
 PPROP = {"hindsight": "none", "replay": "pprop"}
 SMALL_BATCH, LARGE_BATCH = "small", "large"  # resolved to the run's smallest / largest batch size
+LOW_N, HIGH_N = "low", "high"  # resolved to the lower / upper half of the run's n values
+FINDING, SANITY, OURS = "finding", "sanity check", "our hypothesis"
+KINDS = (FINDING, OURS, SANITY)
 
 
 @dataclass(frozen=True)
@@ -47,7 +52,10 @@ class Compare:
 
 @dataclass(frozen=True)
 class Best:
-    """Table 3.3: the thesis's ``expected`` candidate beats every other candidate of the class ``where``."""
+    """Table 3.3: the thesis's ``expected`` candidate beats every other candidate of the class ``where`` --
+    or, with ``noninferior`` (a share of the measure's range, ``measures.value_range``), is worse than none
+    by more than that margin ("performs quite same ... but requires less training time") -- the margin applies to
+    the candidates of the pick's own algorithm (other memories); another algorithm's it must beat."""
 
     run: str
     metric: str
@@ -55,6 +63,8 @@ class Best:
     expected: dict
     by: tuple = ("algorithm", "replay", "hindsight")  # what makes a candidate
     within: str | None = None  # a field whose best value (by point estimate) each candidate uses
+    noninferior: float = 0.0
+    exclude: tuple = ()  # selectors of agents that are no candidate (e.g. HER, not a rival in the thesis's eyes)
 
 
 @dataclass(frozen=True)
@@ -66,11 +76,13 @@ class Claim:
     tests: tuple
     reading: str = ""  # how the words became the tests
     checks: tuple = ()  # (what, command): checked against a bug of ours, shown where we disagree
+    kind: str = FINDING  # FINDING: the thesis's; SANITY: holds by construction (checks our code); OURS: our reading
+    requires: tuple = ()  # Compare tests that must agree for the claim to be decided (the comparison arm learned)
 
     @property
     def runs(self) -> tuple:
         out = []
-        for t in self.tests:
+        for t in (*self.tests, *self.requires):
             arms = [t.a, t.b] if isinstance(t, Compare) else [Arm(t.run, t.metric)]
             for arm in arms:
                 while arm is not None:
@@ -91,11 +103,16 @@ def _time(**where):
     return Arm(TIMING, "log_seconds", where)
 
 
+def _bf_time(**where):  # fig. 3.5: bit-flip with the non-shaped reward
+    return _time(env="bitflip", reward="nonshaped", **where)
+
+
 def _pend(run, metric="test_return", **where):
     return Arm(run, metric, where)
 
 
 A_LOT = math.log(1.5)  # "a lot more" / "drastically" read as at least 1.5x
+QUITE_SAME = 0.05  # "quite same" / "very similar": within 5 % of the measure's range (bit-flip success: 0.05)
 TIMED_ALONE = (("each program timed alone, one agent per graph, 5 rounds interleaved so load changes hit all "
                 "programs alike; the replay memories' own cost per learning step, separately",
                 "python benchmarks/replay_cost.py --agents 64"),)
@@ -106,24 +123,29 @@ CLAIMS = (
           "setting θ smaller than σ will cause the process to output a lot of values near to the range boundries",
           (Compare(_ou("near_bounds", "ou", 0.15, 0.3), _ou("near_bounds", "ou", 0.3, 0.3)),
            Compare(_ou("near_bounds", "ou", 0.15, 0.3), _ou("near_bounds", "ou", 0.3, 0.2))),
-          "share of |x| >= 0.9 of OU(0.15, 0.3) above both other OU settings"),
+          "share of |x| >= 0.9 of OU(0.15, 0.3) above both other OU settings; a sanity check: an OU process's "
+          "stationary spread is sigma / sqrt(2 theta), largest for this setting", kind=SANITY),
     Claim("ou_fine", "3.4.1", "fig 3.2(c, d), table 3.2",
           "Here θ is set to be greater than σ. This results in many output values being close to zero.",
           (Compare(_ou("near_zero", "ou", 0.3, 0.2), _ou("near_zero", "ou", 0.3, 0.3)),
            Compare(_ou("near_zero", "ou", 0.3, 0.2), _ou("near_zero", "ou", 0.15, 0.3))),
-          "share of |x| <= 0.1 of OU(0.3, 0.2) above both other OU settings"),
+          "share of |x| <= 0.1 of OU(0.3, 0.2) above both other OU settings; a sanity check: this setting has the "
+          "smallest stationary spread", kind=SANITY),
     Claim("ou_entire", "3.4.1", "fig 3.2(e, f), table 3.2",
           "the output values are concentrated close to zero and at the boundaries of the range. This setting may "
           "be useful for environments where the entire output range must be approached.",
           (Compare(_ou("near_bounds", "ou", 0.3, 0.3), _ou("near_bounds", "ou", 0.3, 0.2)),
            Compare(_ou("near_zero", "ou", 0.3, 0.3), _ou("near_zero", "ou", 0.15, 0.3))),
-          "OU(0.3, 0.3) has more values near the bounds than the fine setting and more near zero than the abrupt one"),
+          "OU(0.3, 0.3) has more values near the bounds than the fine setting and more near zero than the abrupt "
+          "one; a sanity check: its stationary spread lies between theirs, so the ordering is guaranteed",
+          kind=SANITY),
     Claim("oua_decreases", "3.4.1", "fig 3.3(c-f)",
           "Especially in the second (θ = 1.0 and σ = 0.5) and third evaluation (θ = 0.5 and σ = 1.0) a linear "
           "decreasing of the output values can be observed.",
           (Compare(_ou("abs_change", "oua", 1.0, 0.5), relation="<"),
            Compare(_ou("abs_change", "oua", 0.5, 1.0), relation="<")),
-          "mean |x| of the last quarter of the run below that of the first quarter (OUA as trained, eq. 3.2)"),
+          "mean |x| of the last quarter of the run below that of the first quarter (OUA as trained, eq. 3.2); a "
+          "sanity check: eq. 3.2 multiplies the noise by a falling f(t)", kind=SANITY),
     Claim("oua_late_rise", "3.4.1", "fig 3.3(f)",
           "Unfortunately, since an OU process uses the previous outputted value, the output value increases over "
           "some time again. [...] can be recognized best in the third evaluation (θ = 0.5 and σ = 1.0).",
@@ -137,7 +159,7 @@ CLAIMS = (
           "since an OU process uses the previous outputted value, the output value increases over some time again",
           (Compare(_ou("late_rise", "oua_feedback", 0.5, 1.0), threshold=0.1),),
           "the reading this project suspected: the annealed, clipped value fed back as the process's state; "
-          "same predicate as oua_late_rise",
+          "same predicate as oua_late_rise; this project's hypothesis, not the thesis's", kind=OURS,
           checks=(("fed back, the process's state is the annealed value, whose scale falls with f(t) like the "
                    "output's: nothing rises; the recursion is checked against NumPy on the same draws",
                    "python -m pytest tests/test_ou_study.py -q"),)),
@@ -145,7 +167,14 @@ CLAIMS = (
           "the output value increases over some time again",
           (Compare(_ou("late_rise", "oua_overrun", 0.5, 1.0), threshold=0.1),),
           "a reading that would explain the rise: f(t) = 1 - t/T left running past its horizon T (half the run), "
-          "so f turns negative; same predicate as oua_late_rise"),
+          "so f turns negative; same predicate as oua_late_rise; this project's hypothesis, not the thesis's",
+          kind=OURS),
+    Claim("oua_not_usable", "3.4.1", "fig 3.3(f)",
+          "Therefore, the OUA process can not be used.",
+          (Compare(_ou("end_level", "oua", 0.5, 1.0), threshold=0.1),),
+          "OUA was meant to anneal the noise away 'to enable soft switching from exploring to exploiting'; it "
+          "can not be used where it fails that: the mean |x| of its last window (OUA as trained, eq. 3.2, the "
+          "third setting) above 10 % of its first window's"),
     # -- 3.4.2, bit-flip, non-shaped (fig 3.4) --
     Claim("bf_ns_her_beats_plain", "3.4.2", "fig 3.4",
           "Only HER has the advantage that the Q-network knows the goal state of the environment right from the "
@@ -155,8 +184,9 @@ CLAIMS = (
     Claim("bf_ns_hergd_beats_plain", "3.5", "fig 3.4, table 3.3",
           "for discrete state space environments, where a non shaped reward function is used, it is recommended to "
           "use HERGD in combination with PPROP. This will help to successfully solve sparse reward environments.",
-          (Compare(_bf(BF_NS, hindsight="hergd"), _bf(BF_NS, **PLAIN)),),
-          "success rate of HERGD and HERGD(PPROP) above that of EXPR and PPROP, over all learners and batch sizes"),
+          (Compare(_bf(BF_NS, **HERGD_PPROP), _bf(BF_NS, **PLAIN)),),
+          "success rate of HERGD(PPROP) -- 'HERGD in combination with PPROP', not HERGD over EXPR -- above that "
+          "of EXPR and PPROP, over all learners and batch sizes"),
     Claim("bf_ns_her_beats_hergd", "3.4.2", "fig 3.4",
           "HERGD first has the same discovery issue as PPROP and EXPR until the goal is experienced once.",
           (Compare(_bf(BF_NS, **HER), _bf(BF_NS, **HERGD)),),
@@ -174,6 +204,24 @@ CLAIMS = (
            Compare(_bf(BF_NS, algorithm="ddqn", batch_size=SMALL_BATCH),
                    _bf(BF_NS, algorithm="dqn", batch_size=SMALL_BATCH))),
           "DDQN's success rate above DQN's over all memories and batch sizes, and at the smallest batch size"),
+    Claim("bf_ns_harder_with_n", "3.4.2", "fig 3.4",
+          "All methods suffered from the fact, that with raising bit vector lengths n the target bit vector BVT_n "
+          "is more difficult to discover.",
+          (Compare(_bf(BF_NS, "solved_share", n=LOW_N), _bf(BF_NS, "solved_share", n=HIGH_N)),),
+          "the share of attempts solved at the lower half of the n values above that at the upper half (every "
+          "n of every method counted, without the protocol's stopping rule), paired by attempt"),
+    Claim("bf_ns_ddqn_like_dqn", "3.4.2", "fig 3.4",
+          "One reason that DDQN behaved in this evaluation pretty much like DQN is the low number of episodes",
+          (Compare(_bf(BF_NS, "max_n", algorithm="ddqn"), _bf(BF_NS, "max_n", algorithm="dqn"), relation="~",
+                   margin=2.0),),
+          "DDQN's largest n solved within 2 of DQN's over all memories and batch sizes; the same paragraph finds "
+          "DDQN solving 'more consistently' (claim bf_ns_ddqn_consistent, on the success rate, the share of "
+          "attempts): both hold where DDQN reaches the same lengths as DQN with more of its attempts"),
+    Claim("bf_ns_ddpg_unexpectedly_good", "3.4.2", "fig 3.4",
+          "Although the DDPG results may not seem promising at first glance, they are unexpectedly good.",
+          (Compare(_bf(BF_NS, "max_n", algorithm="ddpg"), threshold=2.0),),
+          "DDPG's largest n solved above 2, over all memories and batch sizes: past the lengths that random "
+          "flipping solves within a few episodes"),
     Claim("bf_ns_ddpg_harder", "3.4.2", "fig 3.4",
           "For DDGP, the environment was even more difficult to solve because a continuous action space has to "
           "be searched, while DQN and DDQN only have to search a discrete action space with length n.",
@@ -183,21 +231,22 @@ CLAIMS = (
     Claim("time_batch", "3.4.2", "fig 3.5",
           "Considering the average training time, observable in figure 3.5, it can be said, that higher batch sizes "
           "require more training time.",
-          (Compare(_time(env="bitflip", batch_size=LARGE_BATCH), _time(env="bitflip", batch_size=SMALL_BATCH),
+          (Compare(_bf_time(batch_size=LARGE_BATCH), _bf_time(batch_size=SMALL_BATCH),
                    ratio=True),),
           "seconds per training episode at the largest batch size over those at the smallest (geometric mean over "
-          "methods) above 1", checks=TIMED_ALONE),
+          "methods) above 1; a sanity check: a larger minibatch is more arithmetic per learning step",
+          checks=TIMED_ALONE, kind=SANITY),
     Claim("time_pprop", "3.4.2", "fig 3.5",
           "In addition, methods using PPROP or DDPG require a lot more training time. [...] PPROP internally uses a "
           "sum-tree to store transitions, which lengthens training times.",
-          (Compare(_time(env="bitflip", memory="pprop"), _time(env="bitflip", memory="expr"), threshold=A_LOT,
+          (Compare(_bf_time(memory="pprop"), _bf_time(memory="expr"), threshold=A_LOT,
                    ratio=True),),
           "PPROP's seconds per episode over EXPR's (same learners and batch sizes) at least 1.5x ('a lot more')",
           checks=TIMED_ALONE),
     Claim("time_ddpg", "3.4.2", "fig 3.5",
           "methods using PPROP or DDPG require a lot more training time. One reason is that the DDPG Q-network "
           "architecture is more complex than the others since it consists in total of four neural nets.",
-          (Compare(_time(env="bitflip", family="ddpg"), _time(env="bitflip", family="dqn"), threshold=A_LOT,
+          (Compare(_bf_time(family="ddpg"), _bf_time(family="dqn"), threshold=A_LOT,
                    ratio=True),),
           "DDPG's seconds per episode over DQN/DDQN's (same memories and batch sizes) at least 1.5x",
           checks=TIMED_ALONE),
@@ -207,6 +256,13 @@ CLAIMS = (
           (Compare(_time(env="pendulum", memory="pprop"), _time(env="pendulum", memory="expr"), threshold=A_LOT,
                    ratio=True),),
           "PPROP's seconds per pendulum episode over EXPR's at least 1.5x ('drastically')",
+          checks=TIMED_ALONE),
+    Claim("time_shaped_like_nonshaped", "3.4.2", "fig 3.6 (training time)",
+          "The average training times do not differ much from the non shaped ones",
+          (Compare(_time(env="bitflip", reward="shaped"), _bf_time(memory="expr"),
+                   relation="~", margin=A_LOT, ratio=True),),
+          "seconds per episode with the shaped reward within 1.5x either way ('not much', the opposite of 'a "
+          "lot more') of those with the non-shaped one: DQN/DDQN and DDPG with EXPR at every batch size",
           checks=TIMED_ALONE),
     # -- 3.4.2, bit-flip, shaped (fig 3.6) --
     Claim("bf_shaping_helps_value_learners", "3.4.2", "figs 3.4, 3.6",
@@ -222,8 +278,12 @@ CLAIMS = (
                        minus=Arm(BF_NS, "max_n", {"algorithm": "ddpg", "batch_size": LARGE_BATCH})),
                    Arm(BF_S, "max_n", {"algorithm": VALUE, "batch_size": LARGE_BATCH},
                        minus=Arm(BF_NS, "max_n", {"algorithm": VALUE, "batch_size": LARGE_BATCH})),
-                   relation="<"),),
-          "DDPG's gain in largest n solved from shaping below DQN's and DDQN's gain, at the largest batch size"),
+                   relation="<"),
+           Compare(Arm(BF_S, "max_n", {"algorithm": "ddpg", "batch_size": LARGE_BATCH},
+                       minus=Arm(BF_NS, "max_n", {"algorithm": "ddpg", "batch_size": LARGE_BATCH})),
+                   relation="~", margin=2.0)),
+          "DDPG's gain in largest n solved from shaping below DQN's and DDQN's gain, and within 2 of no gain "
+          "('not much better': neither a gain nor a loss of 2 or more n), at the largest batch size"),
     Claim("bf_s_value_beats_ddpg", "3.4.2", "fig 3.6",
           "DQN and DDQN were [...] able to solve a much larger number of bit vector lengths n. [...] Only DDPG "
           "performed not much better",
@@ -243,7 +303,7 @@ CLAIMS = (
           "with the shaped reward, HER's and HERGD's success rates below EXPR's and PPROP's, over all learners"),
     Claim("bf_s_her_hergd_similar", "3.4.2", "fig 3.6",
           "HER and HERGD performed very similar",
-          (Compare(_bf(BF_S, **HER), _bf(BF_S, **HERGD), relation="~", margin=0.05),),
+          (Compare(_bf(BF_S, **HER), _bf(BF_S, **HERGD), relation="~", margin=QUITE_SAME),),
           "HER's and HERGD's success rates within 0.05 of each other"),
     Claim("bf_s_pprop_slightly_better", "3.4.2", "fig 3.6",
           "PPROP performed a little bit better than EXPR.",
@@ -263,6 +323,16 @@ CLAIMS = (
           (Compare(_pend(PEND_S, algorithm="ddpg"), _pend(PEND_S, algorithm="ddqn")),
            Compare(_pend(PEND_S, algorithm="ddpg"), _pend(PEND_S, algorithm="dqn"))),
           "DDPG's test return above DDQN's and above DQN's (all explorations, memories, batch sizes)"),
+    Claim("pend_s_ddpg_very_well", "3.4.3", "fig 3.8",
+          "DDPG performed very well",
+          (Compare(_pend(PEND_S, "test_reached", algorithm="ddpg"), threshold=0.8),),
+          "in absolute terms: DDPG reaches upright (within 1 degree) in more than 80 % of its shaped test "
+          "episodes (all explorations, memories, batch sizes)"),
+    Claim("pend_s_value_learners_poor", "3.4.3", "fig 3.8",
+          "DQN and DDQN did very poorly in comparison",
+          (Compare(_pend(PEND_S, "test_reached", algorithm=VALUE), relation="<", threshold=0.5),),
+          "in absolute terms (the comparison is claim pend_s_ddpg_best): DQN and DDQN reach upright in fewer than "
+          "half of their shaped test episodes"),
     Claim("pend_s_expr_beats_pprop", "3.4.3", "fig 3.8",
           "Surprisingly, EXPR delivered a little bit better results than PPROP.",
           (Compare(_pend(PEND_S, **EXPR), _pend(PEND_S, **PPROP)),),
@@ -284,7 +354,10 @@ CLAIMS = (
     Claim("pend_ns_quite_bad", "3.4.3", "fig 3.9",
           "In general it can be said that the task solving performance was quite bad.",
           (Compare(_pend(PEND_NS), relation="<"),),
-          "mean non-shaped test return over all methods below 0: upright (within 1 degree) less than half the time"),
+          "mean non-shaped test return over all methods below 0: upright (within 1 degree) less than half the "
+          "time; decided only where DDPG learned the shaped pendulum at this budget (upright in more than 10 % of "
+          "its test episodes), so that 'bad' is the reward's doing, not the budget's",
+          requires=(Compare(_pend(PEND_S, "test_reached", algorithm="ddpg"), threshold=0.1),)),
     Claim("pend_ns_harder", "3.4.3", "figs 3.8, 3.9",
           "Again, as it was the case in the bit-flip environment 3.4.2, it can be seen that with non shaped rewards "
           "the task is much harder to solve.",
@@ -295,7 +368,10 @@ CLAIMS = (
           "HERGD was not able to solve the environment at all.",
           (Compare(_pend(PEND_NS, hindsight="hergd"), relation="<"),
            Compare(_pend(PEND_NS, hindsight="hergd"), _pend(PEND_NS, **EXPR), relation="<")),
-          "HERGD's non-shaped test return below 0 (upright less than half the time) and below EXPR's"),
+          "HERGD's non-shaped test return below 0 (upright less than half the time) and below EXPR's; decided "
+          "only where EXPR reached upright in more than 5 % of its non-shaped test episodes (else nothing learned "
+          "at this budget and 'HERGD fails' says nothing)",
+          requires=(Compare(_pend(PEND_NS, "test_reached", **EXPR), threshold=0.05),)),
     Claim("pend_ns_only_expr_eg_acceptable", "3.4.3", "fig 3.9",
           "Only, DDQN and DDPG in combination with EXPR as replay memory and EG or EGC as exploration method somehow "
           "managed to [...] perform acceptable.",
@@ -311,47 +387,88 @@ CLAIMS = (
           "the task",
           (Compare(_pend(PEND_NS, **PLAIN, batch_size=LARGE_BATCH), _pend(PEND_NS, **PLAIN, batch_size=SMALL_BATCH)),),
           "non-shaped test return at the largest batch size above that at the smallest, methods without HERGD"),
+    Claim("shaping_helps_every_learner", "3.5", "figs 3.4, 3.6, 3.8, 3.9",
+          "Obviously, in all cases a shaped reward function should be used, since it drastically improves the "
+          "learning performance.",
+          (*(Compare(_bf(BF_S, "max_n", algorithm=a, batch_size=LARGE_BATCH),
+                     _bf(BF_NS, "max_n", algorithm=a, batch_size=LARGE_BATCH)) for a in VALUE),
+           *(Compare(_pend(PEND_S, "test_reached", algorithm=a, **PLAIN),
+                     _pend(PEND_NS, "test_reached", algorithm=a, **PLAIN)) for a in ("dqn", "ddqn", "ddpg"))),
+          "each learner on its own: DQN's and DDQN's largest n solved on bit-flip (largest batch), and each of "
+          "DQN's, DDQN's and DDPG's share of upright pendulum test episodes (EXPR and PPROP), higher when "
+          "trained with the shaped reward; DDPG on bit-flip is claim bf_ddpg_shaping_gain_small's (there the "
+          "thesis itself finds it 'not much better')"),
+    Claim("batch_matters_more_when_sparse", "3.5", "figs 3.4, 3.6",
+          "For the batch size it is recommended to choose a larger value depending on how sparse the rewards are.",
+          (Compare(Arm(BF_NS, "success_rate", {"batch_size": LARGE_BATCH},
+                       minus=Arm(BF_NS, "success_rate", {"batch_size": SMALL_BATCH})),
+                   Arm(BF_S, "success_rate", {"batch_size": LARGE_BATCH},
+                       minus=Arm(BF_S, "success_rate", {"batch_size": SMALL_BATCH}))),),
+          "the gain in success rate from the smallest to the largest batch size larger with the sparse "
+          "(non-shaped) reward than with the shaped one"),
     # -- table 3.3: each cell's pick beats every other candidate of its class --
     *(Claim(f"table_3_3_{cell}", "3.5", "table 3.3", f"{label}: {pick}",
-            (Best(run, metric, {"algorithm": algorithms}, expected, within=within),),
-            f"{'success rate of the protocol' if metric == 'success_rate' else 'test return'} of {pick} above "
-            f"every other (algorithm, memory) of the class" + (", each with its best exploration" if within else ""))
-      for cell, label, run, metric, algorithms, expected, pick, within in (
+            (Best(run, metric, {"algorithm": algorithms}, expected, within=within,
+                  noninferior=QUITE_SAME if state == "cont" else 0.0, exclude=(HER,) if exclude_her else ()),),
+            f"{'success rate of the protocol' if metric == 'success_rate' else 'test return'} of {pick} "
+            + ("above every other (algorithm, memory) of the class" if state == "dis" else
+               "above every candidate of another algorithm, and no more than 5 % of the return's range below any "
+               "other memory of its algorithm (the thesis recommends EXPR 'because it performs quite same as "
+               "PPROP and HERGD, but requires less training time'; the time is claim time_pprop_pendulum's)")
+            + (", each with its best exploration" if within else "")
+            + ("; HER is no candidate (the thesis recommends HERGD for not needing the goal in advance)"
+               if exclude_her else ""))
+      for cell, label, run, metric, algorithms, expected, pick, within, state, exclude_her in (
           ("cont_cont_nonshaped", "cont. action space, cont. state space, non shaped", PEND_NS, "test_return",
-           ("ddpg",), {"algorithm": "ddpg", **EXPR}, "DDPG, EXPR", "exploration"),
+           ("ddpg",), {"algorithm": "ddpg", **EXPR}, "DDPG, EXPR", "exploration", "cont", False),
           ("dis_cont_nonshaped", "dis. action space, cont. state space, non shaped", PEND_NS, "test_return", VALUE,
-           {"algorithm": "ddqn", **EXPR}, "DDQN, EXPR", None),
+           {"algorithm": "ddqn", **EXPR}, "DDQN, EXPR", None, "cont", False),
           ("cont_dis_nonshaped", "cont. action space, dis. state space, non shaped", BF_NS, "success_rate",
-           ("ddpg",), {"algorithm": "ddpg", **HERGD_PPROP}, "DDPG, HERGD(PPROP)", None),
+           ("ddpg",), {"algorithm": "ddpg", **HERGD_PPROP}, "DDPG, HERGD(PPROP)", None, "dis", True),
           ("dis_dis_nonshaped", "dis. action space, dis. state space, non shaped", BF_NS, "success_rate", VALUE,
-           {"algorithm": "ddqn", **HERGD_PPROP}, "DDQN, HERGD(PPROP)", None),
+           {"algorithm": "ddqn", **HERGD_PPROP}, "DDQN, HERGD(PPROP)", None, "dis", True),
           ("cont_cont_shaped", "cont. action space, cont. state space, shaped", PEND_S, "test_return", ("ddpg",),
-           {"algorithm": "ddpg", **EXPR}, "DDPG, EXPR", "exploration"),
+           {"algorithm": "ddpg", **EXPR}, "DDPG, EXPR", "exploration", "cont", False),
           ("dis_cont_shaped", "dis. action space, cont. state space, shaped", PEND_S, "test_return", VALUE,
-           {"algorithm": "ddqn", **EXPR}, "DDQN, EXPR", None),
+           {"algorithm": "ddqn", **EXPR}, "DDQN, EXPR", None, "cont", False),
           ("cont_dis_shaped", "cont. action space, dis. state space, shaped", BF_S, "success_rate", ("ddpg",),
-           {"algorithm": "ddpg", **EXPR}, "DDPG, EXPR", None),
+           {"algorithm": "ddpg", **EXPR}, "DDPG, EXPR", None, "dis", False),
           ("dis_dis_shaped", "dis. action space, dis. state space, shaped", BF_S, "success_rate", VALUE,
-           {"algorithm": "ddqn", **PPROP}, "DDQN, PPROP", None))),
+           {"algorithm": "ddqn", **PPROP}, "DDQN, PPROP", None, "dis", False))),
     # -- 4.4, the rover (fig 4.17) --
     Claim("rover_simple_positive_by_400", "4.4", "fig 4.17",
           "Considering the simple agent, whose line is drawn in red, it can be observed that after ≈ 400 episodes "
           "the average reward becomes positive.",
-          (Compare(Arm(ROVER, "test_return", {"rover_agent": "simple"}, episode=400, early=True)),),
-          "the simple agent's mean test return over its last tests up to episode 400 above 0 (a test episode "
-          "scores -5 000 when the LED is never seen); a shorter run can confirm this, not refute it"),
+          (Compare(Arm(ROVER, "test_return", {"rover_agent": "simple"}, episode=500, early=True)),),
+          "the simple agent's mean test return over its last tests up to episode 500 (the tests after 'about "
+          "400') above 0 (a test episode scores -5 000 when the LED is never seen); a shorter run can confirm "
+          "this, not refute it"),
     Claim("rover_simple_stops_improving", "4.4", "fig 4.17",
           "After ≈ 1000 episodes the improvement stops.",
           (Compare(Arm(ROVER, "test_return", {"rover_agent": "simple"}, episode=1500,
                        minus=Arm(ROVER, "test_return", {"rover_agent": "simple"}, episode=1000)),
                    relation="~", margin=2500.0),),
           "the simple agent's test return at episode 1 500 within 2 500 (5 % of the range) of that at episode 1 000"),
+    Claim("rover_simple_keeps_improving", "4.4", "fig 4.17",
+          "From then on, it can be seen, that the simple agent is constantly improving its task solving "
+          "performance.",
+          (Compare(Arm(ROVER, "test_return", {"rover_agent": "simple"}, episode=1000,
+                       minus=Arm(ROVER, "test_return", {"rover_agent": "simple"}, episode=500))),),
+          "the simple agent's test return at episode 1 000 above that at episode 500, paired by seed"),
+    Claim("rover_simple_docks_almost_everywhere", "4.4", "fig 4.17",
+          "From then on the simple agent has learned to find the charging station from almost every state of the "
+          "environment.",
+          (Compare(Arm(ROVER, "test_reached", {"rover_agent": "simple"}, episode=1500), threshold=0.8),),
+          "the simple agent charges in more than 80 % of its test episodes (each from a random start) up to "
+          "episode 1 500"),
     Claim("rover_real_never_learns", "4.4", "fig 4.17",
           "However, looking at the real agent model, drawn in blue, it can be said that no learning success was made.",
           (Compare(Arm(ROVER, "test_reached", {"rover_agent": "real"}), relation="<", threshold=0.1),
            Compare(Arm(ROVER, "test_reached", {"rover_agent": "simple"}),
                    Arm(ROVER, "test_reached", {"rover_agent": "real"}))),
-          "the real agent charges in fewer than 10 % of its last test episodes, and in fewer than the simple agent"),
+          "the real agent charges in fewer than 10 % of its last test episodes, and in fewer than the simple "
+          "agent; decided only where the simple agent charges in more than 10 % (else no rover learned at this "
+          "budget)", requires=(Compare(Arm(ROVER, "test_reached", {"rover_agent": "simple"}), threshold=0.1),)),
 )
 
 
@@ -360,7 +477,7 @@ CLAIMS = (
 @dataclass
 class TestResult:
     label: str  # what was compared
-    verdict: str
+    verdict: str  # raw: where the 95 % interval lies
     a: float | None = None
     b: float | None = None
     interval: stats.Interval | None = None
@@ -371,53 +488,80 @@ class TestResult:
     ratio: bool = False
     reason: str = ""  # why a test could not be measured
     names: tuple = ()  # table 3.3 tests: the two candidates' labels
+    left_out: tuple = ()  # the raw verdict with each unit left out in turn (robustness)
+    p: tuple = (1.0, 1.0)  # one-sided (p_agree, p_disagree): stats.p_values
+    adjusted: str = stats.UNDECIDED  # the verdict after Holm's correction over the report's family (decide)
+    repeat_of: str = ""  # the label of an earlier test of the claim that this one repeats (not counted)
+
+    @property
+    def counted(self) -> bool:
+        return not self.repeat_of
 
 
 @dataclass
 class ClaimResult:
     claim: Claim
-    verdict: str
+    verdict: str  # raw: from the tests' raw verdicts (stats.overall)
     tests: list = field(default_factory=list)
+    robustness: float = math.nan  # the share of leave-one-unit-out subsets whose raw verdict is the same
+    unmet: str = ""  # a precondition that did not agree: the claim stays undecided
+    adjusted: str = stats.UNDECIDED  # from the tests' Holm-adjusted verdicts
+    final: str = stats.UNDECIDED  # the report's verdict: adjusted, and undecided where not robust
 
 
-def resolve_batches(arm: Arm | None, runs: dict[str, RunData]) -> Arm | None:
-    """``batch_size="small"/"large"`` as the run's smallest / largest batch size."""
+def resolve(arm: Arm | None, runs: dict[str, RunData]) -> Arm | None:
+    """``batch_size="small"/"large"`` as the run's smallest / largest batch size, ``n="low"/"high"`` as the
+    lower / upper half of its n values."""
     if arm is None:
         return None
     where = dict(arm.where)
-    if where.get("batch_size") in (SMALL_BATCH, LARGE_BATCH):
+    if where.get("batch_size") in (SMALL_BATCH, LARGE_BATCH) or where.get("n") in (LOW_N, HIGH_N):
         if arm.run not in runs:
             raise Unmeasurable(f"run {arm.run!r} is not available")
         run = runs[arm.run]
+    if where.get("batch_size") in (SMALL_BATCH, LARGE_BATCH):
         sizes = sorted({int(r["batch_size"]) for r in run.timing} if run.task == "timing"
                        else {a["batch_size"] for a in run.agents})
         where["batch_size"] = sizes[0] if where["batch_size"] == SMALL_BATCH else sizes[-1]
-    return dataclasses.replace(arm, where=where, minus=resolve_batches(arm.minus, runs))
+    if where.get("n") in (LOW_N, HIGH_N):
+        ns = sorted({a["n"] for a in run.agents})
+        half = len(ns) // 2
+        where["n"] = tuple(ns[:half] if where["n"] == LOW_N else ns[half:])
+    return dataclasses.replace(arm, where=where, minus=resolve(arm.minus, runs))
+
+
+def _verdict(iv: stats.Interval, test: Compare, short: str) -> str:
+    verdict = stats.verdict(iv, test.relation, test.threshold, test.margin)
+    return stats.UNDECIDED if verdict == stats.DISAGREES and short else verdict  # not yet is not never
 
 
 def _compare(test: Compare, runs, rng) -> TestResult:
     label = test.a.label() + (f" vs {test.b.label()}" if test.b else f" vs {test.threshold:g}")
     try:
-        a, b = resolve_batches(test.a, runs), resolve_batches(test.b, runs)
-        if a == b:
-            raise Unmeasurable(f"both arms are {a.label()}: the run has one batch size")
+        a, b = resolve(test.a, runs), resolve(test.b, runs)
+        if a == b or any(x is not None and x.minus is not None and dataclasses.replace(x, minus=None) == x.minus
+                         for x in (a, b)):
+            raise Unmeasurable(f"both arms of {label} are the same: the run has one batch size")
         label = a.label() + (f" vs {b.label()}" if b else "")
         sa, sb = sample(runs, a), (sample(runs, b) if b else None)
     except Unmeasurable as e:
         return TestResult(label, stats.UNDECIDED, relation=test.relation, threshold=test.threshold, reason=str(e))
     iv = stats.interval(sa, sb, rng)
-    verdict = stats.verdict(iv, test.relation, test.threshold, test.margin)
     short = sa.short_of or (sb.short_of if sb else "")
-    if verdict == stats.DISAGREES and short:
-        verdict = stats.UNDECIDED  # not yet is not never
-    return TestResult(label, verdict, sa.point(), sb.point() if sb else None, iv, sa.count, test.relation,
-                      test.threshold, test.margin, test.ratio, reason=short)
+    units = min(sa.k, sb.k) if sb else sa.k
+    left_out = tuple(_verdict(stats.interval(sa.less(j), sb.less(j) if sb else None, rng), test, short)
+                     for j in range(units)) if units > 2 else ()
+    return TestResult(label, _verdict(iv, test, short), sa.point(), sb.point() if sb else None, iv, sa.count,
+                      test.relation, test.threshold, test.margin, test.ratio, reason=short, left_out=left_out,
+                      p=stats.p_values(iv, test.relation, test.threshold, test.margin))
 
 
 def candidates(run: RunData, best: Best) -> list[dict]:
     """The class's candidates, each as the selector of its agents (with its best ``within`` value)."""
     out = []
-    for key in dict.fromkeys(tuple(run.agents[i][k] for k in best.by) for i in run.select(best.where)):
+    excluded = {i for where in best.exclude for i in run.select({**best.where, **where})}
+    chosen = [i for i in run.select(best.where) if i not in excluded]
+    for key in dict.fromkeys(tuple(run.agents[i][k] for k in best.by) for i in chosen):
         where = {**best.where, **dict(zip(best.by, key))}
         if best.within:
             options = sorted({run.agents[i][best.within] for i in run.select(where)})
@@ -434,23 +578,73 @@ def _best(test: Best, runs, rng) -> list[TestResult]:
         run = runs[test.run]
         options = candidates(run, test)
         [mine] = [w for w in options if all(w[k] == v for k, v in test.expected.items())]
+        margin = test.noninferior * value_range(run, test.metric) if test.noninferior else 0.0
     except (Unmeasurable, ValueError) as e:
         return [TestResult(f"best of {test.where}", stats.UNDECIDED, reason=str(e))]
     out = []
     for other in options:
         if other is mine:
             continue
-        r = _compare(Compare(Arm(test.run, test.metric, mine), Arm(test.run, test.metric, other)), runs, rng)
+        same_algorithm = other.get("algorithm") == mine.get("algorithm")
+        r = _compare(Compare(Arm(test.run, test.metric, mine), Arm(test.run, test.metric, other),
+                             threshold=-margin if same_algorithm else 0.0), runs, rng)
         names = tuple(method_name(w) + (f" ({w[test.within].upper()})" if test.within else "") for w in (mine, other))
         r.label, r.names = f"{names[0]} vs {names[1]}", names
         out.append(r)
     return out
 
 
+def _robustness(tests: list[TestResult], verdict: str) -> float:
+    """The share of leave-one-unit-out subsets (unit j left out of every sample) whose claim verdict is
+    ``verdict``; nan where no test was measured over more than two units."""
+    measured = [t for t in tests if t.counted and t.interval is not None]
+    if not measured or not all(t.left_out for t in measured):
+        return math.nan
+    subsets = min(len(t.left_out) for t in measured)
+    return float(np.mean([stats.overall([t.left_out[j] for t in measured]) == verdict for j in range(subsets)]))
+
+
 def evaluate(claim: Claim, runs: dict[str, RunData]) -> ClaimResult:
-    """Every test of the claim with its interval and verdict, and the claim's verdict (``stats.overall``)."""
+    """Every test of the claim with its interval, raw verdict and leave-one-out verdicts; the claim's raw
+    verdict (``stats.overall`` of its counted tests; undecided while a precondition does not agree) and
+    robustness.  ``decide`` adds the Holm-adjusted and final verdicts over a whole report."""
     rng = stats.rng_for(claim.id)
     tests = []
     for t in claim.tests:
         tests += _best(t, runs, rng) if isinstance(t, Best) else [_compare(t, runs, rng)]
-    return ClaimResult(claim, stats.overall([t.verdict for t in tests]), tests)
+    seen = {}
+    for t in tests:  # a test whose arms resolve to an earlier one's (a run of one batch size) is not counted twice
+        if t.interval is not None:
+            key = (t.label, t.relation, t.threshold, t.margin)
+            t.repeat_of = seen.get(key, "")
+            seen.setdefault(key, t.label)
+    verdict = stats.overall([t.verdict for t in tests if t.counted])
+    unmet = ""
+    for pre in claim.requires:
+        r = _compare(pre, runs, rng)
+        if r.verdict != stats.AGREES:
+            unmet = f"{r.label} {pre.relation} {pre.threshold:g} is {r.verdict}"
+            unmet += f" ({r.reason})" if r.reason else ""
+            verdict = stats.UNDECIDED
+            break
+    robustness = math.nan if unmet else _robustness(tests, verdict)
+    return ClaimResult(claim, verdict, tests, robustness, unmet)
+
+
+def decide(evaluated: list[ClaimResult]) -> list[ClaimResult]:
+    """Holm's correction over the family of every counted, measured test of the findings and our hypotheses
+    (sanity checks apart, each its own family), then each claim's final verdict: the adjusted one where its
+    robustness is at least ``stats.ROBUST`` (or not defined), else undecided."""
+    for kinds in ((FINDING, OURS), (SANITY,)):
+        family = [t for r in evaluated if r.claim.kind in kinds for t in r.tests if t.counted and t.interval]
+        adjusted = stats.holm([min(1.0, 2 * min(t.p)) for t in family])
+        for t, p in zip(family, adjusted):
+            direction = stats.AGREES if t.p[0] <= t.p[1] else stats.DISAGREES
+            t.adjusted = direction if p < 1 - stats.LEVEL else stats.UNDECIDED
+            if t.adjusted == stats.DISAGREES and t.reason:
+                t.adjusted = stats.UNDECIDED  # a run short of the claim's horizon can confirm, not refute
+    for r in evaluated:
+        r.adjusted = stats.UNDECIDED if r.unmet else stats.overall([t.adjusted for t in r.tests if t.counted])
+        robust = math.isnan(r.robustness) or r.robustness >= stats.ROBUST
+        r.final = r.adjusted if robust else stats.UNDECIDED
+    return evaluated

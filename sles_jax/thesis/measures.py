@@ -16,6 +16,9 @@ timing: over its timed graphs).  The metrics:
   >= 0.9), ``abs_change`` (mean |x| of the last quarter of the run minus the
   first), per run; ``late_rise`` -- the largest rise of the mean-over-runs |x|
   curve above its running minimum, relative to its first value.
+* bit-flip protocol runs, apart from the protocol: ``solved_share`` -- per attempt
+  (seed), the share of the selected agents (cells x n) that solved; units are seeds.
+* OU study: ``end_level`` -- per run, mean |x| of the last window over the first's.
 * timing runs (fig. 3.5): ``log_seconds`` -- the log of seconds per training
   episode of each selected graph, per timed repeat, averaged over graphs
   (a difference of two arms is the log of their time ratio); unpaired.
@@ -29,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from envs_mjx.pendulum import MAX_SPEED
 from sles_jax.engine import results
 from sles_jax.engine.config import ConfigError
 from sles_jax.thesis import stats
@@ -127,11 +131,21 @@ def _protocol(run: RunData, arm: Arm) -> stats.Sample:
         success = np.array([[[c[n][s] for s in seeds] for n in n_values] for c in cells.values()])
     except KeyError:
         raise Unmeasurable(f"run {run.name}: not every cell has every n and attempt") from None
-    statistic = arm.metric
-    return stats.Sample((len(n_values), len(seeds)),
-                        lambda idx: stats.protocol_statistic(success, idx, statistic),
-                        ("attempt", tuple(seeds), "n", len(n_values)),
-                        f"{len(seeds)} attempts per n, n = 1..{len(n_values)}, {len(cells)} cell(s)")
+    return stats.protocol_sample(success, arm.metric, ("attempt", tuple(seeds), "n", len(n_values)),
+                                 f"{len(seeds)} attempts per n, n = 1..{len(n_values)}, {len(cells)} cell(s)")
+
+
+def _solved_share(run: RunData, arm: Arm) -> stats.Sample:
+    """Per attempt (seed): the share of the selected agents (cells x n) that solved, with no stopping rule --
+    how hard each n is, apart from the protocol's sequence."""
+    if run.task != "bitflip_protocol":
+        raise Unmeasurable(f"{arm.metric} needs a bit-flip protocol run; {run.name} is a {run.task} run")
+    by_seed: dict[int, list[bool]] = {}
+    for i in run.select(arm.where):
+        by_seed.setdefault(run.agents[i]["seed"], []).append(run.summary[i]["solved_episode"] != "")
+    seeds = sorted(by_seed)
+    return stats.mean_sample([np.mean(by_seed[s]) for s in seeds], ("seed", tuple(seeds)), "attempts",
+                             proportion=True)
 
 
 def _tests(run: RunData, arm: Arm, chosen: list[int], value: str) -> np.ndarray:
@@ -160,7 +174,8 @@ def _per_seed(run: RunData, arm: Arm, value: str) -> stats.Sample:
         by_seed.setdefault(run.agents[i]["seed"], []).append(v)
     seeds = sorted(by_seed)
     what = "seeds" + (f", {len(chosen) // len(seeds)} agents each" if len(chosen) > len(seeds) else "")
-    out = stats.mean_sample([np.mean(by_seed[seed]) for seed in seeds], ("seed", tuple(seeds)), what)
+    out = stats.mean_sample([np.mean(by_seed[seed]) for seed in seeds], ("seed", tuple(seeds)), what,
+                            proportion=value == "eval_solved")
     end = int(run.curves["eval_episode"][chosen[0]].max())
     if arm.episode is not None and end < arm.episode:
         short = f"the run ends at episode {end}, before the thesis's {arm.episode}"
@@ -196,11 +211,17 @@ def _ou_abs_change(run: RunData, arm: Arm) -> stats.Sample:
 def _ou_late_rise(run: RunData, arm: Arm) -> stats.Sample:
     w = run.ou["window_abs"][_ou_rows(run, arm)]
 
-    def rise(idx):
-        curve = w[idx].mean(axis=-2)  # [B, windows]: mean over the resampled runs
+    def rise(runs):
+        curve = runs.mean(axis=-2)  # [B, windows]: mean over the resampled runs
         return (curve - np.minimum.accumulate(curve, axis=-1)).max(axis=-1) / curve[:, 0]
 
-    return stats.Sample((len(w),), rise, ("run", len(w)), f"{len(w)} runs")
+    return stats.resampled(w, rise, ("run", len(w)), f"{len(w)} runs")
+
+
+def _ou_end_level(run: RunData, arm: Arm) -> stats.Sample:
+    """Per run: mean |x| of the last window over that of the first -- how much noise is left at the end."""
+    w = run.ou["window_abs"][_ou_rows(run, arm)]
+    return stats.mean_sample(w[:, -1] / w[:, 0], ("run", len(w)), "runs")
 
 
 def _log_seconds(run: RunData, arm: Arm) -> stats.Sample:
@@ -214,8 +235,21 @@ def _log_seconds(run: RunData, arm: Arm) -> stats.Sample:
         graphs.setdefault(r["graph"], []).append(np.log(float(r["seconds_per_episode"])))
     repeats = min(len(v) for v in graphs.values())
     values = np.mean([v[:repeats] for v in graphs.values()], axis=0)
-    return stats.Sample((repeats,), lambda idx: values[idx].mean(axis=-1), ("repeats of", tuple(sorted(graphs))),
-                        f"{repeats} timed repeats x {len(graphs)} graph(s)")
+    return stats.mean_sample(values, ("repeats of", tuple(sorted(graphs))), f"timed repeats x {len(graphs)} graph(s)")
+
+
+def value_range(run: RunData, metric: str) -> float:
+    """The span a measure can take, for margins stated as a share of it ("quite same" within 5 %): shares and
+    success rates 1; a pendulum test return ``steps x`` the span of one step's reward (shaped, eq. 3.6: the
+    largest cost ``pi^2 + 0.1 * 8^2 + 0.001 * max_torque^2``; non-shaped, eq. 3.7: from -1 to +1)."""
+    if metric in ("success_rate", "test_reached", "solved_share"):
+        return 1.0
+    agent = run.agents[0]
+    if metric == "test_return" and agent.get("env") == "pendulum":
+        per_step = (np.pi ** 2 + 0.1 * MAX_SPEED ** 2 + 0.001 * float(agent["max_torque"]) ** 2
+                    if agent["reward"] == "shaped" else 2.0)
+        return float(agent["steps_per_episode"] * per_step)
+    raise Unmeasurable(f"no range is defined for {metric} on run {run.name}")
 
 
 METRICS = {
@@ -223,6 +257,7 @@ METRICS = {
     "test_return": lambda run, arm: _per_seed(run, arm, "eval_return"),
     "test_reached": lambda run, arm: _per_seed(run, arm, "eval_solved"),
     "near_zero": _ou_share("near_zero_runs"), "near_bounds": _ou_share("at_bounds_runs"),
-    "abs_change": _ou_abs_change, "late_rise": _ou_late_rise,
+    "abs_change": _ou_abs_change, "late_rise": _ou_late_rise, "end_level": _ou_end_level,
+    "solved_share": _solved_share,
     "log_seconds": _log_seconds,
 }

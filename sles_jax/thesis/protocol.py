@@ -97,16 +97,14 @@ def report(run_dir: Path, configs: list[Config], summary: list[dict], meta: dict
 
 
 def success_interval(success: dict, name: str) -> tuple[float, float]:
-    """Bootstrap 95 % interval of the protocol's success rate, resampling the attempts of every n
-    (``stats.protocol_statistic``); ``""`` where some n lacks an attempt of another."""
+    """95 % interval of the protocol's success rate (``stats.protocol_sample``: outcomes redrawn at every n
+    from its smoothed success rate), clipped to [0, 1]; ``""`` where some n lacks an attempt of another."""
     counts = {len(v) for v in success.values()}
     if len(counts) != 1 or sorted(success) != list(range(1, len(success) + 1)):
         return "", ""
     array = np.array([[success[n] for n in sorted(success)]])
-    sample = stats.Sample(array.shape[1:], lambda idx: stats.protocol_statistic(array, idx, "success_rate"),
-                          ("attempt",), "")
-    iv = stats.interval(sample, None, stats.rng_for(name))
-    return iv.low, iv.high
+    iv = stats.interval(stats.protocol_sample(array, "success_rate", ("attempt",), ""), None, stats.rng_for(name))
+    return max(0.0, iv.low), min(1.0, iv.high)
 
 
 def print_table(rows: list[dict]) -> None:

@@ -1,11 +1,13 @@
 """``REPORT.md`` of a reproduction: every claim of ``claims.py`` with the thesis's words, our measurement
-(values, difference, bootstrap 95 % interval, seeds or attempts) and the computed verdict; table 3.3 beside
+(values, difference, 95 % interval, seeds or attempts) and the computed verdicts (raw, Holm-adjusted,
+robustness, final); findings, our hypotheses and sanity checks apart; table 3.3 beside
 the thesis's; the figures under the thesis's figure numbers; and, where we disagree, what was checked to rule
 out a bug of ours.  ``claims.csv`` holds the same verdicts, one row per test.
 """
 from __future__ import annotations
 
 import math
+import shutil
 from pathlib import Path
 
 from sles_jax.engine import results
@@ -148,7 +150,7 @@ def table_3_3(evaluated: list[claims_lib.ClaimResult]) -> list[str]:
         ours = " = ".join(top) + (" (tied)" if len(top) > 1 else "") if values else "(not measured)"
         cls, pick = r.claim.quote.split(": ")
         reward = cls.rsplit(", ", 1)[1]
-        lines.append(f"| {reward} | {cls.rsplit(', ', 1)[0]} | {pick} | {ours} | {r.verdict} |")
+        lines.append(f"| {reward} | {cls.rsplit(', ', 1)[0]} | {pick} | {ours} | {r.final} |")
     return lines
 
 
@@ -177,26 +179,66 @@ def _sessions(log: dict) -> list[str]:
     return lines
 
 
+def _tally(evaluated: list, kind: str, attribute: str) -> str:
+    chosen = [getattr(r, attribute) for r in evaluated if r.claim.kind == kind]
+    return ", ".join(f"{sum(v == verdict for v in chosen)} {verdict}" for verdict in
+                     (stats.AGREES, stats.DISAGREES, stats.UNDECIDED))
+
+
+def _robustness(r: claims_lib.ClaimResult) -> str:
+    return "-" if math.isnan(r.robustness) else f"{r.robustness:.2f}"
+
+
+METHOD = (
+    "**How to read a test.** A and B are the two arms' values (a bit-flip arm: the protocol's success rate or "
+    "largest n solved, averaged over its (method, batch size) cells; a pendulum or rover arm: the mean greedy "
+    f"test return of the last {LAST_TESTS} tests, per seed averaged over the arm's agents). The bracket is a "
+    f"{int(stats.LEVEL * 100)} % interval of A - B: the value +- t(0.975, k - 1) x se, with se the bootstrap "
+    f"standard deviation ({stats.N_BOOT:,} draws from a generator seeded by the claim's id) times "
+    "sqrt(k / (k - 1)) over the k units (seeds, attempts, runs, timed repeats) -- for a mean, Student's t "
+    "interval -- paired where both arms share their units. The bit-flip protocol's draws redraw every attempt's "
+    "outcome from its n's Jeffreys-smoothed success rate (s + 1/2) / (A + 1), so the largest solved n can move "
+    "both ways, and take the normal quantile; a share whose k units are all 0 or all 1 has its standard error "
+    "floored at the Jeffreys one. In simulation at 5 units this covers 0.955 of normal means, 0.94-1.00 of 0/1 "
+    "shares and 0.96-0.99 of the protocol's statistics, where the percentile bootstrap used before covered "
+    "0.850 (`tests/test_claims.py`); it still covers only 0.82 of a heavily skewed (lognormal) mean. A test "
+    "**agrees** when the interval lies wholly on the thesis's side of its threshold, **disagrees** when wholly "
+    "on the other, and is **undecided** when it straddles; a claim agrees when all its tests agree and "
+    "disagrees when any disagrees.")
+MULTIPLICITY = (
+    "**Many tests, one report.** Every test's interval is a 95 % one, so among the report's many tests some "
+    "would decide by chance alone. The *Holm* column corrects for that: each measured test's two-sided p-value "
+    "(twice the smaller one-sided p of its t statistic; for a 'similar' test the two one-sided tests' larger "
+    "p) enters Holm's step-down procedure over the family of every test of the findings and of our hypotheses "
+    "(the sanity checks are a family of their own), which keeps the chance of any false verdict in the family "
+    "at most 5 %. **Robustness** is the share of the claim's leave-one-unit-out subsets (the j-th seed or "
+    f"attempt left out of every sample) whose raw verdict is the claim's. The **verdict** is the Holm-adjusted "
+    f"one, reported undecided where the robustness is below {stats.ROBUST:g}. A precondition that did not "
+    "agree (the comparison arm learned nothing at this budget) leaves a claim undecided. Sanity checks hold by "
+    "construction -- they check our code, not the thesis -- and are not counted among the findings; our own "
+    "hypotheses are apart too.")
+SECTIONS = ((claims_lib.FINDING, "The thesis's findings"), (claims_lib.OURS, "Our hypotheses"),
+            (claims_lib.SANITY, "Sanity checks (hold by construction)"))
+
+
 def render(scale: str, evaluated: list, runs: dict[str, RunData], log: dict, written: list[str]) -> str:
-    tally = {v: sum(r.verdict == v for r in evaluated) for v in (stats.AGREES, stats.DISAGREES, stats.UNDECIDED)}
+    counts = {k: sum(r.claim.kind == k for r in evaluated) for k, _ in SECTIONS}
     out = [f"# The thesis's findings, checked (`--scale {scale}`)", "", *_sessions(log), "",
-           f"**{len(evaluated)} claims: {tally['agrees']} agree, {tally['disagrees']} disagree, "
-           f"{tally['undecided']} undecided.** Every verdict is computed by `sles_jax/thesis/claims.py` from the run "
-           "directories below; none is typed by hand.", "",
-           "How to read a test: A and B are the two arms' values (a bit-flip arm: the protocol's success rate or "
-           f"largest n solved, averaged over its (method, batch size) cells; a pendulum or rover arm: the mean greedy "
-           f"test return of the last {LAST_TESTS} tests, per seed averaged over the arm's agents). The bracket is a "
-           f"percentile bootstrap {int(stats.LEVEL * 100)} % interval ({stats.N_BOOT:,} draws from a generator "
-           "seeded by the claim's id) of A - B, paired where both arms share seeds or attempts (the bit-flip "
-           "protocol resamples the attempts of every n and reapplies its stopping rule). A test **agrees** when the "
-           "interval lies wholly on the thesis's side of its threshold, **disagrees** when wholly on the other, and "
-           "is **undecided** when it straddles; a claim agrees when all its tests agree and disagrees when any "
-           "disagrees.", "", "## Verdicts", "", "| # | claim | section | verdict | first test: measured |",
-           "|---:|---|---|---|---|"]
+           f"**{len(evaluated)} claims: {counts[claims_lib.FINDING]} findings of the thesis -- "
+           f"{_tally(evaluated, claims_lib.FINDING, 'final')}** (before Holm's correction and the robustness "
+           f"rule: {_tally(evaluated, claims_lib.FINDING, 'verdict')}); {counts[claims_lib.OURS]} hypotheses of "
+           f"ours: {_tally(evaluated, claims_lib.OURS, 'final')}; {counts[claims_lib.SANITY]} sanity checks: "
+           f"{_tally(evaluated, claims_lib.SANITY, 'final')}. Every verdict is computed by "
+           "`sles_jax/thesis/claims.py` from the run directories below; none is typed by hand.", "",
+           METHOD, "", MULTIPLICITY, "", "## Verdicts", "",
+           "| # | claim | kind | section | raw | Holm | robustness | verdict | first test: measured |",
+           "|---:|---|---|---|---|---|---:|---|---|"]
     for k, r in enumerate(evaluated, 1):
         first = r.tests[0]
-        out.append(f"| {k} | [{r.claim.id}](#{k}-{r.claim.id.replace('_', '-')}) | {r.claim.section} | "
-                   f"**{r.verdict}** | {measured(first)[2]} |")
+        note = f" (precondition: {r.unmet})" if r.unmet else ""
+        out.append(f"| {k} | [{r.claim.id}](#{k}-{r.claim.id.replace('_', '-')}) | {r.claim.kind} | "
+                   f"{r.claim.section} | {r.verdict} | {r.adjusted} | {_robustness(r)} | **{r.final}** | "
+                   f"{measured(first)[2]}{note} |")
     scale_note = ("These runs are cut to fit an hour on two CPU cores: every comparison keeps 5 seeds (bit-flip: 5 "
                   "attempts per n), while episodes, the n range, the batch sizes and the rover's horizon shrink (the "
                   "thesis: 50 episodes per attempt, n up to 32, batch 16/32/64/128, pendulum 250 episodes x 300 steps, "
@@ -204,25 +246,12 @@ def render(scale: str, evaluated: list, runs: dict[str, RunData], log: dict, wri
                   "`python -m sles_jax.reproduce --scale thesis --dry-run` lists the full protocol's stages."
                   if scale == "quick" else "These are the thesis's protocol in full.")
     out += ["", "## Runs", "", *_runs_table(runs, log), "", scale_note, "",
-            "## Table 3.3 beside the thesis's", "", *table_3_3(evaluated), "", "## Claims", ""]
-    for k, r in enumerate(evaluated, 1):
-        c = r.claim
-        out += [f"### {k}. {c.id.replace('_', '-')}: {r.verdict}", "", f"> {c.quote}", "",
-                f"Thesis {c.section}, {c.figure}. Test: {c.reading}.", "",
-                "| test | A | B | measured [95 %] | thesis expects | units | verdict |", "|---|---|---|---|---|---|---|"]
-        for t in r.tests:
-            a, b, diff = measured(t)
-            out.append(f"| {t.label} | {a} | {b} | {diff} | {expectation(t)} | {t.count} | {t.verdict} |")
-        if r.verdict == stats.DISAGREES:
-            out += ["", "What we checked to rule out a bug of ours:", ""]
-            for what, command in c.checks:
-                out.append(f"* {what}: `{command}`")
-            for run in c.runs:
-                for what, command in CHECKS.get(_run_family(run), []):
-                    out.append(f"* {what}: `{command}`")
-            out.append(f"* the budget: this is `--scale {scale}` (see Runs); "
-                       "`python -m sles_jax.reproduce --scale thesis` runs the thesis's protocol in full")
-        out.append("")
+            "## Table 3.3 beside the thesis's", "", *table_3_3(evaluated), ""]
+    numbered = list(enumerate(evaluated, 1))
+    for kind, title in SECTIONS:
+        out += [f"## {title}", ""]
+        for k, r in ((k, r) for k, r in numbered if r.claim.kind == kind):
+            out += _claim_section(k, r, scale)
     out += ["## Figures", ""]
     for file, number, caption in FIGURES:
         if file in written:
@@ -230,15 +259,43 @@ def render(scale: str, evaluated: list, runs: dict[str, RunData], log: dict, wri
     return "\n".join(out)
 
 
+def _claim_section(k: int, r: claims_lib.ClaimResult, scale: str) -> list[str]:
+    c = r.claim
+    out = [f"### {k}. {c.id.replace('_', '-')}: {r.final}", "", f"> {c.quote}", "",
+           f"Thesis {c.section}, {c.figure}. Test: {c.reading}. Raw verdict {r.verdict}, after Holm {r.adjusted}, "
+           f"robustness {_robustness(r)}" + (f"; precondition not met: {r.unmet}" if r.unmet else "") + ".", "",
+           "| test | A | B | measured [95 %] | thesis expects | units | raw | Holm | units left out: same |",
+           "|---|---|---|---|---|---|---|---|---|"]
+    for t in r.tests:
+        a, b, diff = measured(t)
+        same = f"{sum(v == t.verdict for v in t.left_out)}/{len(t.left_out)}" if t.left_out else "-"
+        holm = "not counted: repeats " + t.repeat_of if t.repeat_of else t.adjusted
+        out.append(f"| {t.label} | {a} | {b} | {diff} | {expectation(t)} | {t.count} | {t.verdict} | {holm} | "
+                   f"{same} |")
+    if r.verdict == stats.DISAGREES:
+        out += ["", "What we checked to rule out a bug of ours:", ""]
+        for what, command in c.checks:
+            out.append(f"* {what}: `{command}`")
+        for run in c.runs:
+            for what, command in CHECKS.get(_run_family(run), []):
+                out.append(f"* {what}: `{command}`")
+        out.append(f"* the budget: this is `--scale {scale}` (see Runs); "
+                   "`python -m sles_jax.reproduce --scale thesis` runs the thesis's protocol in full")
+    return [*out, ""]
+
+
 def write(out: Path, scale: str, run_dirs: dict[str, Path], log: dict) -> Path:
     runs = {name: RunData(name, d) for name, d in run_dirs.items()}
-    evaluated = [claims_lib.evaluate(c, runs) for c in claims_lib.CLAIMS]
+    evaluated = claims_lib.decide([claims_lib.evaluate(c, runs) for c in claims_lib.CLAIMS])
     written = draw_figures(out, runs)
-    rows = [{"claim": r.claim.id, "section": r.claim.section, "claim_verdict": r.verdict, "test": t.label,
-             "a": t.a, "b": t.b, "value": t.interval.value if t.interval else "",
+    rows = [{"claim": r.claim.id, "kind": r.claim.kind, "section": r.claim.section, "claim_verdict": r.final,
+             "claim_raw": r.verdict, "claim_holm": r.adjusted, "robustness": r.robustness, "precondition": r.unmet,
+             "test": t.label, "a": t.a, "b": t.b, "value": t.interval.value if t.interval else "",
              "low": t.interval.low if t.interval else "", "high": t.interval.high if t.interval else "",
+             "se": t.interval.se if t.interval else "", "df": t.interval.df if t.interval else "",
              "relation": t.relation, "threshold": t.threshold, "margin": t.margin, "units": t.count,
-             "verdict": t.verdict, "reason": t.reason} for r in evaluated for t in r.tests]
+             "verdict": t.verdict, "p_agree": t.p[0], "p_disagree": t.p[1], "holm": t.adjusted,
+             "repeat_of": t.repeat_of, "reason": t.reason} for r in evaluated for t in r.tests]
     results.write_csv(out / "claims.csv", rows)
     path = out / "REPORT.md"
     path.write_text(render(scale, evaluated, runs, log, written) + "\n")

@@ -89,11 +89,13 @@ def _pendulum(name, episodes, batches, eval_episodes, seeds=5):
                  grid, {"episodes": episodes, "eval_episodes": eval_episodes}, seeds)
 
 
-def _timing(bitflip: dict, pendulum: dict, batches, pendulum_batches) -> Stage:
+def _timing(bitflip: dict, shaped: dict, pendulum: dict, batches, pendulum_batches) -> Stage:
     bf = timing.cases("bitflip", bitflip, ("dqn", "ddpg"), tuple(timing.MEMORIES), batches)
+    bf_s = timing.cases("bitflip", shaped, ("dqn", "ddpg"), ("expr",), batches)  # 3.4.2: "do not differ much"
     pd = timing.cases("pendulum", pendulum, ("dqn", "ddpg"), ("expr", "pprop"), pendulum_batches)
-    return Stage("timing", f"seconds per training episode of {len(bf)} bit-flip and {len(pd)} pendulum programs, "
-                           "one agent each in a graph of its own, 5 interleaved repeats", timing_cases=tuple(bf + pd))
+    return Stage("timing", f"seconds per training episode of {len(bf)} bit-flip (and {len(bf_s)} with the shaped "
+                           f"reward) and {len(pd)} pendulum programs, one agent each in a graph of its own, 5 "
+                           "interleaved repeats", timing_cases=tuple(bf + bf_s + pd))
 
 
 def _protocol_base(grid_name: str, overrides: dict) -> dict:
@@ -127,7 +129,7 @@ def stages(scale: str) -> list[Stage]:
                             "OUA readings", sweeps.get("ou_params"))
     pend_s = _pendulum("pendulum_shaped", **pend)
     pend_ns = _pendulum("pendulum_nonshaped", **pend)
-    t = _timing(_protocol_base("bitflip_nonshaped", bf_ns.overrides),
+    t = _timing(_protocol_base("bitflip_nonshaped", bf_ns.overrides), _protocol_base("bitflip_shaped", bf_ns.overrides),
                 _protocol_base("pendulum_shaped", pend_s.overrides), timing_batches, pendulum_batches)
     return [ou, t, bf_s, pend_s, pend_ns, bf_ns, rover]
 

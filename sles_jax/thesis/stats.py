@@ -1,31 +1,50 @@
-"""Verdict statistics for the thesis's claims: seeded bootstrap intervals and the verdict rule.
+"""Verdict statistics for the thesis's claims: bootstrap-t intervals, one-sided p-values, Holm's correction and
+leave-one-out robustness (issue 30).
 
-A measurement is a :class:`Sample`: a statistic over independent units (seeds,
-attempts of the bit-flip protocol, repeated timings) that can be recomputed on
-resampled units.  :func:`interval` gives the point value and a percentile
-bootstrap 95 % interval of one sample, or of the difference of two; where both
-samples are over the same seeds (agents sharing seeds) the draws are paired,
-i.e. the same resampled seeds serve both.  Every draw comes from a
-``numpy.random.Generator`` seeded from the claim's id (:func:`rng_for`), so a
-report is reproducible and one claim's draws do not depend on the others.
+A measurement is a :class:`Sample`: a statistic over ``k`` independent units (seeds, attempts of the bit-flip
+protocol, repeated timings) that can be recomputed on resampled units and on the units less one.
+:func:`interval` gives the point value and a 95 % interval of one sample, or of the difference of two:
+``value +- t(0.975, k - 1) * se``, where ``se`` is the bootstrap standard deviation of the statistic times
+``sqrt(k / (k - 1))`` -- for a mean this is the usual ``s / sqrt(k)``, so the interval is Student's t
+interval, and any other statistic (the protocol's success rate and largest n, the OU study's late rise)
+gets the same treatment.  A percentile bootstrap over 5 seeds covers about 85 % of the time, not 95
+(``tests/test_claims.py`` simulates both); this interval covers >= 93 % of normal, skewed, 0/1 and
+protocol data at 5 units.  Two refinements keep it honest where the data are degenerate:
 
-The verdict (:func:`verdict`) compares the interval with the thesis's
-direction: ``agrees`` when the whole interval lies on the thesis's side of
-the threshold, ``disagrees`` when it lies wholly on the other side,
-``undecided`` when it straddles.  "Similar" claims (``~``) agree when the
-interval lies inside ``[-margin, margin]`` and disagree when it lies wholly
-outside.
+* bit-flip protocol samples resample *outcomes*, not attempts: attempt ``a`` at ``n`` of a cell succeeds in a
+  draw when its uniform falls below the Jeffreys-smoothed rate ``(s_n + 1/2) / (A + 1)`` of that cell, so an
+  n that no attempt solved can be solved in a draw and one that every attempt solved can fail -- the largest
+  solved n has an interval on both sides of what was observed.  Paired arms (same cells' shape, same
+  attempts) share the uniforms; the interval takes the normal quantile, as the standard error is the
+  outcome model's (at 5 attempts a t(4) quantile covered 0.99-1.0 in simulation, the normal 0.94-1.0).
+* a proportion whose ``k`` units are all equal (every seed at 0, say) has zero spread, which is no evidence
+  of zero spread: its standard error is floored at the Jeffreys one, ``sqrt(p (1 - p) / k)`` with
+  ``p = (k x + 1/2) / (k + 1)``.
+
+Where both samples are over the same units (agents sharing seeds) the draws are paired.  Every draw comes
+from a ``numpy.random.Generator`` seeded from the claim's id (:func:`rng_for`), so a report is reproducible
+and one claim's draws do not depend on the others.
+
+The verdict (:func:`verdict`) compares the interval with the thesis's direction: ``agrees`` when the whole
+interval lies on the thesis's side of the threshold, ``disagrees`` when it lies wholly on the other side,
+``undecided`` when it straddles.  "Similar" claims (``~``) agree when the interval lies inside
+``[-margin, margin]`` and disagree when it lies wholly outside.  :func:`p_values` gives the one-sided
+p-values behind those two decisions (``agrees`` at level 95 % is ``p_agree < 0.025``), :func:`holm` Holm's
+step-down adjustment over a family of tests.
 """
 from __future__ import annotations
 
+import math
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
+from scipy import stats as scipy_stats  # a dependency of jax
 
 N_BOOT = 4000
 LEVEL = 0.95
+ROBUST = 0.8  # a verdict that fewer than this share of the leave-one-unit-out subsets keep is reported undecided
 AGREES, DISAGREES, UNDECIDED = "agrees", "disagrees", "undecided"
 RELATIONS = (">", "<", "~")
 
@@ -37,49 +56,83 @@ def rng_for(name: str) -> np.random.Generator:
 
 @dataclass(frozen=True)
 class Sample:
-    """A statistic over resamplable units.
+    """A statistic over ``k`` resamplable units.
 
-    ``shape``: the unit index array one draw needs; the last axis is resampled
-    with replacement, independently for every position of the leading axes
-    (bit-flip: ``(n values, attempts)``; seeds or repeats: ``(count,)``).
-    ``stat(idx)``: the statistic for index arrays ``idx`` of shape ``(B, *shape)``, one value per draw.
-    ``units``: what the units are ("seed 0-4", ...): samples over equal units are paired.
-    ``count``: how many units, as the report states it.
+    ``value``: the statistic on the data as measured.  ``stat(draws)``: the statistic of each of ``B`` draws,
+    ``draws`` of shape ``(B, *shape)`` made by :meth:`draw` -- unit indices drawn with replacement along the
+    last axis (independently for every position of the leading axes), or, for ``kind="uniform"``, uniforms
+    in ``[0, 1)`` that the statistic turns into outcomes (the bit-flip protocol).  ``units``: what the units
+    are ("seed 0-4", ...): samples over equal units and shapes are paired.  ``count``: how many units, as the
+    report states it.  ``without(j)``: the same sample with unit ``j`` left out (robustness).  ``floor``: a
+    standard error the interval never goes below.
     """
 
-    shape: tuple
+    k: int
+    value: float
     stat: Callable[[np.ndarray], np.ndarray]
+    shape: tuple
     units: tuple
     count: str
+    without: Callable[[int], "Sample"] | None = None
+    floor: float = 0.0
+    kind: str = "index"
+    dof: float | None = None  # degrees of freedom of the interval's t quantile (None: k - 1)
     short_of: str = ""  # set where the run is shorter than the claim's horizon: it can confirm, not refute
 
-    def identity(self) -> np.ndarray:
-        return np.broadcast_to(np.arange(self.shape[-1]), (1, *self.shape))
-
     def point(self) -> float:
-        return float(self.stat(self.identity())[0])
+        return self.value
 
     def draw(self, rng: np.random.Generator, n_boot: int) -> np.ndarray:
-        return rng.integers(0, self.shape[-1], size=(n_boot, *self.shape))
+        if self.kind == "uniform":
+            return rng.random((n_boot, *self.shape))
+        return rng.integers(0, self.k, size=(n_boot, *self.shape))
+
+    def less(self, j: int) -> "Sample":
+        """The sample without unit ``j``, still paired with any sample it was paired with."""
+        if self.without is None:
+            raise ValueError("this sample cannot leave a unit out")
+        return replace(self.without(j), units=(*self.units, "without", j), short_of=self.short_of)
 
 
-def mean_sample(values, units: tuple, what: str = "seeds") -> Sample:
-    """The mean of per-unit values (one value per seed, run or repeat)."""
+def jeffreys_floor(values: np.ndarray) -> float:
+    """The standard error of ``k`` equal 0/1 units (all 0 or all 1), from the Jeffreys-smoothed proportion;
+    0 for units that vary or lie strictly between 0 and 1."""
+    k = len(values)
+    if not (np.all(values == 0) or np.all(values == 1)):
+        return 0.0
+    p = (k * float(values[0]) + 0.5) / (k + 1)
+    return math.sqrt(p * (1 - p) / k)
+
+
+def mean_sample(values, units: tuple, what: str = "seeds", proportion: bool = False) -> Sample:
+    """The mean of per-unit values (one value per seed, run or repeat); ``proportion``: the values are
+    shares in [0, 1], so ``k`` equal 0/1 values get the Jeffreys floor."""
     v = np.asarray(values, np.float64)
     if v.ndim != 1 or len(v) == 0 or not np.isfinite(v).all():
         raise ValueError(f"need finite per-unit values, got {v!r}")
-    return Sample((len(v),), lambda idx: v[idx].mean(axis=-1), tuple(units), f"{len(v)} {what}")
+    return Sample(len(v), float(v.mean()), lambda idx: v[idx].mean(axis=-1), (len(v),), tuple(units),
+                  f"{len(v)} {what}", lambda j: mean_sample(np.delete(v, j), units, what, proportion),
+                  jeffreys_floor(v) if proportion else 0.0)
+
+
+def resampled(values: np.ndarray, statistic: Callable[[np.ndarray], np.ndarray], units: tuple, count: str) -> Sample:
+    """Any ``statistic(values[idx])`` over the first axis of ``values`` (units), resampled by index."""
+    v = np.asarray(values)
+    return Sample(len(v), float(statistic(v[None])[0]), lambda idx: statistic(v[idx]), (len(v),), tuple(units),
+                  count, lambda j: resampled(np.delete(v, j, axis=0), statistic, units, count))
 
 
 def combine(a: Sample, b: Sample, op: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> Sample:
     """``op(a, b)`` of two paired samples as one sample (e.g. a difference inside a difference)."""
     if not paired(a, b):
         raise ValueError("combine needs samples over the same units")
-    return Sample(a.shape, lambda idx: op(a.stat(idx), b.stat(idx)), a.units, a.count)
+    return Sample(a.k, float(op(np.float64(a.value), np.float64(b.value))), lambda d: op(a.stat(d), b.stat(d)),
+                  a.shape, a.units, a.count, lambda j: combine(a.less(j), b.less(j), op),
+                  math.hypot(a.floor, b.floor), a.kind, a.dof)
 
 
 def paired(a: Sample, b: Sample) -> bool:
-    return a.shape == b.shape and a.units == b.units
+    return a.shape == b.shape and a.units == b.units and a.kind == b.kind
 
 
 @dataclass(frozen=True)
@@ -88,35 +141,46 @@ class Interval:
     low: float
     high: float
     paired: bool
+    se: float = math.nan
+    df: float = math.nan
+
+
+def _variance(sample: Sample, boot: np.ndarray) -> float:
+    """The bootstrap variance; for index resampling with the small-sample factor ``k / (k - 1)`` (a mean's is
+    then ``s^2 / k``)."""
+    if sample.kind == "uniform":
+        return float(boot.var(ddof=1))
+    return float(boot.var(ddof=1)) * sample.k / (sample.k - 1) if sample.k > 1 else math.inf
+
+
+def _dof(sample: Sample) -> float:
+    return sample.k - 1 if sample.dof is None else sample.dof
 
 
 def interval(a: Sample, b: Sample | None, rng: np.random.Generator, n_boot: int = N_BOOT) -> Interval:
-    """Point value and bootstrap interval of ``a`` or, with ``b``, of ``a - b`` (paired where units match)."""
+    """Point value and 95 % interval of ``a`` or, with ``b``, of ``a - b`` (paired where units match):
+    ``value +- t(0.975, df) se``, ``se`` from the bootstrap (module docstring), ``df = k - 1`` for index
+    resampling (unpaired: the smaller), the normal quantile for the protocol's outcome draws."""
     draws_a = a.draw(rng, n_boot)
-    if b is None:
-        boot, value, pair = a.stat(draws_a), a.point(), False
+    floor2 = a.floor ** 2 + (b.floor ** 2 if b is not None else 0.0)
+    if b is None or paired(a, b):
+        pair = b is not None
+        var = _variance(a, a.stat(draws_a) - (b.stat(draws_a) if pair else 0.0))
+        df = _dof(a)
     else:
-        pair = paired(a, b)
-        draws_b = draws_a if pair else b.draw(rng, n_boot)
-        boot, value = a.stat(draws_a) - b.stat(draws_b), a.point() - b.point()
-    tail = 100 * (1 - LEVEL) / 2
-    low, high = np.percentile(boot, [tail, 100 - tail])
-    return Interval(float(value), float(low), float(high), pair)
-
-
-def t_bounds(values: np.ndarray, level: float = LEVEL) -> tuple[np.ndarray, np.ndarray]:
-    """Student-t interval of the mean over the last axis: ``mean +- t(1 - a/2, n - 1) s / sqrt(n)``."""
-    from scipy import stats as scipy_stats  # a dependency of jax
-
-    v = np.asarray(values, np.float64)
-    n = v.shape[-1]
-    half = scipy_stats.t.ppf(0.5 + level / 2, n - 1) * v.std(axis=-1, ddof=1) / np.sqrt(n)
-    return v.mean(axis=-1) - half, v.mean(axis=-1) + half
+        pair = False
+        var = _variance(a, a.stat(draws_a)) + _variance(b, b.stat(b.draw(rng, n_boot)))
+        df = min(_dof(a), _dof(b))
+    value = a.value - (b.value if b is not None else 0.0)
+    se = math.sqrt(var + floor2)
+    half = scipy_stats.t.ppf(0.5 + LEVEL / 2, df) * se if df >= 1 else math.inf
+    return Interval(float(value), float(value - half), float(value + half), pair, se, df)
 
 
 def percentile_bounds(values: np.ndarray, rng: np.random.Generator, n_boot: int = N_BOOT,
                       level: float = LEVEL) -> tuple[np.ndarray, np.ndarray]:
-    """The percentile bootstrap interval of the mean over the last axis (what :func:`interval` gives a mean)."""
+    """The percentile bootstrap interval of the mean over the last axis (the report's interval until issue
+    30: kept to show, in the coverage test, that it is too narrow)."""
     v = np.asarray(values, np.float64)
     idx = rng.integers(0, v.shape[-1], size=(*v.shape[:-1], n_boot, v.shape[-1]))
     boot = np.take_along_axis(v[..., None, :], idx, axis=-1).mean(axis=-1)
@@ -125,14 +189,14 @@ def percentile_bounds(values: np.ndarray, rng: np.random.Generator, n_boot: int 
     return low, high
 
 
-def coverage(bounds: Callable, n: int, trials: int, seed: int, draw=None) -> float:
+def coverage(bounds: Callable, n: int, trials: int, seed: int, draw=None, truth: float = 0.0) -> float:
     """The share of ``trials`` synthetic samples of ``n`` units whose interval ``bounds(values [trials, n],
-    rng) -> (low, high)`` holds the true mean; ``draw(rng, shape)`` makes the units (default: standard
-    normal, mean 0) and must have mean 0."""
+    rng) -> (low, high)`` holds ``truth``; ``draw(rng, shape)`` makes the units (default: standard normal,
+    whose mean is the default truth 0)."""
     rng = np.random.default_rng(seed)
     values = (draw or (lambda r, shape: r.standard_normal(shape)))(rng, (trials, n))
     low, high = bounds(values, rng)
-    return float(np.mean((low <= 0.0) & (0.0 <= high)))
+    return float(np.mean((low <= truth) & (truth <= high)))
 
 
 def verdict(iv: Interval, relation: str, threshold: float = 0.0, margin: float = 0.0) -> str:
@@ -149,6 +213,46 @@ def verdict(iv: Interval, relation: str, threshold: float = 0.0, margin: float =
     raise ValueError(f"unknown relation {relation!r}: allowed are {', '.join(RELATIONS)}")
 
 
+def p_values(iv: Interval, relation: str, threshold: float = 0.0, margin: float = 0.0) -> tuple[float, float]:
+    """One-sided p-values ``(p_agree, p_disagree)`` of the t statistic behind :func:`verdict`: the interval
+    agrees exactly when ``p_agree < (1 - LEVEL) / 2`` (for ``~``, both one-sided tests of the two one-sided
+    tests procedure), disagrees exactly when ``p_disagree`` is."""
+    def above(c):  # p of "the truth is above c"
+        if not math.isfinite(iv.se) or iv.df < 1:
+            return 1.0
+        if iv.se == 0:
+            return 0.0 if iv.value > c else 1.0
+        return float(scipy_stats.t.sf((iv.value - c) / iv.se, iv.df))
+
+    def below(c):
+        if not math.isfinite(iv.se) or iv.df < 1:
+            return 1.0
+        if iv.se == 0:
+            return 0.0 if iv.value < c else 1.0
+        return float(scipy_stats.t.cdf((iv.value - c) / iv.se, iv.df))
+
+    if relation == ">":
+        return above(threshold), below(threshold)
+    if relation == "<":
+        return below(threshold), above(threshold)
+    if relation == "~":
+        return (max(above(threshold - margin), below(threshold + margin)),
+                min(above(threshold + margin), below(threshold - margin)))
+    raise ValueError(f"unknown relation {relation!r}: allowed are {', '.join(RELATIONS)}")
+
+
+def holm(p: list[float]) -> list[float]:
+    """Holm's step-down adjusted p-values: the i-th smallest times ``m - i`` (i from 0), made monotone, at most
+    1; rejecting where the adjusted value is below ``alpha`` keeps the family-wise error at most ``alpha``."""
+    p = np.asarray(p, np.float64)
+    m = len(p)
+    order = np.argsort(p, kind="stable")
+    adjusted = np.minimum(1.0, np.maximum.accumulate((m - np.arange(m)) * p[order]))
+    out = np.empty(m)
+    out[order] = adjusted
+    return out.tolist()
+
+
 def overall(verdicts: list[str]) -> str:
     """A claim of several tests: agrees if all agree, disagrees if any disagrees, else undecided."""
     if verdicts and all(v == AGREES for v in verdicts):
@@ -156,16 +260,11 @@ def overall(verdicts: list[str]) -> str:
     return DISAGREES if DISAGREES in verdicts else UNDECIDED
 
 
-def protocol_statistic(success: np.ndarray, idx: np.ndarray, statistic: str) -> np.ndarray:
-    """The bit-flip protocol's ``success_rate`` or ``max_n`` (thesis 3.4.2) on resampled attempts.
-
-    ``success``: bool ``[cells, N, A]`` -- per (method, batch size) cell, whether attempt ``a``
-    at ``n = 1 .. N`` solved; ``idx``: ``[B, N, A]`` attempt indices per n.  The protocol goes on
-    to ``n + 1`` while some attempt of ``n`` succeeded; the visited n's attempts all count.
-    Returns ``[B]``: the statistic averaged over cells.
-    """
-    n_values = np.arange(success.shape[1])
-    s = success[:, n_values[None, :, None], idx]  # [cells, B, N, A]
+def protocol_outcome(s: np.ndarray, statistic: str) -> np.ndarray:
+    """The bit-flip protocol's ``success_rate`` or ``max_n`` (thesis 3.4.2) of outcomes ``s``: bool
+    ``[cells, B, N, A]``, per (method, batch size) cell and draw, whether attempt ``a`` at ``n = 1 .. N``
+    solved.  The protocol goes on to ``n + 1`` while some attempt of ``n`` succeeded; the visited n's
+    attempts all count.  Returns ``[B]``: the statistic averaged over cells."""
     any_n = s.any(axis=-1)
     leading = np.cumprod(any_n, axis=-1)  # n solved with every smaller n solved
     if statistic == "max_n":
@@ -174,4 +273,20 @@ def protocol_statistic(success: np.ndarray, idx: np.ndarray, statistic: str) -> 
         raise ValueError(f"unknown protocol statistic {statistic!r}")
     visited = np.concatenate([np.ones_like(leading[..., :1]), leading[..., :-1]], axis=-1)
     solved = (s.sum(axis=-1) * visited).sum(axis=-1)
-    return (solved / (visited.sum(axis=-1) * success.shape[2])).mean(axis=0)
+    return (solved / (visited.sum(axis=-1) * s.shape[-1])).mean(axis=0)
+
+
+def protocol_sample(success: np.ndarray, statistic: str, units: tuple, count: str) -> Sample:
+    """The protocol's statistic over ``success`` (bool ``[cells, N, A]``) as a sample whose draws are
+    outcomes: attempt ``a`` of cell ``c`` at ``n`` succeeds when its own uniform is below the cell's
+    Jeffreys-smoothed rate ``(s_n + 1/2) / (A + 1)`` (module docstring); its interval takes the normal
+    quantile (the standard error is the model's, not estimated from ``k`` values)."""
+    success = np.asarray(success, bool)
+    cells, n_values, attempts = success.shape
+    rate = (success.sum(axis=-1) + 0.5) / (attempts + 1)  # [cells, N]
+    value = float(protocol_outcome(success[:, None], statistic)[0])
+    return Sample(attempts, value,
+                  lambda u: protocol_outcome(np.moveaxis(u, 1, 0) < rate[:, None, :, None], statistic),
+                  (cells, n_values, attempts), tuple(units), count,
+                  lambda j: protocol_sample(np.delete(success, j, axis=2), statistic, units, count),
+                  kind="uniform", dof=math.inf)

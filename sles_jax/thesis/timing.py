@@ -61,7 +61,7 @@ def _config(case: dict, repeats: int) -> Config:
 
 
 def _graph_name(case: dict) -> str:
-    return f"{case['env']}/{case['family']}/{case['memory']}/{case['batch_size']}"
+    return f"{case['env']}-{case['base']['reward']}/{case['family']}/{case['memory']}/{case['batch_size']}"
 
 
 def run(run_dir: Path, todo: list[dict], repeats: int, progress: bool = True) -> list[dict]:
@@ -101,7 +101,8 @@ def run(run_dir: Path, todo: list[dict], repeats: int, progress: bool = True) ->
                 carry, m = chunk(carry, hp)
                 jax.block_until_ready(m)
                 g[2] = carry
-                rows.append({"graph": _graph_name(case), "env": case["env"], "family": case["family"],
+                rows.append({"graph": _graph_name(case), "env": case["env"], "reward": case["base"]["reward"],
+                             "family": case["family"],
                              "memory": case["memory"], "batch_size": case["batch_size"], "repeat": r,
                              "seconds_per_episode": (time.perf_counter() - start) / chunk_eps, "device": device})
             results.write_csv(run_dir / "timing.csv", rows)
@@ -109,11 +110,12 @@ def run(run_dir: Path, todo: list[dict], repeats: int, progress: bool = True) ->
     return rows
 
 
-def seconds_per_episode(rows: list[dict], env: str) -> dict[tuple, np.ndarray]:
-    """``{(family, memory program, batch size): seconds per episode of each repeat}`` of one environment."""
+def seconds_per_episode(rows: list[dict], env: str, reward: str) -> dict[tuple, np.ndarray]:
+    """``{(family, memory program, batch size): seconds per episode of each repeat}`` of one environment and
+    reward."""
     out: dict[tuple, list[float]] = {}
     for r in rows:
-        if r["env"] == env:
+        if r["env"] == env and r["reward"] == reward:
             out.setdefault((r["family"], r["memory"], int(r["batch_size"])), []).append(float(r["seconds_per_episode"]))
     return {k: np.array(v) for k, v in out.items()}
 
@@ -121,7 +123,7 @@ def seconds_per_episode(rows: list[dict], env: str) -> dict[tuple, np.ndarray]:
 def draw_fig_3_5(path: Path, rows: list[dict], protocol_rows: list[dict] | None, title: str) -> Path:
     """Fig. 3.5: seconds per training episode per thesis method and batch size (mean and std over timed
     repeats) and, from the protocol's ``protocol.csv``, the training time per attempt (episodes used x that)."""
-    per = seconds_per_episode(rows, "bitflip")
+    per = seconds_per_episode(rows, "bitflip", "nonshaped")
     batches = sorted({k[2] for k in per})
     methods = [f"{a}, {m}" for a in ("DQN", "DDQN", "DDPG") for m in PROGRAM_OF]
     panels = 2 if protocol_rows else 1

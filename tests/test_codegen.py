@@ -200,7 +200,9 @@ def test_config_json_records_the_determinism_and_a_resume_keeps_it(tmp_path, fas
 
     run = tmp_path / "run"
     args = [*SMALL, "--set", "episodes=4", "--out", str(run), "--checkpoint-every", "-1"]
-    done = cli(*args, *(["--fast-nondeterministic"] if fast else []), env={"XLA_FLAGS": ""})
+    # the parent's XLA_FLAGS (with the suite's optimisation level) but none of configure()'s determinism flags
+    done = cli(*args, *(["--fast-nondeterministic"] if fast else []),
+               env={"XLA_FLAGS": "--xla_backend_optimization_level=2"})
     assert done.returncode == 0, done.stderr
     meta = json.loads((run / "config.json").read_text())
     # the CPU is deterministic whatever the GPU flag

@@ -72,7 +72,7 @@ def test_critic_target_by_hand():
     zero = jax.tree.map(jnp.zeros_like, state.target)
     zero["critic"]["params"]["Dense_2"]["bias"] = jnp.array([2.5])
     state = state._replace(target=zero)
-    _, td, _ = learner.update(state, batch, jnp.ones(5), jnp.arange(5) < 3, None, hp, KEY)
+    _, td, _ = jax.jit(learner.update)(state, batch, jnp.ones(5), jnp.arange(5) < 3, None, hp, KEY)
     q = np_critic(state.params["critic"], np.asarray(batch.obs, np.float64), np.asarray(batch.action, np.float64))
     y = np.asarray(batch.reward) + 0.9 * np.where(np.asarray(batch.terminal), 0.0, 2.5)
     np.testing.assert_allclose(np.asarray(td) + q, y, rtol=1e-5, atol=1e-5)
@@ -82,7 +82,7 @@ def test_critic_target_by_hand():
 def test_gradients_match_finite_differences(l2):
     """Adam's first moment after one step is 0.1 * gradient: recover both gradients and check them."""
     hp, learner, state, batch = setup(l2=l2)
-    new, _, loss = learner.update(state, batch, jnp.ones(5), jnp.arange(5) < 3, None, hp, KEY)
+    new, _, loss = jax.jit(learner.update)(state, batch, jnp.ones(5), jnp.arange(5) < 3, None, hp, KEY)
     s, a, r = (np.asarray(x, np.float64)[:3] for x in (batch.obs, batch.action, batch.reward))
     s2, done = np.asarray(batch.next_obs, np.float64)[:3], np.asarray(batch.terminal)[:3]
     y = r + 0.9 * (1 - done) * np_critic(state.target["critic"], s2, np_actor(state.target["actor"], s2))
@@ -106,7 +106,7 @@ def test_gradients_match_finite_differences(l2):
 
 def test_targets_soft_update_both_networks():
     hp, learner, state, batch = setup()
-    new, _, _ = learner.update(state, batch, jnp.ones(5), jnp.arange(5) < 3, None, hp, KEY)
+    new, _, _ = jax.jit(learner.update)(state, batch, jnp.ones(5), jnp.arange(5) < 3, None, hp, KEY)
     expected = jax.tree.map(lambda t, p: 0.8 * t + 0.2 * p, state.target, new.params)
     jax.tree.map(lambda x, e: np.testing.assert_allclose(x, e, rtol=1e-6, atol=1e-7), new.target, expected)
 

@@ -80,7 +80,7 @@ def test_update_equals_plain_adam_on_mean_squared_td(algorithm):
     state = state._replace(target=jax.tree.map(lambda x: x * 0.5, state.params))  # make theta- differ
     batch = random_batch(jax.random.PRNGKey(1), 32)
     mask = jnp.arange(32) < 12
-    new, td, loss = learner.update(state, batch, jnp.ones(32), mask, jnp.ones(A, bool), hp, KEY)
+    new, td, loss = jax.jit(learner.update)(state, batch, jnp.ones(32), mask, jnp.ones(A, bool), hp, KEY)
 
     first = jax.tree.map(lambda x: x[:12], batch)
     y = np_targets(np.asarray(mlp_forward(state.params, first.next_obs)),

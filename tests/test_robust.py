@@ -179,7 +179,7 @@ def test_a_fused_sweep_interrupted_and_resumed_equals_uninterrupted(tmp_path):
 def test_a_second_sigint_exits_at_once(tmp_path):
     """Chunks of several seconds here: the second Ctrl-C does not wait for the one in flight."""
     run = tmp_path / "run"
-    proc = cli(*SMALL, "--set", "steps_per_episode=400", "--set", "chunk_episodes=4", "--out", str(run),
+    proc = cli(*SMALL, "--set", "steps_per_episode=1600", "--set", "chunk_episodes=4", "--out", str(run),
                "--checkpoint-every", "-1", wait=False)
     deadline = time.time() + 180
     while not (run / "progress.csv").is_file() and time.time() < deadline and proc.poll() is None:

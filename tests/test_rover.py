@@ -68,10 +68,10 @@ def test_charging_only_on_the_pads(body):
 @pytest.mark.parametrize("kind", ["real", "simple"])
 def test_reset_never_inside_the_station_or_a_wall(kind):
     params = rover.default_params(kind)
-    states, obs = jax.vmap(lambda k: rover.reset(params, k))(jax.random.split(jax.random.PRNGKey(0), 4000))
+    states, obs = jax.jit(jax.vmap(lambda k: rover.reset(params, k)))(jax.random.split(jax.random.PRNGKey(0), 4000))
     poses = states.pose
-    assert not bool(jnp.any(jax.vmap(lambda p: sensors.inside_station(p[:2]))(poses)))
-    assert not bool(jnp.any(jax.vmap(lambda p: sensors.collides(p, geo.BODIES[kind]))(poses)))
+    assert not bool(jnp.any(jax.jit(jax.vmap(lambda p: sensors.inside_station(p[:2])))(poses)))
+    assert not bool(jnp.any(jax.jit(jax.vmap(lambda p: sensors.collides(p, geo.BODIES[kind])))(poses)))
     assert float(poses[:, 0].min()) < 0.5 and float(poses[:, 0].max()) > 2.5  # spread over the floor
     assert obs.shape == (4000, geo.BODIES[kind].obs_size)
 
@@ -241,7 +241,7 @@ def test_randomised_resets_draw_each_rovers_physics_within_the_ranges_and_tests_
     (static, _, (cfg,)), = group_configs([cfg])
     hp = jax.tree.map(lambda x: jnp.asarray(x)[0], stack_hparams([cfg]))
     train, test = rover.training_params(static, hp), rover.params_from(static, hp)
-    states, _ = jax.vmap(lambda k: rover.reset(train, k))(jax.random.split(jax.random.PRNGKey(0), 2000))
+    states, _ = jax.jit(jax.vmap(lambda k: rover.reset(train, k)))(jax.random.split(jax.random.PRNGKey(0), 2000))
     d = jax.tree.map(np.asarray, states.dynamics)
     assert np.all(np.abs(d.slip - 0.8) <= 0.15 + 1e-6) and np.ptp(d.slip) > 0.25
     assert np.all(np.abs(d.gains - 1.0) <= 0.2 + 1e-6) and np.ptp(d.gains) > 0.35
@@ -252,10 +252,11 @@ def test_randomised_resets_draw_each_rovers_physics_within_the_ranges_and_tests_
     after, _, _ = rover.step(train, start, jnp.array([1.0, 1.0]), jax.random.PRNGKey(1))
     assert float(after.pose[2]) > 0.01  # the right wheel pushes harder: a left turn
     clean = rover.sensors.observe(after.pose, after.velocity, REAL)
-    noisy = jax.vmap(lambda k: rover.step(train, start, jnp.array([1.0, 1.0]), k)[1])(
+    noisy = jax.jit(jax.vmap(lambda k: rover.step(train, start, jnp.array([1.0, 1.0]), k)[1]))(
         jax.random.split(jax.random.PRNGKey(2), 4000))
     assert np.std(np.asarray(noisy)[:, 0]) == pytest.approx(0.05, rel=0.1)  # the front range finder
-    np.testing.assert_array_equal(np.asarray(noisy)[:, 2:], np.broadcast_to(clean[2:], noisy[:, 2:].shape))
+    # the noise-free channels: the clean observation (jitted against eager: equal to float32 rounding)
+    np.testing.assert_allclose(np.asarray(noisy)[:, 2:], np.broadcast_to(clean[2:], noisy[:, 2:].shape), atol=1e-6)
     tested, obs = rover.reset(test, jax.random.PRNGKey(3))
     np.testing.assert_array_equal(np.asarray(tested.dynamics.gains), [1.0, 1.0])
     assert float(tested.dynamics.slip) == pytest.approx(0.8) and not np.asarray(tested.dynamics.noise).any()

@@ -55,7 +55,7 @@ def test_soft_target_by_hand():
     """y = r + gamma (1 - done) (min_i Qi'(s', a') - alpha log pi(a'|s')), a' ~ pi(s') from the update's key."""
     hp, learner, state, batch = sac_setup()
     key = jax.random.PRNGKey(11)
-    _, td, _ = learner.update(state, batch, jnp.ones(5), MASK, None, hp, key)
+    _, td, _ = jax.jit(learner.update)(state, batch, jnp.ones(5), MASK, None, hp, key)
     f64 = lambda x: np.asarray(x, np.float64)
     s, a, r, s2 = (f64(x) for x in (batch.obs, batch.action, batch.reward, batch.next_obs))
     k_next = jax.random.split(key)[0]
@@ -72,11 +72,11 @@ def test_temperature_steps_towards_the_target_entropy(entropy_scale):
     """Entropy below the target (a very high target, scale -50: H = +100) raises alpha; far above it lowers it;
     Adam's first step moves log alpha by about alpha_lr.  With autotune off alpha stays."""
     hp, learner, state, batch = sac_setup(entropy_scale=entropy_scale)
-    new, _, _ = learner.update(state, batch, jnp.ones(5), MASK, None, hp, jax.random.PRNGKey(2))
+    new, _, _ = jax.jit(learner.update)(state, batch, jnp.ones(5), MASK, None, hp, jax.random.PRNGKey(2))
     step = float(new.log_alpha - state.log_alpha)
     assert step == pytest.approx(1e-2 if entropy_scale < 0 else -1e-2, rel=1e-3)
     hp_fixed = sac_setup(entropy_scale=entropy_scale, autotune=False)[0]
-    fixed, _, _ = learner.update(state, batch, jnp.ones(5), MASK, None, hp_fixed, jax.random.PRNGKey(2))
+    fixed, _, _ = jax.jit(learner.update)(state, batch, jnp.ones(5), MASK, None, hp_fixed, jax.random.PRNGKey(2))
     assert float(fixed.log_alpha) == float(state.log_alpha) == pytest.approx(np.log(0.5))
 
 

@@ -204,11 +204,11 @@ def test_train_every_sets_the_number_of_gradient_steps(train_every):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("algorithm", ["ddqn", "ddpg"])
-@pytest.mark.parametrize("hindsight", ["none", "her"])
+@pytest.mark.parametrize("algorithm, hindsight", [("ddqn", "her"), ("ddpg", "none")])  # each learner, each input
 def test_learning_sees_the_input_map(algorithm, hindsight):
     """With ``input_scale = input_shift = 0`` every network input is 0, so a learner that trains on the
-    mapped inputs never moves its first-layer kernel; with the identity map it does."""
+    mapped inputs never moves its first-layer kernel; with the identity map it does.  (Each learner family and
+    each input layout -- with and without the goal -- once: the other two pairings added 20 s of compiling.)"""
     from sles_jax.engine.config import hparams, resolve_group
     from sles_jax.engine.train import make_train
 

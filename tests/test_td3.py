@@ -33,8 +33,9 @@ def test_with_its_tricks_off_td3_is_ddpg():
     target = jax.tree.map(lambda d, t: t.at[0].set(d), ddpg_state.target["critic"], state.target["critic"])
     state = state._replace(params={"actor": ddpg_state.params["actor"], "critic": twins},
                            target={"actor": ddpg_state.target["actor"], "critic": target})
-    want, want_td, _ = ddpg_learner.update(ddpg_state, batch, jnp.ones(5), MASK, None, ddpg_hp, jax.random.PRNGKey(1))
-    got, got_td, _ = learner.update(state, batch, jnp.ones(5), MASK, None, hp, jax.random.PRNGKey(1))
+    want, want_td, _ = jax.jit(ddpg_learner.update)(ddpg_state, batch, jnp.ones(5), MASK, None, ddpg_hp,
+                                                    jax.random.PRNGKey(1))
+    got, got_td, _ = jax.jit(learner.update)(state, batch, jnp.ones(5), MASK, None, hp, jax.random.PRNGKey(1))
     close = lambda a, b: jax.tree.map(lambda x, y: np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6), a, b)
     close(got.params["actor"], want.params["actor"])
     close(critic(got.params["critic"], 0), want.params["critic"])
@@ -47,7 +48,7 @@ def test_clipped_double_q_target_with_smoothing_by_hand():
     """y = r + gamma (1 - done) min_i Qi'(s', clip(mu'(s') + clip(0.3 eps, -0.1, 0.1), -1, 1))."""
     hp, learner, state, batch = td3_setup(target_noise=0.3, noise_clip=0.1)
     key = jax.random.PRNGKey(7)
-    _, td, _ = learner.update(state, batch, jnp.ones(5), MASK, None, hp, key)
+    _, td, _ = jax.jit(learner.update)(state, batch, jnp.ones(5), MASK, None, hp, key)
     f64 = lambda x: np.asarray(x, np.float64)
     s, a, r, s2 = (f64(x) for x in (batch.obs, batch.action, batch.reward, batch.next_obs))
     eps = np.clip(0.3 * f64(jax.random.normal(key, batch.action.shape)), -0.1, 0.1)
@@ -63,7 +64,7 @@ def test_actor_and_targets_move_every_policy_delay_th_update():
     hp, learner, state, batch = td3_setup(policy_delay=3)
     moved = []
     for i in range(7):
-        new, _, _ = learner.update(state, batch, jnp.ones(5), MASK, None, hp, jax.random.PRNGKey(i))
+        new, _, _ = jax.jit(learner.update)(state, batch, jnp.ones(5), MASK, None, hp, jax.random.PRNGKey(i))
         change = lambda a, b: any(not np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
         moved.append((change(new.params["actor"], state.params["actor"]), change(new.target, state.target),
                       change(new.params["critic"], state.params["critic"])))

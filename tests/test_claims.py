@@ -1,5 +1,6 @@
 """The thesis's claims as data (sles_jax/thesis/claims.py): every verdict on hand-built results whose answer
 is known, a wrong predicate fails, and the statistics against hand-computed values."""
+import copy
 import dataclasses
 import re
 from pathlib import Path
@@ -17,6 +18,12 @@ from tests import thesis_world
 def worlds(tmp_path_factory):
     root = tmp_path_factory.mktemp("worlds")
     return {w: {name: RunData(name, d) for name, d in thesis_world.build(root, w).items()} for w in ("thesis", "null")}
+
+
+@pytest.fixture(scope="module")
+def thesis_results(worlds):
+    """Every claim evaluated in the thesis world, once (a test that changes them works on a copy)."""
+    return [claims.evaluate(c, worlds["thesis"]) for c in claims.CLAIMS]
 
 
 # ---------------------------------------------------------------------------------------------- statistics
@@ -146,8 +153,8 @@ def test_every_quote_is_the_thesis_verbatim():
             assert normalise(part) in text, (c.id, part)
 
 
-def test_every_claim_agrees_in_the_thesis_world(worlds):
-    verdicts = {c.id: claims.evaluate(c, worlds["thesis"]) for c in claims.CLAIMS}
+def test_every_claim_agrees_in_the_thesis_world(thesis_results):
+    verdicts = {r.claim.id: r for r in thesis_results}
     wrong = {k: [(t.label, t.verdict, t.reason) for t in r.tests] for k, r in verdicts.items() if r.verdict != "agrees"}
     assert wrong == {}
 
@@ -253,8 +260,8 @@ def test_interval_coverage_at_five_units_holds_and_a_narrow_interval_fails():
     assert narrow < 0.93
 
 
-def test_holm_over_the_family_and_the_robustness_rule_give_the_final_verdicts(worlds):
-    evaluated = claims.decide([claims.evaluate(c, worlds["thesis"]) for c in claims.CLAIMS])
+def test_holm_over_the_family_and_the_robustness_rule_give_the_final_verdicts(thesis_results):
+    evaluated = claims.decide(copy.deepcopy(thesis_results))
     family = [t for r in evaluated if r.claim.kind != claims.SANITY for t in r.tests if t.counted and t.interval]
     p = np.array([min(1.0, 2 * min(t.p)) for t in family])
     order, m = np.argsort(p, kind="stable"), len(p)

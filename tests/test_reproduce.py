@@ -40,7 +40,7 @@ def tiny_stages():
 
 def test_quick_scale_compares_methods_on_five_seeds_or_attempts():
     for stage in reproduce.stages("quick"):
-        if stage.grid is not None and stage.name != "rover":
+        if stage.grid is not None:
             assert (stage.seeds or stage.grid.seeds) >= 5, stage.name
 
 

@@ -587,7 +587,7 @@ def _best(test: Best, runs, rng) -> list[TestResult]:
             continue
         same_algorithm = other.get("algorithm") == mine.get("algorithm")
         r = _compare(Compare(Arm(test.run, test.metric, mine), Arm(test.run, test.metric, other),
-                             threshold=-margin if same_algorithm else 0.0), runs, rng)
+                             threshold=-margin if same_algorithm and margin else 0.0), runs, rng)
         names = tuple(method_name(w) + (f" ({w[test.within].upper()})" if test.within else "") for w in (mine, other))
         r.label, r.names = f"{names[0]} vs {names[1]}", names
         out.append(r)

@@ -129,7 +129,7 @@ def measured(t: claims_lib.TestResult) -> tuple[str, str, str]:
 
 def expectation(t: claims_lib.TestResult) -> str:
     if t.relation == "~":
-        return f"|A - B| <= {fmt(t.margin)}"
+        return f"|{'A - B' if t.b is not None else 'A'}| <= {fmt(t.margin)}"
     value = f"{math.exp(t.threshold):.3g}x" if t.ratio else fmt(t.threshold)
     side = "A / B" if t.ratio else ("A - B" if t.b is not None else "A")
     return f"{side} {t.relation} {value}"

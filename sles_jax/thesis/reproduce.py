@@ -39,17 +39,18 @@ from sles_jax.thesis import timing
 
 SCALES = ("quick", "thesis")
 # Training agent-steps per second (one env step + one gradient step each); a greedy test step counts EVAL_WEIGHT.
-# cpu: the 2-core box of benchmarks/RESULTS.md (protocol and pendulum grids at batch 128, rover_quick);
+# cpu: the 2-core AMD EPYC, from the stage times of the quick report of 2026-12-17 (the engine of issues 19-27
+# ran its stages 3-7x faster than the rates measured before: bit-flip x3.4, pendulum x6, rover x4);
 # gpu: throughput.py on the H100 at >= 1 024 agents; below that a scan step costs at least GPU_STEP_S.
-RATES = {"cpu": {("bitflip", "dqn"): 2600, ("bitflip", "ddpg"): 1600, ("pendulum", "dqn"): 2200,
-                 ("pendulum", "ddpg"): 2100, ("rover", "ddpg"): 220},
+RATES = {"cpu": {("bitflip", "dqn"): 8800, ("bitflip", "ddpg"): 5400, ("pendulum", "dqn"): 13000,
+                 ("pendulum", "ddpg"): 12600, ("rover", "ddpg"): 880},
          "gpu": {("bitflip", "dqn"): 1.67e6, ("bitflip", "ddpg"): 1.0e6, ("pendulum", "dqn"): 1.5e6,
                  ("pendulum", "ddpg"): 1.04e6, ("rover", "ddpg"): 2.0e5}}
 BATCH_SPEEDUP = {16: 1.7, 32: 1.5, 64: 1.2, 128: 1.0}  # a graph of smaller batches (cpu, measured at 64 agents)
 EVAL_WEIGHT = 0.25
 WARMUP_WEIGHT = 0.1  # a step before the first gradient step
 GPU_STEP_S = 77e-6
-COMPILE_S = {"cpu": 12.0, "gpu": 5.0}
+COMPILE_S = {"cpu": 5.0, "gpu": 5.0}
 
 
 @dataclass(frozen=True)
@@ -110,11 +111,11 @@ def stages(scale: str) -> list[Stage]:
     if scale == "quick":
         bf_ns = _bitflip("bitflip_nonshaped", episodes=6, n_max=8, batches=(16, 128))
         bf_s = _bitflip("bitflip_shaped", episodes=6, n_max=8, batches=(128,))
-        pend = dict(episodes=50, batches=(64,), eval_episodes=10)
-        rover = Stage("rover", "simple and real rover x 2 seeds, table 4.1's method on the kinematic backend, "
-                               "75 episodes x 500 steps (the thesis 1 500), 5 greedy test episodes after every 25th",
-                      sweeps.get("rover_quick"), {"episodes": 75, "eval_every": 25, "chunk_episodes": 5,
-                                                  "warmup_steps": 20 * 500}, 2)
+        pend = dict(episodes=150, batches=(64,), eval_episodes=10)
+        rover = Stage("rover", "simple and real rover x 5 seeds, table 4.1's method on the kinematic backend, "
+                               "150 episodes x 500 steps (the thesis 1 500), 5 greedy test episodes after every 25th",
+                      sweeps.get("rover_quick"), {"episodes": 150, "eval_every": 25, "chunk_episodes": 5,
+                                                  "warmup_steps": 20 * 500}, 5)
         timing_batches, pendulum_batches = (16, 128), (64,)
     elif scale == "thesis":
         bf_ns = _bitflip("bitflip_nonshaped", episodes=50, n_max=32, batches=(16, 32, 64, 128))

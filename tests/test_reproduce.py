@@ -100,3 +100,16 @@ def test_report_end_to_end_on_a_tiny_run_and_a_rerun_reuses_it(tmp_path, capsys)
     assert strip(again.read_text()) == strip(text)
     # --from puts a finished run in a stage's place
     assert reproduce.read_from([out / "runs" / "rover"]) == {"rover": out / "runs" / "rover"}
+
+
+def test_a_second_block_refuses_what_is_not_a_finished_reproduction(tmp_path, capsys):
+    from benchmarks import second_block
+
+    assert second_block.main(["--report", str(tmp_path), "--stage", "rover", "--out", str(tmp_path / "o")]) == 2
+    assert_one_line_error(capsys.readouterr().err, "is not a reproduction directory (no reproduce.json)")
+    (tmp_path / "reproduce.json").write_text('{"scale": "quick"}')
+    assert second_block.main(["--report", str(tmp_path), "--stage", "timing", "--out", str(tmp_path / "o")]) == 2
+    assert_one_line_error(capsys.readouterr().err, "invalid --stage 'timing': allowed are ou_params, bitflip_shaped")
+    assert second_block.main(["--report", str(tmp_path), "--stage", "rover", "--out", str(tmp_path / "o")]) == 2
+    assert_one_line_error(capsys.readouterr().err, "has no finished 'rover' run")
+    assert not (tmp_path / "o").exists()  # nothing written

@@ -14,6 +14,15 @@ from sles_jax.thesis.protocol import sequential_outcome
 from tests import thesis_world
 
 
+@pytest.fixture(autouse=True, scope="module")
+def fewer_draws():
+    """1 000 bootstrap draws instead of the report's 4 000: the hand-built worlds' contrasts are far wider than
+    the standard error's draw noise at 1 000 (about 2 %), and the claims' tests run 4x faster."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(stats, "N_BOOT", 1000)
+        yield
+
+
 @pytest.fixture(scope="module")
 def worlds(tmp_path_factory):
     root = tmp_path_factory.mktemp("worlds")
@@ -65,7 +74,7 @@ def test_interval_of_a_mean_is_students_t_and_is_reproducible():
 
     v = np.array([1.0, 2.0, 4.0, 8.0, 16.0])
     s = stats.mean_sample(v, ("seed", tuple(range(5))))
-    first, again = (stats.interval(s, None, stats.rng_for("x")) for _ in range(2))
+    first, again = (stats.interval(s, None, stats.rng_for("x"), n_boot=4000) for _ in range(2))
     assert first == again and first.value == pytest.approx(6.2) and first.df == 4
     half = scipy_stats.t.ppf(0.975, 4) * v.std(ddof=1) / np.sqrt(5)  # 7.26
     assert (first.high - first.low) / 2 == pytest.approx(half, rel=0.03)

@@ -77,7 +77,10 @@ def test_from_refuses_a_run_no_stage_needs(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_report_end_to_end_on_a_tiny_run_and_a_rerun_reuses_it(tmp_path, capsys):
+def test_report_end_to_end_on_a_tiny_run_and_a_rerun_reuses_it(tmp_path, capsys, monkeypatch):
+    from sles_jax.thesis import stats
+
+    monkeypatch.setattr(stats, "N_BOOT", 1000)  # the report's 4 000 draws only narrow the noise of its se
     out = tmp_path / "rep"
     path = reproduce.reproduce("quick", out, only=tiny_stages(), progress=False)
     text = path.read_text()

@@ -157,10 +157,12 @@ def _dof(sample: Sample) -> float:
     return sample.k - 1 if sample.dof is None else sample.dof
 
 
-def interval(a: Sample, b: Sample | None, rng: np.random.Generator, n_boot: int = N_BOOT) -> Interval:
+def interval(a: Sample, b: Sample | None, rng: np.random.Generator, n_boot: int | None = None) -> Interval:
     """Point value and 95 % interval of ``a`` or, with ``b``, of ``a - b`` (paired where units match):
-    ``value +- t(0.975, df) se``, ``se`` from the bootstrap (module docstring), ``df = k - 1`` for index
-    resampling (unpaired: the smaller), the normal quantile for the protocol's outcome draws."""
+    ``value +- t(0.975, df) se``, ``se`` from ``n_boot`` bootstrap draws (default ``N_BOOT``; module
+    docstring), ``df = k - 1`` for index resampling (unpaired: the smaller), the normal quantile for the
+    protocol's outcome draws."""
+    n_boot = N_BOOT if n_boot is None else n_boot
     draws_a = a.draw(rng, n_boot)
     floor2 = a.floor ** 2 + (b.floor ** 2 if b is not None else 0.0)
     if b is None or paired(a, b):

@@ -114,9 +114,13 @@ def sample(runs: dict[str, RunData], arm: Arm) -> stats.Sample:
     return s
 
 
-def _protocol(run: RunData, arm: Arm) -> stats.Sample:
+def _require_protocol(run: RunData, arm: Arm) -> None:
     if run.task != "bitflip_protocol":
         raise Unmeasurable(f"{arm.metric} needs a bit-flip protocol run; {run.name} is a {run.task} run")
+
+
+def _protocol(run: RunData, arm: Arm) -> stats.Sample:
+    _require_protocol(run, arm)
     chosen = run.select(arm.where)
     cells: dict[tuple, dict[int, dict[int, bool]]] = {}
     for i in chosen:
@@ -138,8 +142,7 @@ def _protocol(run: RunData, arm: Arm) -> stats.Sample:
 def _solved_share(run: RunData, arm: Arm) -> stats.Sample:
     """Per attempt (seed): the share of the selected agents (cells x n) that solved, with no stopping rule --
     how hard each n is, apart from the protocol's sequence."""
-    if run.task != "bitflip_protocol":
-        raise Unmeasurable(f"{arm.metric} needs a bit-flip protocol run; {run.name} is a {run.task} run")
+    _require_protocol(run, arm)
     by_seed: dict[int, list[bool]] = {}
     for i in run.select(arm.where):
         by_seed.setdefault(run.agents[i]["seed"], []).append(run.summary[i]["solved_episode"] != "")

@@ -219,19 +219,14 @@ def p_values(iv: Interval, relation: str, threshold: float = 0.0, margin: float 
     """One-sided p-values ``(p_agree, p_disagree)`` of the t statistic behind :func:`verdict`: the interval
     agrees exactly when ``p_agree < (1 - LEVEL) / 2`` (for ``~``, both one-sided tests of the two one-sided
     tests procedure), disagrees exactly when ``p_disagree`` is."""
-    def above(c):  # p of "the truth is above c"
+    def tail(c, side):  # p of "the truth is beyond c on ``side``" (+1 above, -1 below)
         if not math.isfinite(iv.se) or iv.df < 1:
             return 1.0
         if iv.se == 0:
-            return 0.0 if iv.value > c else 1.0
-        return float(scipy_stats.t.sf((iv.value - c) / iv.se, iv.df))
+            return 0.0 if side * (iv.value - c) > 0 else 1.0
+        return float(scipy_stats.t.sf(side * (iv.value - c) / iv.se, iv.df))
 
-    def below(c):
-        if not math.isfinite(iv.se) or iv.df < 1:
-            return 1.0
-        if iv.se == 0:
-            return 0.0 if iv.value < c else 1.0
-        return float(scipy_stats.t.cdf((iv.value - c) / iv.se, iv.df))
+    above, below = (lambda c: tail(c, 1)), (lambda c: tail(c, -1))
 
     if relation == ">":
         return above(threshold), below(threshold)

@@ -40,7 +40,6 @@ from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
-from scipy import stats as scipy_stats  # a dependency of jax
 
 N_BOOT = 4000
 LEVEL = 0.95
@@ -153,6 +152,14 @@ def _variance(sample: Sample, boot: np.ndarray) -> float:
     return float(boot.var(ddof=1)) * sample.k / (sample.k - 1) if sample.k > 1 else math.inf
 
 
+def _t():
+    """scipy's t distribution (scipy is a dependency of jax), imported when a report needs it: every sweep
+    imports this module through the thesis's task hooks, and scipy.stats takes about half a second to import."""
+    from scipy import stats as scipy_stats
+
+    return scipy_stats.t
+
+
 def _dof(sample: Sample) -> float:
     return sample.k - 1 if sample.dof is None else sample.dof
 
@@ -175,7 +182,7 @@ def interval(a: Sample, b: Sample | None, rng: np.random.Generator, n_boot: int 
         df = min(_dof(a), _dof(b))
     value = a.value - (b.value if b is not None else 0.0)
     se = math.sqrt(var + floor2)
-    half = scipy_stats.t.ppf(0.5 + LEVEL / 2, df) * se if df >= 1 else math.inf
+    half = _t().ppf(0.5 + LEVEL / 2, df) * se if df >= 1 else math.inf
     return Interval(float(value), float(value - half), float(value + half), pair, se, df)
 
 
@@ -224,7 +231,7 @@ def p_values(iv: Interval, relation: str, threshold: float = 0.0, margin: float 
             return 1.0
         if iv.se == 0:
             return 0.0 if side * (iv.value - c) > 0 else 1.0
-        return float(scipy_stats.t.sf(side * (iv.value - c) / iv.se, iv.df))
+        return float(_t().sf(side * (iv.value - c) / iv.se, iv.df))
 
     above, below = (lambda c: tail(c, 1)), (lambda c: tail(c, -1))
 

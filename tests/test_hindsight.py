@@ -114,3 +114,110 @@ def test_her_learns_random_goals_where_the_same_agent_without_relabelling_does_n
     final = res.curves["eval_solved"][:, -2:].mean(axis=(1, 2))  # last two tests, 100 random goals each
     her, plain = (final[[c.hindsight == m for c in res.configs]][0] for m in METHODS)
     assert her >= 0.8 and plain <= 0.1, (her, plain)
+
+
+def ring_of_actors(actors=2, episodes=2, capacity=80):
+    """A ring of ``episodes`` episodes of ``actors`` actors, step-major; next_obs of (episode e, step t, actor a)
+    encodes 1000 a + 100 e + t."""
+    ring = uniform.init(Transition(jnp.zeros(1), jnp.int32(0), jnp.float32(0), jnp.zeros(1), jnp.bool_(False),
+                                   jnp.zeros(1), jnp.int32(0), virtual=jnp.bool_(False)), capacity)
+    for e in range(episodes):
+        for t in range(T):
+            code = jnp.array([[1000.0 * a + 100 * e + t] for a in range(actors)])
+            ring = uniform.add_many(ring, Transition(code - 1, jnp.zeros(actors, jnp.int32), jnp.full(actors, -1.0),
+                                                     code, jnp.zeros(actors, bool), jnp.full((actors, 1), -7.0),
+                                                     jnp.full(actors, t, jnp.int32), virtual=jnp.zeros(actors, bool)))
+    return ring
+
+
+@pytest.mark.parametrize("actors", [1, 2])
+def test_store_time_copies_take_future_goals_of_the_same_actor_and_episode(actors):
+    k, ring = 4, ring_of_actors(actors)
+    reward_fn = lambda o, a, o2, g: jnp.where(jnp.all(o2 == g), 1.0, -1.0)
+    draws = []
+    for seed in range(60):  # many episodes' worth of copies: the offsets' distribution
+        c = hindsight.store_copies(ring, jax.random.PRNGKey(seed), k, T, actors, reward_fn)
+        draws.append(c)
+    c = jax.tree.map(lambda *x: np.concatenate([np.asarray(v) for v in x]), *draws)
+    assert c.obs.shape == (60 * k * T * actors, 1) and c.virtual.all()
+    own, goal = c.next_obs[:, 0], c.goal[:, 0]
+    assert (own // 100 % 10 == 1).all()  # every copy is of the episode the ring ended with (episode 1)
+    per = np.unique(own[: k * T * actors], return_counts=True)[1]
+    assert (per == k).all()  # each of its transitions exactly k times
+    assert (goal // 1000 == own // 1000).all() and (goal // 100 == own // 100).all()  # same actor, same episode
+    assert (goal >= own).all()  # at or after
+    offsets = (goal - own).astype(int)
+    step = (own % 100).astype(int)
+    assert (offsets <= T - 1 - step).all()
+    # uniform over the rest of the episode: step 0's offsets against 1 / T each, a chi-square bound at 1e-4
+    first = offsets[step == 0]
+    counts = np.bincount(first, minlength=T)
+    expected = len(first) / T
+    assert ((counts - expected) ** 2 / expected).sum() < 33.7  # chi2(9) 0.9999 quantile
+    np.testing.assert_array_equal(c.reward == 1.0, goal == own)  # rewards recomputed for the virtual goal
+    # the goal shown: a virtual copy's own, a real transition's as goal_input (HERGD undiscovered: placeholder)
+    batch = uniform.gather(ring, jnp.arange(3))._replace(virtual=jnp.array([True, False, False]),
+                                                        goal=jnp.array([[5.0], [6.0], [7.0]]))
+    np.testing.assert_array_equal(hindsight.shown_goal(batch, hp("hergd"), jnp.bool_(False))[:, 0], [5.0, -1, -1])
+
+
+@pytest.mark.parametrize("prioritized", [False, True])
+def test_a_block_that_does_not_divide_the_capacity_wraps(prioritized):
+    from algorithms.replay import prioritized as per
+
+    capacity, count = 10, 4
+    example = Transition(jnp.zeros(1), jnp.int32(0), jnp.float32(0), jnp.zeros(1), jnp.bool_(False))
+    memory = per if prioritized else uniform
+    state = memory.init(example, capacity)
+    expected = np.zeros(capacity)
+    cfg = hp("none", replay="pprop") if prioritized else None
+    for b in range(4):  # 16 transitions into 10 slots: the third block wraps
+        values = np.arange(count) + 10.0 * b + 1
+        block = Transition(jnp.asarray(values)[:, None], jnp.zeros(count, jnp.int32), jnp.zeros(count),
+                           jnp.zeros((count, 1)), jnp.zeros(count, bool))
+        state = memory.add_many(state, block, cfg)
+        expected[(np.arange(count) + b * count) % capacity] = values
+    ring = state.ring if prioritized else state
+    np.testing.assert_array_equal(ring.data.obs[:, 0], expected)
+    assert int(ring.pos) == 16 % capacity and int(ring.size) == capacity
+    if prioritized:  # every slot holds a priority, and the sum tree their weights (all at the max priority, 1)
+        from algorithms.replay import sumtree
+
+        np.testing.assert_allclose(float(sumtree.total(state.trees)), capacity)
+
+
+def test_store_time_hergd_over_pprop_writes_k_copies_per_episode_in_the_loop():
+    """Two training episodes of HERGD(PPROP) with her_store_k = 4: the memory holds each step five times, the
+    copies' goals are achieved states of their episode, each copy has its own priority, and the losses are finite."""
+    from sles_jax.engine import train
+    from sles_jax.engine.config import group_configs, stack_hparams
+
+    k, steps = 4, 20
+    cfg = Config(n=3, episodes=2, steps_per_episode=steps, reward="nonshaped", hidden=(16, 16), batch_size=16,
+                 warmup_steps=8, replay="pprop", hindsight="hergd", her_store_k=k)
+    (static, _, configs), = group_configs([cfg])
+    assert static.slots == 2 * steps * (k + 1)
+    run = train.make_train(static)
+    hp = jax.tree.map(jnp.asarray, stack_hparams(configs))
+    carry = run.init(hp, jax.vmap(jax.random.PRNGKey)(hp.seed))
+    for _ in range(2):
+        carry, metrics = run.chunk(carry, hp)
+        assert np.isfinite(np.asarray(metrics["loss"])).all()
+    state = jax.tree.map(lambda x: np.asarray(x[0]), carry.agents.replay.ring)
+    ring = state.data
+    assert int(state.size) == 2 * steps * (k + 1) and ring.virtual.sum() == 2 * steps * k
+    episode_two = slice(steps * (k + 1), steps * (k + 2))  # the second episode's own steps, then its copies
+    assert not ring.virtual[episode_two].any()
+    achieved = {tuple(o) for o in ring.next_obs[episode_two]}
+    copies = ring.virtual & (np.arange(len(ring.virtual)) >= steps * (k + 2))
+    assert copies.sum() == steps * k and all(tuple(g) in achieved for g in ring.goal[copies])
+    assert (np.asarray(carry.agents.replay.priority[0]) > 0).all()  # every slot, copies too, its own priority
+
+
+def test_store_time_relabelling_needs_her_and_room():
+    from sles_jax.engine.config import ConfigError, group_configs
+
+    with pytest.raises(ConfigError, match="invalid her_store_k 4: it relabels at store time, so it needs hindsight"):
+        group_configs([Config(hindsight="none", her_store_k=4)])
+    with pytest.raises(ConfigError, match=r"invalid her_store_k 4: an episode and its copies, .* must fit"):
+        group_configs([Config(hindsight="her", her_store_k=4, capacity=500, steps_per_episode=200)])

@@ -32,6 +32,7 @@ class Transition(NamedTuple):
     demo: jax.Array = None  # bool: the environment's expert drove this step (None without demonstrations)
     expert_action: jax.Array = None  # a demonstration's action before exploration noise: the cloning target
     done: jax.Array = None  # bool: the episode ended after this step (a rollout's GAE; None in replay memories)
+    virtual: jax.Array = None  # bool: a store-time HER copy, its goal an achieved one (None unless her_store_k)
 
 
 class Replay(NamedTuple):

@@ -70,9 +70,10 @@ def add(state: State, transition, hp) -> State:
 
 
 def add_many(state: State, transitions, hp) -> State:
-    """A step's ``E`` transitions into the ring's next block, each at the largest priority seen so far."""
+    """``count`` transitions (a step's ``E``, an episode's HER copies) into the ring after the newest, each at the
+    largest priority seen so far."""
     count = jax.tree.leaves(transitions)[0].shape[0]
-    slots = state.ring.pos + jnp.arange(count)
+    slots = uniform.slots(state.ring, count)
     q = jnp.where(hp.rank_based, 1.0, _weight(state.max_priority, hp))
     return State(uniform.add_many(state.ring, transitions, hp),
                  sumtree.set_leaves(state.trees, slots, jnp.broadcast_to(q, (count,))),

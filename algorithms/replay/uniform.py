@@ -25,8 +25,9 @@ FIELDS = (
           check=positive_or_auto, resolve_group=lambda configs: max(c.batch_size for c in configs)),
 )
 def slots_of(cfg) -> int:
-    """Replay slots actually allocated: never more than the run has transitions, a multiple of the actors."""
-    n = min(cfg.capacity, cfg.episodes * cfg.steps_per_episode * cfg.actors)
+    """Replay slots actually allocated: never more than the run writes (its transitions and store-time HER
+    copies), a multiple of the actors."""
+    n = min(cfg.capacity, cfg.episodes * cfg.steps_per_episode * cfg.actors * (1 + cfg.her_store_k))
     return n - n % cfg.actors
 
 
@@ -37,6 +38,10 @@ def check(cfg):
     slots = slots_of(cfg)
     if cfg.capacity < cfg.actors:
         return f"invalid capacity {cfg.capacity}: must be >= actors ({cfg.actors}), a step's transitions"
+    if cfg.her_store_k and slots < (cfg.her_store_k + 1) * cfg.steps_per_episode * cfg.actors:
+        return (f"invalid her_store_k {cfg.her_store_k}: an episode and its copies, (her_store_k + 1) x "
+                f"steps_per_episode x actors = {(cfg.her_store_k + 1) * cfg.steps_per_episode * cfg.actors:,}, "
+                f"must fit the replay slots ({slots:,})")
     if cfg.batch_size > slots:
         return (f"invalid batch_size {cfg.batch_size}: must be <= the replay slots ({slots:,} = min(capacity "
                 f"{cfg.capacity:,}, episodes x steps_per_episode x actors "
@@ -69,11 +74,22 @@ def add(state: State, transition, hp=None) -> State:
     return State(data, (state.pos + 1) % capacity, jnp.minimum(state.size + 1, capacity))
 
 
+def slots(state: State, count: int) -> jax.Array:
+    """The ``count`` slots the next ``count`` transitions go to (wrapping at the end)."""
+    return (state.pos + jnp.arange(count)) % capacity_of(state)
+
+
 def add_many(state: State, transitions, hp=None) -> State:
-    """Write a step's ``E`` transitions (a leading axis of ``E``) into the block at ``pos`` (a multiple of ``E``)."""
+    """Write ``count`` transitions (a leading axis: a step's ``E``, or an episode's HER copies) after the newest.
+
+    A step's ``E`` actors fill a block at ``pos``, a multiple of ``E`` (the slots are a multiple of ``E``, so
+    it never wraps); a block whose size does not divide the capacity may wrap and is scattered."""
     capacity, count = capacity_of(state), jax.tree.leaves(transitions)[0].shape[0]
-    data = jax.tree.map(lambda buf, x: jax.lax.dynamic_update_slice_in_dim(buf, x.astype(buf.dtype), state.pos, 0),
-                        state.data, transitions)
+    if capacity % count == 0:
+        write = lambda buf, x: jax.lax.dynamic_update_slice_in_dim(buf, x, state.pos, 0)  # noqa: E731
+    else:
+        write = lambda buf, x: buf.at[slots(state, count)].set(x)  # noqa: E731
+    data = jax.tree.map(lambda buf, x: write(buf, x.astype(buf.dtype)), state.data, transitions)
     return State(data, (state.pos + count) % capacity, jnp.minimum(state.size + count, capacity))
 
 

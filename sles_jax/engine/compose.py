@@ -74,6 +74,9 @@ def hindsight(cfg):
     """HER and HERGD relabel goals and recompute the agent's reward for them: they need an environment with a
     goal and a success test, and a reward function of the agent's (not the environment's own)."""
     if cfg.hindsight in ("none", "goal"):
+        if cfg.her_store_k:
+            return (f"invalid her_store_k {cfg.her_store_k}: it relabels at store time, so it needs hindsight her "
+                    f"or hergd (hindsight is {cfg.hindsight!r})")
         return None
     env = envs_mjx.get(cfg.env)
     if env.REWARDS.get(cfg.reward) is own_reward or not hasattr(env, "success"):

@@ -210,7 +210,7 @@ def init_agent(loop: Loop, hp, key) -> AgentState:
     action = jnp.zeros(() if actions.discrete else (actions.size,), actions.dtype)
     demo = (jnp.bool_(False), action) if static.demos else (None, None)
     example = Transition(first(obs), action, jnp.float32(0), first(obs), jnp.bool_(False), goal, jnp.int32(0), *demo,
-                         jnp.bool_(False) if static.on_policy else None)
+                         jnp.bool_(False) if static.on_policy else None, virtual(static))
     x = features(loop, first(obs), goal, hp, jnp.bool_(False))
     explore = loop.explore.init(actions.size)
     expert = jnp.int32(-1)
@@ -280,7 +280,12 @@ def transition(loop: Loop, actor: Actor, step, hp, acted: Acted, stepped: Steppe
         done = stepped.terminal | (step == static.steps_per_episode - 1)
         done = done if stepped.truncated is None else done | stepped.truncated
     return Transition(actor.obs, acted.action.astype(dtype), stepped.reward, stepped.next_obs, stepped.terminal,
-                      goal, step, *demo, done)
+                      goal, step, *demo, done, virtual(static))
+
+
+def virtual(static: Static):
+    """A real transition's ``virtual`` flag: False with store-time HER, else no field."""
+    return jnp.bool_(False) if static.her_store_k else None
 
 
 def store(loop: Loop, replay_state, item: Transition, hp):
@@ -300,12 +305,12 @@ def _update(loop: Loop, agent: AgentState, replay_state, key, hp, t):
     with jax.named_scope("replay_sample"):
         batch, indices, weights = loop.memory.sample(replay_state, k_sample, static.max_batch, hp,
                                                      t / static.total_steps)
-    if static.goal_input:
-        ring = replay_state.ring if static.prioritized else replay_state
-        rf = lambda o, a, o2, g: reward(loop, hp, params, o, loop.actions.to_env(a, params), o2, g)
+    if static.her_store_k:  # relabelled when stored
+        batch = batch._replace(goal=hindsight.shown_goal(batch, hp, agent.discovered))
+    elif static.goal_input:
         with jax.named_scope("relabel"):
-            batch = hindsight.relabel(ring, batch, indices, k_relabel, hp, agent.discovered, rf,
-                                      static.steps_per_episode, static.actors)
+            batch = hindsight.relabel(ring_of(loop, replay_state), batch, indices, k_relabel, hp, agent.discovered,
+                                      agent_reward(loop, hp), static.steps_per_episode, static.actors)
     goal_in = batch.goal if static.goal_input else None  # relabelled: already the network's goal input
     batch = batch._replace(obs=net_input(batch.obs, goal_in, hp), next_obs=net_input(batch.next_obs, goal_in, hp))
     mask = jnp.arange(static.max_batch) < hp.batch_size
@@ -313,6 +318,28 @@ def _update(loop: Loop, agent: AgentState, replay_state, key, hp, t):
         learner_state, td, loss = loop.learner.update(agent.learner, batch, weights, mask, action_mask, hp,
                                                       jax.random.fold_in(key, LEARN_UPDATE))
     return learner_state, indices, td, mask, loss
+
+
+def ring_of(loop: Loop, replay_state):
+    """The ring buffer of the graph's replay memory (a prioritized memory's is inside it)."""
+    return replay_state.ring if loop.static.prioritized else replay_state
+
+
+def agent_reward(loop: Loop, hp):
+    """The agent's RF for one stored transition and another goal, as HER recomputes it."""
+    params = loop.env.params_from(loop.static, hp)
+    return lambda o, a, o2, g: reward(loop, hp, params, o, loop.actions.to_env(a, params), o2, g)
+
+
+def store_hindsight(loop: Loop, agent: AgentState, hp) -> AgentState:
+    """Store-time HER (``her_store_k``): the episode just ended written ``k`` more times with future goals
+    (``hindsight.store_copies``)."""
+    static = loop.static
+    with jax.named_scope("her_store"):
+        key = jax.random.fold_in(agent.key, hindsight.STORE_STREAM)
+        copies = hindsight.store_copies(ring_of(loop, agent.replay), key, static.her_store_k,
+                                        static.steps_per_episode, static.actors, agent_reward(loop, hp))
+        return agent._replace(replay=loop.memory.add_many(agent.replay, copies, hp))
 
 
 def _no_update(loop: Loop, agent: AgentState, replay_state, key, hp, t):
@@ -502,6 +529,8 @@ def run_episode(loop: Loop, agent: AgentState, hp, episode):
                            key=key, expert=expert)
     ts = episode * static.steps_per_episode + jnp.arange(static.steps_per_episode)
     agent, (rewards, losses) = jax.lax.scan(lambda a, t: step(loop, a, hp, t), agent, ts)
+    if static.her_store_k:
+        agent = store_hindsight(loop, agent, hp)
     agent = agent._replace(replay=loop.memory.end_episode(agent.replay, hp))
     do_eval = (episode + 1) % static.eval_every == 0
     with jax.named_scope("eval"):

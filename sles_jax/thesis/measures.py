@@ -125,7 +125,7 @@ def _protocol(run: RunData, arm: Arm) -> stats.Sample:
     cells: dict[tuple, dict[int, dict[int, bool]]] = {}
     for i in chosen:
         a = run.agents[i]
-        key = tuple(a[k] for k in METHOD_KEYS) + (a["batch_size"],)
+        key = tuple(a.get(k) for k in METHOD_KEYS) + (a["batch_size"],)  # runs before a key lack it
         cells.setdefault(key, {}).setdefault(a["n"], {})[a["seed"]] = run.summary[i]["solved_episode"] != ""
     n_values = sorted({n for c in cells.values() for n in c})
     seeds = sorted({s for c in cells.values() for by_seed in c.values() for s in by_seed})

@@ -30,7 +30,7 @@ from sles_jax.engine.config import Config, ConfigError, coerce
 from sles_jax.thesis import stats
 from sles_jax.thesis.plots import subplots, wrap
 
-METHOD_KEYS = ("algorithm", "replay", "hindsight", "exploration")
+METHOD_KEYS = ("algorithm", "replay", "hindsight", "exploration", "her_store_k")
 
 
 def with_n_axis(grid, overrides: dict):
@@ -53,11 +53,13 @@ def sequential_outcome(success: dict) -> list[int]:
 
 
 def method_name(cfg: dict) -> str:
-    """The thesis's label of an agent's (M, RM): 'DDQN, HERGD(PPROP)'."""
+    """The thesis's label of an agent's (M, RM): 'DDQN, HERGD(PPROP)' ('DDQN, HERGD(PPROP), stored x4' where
+    the relabelled copies are stored, ``her_store_k``)."""
     memory = cfg.get("replay", "expr").upper()
     name = {"none": memory, "goal": f"GOAL({memory})", "her": "HER" if memory == "EXPR" else f"HER({memory})",
             "hergd": "HERGD" if memory == "EXPR" else f"HERGD({memory})"}[cfg.get("hindsight", "none")]
-    return f"{cfg['algorithm'].upper()}, {name}"
+    stored = f", stored x{cfg['her_store_k']}" if cfg.get("her_store_k") else ""  # store-time relabelling
+    return f"{cfg['algorithm'].upper()}, {name}{stored}"
 
 
 def report(run_dir: Path, configs: list[Config], summary: list[dict], meta: dict) -> list[dict]:
@@ -108,10 +110,11 @@ def success_interval(success: dict, name: str) -> tuple[float, float]:
 
 
 def print_table(rows: list[dict]) -> None:
-    print(f"{'method':<22} {'batch':>5} {'success':>8} {'max n':>6} {'attempts':>8} {'time/attempt s':>14}")
+    width = max([22] + [len(r["method"]) for r in rows])
+    print(f"{'method':<{width}} {'batch':>5} {'success':>8} {'max n':>6} {'attempts':>8} {'time/attempt s':>14}")
     for r in rows:
         cap = "+" if r["reached_n_max"] else ""
-        print(f"{r['method']:<22} {r['batch_size']:>5} {r['success_rate']:>8.2f} {str(r['max_n_solved']) + cap:>6} "
+        print(f"{r['method']:<{width}} {r['batch_size']:>5} {r['success_rate']:>8.2f} {str(r['max_n_solved']) + cap:>6} "
               f"{r['attempts']:>8} {r['train_time_s']:>14.3g}")
     if any(r["reached_n_max"] for r in rows):
         print("+: still solving at n_max; raise n_max (--set n_max=...) to see where it stops")

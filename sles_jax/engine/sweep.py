@@ -21,7 +21,7 @@ from jax.experimental import multihost_utils
 from tqdm import tqdm
 
 import algorithms
-from sles_jax.engine import codegen, distributed, memory, results, runner, tasks
+from sles_jax.engine import codegen, distributed, footprint, memory, results, runner, tasks
 from sles_jax.engine.checkpoint import Checkpoints, Resume, load_partial, partial_path, save_partial
 from sles_jax.engine.config import ConfigError, group_configs, learner_defaults, show, static_of
 from sles_jax.engine.progress import ProgressLog, tensorboard_writer_class
@@ -304,12 +304,13 @@ def _write_results(run_dir, meta, configs, graphs, parts, compile_count) -> Swee
         for j, i in enumerate(g.agents):
             results.save_params(run_dir, i, jax.tree.map(lambda x: x[j], params))
     graph_of = {i: g.index for g in graphs for i in g.agents}
+    bytes_of = {g.index: footprint.of_graph(g.static, g.abstract_carry) for g in graphs}
     rows = []
     for i, c in enumerate(configs):
         info = parts[graph_of[i]][2]
         rows.append({"agent": i, "graph": graph_of[i], **{k: getattr(c, k) for k in meta["varied"]},
                      **agent_summary(curves, i, c.episodes), "compile_s": round(info["compile_s"], 3),
-                     "wall_time_s": round(info["train_s"], 3)})
+                     "wall_time_s": round(info["train_s"], 3), **bytes_of[graph_of[i]]})
     results.write_npz(run_dir / "curves.npz", curves)
     meta["finished"] = datetime.now().isoformat(timespec="seconds")
     meta["compile_count"] = compile_count

@@ -7,7 +7,8 @@ import pytest
 import sweeps
 from sles_jax.engine import results
 from sles_jax.thesis import claims, reproduce, timing
-from sles_jax.thesis.reproduce import Stage, main, per_batch_graphs
+from sles_jax.reproduce import main
+from sles_jax.thesis.reproduce import Stage, per_batch_graphs
 from one_line import assert_one_line_error
 
 TINY = {"hidden": (16, 16), "warmup_steps": 8}
@@ -103,6 +104,36 @@ def test_report_end_to_end_on_a_tiny_run_and_a_rerun_reuses_it(tmp_path, capsys,
     assert strip(again.read_text()) == strip(text)
     # --from puts a finished run in a stage's place
     assert reproduce.read_from([out / "runs" / "rover"]) == {"rover": out / "runs" / "rover"}
+    second_stage_decides_on_fresh_seeds(out, monkeypatch)
+
+
+def second_stage_decides_on_fresh_seeds(out, monkeypatch):
+    """``--decide`` on the finished tiny report: one claim forced to take 3 fresh attempts runs its stage from
+    seed 1000 and is decided on that run alone; every other undecided claim is listed with its limit; a rerun
+    resumes the plan, and another budget is refused."""
+    from sles_jax.engine.config import ConfigError
+    from sles_jax.thesis import decide
+
+    real = decide.need
+    forced = "bf_s_her_worse"
+    monkeypatch.setattr(decide, "need", lambda r, z, cap: decide.Need(r, decide.TAKEN, 3) if r.claim.id == forced
+                        else dataclasses.replace(real(r, z, cap), limit=decide.CAP))
+    path = decide.decide(out, "quick", 600.0, 8, stages=tiny_stages(), progress=False)
+    meta = results.read_config(out / "decide" / "runs" / "bitflip_shaped")
+    assert sorted({a["seed"] for a in meta["agents"]}) == [1000, 1001, 1002]
+    rows = results.read_csv(out / "decide" / "decide.csv")
+    [mine] = {r["fresh_final"] for r in rows if r["claim"] == forced}
+    assert mine in ("agrees", "disagrees", "undecided")
+    assert all(r["fresh_final"] == "" and r["limit"] == "cap" for r in rows if r["claim"] != forced)
+    first = {r["claim"] for r in results.read_csv(out / "claims.csv") if r["claim_verdict"] == "undecided"
+             and r["kind"] != claims.SANITY and r["claim"] in {c.id for c in claims.CLAIMS}}
+    assert {r["claim"] for r in rows} <= first and forced in path.read_text()
+    summary = out / "decide" / "runs" / "bitflip_shaped" / "summary.csv"
+    before = summary.stat().st_mtime
+    decide.decide(out, "quick", 600.0, 8, stages=tiny_stages(), progress=False)
+    assert summary.stat().st_mtime == before  # resumed: nothing trained again
+    with pytest.raises(ConfigError, match="was planned with --budget-min 10 --max-units 8"):
+        decide.decide(out, "quick", 900.0, 8, stages=tiny_stages(), progress=False)
 
 
 def test_a_second_block_refuses_what_is_not_a_finished_reproduction(tmp_path, capsys):

@@ -488,6 +488,7 @@ class TestResult:
     ratio: bool = False
     reason: str = ""  # why a test could not be measured
     names: tuple = ()  # table 3.3 tests: the two candidates' labels
+    units: int = 0  # the seeds, attempts or repeats the interval is over
     left_out: tuple = ()  # the raw verdict with each unit left out in turn (robustness)
     p: tuple = (1.0, 1.0)  # one-sided (p_agree, p_disagree): stats.p_values
     adjusted: str = stats.UNDECIDED  # the verdict after Holm's correction over the report's family (decide)
@@ -552,8 +553,8 @@ def _compare(test: Compare, runs, rng) -> TestResult:
     left_out = tuple(_verdict(stats.interval(sa.less(j), sb.less(j) if sb else None, rng), test, short)
                      for j in range(units)) if units > 2 else ()
     return TestResult(label, _verdict(iv, test, short), sa.point(), sb.point() if sb else None, iv, sa.count,
-                      test.relation, test.threshold, test.margin, test.ratio, reason=short, left_out=left_out,
-                      p=stats.p_values(iv, test.relation, test.threshold, test.margin))
+                      test.relation, test.threshold, test.margin, test.ratio, reason=short, units=units,
+                      left_out=left_out, p=stats.p_values(iv, test.relation, test.threshold, test.margin))
 
 
 def candidates(run: RunData, best: Best) -> list[dict]:
@@ -648,3 +649,8 @@ def decide(evaluated: list[ClaimResult]) -> list[ClaimResult]:
         robust = math.isnan(r.robustness) or r.robustness >= stats.ROBUST
         r.final = r.adjusted if robust else stats.UNDECIDED
     return evaluated
+
+
+def judge(runs: dict[str, RunData], chosen=CLAIMS) -> list[ClaimResult]:
+    """The ``chosen`` claims evaluated on ``runs`` and decided together (one Holm family)."""
+    return decide([evaluate(c, runs) for c in chosen])

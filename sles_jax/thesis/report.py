@@ -286,7 +286,7 @@ def _claim_section(k: int, r: claims_lib.ClaimResult, scale: str) -> list[str]:
 
 def write(out: Path, scale: str, run_dirs: dict[str, Path], log: dict) -> Path:
     runs = {name: RunData(name, d) for name, d in run_dirs.items()}
-    evaluated = claims_lib.decide([claims_lib.evaluate(c, runs) for c in claims_lib.CLAIMS])
+    evaluated = claims_lib.judge(runs)
     written = draw_figures(out, runs)
     rows = [{"claim": r.claim.id, "kind": r.claim.kind, "section": r.claim.section, "claim_verdict": r.final,
              "claim_raw": r.verdict, "claim_holm": r.adjusted, "robustness": r.robustness, "precondition": r.unmet,

@@ -14,11 +14,11 @@ Resumable: a stage reuses its finished run directory, continues an
 interrupted one from its newest checkpoint (``--checkpoint-every``), and
 ``--from RUN_DIR`` puts a finished run directory of the same grid in a stage's
 place.  Then every claim of ``claims.py`` is evaluated and ``OUT/REPORT.md``
-written with the figures (``report.py``).
+written with the figures (``report.py``); ``--decide`` then decides its undecided
+claims on fresh seeds alone (``decide.py``).  The command line is ``sles_jax/reproduce.py``.
 """
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import os
@@ -30,7 +30,7 @@ from pathlib import Path
 
 import sles_jax.thesis  # noqa: F401  (registers the thesis's task hooks)
 import sweeps
-from sles_jax.engine import codegen, memory, results, runner, tasks
+from sles_jax.engine import memory, results, runner, tasks
 from sles_jax.engine.config import ConfigError, group_configs
 from sles_jax.engine.grid import Grid, expand
 from sles_jax.engine.placement import Placement
@@ -51,6 +51,7 @@ EVAL_WEIGHT = 0.25
 WARMUP_WEIGHT = 0.1  # a step before the first gradient step
 GPU_STEP_S = 77e-6
 COMPILE_S = {"cpu": 5.0, "gpu": 5.0}
+TIMING_ROUND_S = 0.6  # a timing stage's round of one program (its warm-up and timed chunk)
 
 
 @dataclass(frozen=True)
@@ -158,7 +159,7 @@ def plan(stage: Stage, with_memory: bool = True) -> Plan:
     """Graphs, agent-steps, the largest graph's memory (``runner.estimate``) and projected seconds of a stage."""
     if stage.timing_cases:
         n = len(stage.timing_cases)
-        return Plan(stage, [], 0, 0, {k: n * (COMPILE_S[k] + 3.0) for k in COMPILE_S})
+        return Plan(stage, [], 0, 0, {k: n * (COMPILE_S[k] + TIMING_ROUND_S * stage.timing_repeats) for k in COMPILE_S})
     if stage.grid.task == "ou_study":
         return Plan(stage, [], 0, 0, {"cpu": 10.0, "gpu": 10.0})
     groups = _expand(stage)
@@ -314,57 +315,3 @@ def dry_run(scale: str) -> None:
                   f"episodes x {static.steps_per_episode} steps, replay {static.slots:,} slots")
     print(f"projected in all: {minutes(total[kind])} on this {kind}" +
           (f", {minutes(total['gpu'])} on one H100" if kind == "cpu" else ""))
-
-
-def build_parser() -> argparse.ArgumentParser:
-    class Parser(argparse.ArgumentParser):
-        def error(self, message):
-            raise ConfigError(message)
-
-    p = Parser(prog="python -m sles_jax.reproduce", description=__doc__.split("\n")[0])
-    p.add_argument("--scale", required=True, help="quick (an hour on 2 CPU cores) or thesis (the full protocol, GPU)")
-    p.add_argument("--out", default=None, help="output directory (default: runs/reproduce_<scale>)")
-    p.add_argument("--from", dest="from_dirs", nargs="+", default=[], metavar="RUN_DIR",
-                   help="finished run directories to use instead of running their stage")
-    p.add_argument("--dry-run", action="store_true", help="print the stages, agents, memory and projected times")
-    p.add_argument("--checkpoint-every", type=float, default=CHECKPOINT_EVERY_S, metavar="SECONDS",
-                   help=f"seconds between checkpoints of a running stage (default {CHECKPOINT_EVERY_S:g})")
-    p.add_argument("--stages", nargs="+", default=None, metavar="STAGE",
-                   help="run only these stages (e.g. one per GPU lease); the report covers every finished stage")
-    p.add_argument("--fast-nondeterministic", action="store_true",
-                   help="on a GPU, let XLA use its faster nondeterministic scatters and reductions")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
-    return p
-
-
-def main(argv=None) -> int:
-    try:
-        args = build_parser().parse_args(argv)
-        codegen.configure(deterministic=not args.fast_nondeterministic)
-        if args.scale not in SCALES:
-            raise ConfigError(f"invalid --scale {args.scale!r}: allowed are {', '.join(SCALES)}")
-        if args.dry_run:
-            read_from(args.from_dirs)
-            dry_run(args.scale)
-            return 0
-        only = None
-        if args.stages:
-            known = {s.name: s for s in stages(args.scale)}
-            bad = [n for n in args.stages if n not in known]
-            if bad:
-                raise ConfigError(f"unknown stage {bad[0]!r}: the stages are {', '.join(known)}")
-            only = [known[n] for n in args.stages]
-        path = reproduce(args.scale, Path(args.out or f"runs/reproduce_{args.scale}"), args.from_dirs,
-                         args.checkpoint_every if args.checkpoint_every >= 0 else None, not args.no_progress, only)
-        print(path)
-        return 0
-    except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted: run the same command again to continue from the last checkpoint", file=sys.stderr)
-        return 130
-
-
-if __name__ == "__main__":
-    sys.exit(main())

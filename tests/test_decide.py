@@ -1,0 +1,91 @@
+"""The second stage of a reproduction (``sles_jax/thesis/decide.py``): the units a claim needs by the normal
+sample-size rule computed by hand, the limits that no seeds lift, the plan within its budget, bad input."""
+import math
+from statistics import NormalDist
+
+import pytest
+
+from sles_jax.thesis import claims, decide, stats
+from sles_jax.thesis.claims import Claim, ClaimResult, Compare
+from sles_jax.thesis.measures import Arm
+from sles_jax.reproduce import main
+from one_line import assert_one_line_error
+from test_reproduce import tiny_stages
+
+
+def measured(value, se, units=5, relation=">", threshold=0.0, margin=0.0, adjusted=stats.UNDECIDED, reason=""):
+    iv = stats.Interval(value, value - 2 * se, value + 2 * se, False, se, units - 1)
+    return claims.TestResult("t", stats.UNDECIDED, interval=iv, relation=relation, threshold=threshold, margin=margin,
+                      units=units, adjusted=adjusted, reason=reason)
+
+
+def result(*tests, unmet="", run="bitflip_shaped"):
+    c = Claim("c", "3.4.2", "fig", "quote", (Compare(Arm(run, "success_rate")),))
+    return ClaimResult(c, stats.UNDECIDED, list(tests), 1.0, unmet)
+
+
+def test_units_needed_is_the_normal_sample_size_rule():
+    z_a, z_b = 1.96, NormalDist().inv_cdf(0.8)
+    # k' = k ((z_a + z_b) se / d)^2, d the distance from the boundary of the relation
+    assert decide.units_needed(measured(0.3, 0.1), z_a) == pytest.approx(5 * ((1.96 + 0.8416) * 0.1 / 0.3) ** 2, rel=1e-4)
+    assert decide.units_needed(measured(0.3, 0.1, threshold=0.1), z_a) == pytest.approx(
+        5 * ((z_a + z_b) * 0.1 / 0.2) ** 2)
+    # "~" within margin 0.05: the distance to the margin's edge, 0.05 - 0.02
+    assert decide.units_needed(measured(0.02, 0.01, units=8, relation="~", margin=0.05), z_a) == pytest.approx(
+        8 * ((z_a + z_b) * 0.01 / 0.03) ** 2)
+    assert math.isinf(decide.units_needed(measured(0.0, 0.1), z_a))  # on the boundary
+    assert math.isinf(decide.units_needed(measured(0.2, 0.0), z_a))  # no spread
+    assert decide.z_for(1) == pytest.approx(1.959964, abs=1e-5)
+    assert decide.z_for(10) == pytest.approx(NormalDist().inv_cdf(1 - 0.0025))
+
+
+def test_limits_that_no_seeds_lift_and_the_units_a_claim_takes():
+    z = 1.96
+    assert decide.need(result(measured(0.3, 0.1), unmet="precondition"), z, 40).limit == decide.BUDGET
+    blind = claims.TestResult("t", stats.UNDECIDED, reason="the run has one batch size")
+    assert decide.need(result(blind), z, 40).limit == decide.BUDGET
+    # a run short of the thesis's horizon that leans towards disagreeing can never refute
+    n = decide.need(result(measured(-0.3, 0.2, reason="the run ends at episode 150")), z, 40)
+    assert n.limit == decide.BUDGET and "episode 150" in n.why
+    assert decide.need(result(measured(0.0, 0.1)), z, 40).limit == decide.EFFECT
+    # every undecided test must be decided: the largest need; never fewer than the first block's units
+    a, b = measured(0.3, 0.1), measured(0.1, 0.1)
+    assert decide.need(result(a, b), z, 400).units == math.ceil(decide.units_needed(b, z))
+    assert decide.need(result(measured(3.0, 0.1)), z, 40).units == 5
+    # a test leaning towards disagreeing decides the claim alone: the smallest such need
+    lean = measured(-0.2, 0.1)
+    assert decide.need(result(measured(0.05, 0.1), lean), z, 400).units == math.ceil(decide.units_needed(lean, z))
+    assert decide.need(result(b), z, 20).limit == decide.CAP  # needs about 40
+
+
+def test_the_plan_takes_claims_fewest_units_first_within_the_budget():
+    stages = {s.name: s for s in tiny_stages()}
+    small, large = decide.Need(result(), decide.TAKEN, 6), decide.Need(result(run="pendulum_shaped"), decide.TAKEN, 9)
+    from sles_jax.thesis import reproduce
+
+    cost = {name: reproduce.plan(decide.fresh(stages[name], u), with_memory=False).projected_s["cpu"]
+            for name, u in (("bitflip_shaped", 6), ("pendulum_shaped", 9))}
+    assert decide.plan([large, small], stages, sum(cost.values()) + 1, "cpu") == {"bitflip_shaped": 6,
+                                                                                  "pendulum_shaped": 9}
+    small.limit = large.limit = decide.TAKEN
+    assert decide.plan([large, small], stages, cost["bitflip_shaped"] + 1, "cpu") == {"bitflip_shaped": 6}
+    assert small.limit == decide.TAKEN and large.limit == decide.TIME
+    fresh = decide.fresh(stages["bitflip_shaped"], 6)
+    assert fresh.seeds == 6 and fresh.overrides["seed"] == decide.FRESH_SEED  # never the first block's seeds
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--budget-min", "0"], "invalid --budget-min 0: must be > 0"),
+    (["--max-units", "2"], "invalid --max-units 2: must be >= 3"),
+    ([], "is not a --scale quick reproduction"),
+])
+def test_decide_refuses_bad_input_in_one_line(tmp_path, capsys, argv, needle):
+    assert main(["--scale", "quick", "--out", str(tmp_path), "--decide", *argv]) == 2
+    assert_one_line_error(capsys.readouterr().err, needle)
+    assert not (tmp_path / "decide").exists()
+
+
+def test_a_reproduction_without_its_report_is_refused(tmp_path, capsys):
+    (tmp_path / "reproduce.json").write_text('{"scale": "quick"}')
+    assert main(["--scale", "quick", "--out", str(tmp_path), "--decide"]) == 2
+    assert_one_line_error(capsys.readouterr().err, "holds no finished report")

@@ -26,7 +26,7 @@ import optax
 
 from algorithms import actor_critic
 from algorithms.actor_critic import actor_objective
-from algorithms.learner import Learner, adam_step, deterministic, masked_mean, soft_update
+from algorithms.learner import Learner, adam_step, deterministic, discount, masked_mean, soft_update
 from algorithms.networks import MLP
 
 ALGORITHMS = ("ddpg",)
@@ -66,7 +66,8 @@ def make(hidden, action_size: int, critic_action_layer: int = 1) -> Learner:
         del action_mask, key
         next_q = critic.apply(state.target["critic"], batch.next_obs,
                               actor.apply(state.target["actor"], batch.next_obs))
-        y = jax.lax.stop_gradient(batch.reward + hp.gamma * (1.0 - batch.terminal.astype(jnp.float32)) * next_q)
+        y = jax.lax.stop_gradient(batch.reward + discount(batch, hp) * (1.0 - batch.terminal.astype(jnp.float32))
+                                  * next_q)
 
         def critic_loss(p):
             td = y - critic.apply(p, batch.obs, batch.action)

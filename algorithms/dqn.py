@@ -22,7 +22,7 @@ import numpy as np
 import optax
 
 from sles_jax.declare import Derived, Field, nonneg
-from algorithms.learner import Learner, adam_step, deterministic, masked_mean, soft_update
+from algorithms.learner import Learner, adam_step, deterministic, discount, masked_mean, soft_update
 from algorithms.networks import MLP
 
 ALGORITHMS = ("dqn", "ddqn")
@@ -72,7 +72,7 @@ def make(hidden, num_actions: int) -> Learner:
         q_next_online = net.apply(state.params, batch.next_obs)
         q_next_target = net.apply(state.target, batch.next_obs)
         y = td_targets(q_next_online, q_next_target, batch.reward, batch.terminal,
-                       action_mask, hp.gamma, hp.double)
+                       action_mask, discount(batch, hp), hp.double)
         y = jax.lax.stop_gradient(y)
 
         def loss_fn(params):

@@ -37,6 +37,12 @@ def masked_mean(x: jax.Array, mask: jax.Array) -> jax.Array:
     return jnp.sum(jnp.where(mask, x, 0.0)) / jnp.maximum(jnp.sum(mask), 1)
 
 
+def discount(batch, hp):
+    """The discount of each sample's bootstrapped value: ``gamma``, or ``gamma^m`` for an m-step sample
+    (``algorithms/replay/nstep.py``)."""
+    return hp.gamma if batch.discount is None else batch.discount
+
+
 def soft_update(target, online, tau):
     """``theta- <- (1 - tau) theta- + tau theta`` (thesis 2.1.6)."""
     return jax.tree.map(lambda t, o: (1.0 - tau) * t + tau * o, target, online)

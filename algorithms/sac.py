@@ -36,7 +36,7 @@ import jax.numpy as jnp
 import optax
 
 from algorithms import actor_critic
-from algorithms.learner import Learner, adam_step, masked_mean, soft_update
+from algorithms.learner import Learner, adam_step, discount, masked_mean, soft_update
 from algorithms.networks import MLP
 from sles_jax.declare import Field, above_zero, nonneg
 
@@ -105,7 +105,8 @@ def make(hidden, action_size: int, critic_action_layer: int = 0) -> Learner:
         alpha = jnp.exp(state.log_alpha)
         next_action, next_logp = squashed_gaussian(actor.apply(state.params["actor"], batch.next_obs), k_next)
         next_q = jnp.min(critics.apply(state.target["critic"], batch.next_obs, next_action), axis=0) - alpha * next_logp
-        y = jax.lax.stop_gradient(batch.reward + hp.gamma * (1.0 - batch.terminal.astype(jnp.float32)) * next_q)
+        y = jax.lax.stop_gradient(batch.reward + discount(batch, hp) * (1.0 - batch.terminal.astype(jnp.float32))
+                                  * next_q)
         critic_params, critic_opt, td, loss = critics.step(optimizer, state.params["critic"], state.critic_opt, batch,
                                                            y, weights, mask, hp)
 

@@ -36,7 +36,7 @@ import optax
 
 from algorithms import actor_critic
 from algorithms.actor_critic import actor_objective
-from algorithms.learner import Learner, adam_step, deterministic, soft_update, when
+from algorithms.learner import Learner, adam_step, deterministic, discount, soft_update, when
 from algorithms.networks import MLP
 from sles_jax.declare import Field, nonneg, positive
 
@@ -87,7 +87,8 @@ def make(hidden, action_size: int, critic_action_layer: int = 0) -> Learner:
         next_action = jnp.clip(actor.apply(state.target["actor"], batch.next_obs) + noise, -1.0, 1.0)
         next_q = critics.apply(state.target["critic"], batch.next_obs, next_action)
         next_q = jnp.where(hp.twin_q, jnp.min(next_q, axis=0), next_q[0])
-        y = jax.lax.stop_gradient(batch.reward + hp.gamma * (1.0 - batch.terminal.astype(jnp.float32)) * next_q)
+        y = jax.lax.stop_gradient(batch.reward + discount(batch, hp) * (1.0 - batch.terminal.astype(jnp.float32))
+                                  * next_q)
         critic_params, critic_opt, td, loss = critics.step(optimizer, state.params["critic"], state.critic_opt, batch,
                                                            y, weights, mask, hp)
 

@@ -27,12 +27,18 @@ def ring_of_episodes(episodes=3, capacity=64):
     return ring
 
 
+def goal_shown(batch, method):
+    """The goal input an unrelabelled sample of ``method`` is fed (undiscovered)."""
+    return hindsight.goal_input(batch.goal, hp(method), jnp.bool_(False))[:, 0]
+
+
 def relabel_many(ring, method, count=20000, k=4, discovered=False):
     key = jax.random.PRNGKey(0)
     _, idx, _ = uniform.sample(ring, jax.random.fold_in(key, 9), count)
     batch = uniform.gather(ring, idx)
     reward_fn = lambda o, a, o2, g: jnp.where(jnp.all(o2 == g), 1.0, -1.0)
-    out = hindsight.relabel(ring, batch, idx, key, hp(method, her_k=k), jnp.bool_(discovered), reward_fn, T)
+    out, relabelled = hindsight.relabel(ring, batch, idx, key, hp(method, her_k=k), jnp.bool_(discovered), reward_fn, T)
+    np.testing.assert_array_equal(relabelled, np.asarray(out.goal[:, 0]) != np.asarray(goal_shown(batch, method)))
     return batch, out
 
 
@@ -61,8 +67,8 @@ def test_the_episode_in_progress_offers_only_what_was_stored():
                                         jnp.bool_(False), jnp.array([-7.0]), jnp.int32(0)))
     idx = jnp.full((2000,), ring.pos - 1)  # the newest slot, step 0 of an unfinished episode
     batch = uniform.gather(ring, idx)
-    out = hindsight.relabel(ring, batch, idx, jax.random.PRNGKey(1), hp("her"), jnp.bool_(False),
-                            lambda o, a, o2, g: 0.0, T)
+    out, _ = hindsight.relabel(ring, batch, idx, jax.random.PRNGKey(1), hp("her"), jnp.bool_(False),
+                               lambda o, a, o2, g: 0.0, T)
     assert set(np.asarray(out.goal[:, 0]).tolist()) == {100.0, -7.0}  # itself, or the stored goal
 
 

@@ -31,8 +31,9 @@ class Transition(NamedTuple):
     step: jax.Array = None  # int32 step within its episode (HER draws future goals from the same episode)
     demo: jax.Array = None  # bool: the environment's expert drove this step (None without demonstrations)
     expert_action: jax.Array = None  # a demonstration's action before exploration noise: the cloning target
-    done: jax.Array = None  # bool: the episode ended after this step (a rollout's GAE; None in replay memories)
+    done: jax.Array = None  # bool: the episode ended after this step (a rollout's GAE, n-step returns; else None)
     virtual: jax.Array = None  # bool: a store-time HER copy, its goal an achieved one (None unless her_store_k)
+    discount: jax.Array = None  # gamma^m of an m-step sample (sampled, never stored; None: one step, hp.gamma)
 
 
 class Replay(NamedTuple):

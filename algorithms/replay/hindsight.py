@@ -96,7 +96,9 @@ def store_copies(ring: uniform.State, key, k: int, steps_per_episode: int, actor
 
 def relabel(ring: uniform.State, batch, indices, key, hp, discovered, reward_fn, steps_per_episode: int,
             actors: int = 1):
-    """Give sampled ``batch`` its network goals: relabelled (future) or as stored; recompute relabelled rewards.
+    """``(batch, relabelled)``: sampled ``batch`` with its network goals, relabelled (future) or as stored, and
+    relabelled rewards recomputed; ``relabelled`` says which samples were (n-step returns recompute their
+    window's rewards too).
 
     ``reward_fn(obs, action, next_obs, goal) -> reward`` is the agent's RF for one sample; ``actors``: the
     transitions the ring holds per step (the same actor's next step is that many slots on).
@@ -114,4 +116,4 @@ def relabel(ring: uniform.State, batch, indices, key, hp, discovered, reward_fn,
     future_goal = ring.data.next_obs[(indices + offset) % capacity]  # achieved goal = observation
     goal = jnp.where(relabelled[:, None], future_goal.astype(jnp.float32), goal_input(batch.goal, hp, discovered))
     new_reward = jax.vmap(reward_fn)(batch.obs, batch.action, batch.next_obs, future_goal)
-    return batch._replace(goal=goal, reward=jnp.where(relabelled, new_reward, batch.reward))
+    return batch._replace(goal=goal, reward=jnp.where(relabelled, new_reward, batch.reward)), relabelled

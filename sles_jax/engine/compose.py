@@ -85,7 +85,19 @@ def hindsight(cfg):
     return None
 
 
-RULES = (actions, learner_statics, demos, hindsight)
+def n_step(cfg):
+    """n-step returns read an off-policy learner's replay ring; store-time HER copies are not episodes."""
+    if cfg.n_step == 1:
+        return None
+    if getattr(_learner(cfg), "ROLLOUT", False):
+        return f"invalid n_step {cfg.n_step}: {cfg.algorithm} learns from rollouts (its own GAE), not a replay memory"
+    if cfg.her_store_k:
+        return (f"invalid n_step {cfg.n_step}: with her_store_k {cfg.her_store_k} the ring holds copies, not "
+                "episodes (n_step must be 1, or relabel at sample time: her_store_k 0)")
+    return None
+
+
+RULES = (actions, learner_statics, demos, hindsight, n_step)
 
 
 def check(cfg):

@@ -58,7 +58,7 @@ import jax.numpy as jnp
 
 import envs_mjx
 from algorithms import actions as actions_lib, demonstrations, exploration, networks, replay as replay_lib
-from algorithms.replay import Transition, hindsight
+from algorithms.replay import Transition, hindsight, nstep
 from sles_jax.declare import env_hook, env_step as step_result, own_reward
 from sles_jax.engine.config import Static
 
@@ -210,7 +210,7 @@ def init_agent(loop: Loop, hp, key) -> AgentState:
     action = jnp.zeros(() if actions.discrete else (actions.size,), actions.dtype)
     demo = (jnp.bool_(False), action) if static.demos else (None, None)
     example = Transition(first(obs), action, jnp.float32(0), first(obs), jnp.bool_(False), goal, jnp.int32(0), *demo,
-                         jnp.bool_(False) if static.on_policy else None, virtual(static))
+                         jnp.bool_(False) if stores_done(static) else None, virtual(static))
     x = features(loop, first(obs), goal, hp, jnp.bool_(False))
     explore = loop.explore.init(actions.size)
     expert = jnp.int32(-1)
@@ -276,11 +276,16 @@ def transition(loop: Loop, actor: Actor, step, hp, acted: Acted, stepped: Steppe
     static = loop.static
     demo = (actor.expert >= 0, acted.behaviour.astype(dtype)) if static.demos else (None, None)
     done = None
-    if static.on_policy:  # the rollout's GAE cuts here: the next stored step starts another episode
+    if stores_done(static):  # GAE and n-step returns cut here: the next stored step starts another episode
         done = stepped.terminal | (step == static.steps_per_episode - 1)
         done = done if stepped.truncated is None else done | stepped.truncated
     return Transition(actor.obs, acted.action.astype(dtype), stepped.reward, stepped.next_obs, stepped.terminal,
                       goal, step, *demo, done, virtual(static))
+
+
+def stores_done(static: Static) -> bool:
+    """Whether transitions keep ``done`` (an episode ended after the step): rollouts' GAE, n-step returns."""
+    return static.on_policy or static.max_n_step > 1
 
 
 def virtual(static: Static):
@@ -305,12 +310,18 @@ def _update(loop: Loop, agent: AgentState, replay_state, key, hp, t):
     with jax.named_scope("replay_sample"):
         batch, indices, weights = loop.memory.sample(replay_state, k_sample, static.max_batch, hp,
                                                      t / static.total_steps)
+    relabelled = None
     if static.her_store_k:  # relabelled when stored
         batch = batch._replace(goal=hindsight.shown_goal(batch, hp, agent.discovered))
     elif static.goal_input:
         with jax.named_scope("relabel"):
-            batch = hindsight.relabel(ring_of(loop, replay_state), batch, indices, k_relabel, hp, agent.discovered,
-                                      agent_reward(loop, hp), static.steps_per_episode, static.actors)
+            batch, relabelled = hindsight.relabel(ring_of(loop, replay_state), batch, indices, k_relabel, hp,
+                                                  agent.discovered, agent_reward(loop, hp), static.steps_per_episode,
+                                                  static.actors)
+    if static.max_n_step > 1:
+        with jax.named_scope("n_step"):
+            batch = nstep.returns(ring_of(loop, replay_state), batch, indices, hp, static.max_n_step, static.actors,
+                                  relabelled, agent_reward(loop, hp))
     goal_in = batch.goal if static.goal_input else None  # relabelled: already the network's goal input
     batch = batch._replace(obs=net_input(batch.obs, goal_in, hp), next_obs=net_input(batch.next_obs, goal_in, hp))
     mask = jnp.arange(static.max_batch) < hp.batch_size

@@ -3,7 +3,9 @@
 #   bash benchmarks/gpu_runs.sh OUT_DIR STAGE...
 # Stages: throughput breakdown anchors determinism time_to_solve replay fuse rover_speed rover_grid pendulum bitflip her search
 # (HER_DEADLINE: see her; BREAKDOWN_TASKS / BREAKDOWN_AGENTS narrow the breakdown; STAGE_TIMEOUT (s) caps each stage)
-# reproduce (REPRODUCE_STAGES: which stages of `python -m sles_jax.reproduce --scale thesis`, default all but the rover).
+# reproduce (REPRODUCE_STAGES: which stages of `python -m sles_jax.reproduce --scale thesis`, default all but the rover);
+# reproduce_report (the same into runs/reproduce_thesis, a comma-joined group of stages at a time before REPORT_DEADLINE, the
+# report copied out after each group).
 # Each writes OUT_DIR/<stage>.log and, for grids, OUT_DIR/<stage>.tar.gz with the run directories (without per-agent
 # parameters, finished-graph partials or checkpoints).
 set -uo pipefail
@@ -37,6 +39,19 @@ for stage in "$@"; do
       python3 -m sles_jax.reproduce --scale thesis --out "$runs/reproduce_thesis" --no-progress \
         --stages ${REPRODUCE_STAGES:-ou_params timing bitflip_shaped pendulum_shaped pendulum_nonshaped bitflip_nonshaped} \
         2>&1 | tee -a "$log" ;;
+    reproduce_report)  # issue 30: --scale thesis stage by stage into runs/ (kept while the machine stays warm),
+      # a comma-joined group of stages at a time, each under what is left before REPORT_DEADLINE (epoch s); after
+      # each group, the report of every finished stage
+      for s in ${REPRODUCE_STAGES:-ou_params,bitflip_shaped,pendulum_shaped pendulum_nonshaped,bitflip_nonshaped}; do
+        left=$(( ${REPORT_DEADLINE:-$(( $(date +%s) + 86400 ))} - $(date +%s) ))
+        [ "$left" -gt 30 ] || { echo "no time left for $s" | tee -a "$log"; break; }
+        timeout "$left" python3 -m sles_jax.reproduce --scale thesis --out runs/reproduce_thesis --no-progress \
+          --stages ${s//,/ } 2>&1 | grep -v "^memory\|^compiling\|^graph \|^checkpoints" | tee -a "$log"
+        if [ -f runs/reproduce_thesis/REPORT.md ]; then
+          cp runs/reproduce_thesis/REPORT.md runs/reproduce_thesis/claims.csv runs/reproduce_thesis/stages.json "$out/"
+          tar -czf "$out/figures.tar.gz" -C runs/reproduce_thesis figures
+        fi
+      done ;;
     search)  # issue 17's evidence at a budget the 2-core CPU could not afford: 64 agents, the pendulum for 100 episodes
       python3 -m benchmarks.search_evidence --agents 64 --budget pendulum=20000 --out "$runs/search" 2>&1 \
       | grep -v "^memory\|its configuration\|^  python" | tee -a "$log" ;;

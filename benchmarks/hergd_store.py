@@ -67,7 +67,8 @@ def main(argv=None) -> int:
         decided = claims.judge({BF_NS: RunData(BF_NS, run_dir)}, CHECKS)
         rows = [{"check": r.claim.id, "test": t.label, "a": t.a, "b": t.b, "difference": t.interval.value,
                  "low": t.interval.low, "high": t.interval.high, "units": t.units, "raw": t.verdict,
-                 "holm": t.adjusted, "robustness": r.robustness, "final": r.final, "device": results.device_description()}
+                 "holm": t.adjusted, "robustness": r.robustness, "final": r.final,
+                 "device": results.device_description()}
                 for r in decided for t in r.tests]
         results.write_csv(out / "hergd_store.csv", rows)
         for r in rows:

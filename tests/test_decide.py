@@ -27,7 +27,8 @@ def result(*tests, unmet="", run="bitflip_shaped"):
 def test_units_needed_is_the_normal_sample_size_rule():
     z_a, z_b = 1.96, NormalDist().inv_cdf(0.8)
     # k' = k ((z_a + z_b) se / d)^2, d the distance from the boundary of the relation
-    assert decide.units_needed(measured(0.3, 0.1), z_a) == pytest.approx(5 * ((1.96 + 0.8416) * 0.1 / 0.3) ** 2, rel=1e-4)
+    assert decide.units_needed(measured(0.3, 0.1), z_a) == pytest.approx(5 * ((1.96 + 0.8416) * 0.1 / 0.3) ** 2,
+                                                                          rel=1e-4)
     assert decide.units_needed(measured(0.3, 0.1, threshold=0.1), z_a) == pytest.approx(
         5 * ((z_a + z_b) * 0.1 / 0.2) ** 2)
     # "~" within margin 0.05: the distance to the margin's edge, 0.05 - 0.02
@@ -47,6 +48,9 @@ def test_limits_that_no_seeds_lift_and_the_units_a_claim_takes():
     # a run short of the thesis's horizon that leans towards disagreeing can never refute
     n = decide.need(result(measured(-0.3, 0.2, reason="the run ends at episode 150")), z, 40)
     assert n.limit == decide.BUDGET and "episode 150" in n.why
+    # ... even beside a test that could agree: the claim cannot agree while that one leans against
+    both = decide.need(result(measured(0.3, 0.1), measured(-0.3, 0.2, reason="the run ends at episode 150")), z, 40)
+    assert both.limit == decide.BUDGET
     assert decide.need(result(measured(0.0, 0.1)), z, 40).limit == decide.EFFECT
     # every undecided test must be decided: the largest need; never fewer than the first block's units
     a, b = measured(0.3, 0.1), measured(0.1, 0.1)

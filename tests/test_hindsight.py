@@ -168,24 +168,30 @@ def test_store_time_copies_take_future_goals_of_the_same_actor_and_episode(actor
 
 
 @pytest.mark.parametrize("prioritized", [False, True])
-def test_a_block_that_does_not_divide_the_capacity_wraps(prioritized):
+def test_blocks_of_copies_wrap_where_the_slots_end(prioritized):
+    """An episode's steps, then its copies: in 40 slots, episodes of 10 steps and 20 copies -- the third
+    episode's copies start at slot 30 and wrap to 0..9 -- against a NumPy ring."""
     from algorithms.replay import prioritized as per
 
-    capacity, count = 10, 4
+    capacity, steps, copies = 40, 10, 20
     example = Transition(jnp.zeros(1), jnp.int32(0), jnp.float32(0), jnp.zeros(1), jnp.bool_(False))
     memory = per if prioritized else uniform
     state = memory.init(example, capacity)
-    expected = np.zeros(capacity)
+    expected, pos, value = np.zeros(capacity), 0, 0.0
+
+    def block(count):
+        return Transition(jnp.arange(value + 1, value + 1 + count, dtype=jnp.float32)[:, None],
+                          jnp.zeros(count, jnp.int32), jnp.zeros(count), jnp.zeros((count, 1)), jnp.zeros(count, bool))
+
     cfg = hp("none", replay="pprop") if prioritized else None
-    for b in range(4):  # 16 transitions into 10 slots: the third block wraps
-        values = np.arange(count) + 10.0 * b + 1
-        block = Transition(jnp.asarray(values)[:, None], jnp.zeros(count, jnp.int32), jnp.zeros(count),
-                           jnp.zeros((count, 1)), jnp.zeros(count, bool))
-        state = memory.add_many(state, block, cfg)
-        expected[(np.arange(count) + b * count) % capacity] = values
+    for _ in range(4):
+        for count, aligned in ((1, True),) * steps + ((copies, False),):
+            state = memory.add_many(state, block(count), cfg, aligned=aligned)
+            expected[(pos + np.arange(count)) % capacity] = value + 1 + np.arange(count)
+            pos, value = (pos + count) % capacity, value + count
     ring = state.ring if prioritized else state
     np.testing.assert_array_equal(ring.data.obs[:, 0], expected)
-    assert int(ring.pos) == 16 % capacity and int(ring.size) == capacity
+    assert int(ring.pos) == pos and int(ring.size) == capacity
     if prioritized:  # every slot holds a priority, and the sum tree their weights (all at the max priority, 1)
         from algorithms.replay import sumtree
 

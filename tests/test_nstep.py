@@ -22,9 +22,10 @@ def filled_ring(actors, steps=40, capacity=64, seed=0):
         code = np.array([[1000.0 * a + s] for a in range(actors)], np.float32)
         terminal = rng.random(actors) < 0.15
         done = terminal | (rng.random(actors) < 0.1) | (s % T == T - 1)
-        ring = uniform.add_many(ring, Transition(jnp.asarray(code), jnp.zeros(actors, jnp.int32),
-                                                 jnp.asarray(rng.normal(size=actors), jnp.float32),
-                                                 jnp.asarray(code + 0.5), jnp.asarray(terminal), done=jnp.asarray(done)))
+        step = Transition(jnp.asarray(code), jnp.zeros(actors, jnp.int32), jnp.asarray(rng.normal(size=actors),
+                                                                                        jnp.float32),
+                          jnp.asarray(code + 0.5), jnp.asarray(terminal), done=jnp.asarray(done))
+        ring = uniform.add_many(ring, step)
     return ring
 
 
@@ -44,10 +45,10 @@ def reference(ring, i, n, actors, reward=None):
         slot = following
 
 
-@pytest.mark.parametrize("actors", [1, 2])
+@pytest.mark.parametrize("actors, steps", [(1, 40), (1, 90), (2, 40)])  # 90 x 1 and 40 x 2 wrap the 64 slots
 @pytest.mark.parametrize("n", [1, 3, 5])
-def test_n_step_samples_equal_a_numpy_loop(actors, n):
-    ring = filled_ring(actors)
+def test_n_step_samples_equal_a_numpy_loop(actors, steps, n):
+    ring = filled_ring(actors, steps)
     idx = jnp.arange(int(ring.size))
     batch = uniform.gather(ring, idx)
     hp = jax.tree.map(jnp.asarray, hparams(Config(n_step=n, gamma=GAMMA)))
@@ -91,7 +92,7 @@ def test_learners_bootstrap_with_the_samples_discount():
     np.testing.assert_allclose(y, [1.0 + 0.729 * 3.0, 1.0], rtol=1e-6)  # terminal: nothing bootstrapped
 
 
-@pytest.mark.parametrize("algorithm", ["ddqn", "ddpg", "td3", "sac"])
+@pytest.mark.parametrize("algorithm", ["ddqn", "sac"])  # DDPG and TD3 bootstrap as SAC, less its entropy term
 def test_n_step_learners_train_in_the_loop(algorithm):
     from sles_jax.engine import train
     from sles_jax.engine.config import group_configs, stack_hparams

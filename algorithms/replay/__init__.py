@@ -2,7 +2,8 @@
 
 ``init(example_transition, capacity) -> state``
 ``add(state, transition, hp) -> state``
-``add_many(state, transitions, hp) -> state``           a step's transitions of ``E`` actors (leading axis ``E``)
+``add_many(state, transitions, hp, aligned) -> state``  a step's transitions of ``E`` actors (leading axis ``E``);
+                                                          ``aligned=False``: a block that may wrap (HER copies)
 ``sample(state, key, batch, hp, progress) -> (transitions, indices, importance_weights)``
 ``update(state, indices, td_error, mask, hp) -> state``  priorities of the used samples
 ``end_episode(state, hp) -> state``                       periodic upkeep (PRANK's re-ranking)

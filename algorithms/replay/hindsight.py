@@ -37,6 +37,11 @@ agent that has not discovered the goal); nothing is relabelled when sampled.
 Each copy holds a slot of its own -- in PPROP its own priority, which the
 sample-time variant cannot give -- so the memory holds ``k + 1`` times the
 transitions per episode and the run's slots grow to match.
+
+Both draw future goals from the rest of the episode *window*: where a terminal
+state restarts the task inside it (``HAS_TERMINAL`` environments), a goal may
+come from after the restart (as before this choice was made explicit; the
+bit-flip and pendulum have no terminal states).
 """
 from __future__ import annotations
 
@@ -50,7 +55,6 @@ MODES = ("none", "goal", "her", "hergd")  # hindsight=; hp.hindsight is the inde
 NONE, GOAL, HER, HERGD = range(len(MODES))
 PLACEHOLDER = -1.0
 RELABEL_COIN, FUTURE_OFFSET = 0, 1  # fold_in(relabel key, .): whether a sample is relabelled, which future step
-STORE_STREAM = 2  # fold_in(agent key after an episode, .): the store-time copies' future steps
 FIELDS = (Field("her_k", 4, "HER: relabelled goals per real one (strategy future, table 3.1)", dtype="float32",
                 check=nonneg),
           Field("her_store_k", 0, "HER/HERGD at store time: k copies of each transition with future goals, written "

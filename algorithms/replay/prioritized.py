@@ -69,13 +69,13 @@ def add(state: State, transition, hp) -> State:
                  state.priority.at[pos].set(state.max_priority), state.max_priority)
 
 
-def add_many(state: State, transitions, hp) -> State:
+def add_many(state: State, transitions, hp, aligned: bool = True) -> State:
     """``count`` transitions (a step's ``E``, an episode's HER copies) into the ring after the newest, each at the
-    largest priority seen so far."""
+    largest priority seen so far (``aligned``: as ``uniform.add_many``)."""
     count = jax.tree.leaves(transitions)[0].shape[0]
     slots = uniform.slots(state.ring, count)
     q = jnp.where(hp.rank_based, 1.0, _weight(state.max_priority, hp))
-    return State(uniform.add_many(state.ring, transitions, hp),
+    return State(uniform.add_many(state.ring, transitions, hp, aligned),
                  sumtree.set_leaves(state.trees, slots, jnp.broadcast_to(q, (count,))),
                  state.priority.at[slots].set(state.max_priority), state.max_priority)
 

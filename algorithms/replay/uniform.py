@@ -43,9 +43,9 @@ def check(cfg):
                 f"steps_per_episode x actors = {(cfg.her_store_k + 1) * cfg.steps_per_episode * cfg.actors:,}, "
                 f"must fit the replay slots ({slots:,})")
     if cfg.batch_size > slots:
+        written = cfg.episodes * cfg.steps_per_episode * cfg.actors * (1 + cfg.her_store_k)
         return (f"invalid batch_size {cfg.batch_size}: must be <= the replay slots ({slots:,} = min(capacity "
-                f"{cfg.capacity:,}, episodes x steps_per_episode x actors "
-                f"{cfg.episodes * cfg.steps_per_episode * cfg.actors:,}))")
+                f"{cfg.capacity:,}, episodes x steps_per_episode x actors x (1 + her_store_k) {written:,}))")
     if cfg.max_batch is not None and cfg.batch_size > cfg.max_batch:
         return f"invalid batch_size {cfg.batch_size}: must be <= max_batch ({cfg.max_batch})"
     return None
@@ -79,13 +79,14 @@ def slots(state: State, count: int) -> jax.Array:
     return (state.pos + jnp.arange(count)) % capacity_of(state)
 
 
-def add_many(state: State, transitions, hp=None) -> State:
+def add_many(state: State, transitions, hp=None, aligned: bool = True) -> State:
     """Write ``count`` transitions (a leading axis: a step's ``E``, or an episode's HER copies) after the newest.
 
-    A step's ``E`` actors fill a block at ``pos``, a multiple of ``E`` (the slots are a multiple of ``E``, so
-    it never wraps); a block whose size does not divide the capacity may wrap and is scattered."""
+    ``aligned``: ``pos`` is a multiple of ``count`` -- true of a step's ``E`` actors, since the slots and every
+    block written are multiples of ``E`` -- so the block never wraps and is one slice; else (an episode's
+    copies) the block may wrap and is scattered."""
     capacity, count = capacity_of(state), jax.tree.leaves(transitions)[0].shape[0]
-    if capacity % count == 0:
+    if aligned:
         write = lambda buf, x: jax.lax.dynamic_update_slice_in_dim(buf, x, state.pos, 0)  # noqa: E731
     else:
         write = lambda buf, x: buf.at[slots(state, count)].set(x)  # noqa: E731

@@ -7,11 +7,12 @@ of transitions to be stored in the replay memory".  Per agent, exactly from
 the shapes of its graph's state (``jax.eval_shape`` of ``init``), in bytes:
 
 * ``acting``: the acting network the robot runs (the learner's
-  ``acting_network``; what ``sles_jax.export`` writes);
+  ``acting_network``, with PPO's input bounds; what ``sles_jax.export`` writes);
 * ``networks``: every network the learner keeps (online and target: the
   learner state's ``params`` and ``target``);
-* ``optimizer``: its optimizer states (the state's ``*opt`` fields) and
-  counters, float32 at every precision (training needs them);
+* ``optimizer``: every other field of the learner state -- optimizer states
+  (the ``*opt`` fields), counters, SAC's learned log-temperature -- as stored
+  at every precision (training needs them);
 * ``replay``: the replay memory as allocated -- slots x one stored
   transition, with PPROP/PRANK's priorities and sum trees.
 
@@ -60,8 +61,7 @@ def of_learner(learner_module, learner_state) -> dict[str, int]:
     fields = learner_state._asdict()
     networks = {k: v for k, v in fields.items() if k in NETWORK_FIELDS}
     rest = [v for k, v in fields.items() if k not in NETWORK_FIELDS]
-    acting = jax.eval_shape(learner_module.acting_network, learner_state.params)
-    acting = {k: v for k, v in acting.items() if k != "input_bounds"} if isinstance(acting, dict) else acting
+    acting = jax.eval_shape(learner_module.acting_network, learner_state.params)  # PPO's: with its input bounds
     out = {"optimizer": sum(leaf_bytes(x) for x in jax.tree.leaves(rest))}
     for p in PRECISIONS:
         out[f"acting_{p}"] = weight_bytes(acting, p)

@@ -68,6 +68,7 @@ LEARN_UPDATE = 2  # fold_in(learn key, .): the learner's update (its sampling: s
 UPDATE_STREAM = 0x0B5  # fold_in(learn key, UPDATE_STREAM + i): the i-th extra gradient step of a learning step
 LADDER_BASE = 0.4  # Ape-X's epsilon base: actor i explores with 0.4^(alpha i / (E - 1)) of the schedule's noise
 EVAL_STREAM = 1  # fold_in(agent key, .): the greedy test episodes
+HER_STORE_STREAM = 2  # fold_in(agent key after an episode, .): the store-time HER copies' future steps
 
 
 class AgentState(NamedTuple):
@@ -310,18 +311,16 @@ def _update(loop: Loop, agent: AgentState, replay_state, key, hp, t):
     with jax.named_scope("replay_sample"):
         batch, indices, weights = loop.memory.sample(replay_state, k_sample, static.max_batch, hp,
                                                      t / static.total_steps)
-    relabelled = None
+    relabelled, rf, ring = None, agent_reward(loop, hp), ring_of(loop, replay_state)
     if static.her_store_k:  # relabelled when stored
         batch = batch._replace(goal=hindsight.shown_goal(batch, hp, agent.discovered))
     elif static.goal_input:
         with jax.named_scope("relabel"):
-            batch, relabelled = hindsight.relabel(ring_of(loop, replay_state), batch, indices, k_relabel, hp,
-                                                  agent.discovered, agent_reward(loop, hp), static.steps_per_episode,
-                                                  static.actors)
+            batch, relabelled = hindsight.relabel(ring, batch, indices, k_relabel, hp, agent.discovered, rf,
+                                                  static.steps_per_episode, static.actors)
     if static.max_n_step > 1:
         with jax.named_scope("n_step"):
-            batch = nstep.returns(ring_of(loop, replay_state), batch, indices, hp, static.max_n_step, static.actors,
-                                  relabelled, agent_reward(loop, hp))
+            batch = nstep.returns(ring, batch, indices, hp, static.max_n_step, static.actors, relabelled, rf)
     goal_in = batch.goal if static.goal_input else None  # relabelled: already the network's goal input
     batch = batch._replace(obs=net_input(batch.obs, goal_in, hp), next_obs=net_input(batch.next_obs, goal_in, hp))
     mask = jnp.arange(static.max_batch) < hp.batch_size
@@ -347,10 +346,10 @@ def store_hindsight(loop: Loop, agent: AgentState, hp) -> AgentState:
     (``hindsight.store_copies``)."""
     static = loop.static
     with jax.named_scope("her_store"):
-        key = jax.random.fold_in(agent.key, hindsight.STORE_STREAM)
+        key = jax.random.fold_in(agent.key, HER_STORE_STREAM)
         copies = hindsight.store_copies(ring_of(loop, agent.replay), key, static.her_store_k,
                                         static.steps_per_episode, static.actors, agent_reward(loop, hp))
-        return agent._replace(replay=loop.memory.add_many(agent.replay, copies, hp))
+        return agent._replace(replay=loop.memory.add_many(agent.replay, copies, hp, aligned=False))
 
 
 def _no_update(loop: Loop, agent: AgentState, replay_state, key, hp, t):

@@ -95,7 +95,8 @@ def units_needed(t: claims_lib.TestResult, z_alpha: float, z_beta: float = Norma
 
 
 def z_for(tests: int) -> float:
-    """The two-sided Bonferroni quantile at ``stats.LEVEL`` over ``tests`` tests."""
+    """The two-sided Bonferroni quantile at ``stats.LEVEL`` over ``tests`` tests (the plan counts every counted
+    test of the candidates, measured or not: a bound on Holm's family of the fresh runs)."""
     return NormalDist().inv_cdf(1 - (1 - stats.LEVEL) / 2 / max(tests, 1))
 
 
@@ -110,7 +111,7 @@ def need(r: claims_lib.ClaimResult, z_alpha: float, max_units: int) -> Need:
         return Need(r, BUDGET, why=blind[0].reason)
     against = [t for t in open_ if leans_disagree(t)]
     refutable = [t for t in against if not t.reason]
-    if against and not refutable and len(against) == len(open_):
+    if against and not refutable:  # it cannot agree while that test leans against, nor disagree through it
         return Need(r, BUDGET, why=f"leans towards disagreeing, but {against[0].reason}")
     if refutable:
         units = min(units_needed(t, z_alpha) for t in refutable)
@@ -135,15 +136,20 @@ def fresh(stage: reproduce.Stage, units: int) -> reproduce.Stage:
     return dataclasses.replace(stage, seeds=units, overrides={**stage.overrides, "seed": FRESH_SEED})
 
 
+def projected_s(stage: reproduce.Stage, units: int, kind: str) -> float:
+    """The stage's projected seconds at ``units`` on this kind of device (``reproduce.plan``)."""
+    return reproduce.plan(fresh(stage, units), with_memory=False).projected_s[kind]
+
+
 def plan(needs: list[Need], stages: dict[str, reproduce.Stage], budget_s: float, kind: str) -> dict[str, int]:
     """Take claims, fewest units first, while their stages' projected time fits ``budget_s``; returns the units
-    each stage runs at (sets each need's limit to TAKEN or TIME)."""
+    each stage runs at (a TAKEN need that does not fit becomes TIME)."""
     cost = {}
 
     def seconds(units_of: dict[str, int]) -> float:
         for name, u in units_of.items():
             if (name, u) not in cost:
-                cost[name, u] = reproduce.plan(fresh(stages[name], u), with_memory=False).projected_s[kind]
+                cost[name, u] = projected_s(stages[name], u, kind)
         return sum(cost[name, u] for name, u in units_of.items())
 
     chosen: dict[str, int] = {}
@@ -187,27 +193,32 @@ def decide(out: Path, scale: str, budget_s: float, max_units: int, stages: list 
     undecided = candidates(evaluated, by_name)
     z_alpha = z_for(sum(t.counted for r in undecided for t in r.tests))
     needs = [need(r, z_alpha, max_units) for r in undecided]
-    units = plan(needs, by_name, budget_s, kind)
     here = out / "decide"
     plan_path = here / "plan.json"
-    if plan_path.is_file():
-        kept = json.loads(plan_path.read_text())
-        if (kept["budget_s"], kept["max_units"]) != (budget_s, max_units):
-            raise ConfigError(f"{str(here)!r} was planned with --budget-min {kept['budget_s'] / 60:g} --max-units "
-                              f"{kept['max_units']}: rerun with those to resume it, or choose another --out")
-        units = kept["stages"]
+    if plan_path.is_file():  # resume the plan as made: its stages, and each claim's limit and units
+        log = json.loads(plan_path.read_text())
+        if (log["budget_s"], log["max_units"]) != (budget_s, max_units):
+            raise ConfigError(f"{str(here)!r} was planned with --budget-min {log['budget_s'] / 60:g} --max-units "
+                              f"{log['max_units']}: rerun with those to resume it, or delete it to plan afresh")
+        if set(log["needs"]) != {n.result.claim.id for n in needs}:
+            raise ConfigError(f"the report in {str(out)!r} has other undecided claims than {str(here)!r} was "
+                              "planned for: delete it to plan afresh")
+        for n in needs:
+            n.limit, n.units, n.why = log["needs"][n.result.claim.id]
+        units, z_alpha = log["stages"], log["z_alpha"]
+    else:
+        units = plan(needs, by_name, budget_s, kind)
+        log = {"budget_s": budget_s, "max_units": max_units, "z_alpha": z_alpha, "kind": kind, "stages": units,
+               "needs": {n.result.claim.id: (n.limit, n.units, n.why) for n in needs}, "seconds": {}, "sessions": []}
     print(render_plan(needs, units, by_name, kind, budget_s, max_units, z_alpha), file=sys.stderr, flush=True)
     if dry_run:
         return None
     here.mkdir(exist_ok=True)
-    log = json.loads(plan_path.read_text()) if plan_path.is_file() else {
-        "budget_s": budget_s, "max_units": max_units, "z_alpha": z_alpha, "stages": units, "seconds": {},
-        "sessions": []}
     results.write_json(plan_path, log)
     started, cpu_started = time.perf_counter(), time.process_time()
     dirs = {}
     for k, (name, u) in enumerate(units.items(), 1):
-        print(f"[{k}/{len(units)}] {name} at {u} units from seed {FRESH_SEED}", file=sys.stderr, flush=True)
+        print(f"[{k}/{len(units)}] {name} at {describe_units(by_name[name], u)}", file=sys.stderr, flush=True)
         t0 = time.perf_counter()
         dirs[name] = reproduce.run_stage(fresh(by_name[name], u), here, {}, checkpoint_every, progress)
         log["seconds"][name] = log["seconds"].get(name, 0.0) + time.perf_counter() - t0
@@ -222,6 +233,10 @@ def decide(out: Path, scale: str, budget_s: float, max_units: int, stages: list 
     return here / "DECIDE.md"
 
 
+def describe_units(stage: reproduce.Stage, units: int) -> str:
+    return f"{units} timing repeats" if stage.timing_cases else f"{units} seeds from seed {FRESH_SEED}"
+
+
 def render_plan(needs, units, stages, kind, budget_s, max_units, z_alpha) -> str:
     lines = [f"--decide: {len(needs)} undecided claims; z = {z_alpha:.2f} (Bonferroni over their tests), power "
              f"{POWER:g}; budget {budget_s / 60:g} min, at most {max_units} units a claim"]
@@ -229,9 +244,9 @@ def render_plan(needs, units, stages, kind, budget_s, max_units, z_alpha) -> str
         lines.append(f"  {n.result.claim.id:<40} {n.limit:<7} {n.units or '':>4}  {n.why}")
     total = 0.0
     for name, u in units.items():
-        s = reproduce.plan(fresh(stages[name], u), with_memory=False).projected_s[kind]
+        s = projected_s(stages[name], u, kind)
         total += s
-        lines.append(f"  stage {name}: {u} units from seed {FRESH_SEED}, projected {reproduce.minutes(s)}")
+        lines.append(f"  stage {name}: {describe_units(stages[name], u)}, projected {reproduce.minutes(s)}")
     lines.append(f"  projected in all: {reproduce.minutes(total)} on this {kind}")
     return "\n".join(lines)
 

@@ -114,7 +114,8 @@ def print_table(rows: list[dict]) -> None:
     print(f"{'method':<{width}} {'batch':>5} {'success':>8} {'max n':>6} {'attempts':>8} {'time/attempt s':>14}")
     for r in rows:
         cap = "+" if r["reached_n_max"] else ""
-        print(f"{r['method']:<{width}} {r['batch_size']:>5} {r['success_rate']:>8.2f} {str(r['max_n_solved']) + cap:>6} "
+        print(f"{r['method']:<{width}} {r['batch_size']:>5} {r['success_rate']:>8.2f} "
+              f"{str(r['max_n_solved']) + cap:>6} "
               f"{r['attempts']:>8} {r['train_time_s']:>14.3g}")
     if any(r["reached_n_max"] for r in rows):
         print("+: still solving at n_max; raise n_max (--set n_max=...) to see where it stops")

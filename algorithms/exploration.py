@@ -22,6 +22,9 @@ every episode start, ``act(state, key, action, action_mask, hp, t) -> (action, s
   ``none`` -- the behaviour action as it is (SAC explores by sampling its own policy);
   ``gauss`` -- i.i.d. Gaussian noise ``N(0, gauss_sigma^2)`` added, clipped to
   ``[-1, 1]`` (TD3's, Fujimoto et al. 2018 sec. 6.1: sigma 0.1).
+* both kinds: ``param`` -- parameter-space noise (``algorithms/param_noise.py``):
+  the action of a perturbed copy of the network, which the training loop
+  computes; the method passes it on as it is.
 
 With ``random_warmup`` the warm-up steps (before the first gradient step) act
 uniformly at random instead, whatever the method (:func:`uniform_action`): the
@@ -68,6 +71,8 @@ FIELDS = (
 )
 DERIVED = (  # a graph computes only the methods its agents use, and draws warm-up actions only if one takes them
     Derived("explorations", tuple, lambda configs: tuple(sorted({c.exploration for c in configs})), group=True),
+    Derived("param_noise", bool, lambda configs: any(c.exploration == "param" for c in configs), group=True,
+            default=False),
     Derived("warmup_random", bool, lambda configs: any(c.random_warmup and c.warmup_steps > 0 for c in configs),
             group=True),
 )
@@ -147,6 +152,8 @@ METHODS = (
     Method("oua", False, oua),
     Method("none", False, none),
     Method("gauss", False, gauss),
+    Method("param", True, none),  # parameter-space noise: the perturbed network's action (algorithms/param_noise.py)
+    Method("param", False, none),
 )
 
 

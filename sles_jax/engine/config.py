@@ -38,7 +38,7 @@ import numpy as np
 
 import algorithms
 import envs_mjx
-from algorithms import actions, actor_critic, demonstrations, exploration, learner, networks
+from algorithms import actions, actor_critic, demonstrations, exploration, learner, networks, param_noise
 from algorithms import replay as replay_lib
 from algorithms.replay import hindsight, nstep
 from sles_jax.declare import Derived, Field, nonneg, positive
@@ -65,7 +65,8 @@ CORE = (  # the method RL = (M, E, RM, RF), thesis eq. 3.3, and the schedule
     Field("algorithm", "ddqn", "M: " + " | ".join(algorithms.algorithm_names())
           + " (one graph per learner family; DQN/DDQN share one, double is data)", dtype=None,
           choices=lambda cfg: algorithms.algorithm_names()),
-    Field("exploration", None, "E: eg (DQN/DDQN); egc | ou | oua | gauss | none (actor-critic); 'auto': the "
+    Field("exploration", None, "E: eg (DQN/DDQN); egc | ou | oua | gauss | none (actor-critic); param (both: "
+          "parameter-space noise); 'auto': the "
           "learner's", type=str, dtype=np.int32, choices=explorations,
           data=lambda cfg: explorations(cfg).index(cfg.exploration), resolve=lambda cfg: explorations(cfg)[0]),
     Field("replay", "expr", "RM memory: " + " | ".join(replay_lib.names())
@@ -112,7 +113,7 @@ def components() -> list[tuple[str, object]]:
     out = [("engine", sys.modules[__name__]), ("learners", learner), ("actor-critic learners", actor_critic),
            ("networks", networks), ("actions", actions)]
     out += [(f"learner {m.__name__.split('.')[-1]}", m) for m in algorithms.learners()]
-    out += [("exploration", exploration)]
+    out += [("exploration", exploration), ("parameter noise", param_noise)]
     out += [(f"replay {name}", replay_lib.structure(name)) for name in replay_lib.STRUCTURES]
     out += [("hindsight", hindsight), ("n-step returns", nstep), ("demonstrations", demonstrations)]
     out += [(f"env {name}", envs_mjx.get(name)) for name in envs_mjx.ENVS]

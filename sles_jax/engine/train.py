@@ -57,7 +57,7 @@ import jax
 import jax.numpy as jnp
 
 import envs_mjx
-from algorithms import actions as actions_lib, demonstrations, exploration, networks, replay as replay_lib
+from algorithms import actions as actions_lib, demonstrations, exploration, networks, param_noise, replay as replay_lib
 from algorithms.replay import Transition, hindsight, nstep
 from sles_jax.declare import env_hook, env_step as step_result, own_reward
 from sles_jax.engine.config import Static
@@ -69,6 +69,7 @@ UPDATE_STREAM = 0x0B5  # fold_in(learn key, UPDATE_STREAM + i): the i-th extra g
 LADDER_BASE = 0.4  # Ape-X's epsilon base: actor i explores with 0.4^(alpha i / (E - 1)) of the schedule's noise
 EVAL_STREAM = 1  # fold_in(agent key, .): the greedy test episodes
 HER_STORE_STREAM = 2  # fold_in(agent key after an episode, .): the store-time HER copies' future steps
+PARAM_STREAM = 3  # fold_in(agent key after an episode, .): the states parameter noise is measured on; at init, its key
 
 
 class AgentState(NamedTuple):
@@ -82,6 +83,7 @@ class AgentState(NamedTuple):
     diverged_at: jax.Array  # int32 global step at which the agent went non-finite and froze; -1 if never
     key: jax.Array
     expert: jax.Array  # per actor, int32: the env expert's memory while it drives the episode, else -1
+    param_noise: Any = None  # per actor: algorithms/param_noise.State where the graph explores in parameter space
 
 
 class Actor(NamedTuple):
@@ -91,10 +93,11 @@ class Actor(NamedTuple):
     env_state: Any
     obs: jax.Array
     expert: jax.Array
+    param_noise: Any = None
 
 
 def actor_of(agent: AgentState) -> Actor:
-    return Actor(agent.explore, agent.env_state, agent.obs, agent.expert)
+    return Actor(agent.explore, agent.env_state, agent.obs, agent.expert, agent.param_noise)
 
 
 class Carry(NamedTuple):
@@ -217,8 +220,12 @@ def init_agent(loop: Loop, hp, key) -> AgentState:
     expert = jnp.int32(-1)
     if static.actors > 1:
         explore, expert = jax.tree.map(lambda x: jnp.broadcast_to(x, (static.actors, *jnp.shape(x))), (explore, expert))
+    noise = None
+    if static.param_noise:
+        noise = over_actors(loop, lambda k: param_noise.init(k, hp), 0)(
+            actor_keys(loop, jax.random.fold_in(k_net, PARAM_STREAM)))
     return AgentState(loop.learner.init(k_net, x, hp), loop.memory.init(example, static.memory_slots), explore, env_state,
-                      obs, jnp.int32(0), jnp.bool_(False), jnp.int32(-1), key, expert)
+                      obs, jnp.int32(0), jnp.bool_(False), jnp.int32(-1), key, expert, noise)
 
 
 class Acted(NamedTuple):
@@ -235,7 +242,7 @@ def act(loop: Loop, params, actor: Actor, discovered, hp, t, key) -> Acted:
     env_params = loop.env.params_from(static, hp)
     mask = actions.mask(env_params)
     x = features(loop, actor.obs, goal_of(loop, env_params, actor.env_state), hp, discovered)
-    behaviour = loop.learner.act(params, x, mask, jax.random.fold_in(key, ACT_LEARNER))
+    behaviour = loop.learner.act(acting_params(loop, params, actor, hp), x, mask, jax.random.fold_in(key, ACT_LEARNER))
     expert = actor.expert
     if static.demos:  # a demonstration episode: the env's expert acts instead (algorithms/demonstrations.py)
         behaviour, expert = demonstrations.act(loop.env, actions, env_params, expert, actor.env_state, actor.obs,
@@ -245,6 +252,34 @@ def act(loop: Loop, params, actor: Actor, discovered, hp, t, key) -> Acted:
         uniform = exploration.uniform_action(jax.random.fold_in(key, ACT_WARMUP), action, mask)
         action = jnp.where(hp.random_warmup & (t < static.warmup_steps) & (actor.expert < 0), uniform, action)
     return Acted(action, behaviour, explore_state, expert)
+
+
+def acting_params(loop: Loop, params, actor: Actor, hp):
+    """The parameters an actor acts with: perturbed (``algorithms/param_noise.py``) where its agent explores
+    in parameter space, else the learner's."""
+    if not loop.static.param_noise:
+        return params
+    uses = hp.exploration == loop.explore.names.index("param")
+    return tree_where(uses, param_noise.perturbed(params, actor.param_noise), params)
+
+
+def adapt_param_noise(loop: Loop, agent: AgentState, hp, t):
+    """Every actor's noise scale adapted at the episode's end, on replay states (``param_noise.adapt``)."""
+    static = loop.static
+    ring = ring_of(loop, agent.replay)
+    key = jax.random.fold_in(agent.key, PARAM_STREAM)
+    obs, _, _ = replay_lib.get(False).sample(ring, key, param_noise.PARAM_STATES)
+    goal_in = hindsight.goal_input(obs.goal, hp, agent.discovered) if static.goal_input else None
+    x = net_input(obs.obs, goal_in, hp)
+    mask = loop.actions.mask(loop.env.params_from(static, hp))
+    delta = param_noise.target(hp, exploration.epsilon(hp, t), loop.actions.size, loop.actions.discrete)
+
+    def one(state):
+        noisy = param_noise.perturbed(agent.learner.params, state)
+        d = param_noise.distance(loop.learner.greedy, agent.learner.params, noisy, x, mask, loop.actions.discrete)
+        return param_noise.adapt(state, d, delta, hp)
+
+    return agent._replace(param_noise=over_actors(loop, one, 0)(agent.param_noise))
 
 
 class Stepped(NamedTuple):
@@ -443,7 +478,7 @@ def live_step(loop: Loop, agent: AgentState, hp, t):
     env_state, obs, expert = over_actors(loop, lambda y, e, k: restart(loop, hp, y, e, k), (0, 0, 0))(
         stepped, acted.expert, actor_keys(loop, k_reset))
     agent = AgentState(learner_state, replay_state, acted.explore, env_state, obs, agent.step + 1, discovered,
-                       agent.diverged_at, key, expert)
+                       agent.diverged_at, key, expert, agent.param_noise)
     return agent, (stepped.reward, loss)
 
 
@@ -537,10 +572,14 @@ def run_episode(loop: Loop, agent: AgentState, hp, episode):
     expert = over_actors(loop, lambda k: demonstrations.start(k, hp, episode), 0)(keys) if static.demos else no_expert
     agent = agent._replace(env_state=env_state, obs=obs, step=jnp.int32(0), explore=loop.explore.reset(agent.explore),
                            key=key, expert=expert)
+    if static.param_noise:  # a fresh direction of noise for every actor's episode
+        agent = agent._replace(param_noise=over_actors(loop, param_noise.next_episode, 0)(agent.param_noise))
     ts = episode * static.steps_per_episode + jnp.arange(static.steps_per_episode)
     agent, (rewards, losses) = jax.lax.scan(lambda a, t: step(loop, a, hp, t), agent, ts)
     if static.her_store_k:
         agent = store_hindsight(loop, agent, hp)
+    if static.param_noise:
+        agent = adapt_param_noise(loop, agent, hp, ts[-1])
     agent = agent._replace(replay=loop.memory.end_episode(agent.replay, hp))
     do_eval = (episode + 1) % static.eval_every == 0
     with jax.named_scope("eval"):

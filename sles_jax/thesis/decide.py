@@ -56,7 +56,7 @@ POWER = 0.8
 BUDGET, EFFECT, CAP, TIME, TAKEN = "budget", "effect", "cap", "time", "taken"
 LIMITS = {BUDGET: "the run's budget (n, episodes, batch sizes), not the seeds, is the limit",
           EFFECT: "the estimate sits on the decision boundary: no number of seeds is estimated to decide it",
-          CAP: "needs more units than --max-units", TIME: "its stages do not fit the time budget",
+          CAP: "it needs more units than --max-units", TIME: "its stages do not fit the time budget",
           TAKEN: "run on fresh seeds"}
 
 

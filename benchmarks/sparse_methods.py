@@ -1,0 +1,98 @@
+"""n-step returns and parameter-space noise against the thesis's own methods on its sparse tasks (issue 29).
+
+    python benchmarks/sparse_methods.py [--seeds 8] [--seed 300] [--n 10] [--out benchmarks/results/issue29/sparse]
+
+Chapter 5's two suggestions for the sparse tasks, each beside the thesis's
+method, in one graph per task, on fresh seeds (from ``--seed``):
+
+* non-shaped bit-flip (eq. 3.4), ``--n`` bits, DDQN with table 3.1's defaults,
+  50 episodes x 200 flips (the protocol's budget per attempt): EG (the
+  thesis's) vs ``n_step=3`` vs ``exploration=param``; measured by the share
+  of greedy test episodes that reach the target (the last 3 tests, 10 random
+  starts each);
+* non-shaped pendulum (eq. 3.7: +1 upright, else -1; the thesis's 1 N*m),
+  DDPG with table 3.1's defaults (EGC), 150 episodes x 300 steps (the quick
+  scale's): EGC vs ``n_step=3`` vs ``exploration=param``; measured by the
+  greedy test return (last 3 tests, 5 episodes each).
+
+Each comparison is a test of our own (``claims.Compare``: paired by seed,
+the report's t interval, Holm over the four), written to ``OUT/sparse.csv``.
+The real rover without demonstrations is left out: a run of it at a budget
+where anything docks takes hours on two cores.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import sweeps
+from sles_jax import Grid, run_sweep
+from sles_jax.engine import cli, results
+from sles_jax.engine.config import ConfigError
+from sles_jax.thesis import claims
+from sles_jax.thesis.claims import OURS, Claim, Compare
+from sles_jax.thesis.measures import Arm, RunData
+
+METHODS = {"thesis": {}, "n_step": {"n_step": 3}, "param": {"exploration": "param"}}
+TASKS = {  # run name -> (base config: the thesis grid's, metric, the thesis's method's exploration)
+    "bitflip": ({**sweeps.get("bitflip_nonshaped").base, "algorithm": "ddqn", "eval_every": 5, "eval_episodes": 10},
+                "test_reached", "eg"),
+    "pendulum": ({**sweeps.get("pendulum_nonshaped").base, "algorithm": "ddpg", "episodes": 150, "eval_episodes": 5},
+                 "test_return", "egc"),
+}
+
+
+def grid(task: str, n: int) -> Grid:
+    base, _, _ = TASKS[task]
+    base = {**base, "n": n, "n_max": n} if task == "bitflip" else base
+    return Grid(name=f"sparse_{task}", description=f"n-step and parameter noise on the non-shaped {task}",
+                base=base, axes={"method": list(METHODS.values())}, seeds=1)
+
+
+def checks() -> tuple:
+    out = []
+    for task, (_, metric, thesis) in TASKS.items():
+        thesis_arm = Arm(task, metric, {"n_step": 1, "exploration": thesis})
+        for method in ("n_step", "param"):
+            out.append(Claim(f"{task}_{method}_beats_{thesis}", "5", "-",
+                             f"chapter 5's {method.replace('_', '-')} suggestion on the sparse {task}",
+                             (Compare(Arm(task, metric, METHODS[method]), thesis_arm),),
+                             f"{metric} with {method} above {thesis.upper()}'s, paired by seed", kind=OURS))
+    return tuple(out)
+
+
+def main(argv=None) -> int:
+    p = cli.Parser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--seeds", type=int, default=8, help="seeds per method (default %(default)s)")
+    p.add_argument("--seed", type=int, default=300, help="the first seed (default %(default)s)")
+    p.add_argument("--n", type=int, default=10, help="bits of the bit-flip task (default %(default)s)")
+    p.add_argument("--out", default="benchmarks/results/issue29/sparse", help="output directory")
+
+    def body() -> int:
+        args = p.parse_args(argv)
+        if args.seeds < 3:
+            raise ConfigError(f"invalid --seeds {args.seeds}: must be >= 3")
+        out = Path(args.out)
+        runs = {}
+        for task in TASKS:
+            run_dir = out / task
+            if not (run_dir / "summary.csv").is_file():
+                run_sweep(grid(task, args.n), out=run_dir, seeds=args.seeds, overrides={"seed": args.seed},
+                          progress=True, checkpoint_every=None)
+            runs[task] = RunData(task, run_dir)
+        decided = claims.judge(runs, checks())
+        rows = [{"check": r.claim.id, "a": t.a, "b": t.b, "difference": t.interval.value, "low": t.interval.low,
+                 "high": t.interval.high, "units": t.units, "raw": t.verdict, "holm": t.adjusted,
+                 "robustness": r.robustness, "final": r.final, "device": results.device_description()}
+                for r in decided for t in r.tests]
+        results.write_csv(out / "sparse.csv", rows)
+        for r in rows:
+            print(f"{r['check']:<30} A {r['a']:9.3f}  B {r['b']:9.3f}  A - B = {r['difference']:+9.3f} "
+                  f"[{r['low']:+.3f}, {r['high']:+.3f}]  {r['units']} seeds  raw {r['raw']}, final {r['final']}")
+        return 0
+
+    return cli.run(body)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

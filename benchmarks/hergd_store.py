@@ -18,11 +18,14 @@ import dataclasses
 import sys
 from pathlib import Path
 
-from sles_jax.engine import cli, results
+from sles_jax.engine import cli
 from sles_jax.engine.config import ConfigError
 from sles_jax.thesis import claims, reproduce
 from sles_jax.thesis.claims import BF_NS, OURS, PLAIN, Claim, Compare
 from sles_jax.thesis.measures import Arm, RunData
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: benchmarks/ is a package of the root
+from benchmarks import own_tests  # noqa: E402
 
 STORE_K = 4  # table 3.1's her_k: the copies per real transition
 SAMPLE = {"hindsight": "hergd", "replay": "pprop", "her_store_k": 0}
@@ -65,15 +68,7 @@ def main(argv=None) -> int:
         out = Path(args.out)
         run_dir = reproduce.run_stage(stage, out, {}, None, progress=True)
         decided = claims.judge({BF_NS: RunData(BF_NS, run_dir)}, CHECKS)
-        rows = [{"check": r.claim.id, "test": t.label, "a": t.a, "b": t.b, "difference": t.interval.value,
-                 "low": t.interval.low, "high": t.interval.high, "units": t.units, "raw": t.verdict,
-                 "holm": t.adjusted, "robustness": r.robustness, "final": r.final,
-                 "device": results.device_description()}
-                for r in decided for t in r.tests]
-        results.write_csv(out / "hergd_store.csv", rows)
-        for r in rows:
-            print(f"{r['check']:<34} A {r['a']:.3f}  B {r['b']:.3f}  A - B = {r['difference']:+.3f} "
-                  f"[{r['low']:+.3f}, {r['high']:+.3f}]  {r['units']} attempts  raw {r['raw']}, final {r['final']}")
+        own_tests.write_and_print(decided, out / "hergd_store.csv", "attempts")
         return 0
 
     return cli.run(body)

@@ -27,11 +27,14 @@ from pathlib import Path
 
 import sweeps
 from sles_jax import Grid, run_sweep
-from sles_jax.engine import cli, results
+from sles_jax.engine import cli
 from sles_jax.engine.config import ConfigError
 from sles_jax.thesis import claims
 from sles_jax.thesis.claims import OURS, Claim, Compare
 from sles_jax.thesis.measures import Arm, RunData
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: benchmarks/ is a package of the root
+from benchmarks import own_tests  # noqa: E402
 
 METHODS = {"thesis": {}, "n_step": {"n_step": 3}, "param": {"exploration": "param"}}
 TASKS = {  # run name -> (base config: the thesis grid's, metric, the thesis's method's exploration)
@@ -81,14 +84,7 @@ def main(argv=None) -> int:
                           progress=True, checkpoint_every=None)
             runs[task] = RunData(task, run_dir)
         decided = claims.judge(runs, checks())
-        rows = [{"check": r.claim.id, "a": t.a, "b": t.b, "difference": t.interval.value, "low": t.interval.low,
-                 "high": t.interval.high, "units": t.units, "raw": t.verdict, "holm": t.adjusted,
-                 "robustness": r.robustness, "final": r.final, "device": results.device_description()}
-                for r in decided for t in r.tests]
-        results.write_csv(out / "sparse.csv", rows)
-        for r in rows:
-            print(f"{r['check']:<30} A {r['a']:9.3f}  B {r['b']:9.3f}  A - B = {r['difference']:+9.3f} "
-                  f"[{r['low']:+.3f}, {r['high']:+.3f}]  {r['units']} seeds  raw {r['raw']}, final {r['final']}")
+        own_tests.write_and_print(decided, out / "sparse.csv", "seeds")
         return 0
 
     return cli.run(body)

@@ -62,8 +62,9 @@ def test_her_relabels_with_a_goal_from_the_same_actors_future():
     indices = jnp.arange(12)
     batch = jax.tree.map(lambda x: x[indices], data)
     for k in range(20):
-        out = hindsight.relabel(ring, batch, indices, jax.random.PRNGKey(k), HP, jnp.bool_(True),
-                                lambda o, a, o2, g: jnp.float32(0), steps, actors)
+        out, relabelled = hindsight.relabel(ring, batch, indices, jax.random.PRNGKey(k), HP, jnp.bool_(True),
+                                            lambda o, a, o2, g: jnp.float32(0), steps, actors)
+        assert np.asarray(relabelled).all()  # her_k 1e9: every sample
         goal = np.asarray(out.goal)
         np.testing.assert_array_equal(goal[:, 0], e)  # the same actor
         assert (goal[:, 1] >= s).all()  # at or after the sample's step, within the episode

@@ -189,17 +189,17 @@ def decide(out: Path, scale: str, budget_s: float, max_units: int, stages: list 
         raise ConfigError(f"{str(out)!r} is not a --scale {scale} reproduction (no matching reproduce.json)")
     by_name = {s.name: s for s in (stages if stages is not None else reproduce.stages(scale))}
     kind = reproduce.device_kind()
+    here = out / "decide"
+    plan_path = here / "plan.json"
+    log = json.loads(plan_path.read_text()) if plan_path.is_file() else None
+    if log is not None and (log["budget_s"], log["max_units"]) != (budget_s, max_units):
+        raise ConfigError(f"{str(here)!r} was planned with --budget-min {log['budget_s'] / 60:g} --max-units "
+                          f"{log['max_units']}: rerun with those to resume it, or delete it to plan afresh")
     evaluated = claims_lib.judge(first_block(out))
     undecided = candidates(evaluated, by_name)
     z_alpha = z_for(sum(t.counted for r in undecided for t in r.tests))
     needs = [need(r, z_alpha, max_units) for r in undecided]
-    here = out / "decide"
-    plan_path = here / "plan.json"
-    if plan_path.is_file():  # resume the plan as made: its stages, and each claim's limit and units
-        log = json.loads(plan_path.read_text())
-        if (log["budget_s"], log["max_units"]) != (budget_s, max_units):
-            raise ConfigError(f"{str(here)!r} was planned with --budget-min {log['budget_s'] / 60:g} --max-units "
-                              f"{log['max_units']}: rerun with those to resume it, or delete it to plan afresh")
+    if log is not None:  # resume the plan as made: its stages, and each claim's limit and units
         if set(log["needs"]) != {n.result.claim.id for n in needs}:
             raise ConfigError(f"the report in {str(out)!r} has other undecided claims than {str(here)!r} was "
                               "planned for: delete it to plan afresh")

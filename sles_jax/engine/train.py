@@ -18,8 +18,8 @@ and explicit state, each testable alone:
   thesis 3.1, from what it senses), and whether the goal was reached (HERGD);
 * :func:`store` -- the transition into the replay memory (RM);
 * :func:`learn` -- on a learning step (after ``warmup_steps``, every
-  ``train_every``-th): a masked minibatch, HER's relabelling, the learner's
-  update (M), the priorities;
+  ``train_every``-th): a masked minibatch, HER's relabelling, n-step returns
+  (``algorithms/replay/nstep.py``), the learner's update (M), the priorities;
 * :func:`restart` -- a terminal state restarts the task inside the episode window;
 * :func:`guard` -- NaN isolation: an agent whose loss or parameters become
   non-finite keeps its last finite parameters from that step on
@@ -27,6 +27,11 @@ and explicit state, each testable alone:
   other agents never see it;
 * :func:`evaluate` -- after every ``eval_every``-th episode, ``eval_episodes``
   greedy episodes inside the graph.
+
+At an episode's end, before the tests: store-time HER writes the episode's
+relabelled copies (:func:`store_hindsight`, ``her_store_k``) and parameter
+noise adapts its scale (:func:`adapt_param_noise`); at its start each actor
+draws its perturbation (``algorithms/param_noise.py``).
 
 Schedules (warm-up, evaluation) depend only on the shared step counter, so
 their ``lax.cond``s stay real branches under ``vmap``.  The host calls the

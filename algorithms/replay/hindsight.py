@@ -110,10 +110,7 @@ def relabel(ring: uniform.State, batch, indices, key, hp, discovered, reward_fn,
     capacity = uniform.capacity_of(ring)
     coin = uniform.uniforms(jax.random.fold_in(key, RELABEL_COIN), indices.shape[0])
     relabelled = (hp.hindsight >= HER) & (coin < hp.her_k / (hp.her_k + 1.0))
-    written_after = (ring.pos - 1 - indices) % capacity
-    if actors > 1:  # steps of the same actor written after it
-        written_after = written_after // actors
-    room = jnp.minimum(steps_per_episode - 1 - batch.step, written_after)
+    room = jnp.minimum(steps_per_episode - 1 - batch.step, uniform.steps_after(ring, indices, actors))
     offset = future_offsets(jax.random.fold_in(key, FUTURE_OFFSET), room)
     if actors > 1:
         offset = offset * actors

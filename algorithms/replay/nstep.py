@@ -40,7 +40,7 @@ def returns(ring: uniform.State, batch, indices, hp, max_n: int, actors: int = 1
     j = jnp.arange(1, max_n)
     slots = (indices[:, None] + actors * j[None, :]) % capacity  # [B, n - 1]: the actor's next steps
     later = jax.tree.map(lambda buf: buf[slots], ring.data)
-    written_after = (ring.pos - 1 - indices) % capacity // actors
+    written_after = uniform.steps_after(ring, indices, actors)
     ended = jnp.cumsum(jnp.concatenate([batch.done[:, None], later.done[:, :-1]], axis=1), axis=1) > 0
     valid = (j[None, :] <= written_after[:, None]) & ~ended & (j[None, :] < hp.n_step)  # a prefix of j
     reward = later.reward

@@ -94,6 +94,12 @@ def add_many(state: State, transitions, hp=None, aligned: bool = True) -> State:
     return State(data, (state.pos + count) % capacity, jnp.minimum(state.size + count, capacity))
 
 
+def steps_after(state: State, indices: jax.Array, actors: int = 1) -> jax.Array:
+    """How many later steps of the same actor the ring holds after each slot in ``indices`` (with ``actors``
+    transitions a step, actor e's next step is ``actors`` slots on)."""
+    return (state.pos - 1 - indices) % capacity_of(state) // actors
+
+
 def uniforms(key: jax.Array, batch: int) -> jax.Array:
     """``batch`` U[0, 1) draws, draw ``j`` from ``fold_in(key, j)``.
 

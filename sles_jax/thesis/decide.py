@@ -56,8 +56,7 @@ POWER = 0.8
 BUDGET, EFFECT, CAP, TIME, TAKEN = "budget", "effect", "cap", "time", "taken"
 LIMITS = {BUDGET: "the run's budget (n, episodes, batch sizes), not the seeds, is the limit",
           EFFECT: "the estimate sits on the decision boundary: no number of seeds is estimated to decide it",
-          CAP: "it needs more units than --max-units", TIME: "its stages do not fit the time budget",
-          TAKEN: "run on fresh seeds"}
+          CAP: "it needs more units than --max-units", TIME: "its stages do not fit the time budget"}
 
 
 @dataclass
@@ -123,10 +122,6 @@ def need(r: claims_lib.ClaimResult, z_alpha: float, max_units: int) -> Need:
     if units > max_units:
         return Need(r, CAP, units, f"needs about {units} units")
     return Need(r, TAKEN, units)
-
-
-def stage_units(stage: reproduce.Stage) -> int:
-    return stage.timing_repeats if stage.timing_cases else (stage.seeds or stage.grid.seeds)
 
 
 def fresh(stage: reproduce.Stage, units: int) -> reproduce.Stage:

@@ -18,7 +18,7 @@ import dataclasses
 import sys
 from pathlib import Path
 
-from sles_jax.engine import cli
+from sles_jax.engine import cli, codegen
 from sles_jax.engine.config import ConfigError
 from sles_jax.thesis import claims, reproduce
 from sles_jax.thesis.claims import BF_NS, OURS, PLAIN, Claim, Compare
@@ -60,6 +60,7 @@ def main(argv=None) -> int:
 
     def body() -> int:
         args = p.parse_args(argv)
+        codegen.configure()  # a CPU device per core, as a sweep runs (and the device the results name)
         if args.attempts < 3:
             raise ConfigError(f"invalid --attempts {args.attempts}: must be >= 3")
         [stage] = [s for s in reproduce.stages("quick") if s.name == BF_NS]
@@ -67,8 +68,9 @@ def main(argv=None) -> int:
                                     overrides={**stage.overrides, "seed": args.seed})
         out = Path(args.out)
         run_dir = reproduce.run_stage(stage, out, {}, None, progress=True)
-        decided = claims.judge({BF_NS: RunData(BF_NS, run_dir)}, CHECKS)
-        own_tests.write_and_print(decided, out / "hergd_store.csv", "attempts")
+        runs = {BF_NS: RunData(BF_NS, run_dir)}
+        decided = claims.judge(runs, CHECKS)
+        own_tests.write_and_print(decided, out / "hergd_store.csv", "attempts", runs)
         return 0
 
     return cli.run(body)

@@ -3,19 +3,35 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from sles_jax.engine import results
+from sles_jax.thesis import claims
+from sles_jax.thesis.measures import sample
 
 
-def write_and_print(decided: list, path: Path, units: str) -> list[dict]:
-    """One row per test of the decided claims into ``path`` (csv) and a line each on stdout; ``units``: what
-    a test's units are ("attempts", "seeds")."""
+def per_unit(runs: dict, arm) -> str:
+    """The arm's value on each unit (seed) alone, where its units are resampled by index; else ''."""
+    s = sample(runs, claims.resolve(arm, runs))
+    if s.kind != "index":
+        return ""  # the bit-flip protocol's attempts are outcome draws, not units with a value each
+    return " ".join(f"{float(s.stat(np.full((1, *s.shape), j))[0]):.3g}" for j in range(s.k))
+
+
+def write_and_print(decided: list, path: Path, units: str, runs: dict) -> list[dict]:
+    """One row per test of the decided claims into ``path`` (csv) and a line each on stdout, with each arm's
+    per-seed values where it has them; ``units``: what a test's units are ("attempts", "seeds")."""
     rows = [{"check": r.claim.id, "test": t.label, "a": t.a, "b": t.b, "difference": t.interval.value,
              "low": t.interval.low, "high": t.interval.high, "units": t.units, "raw": t.verdict,
-             "holm": t.adjusted, "robustness": r.robustness, "final": r.final, "device": results.device_description()}
-            for r in decided for t in r.tests]
+             "holm": t.adjusted, "robustness": r.robustness, "final": r.final,
+             "a_per_unit": per_unit(runs, test.a), "b_per_unit": per_unit(runs, test.b),
+             "device": results.device_description()}
+            for r in decided for t, test in zip(r.tests, r.claim.tests)]
     results.write_csv(path, rows)
     width = max(len(r["check"]) for r in rows)
     for r in rows:
         print(f"{r['check']:<{width}} A {r['a']:9.3f}  B {r['b']:9.3f}  A - B = {r['difference']:+9.3f} "
               f"[{r['low']:+.3f}, {r['high']:+.3f}]  {r['units']} {units}  raw {r['raw']}, final {r['final']}")
+        if r["a_per_unit"]:
+            print(f"{'':<{width}} per seed A: {r['a_per_unit']}\n{'':<{width}} per seed B: {r['b_per_unit']}")
     return rows

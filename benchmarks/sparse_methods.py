@@ -27,7 +27,7 @@ from pathlib import Path
 
 import sweeps
 from sles_jax import Grid, run_sweep
-from sles_jax.engine import cli
+from sles_jax.engine import cli, codegen
 from sles_jax.engine.config import ConfigError
 from sles_jax.thesis import claims
 from sles_jax.thesis.claims import OURS, Claim, Compare
@@ -73,6 +73,7 @@ def main(argv=None) -> int:
 
     def body() -> int:
         args = p.parse_args(argv)
+        codegen.configure()  # a CPU device per core, as a sweep runs (and the device the results name)
         if args.seeds < 3:
             raise ConfigError(f"invalid --seeds {args.seeds}: must be >= 3")
         out = Path(args.out)
@@ -84,7 +85,7 @@ def main(argv=None) -> int:
                           progress=True, checkpoint_every=None)
             runs[task] = RunData(task, run_dir)
         decided = claims.judge(runs, checks())
-        own_tests.write_and_print(decided, out / "sparse.csv", "seeds")
+        own_tests.write_and_print(decided, out / "sparse.csv", "seeds", runs)
         return 0
 
     return cli.run(body)

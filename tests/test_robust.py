@@ -424,3 +424,24 @@ def test_sharded_over_four_devices_equals_one_device(tmp_path):
     # matrix products batched over 2 agents per device instead of 6 may round differently in the last bits
     # (seen: the 7th digit of a loss on an AMD EPYC, identical on an Intel Xeon).
     same_results(tmp_path / "one", tmp_path / "four", rtol=1e-5)
+
+
+def test_a_checkpoint_keeps_empty_arrays_which_orbax_cannot_save(tmp_path):
+    """MJX's state has fields of no elements (``physics.act`` of a rover without actuator state): they are
+    left out of the Orbax save and come back from the abstract carry with its shape, dtype and sharding."""
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+    from sles_jax.engine.checkpoint import Checkpoints
+
+    sharded = NamedSharding(Mesh(np.array(jax.devices()[:2]), ("agents",)), PartitionSpec("agents"))  # 1 or 2
+    carry = {"act": jax.device_put(np.zeros((4, 3, 0), np.float32), sharded),
+             "qpos": jax.device_put(np.arange(12, dtype=np.float32).reshape(4, 3), sharded),
+             "eq_active": jax.device_put(np.zeros((4, 0), bool), sharded), "step": jax.device_put(np.int32(7))}
+    checkpoints = Checkpoints(tmp_path)
+    checkpoints.save(1, {"0": carry}, {"loss": np.ones(3, np.float32)}, {"graphs": [0], "chunks_done": 1})
+    abstract = {"0": jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=x.sharding), carry)}
+    back = checkpoints.newest_intact([0], abstract).carry["0"]
+    assert jax.tree.structure(back) == jax.tree.structure(carry)
+    for name, x in carry.items():
+        assert back[name].shape == x.shape and back[name].dtype == x.dtype and back[name].sharding == x.sharding
+        np.testing.assert_array_equal(np.asarray(back[name]), np.asarray(x))

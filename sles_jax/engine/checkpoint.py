@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import orbax.checkpoint as ocp
 from flax import traverse_util
@@ -61,7 +62,7 @@ class Checkpoints:
         """Save; returns the checkpoint's size in bytes."""
         shapes = {k: [list(v.shape), str(v.dtype)] for k, v in metrics.items()}
         self.manager.save(step, args=ocp.args.Composite(
-            carry=ocp.args.StandardSave(carry), history=ocp.args.StandardSave(metrics),
+            carry=ocp.args.StandardSave(_without_empty(carry)), history=ocp.args.StandardSave(metrics),
             info=ocp.args.JsonSave({**info, "metric_shapes": shapes})))
         self.manager.wait_until_finished()
         return sum(f.stat().st_size for f in (self.dir / str(step)).rglob("*") if f.is_file())
@@ -78,8 +79,9 @@ class Checkpoints:
         abstract_metrics = {k: jax.ShapeDtypeStruct(tuple(shape), np.dtype(dtype))
                             for k, (shape, dtype) in info["metric_shapes"].items()}
         restored = self.manager.restore(step, args=ocp.args.Composite(
-            carry=ocp.args.StandardRestore(abstract_carries), history=ocp.args.StandardRestore(abstract_metrics)))
-        return Resume({**info, "step": step}, restored["carry"],
+            carry=ocp.args.StandardRestore(_without_empty(abstract_carries)),
+            history=ocp.args.StandardRestore(abstract_metrics)))
+        return Resume({**info, "step": step}, _with_empty(abstract_carries, restored["carry"]),
                       {k: np.asarray(v) for k, v in restored["history"].items()})
 
     def graphs_of(self, step: int) -> list:
@@ -112,6 +114,23 @@ class Checkpoints:
             raise ConfigError(f"cannot resume {str(self.dir.parent)!r}: no intact checkpoint of the graph in "
                               f"progress ({listing}); delete {self.dir} to train that graph again from its start")
         return Resume()
+
+
+def _empty(x) -> bool:
+    return 0 in x.shape
+
+
+def _without_empty(tree):
+    """``tree`` with its arrays of no elements (MJX's unused fields) as None: Orbax refuses to save them."""
+    return jax.tree.map(lambda x: None if _empty(x) else x, tree)
+
+
+def _with_empty(abstract, restored):
+    """``restored`` (read as :func:`_without_empty` saved it) with the empty arrays of ``abstract`` back."""
+    leaves, treedef = jax.tree.flatten(abstract)
+    kept = iter(jax.tree.leaves(restored))
+    return jax.tree.unflatten(treedef, [jnp.zeros(a.shape, a.dtype, device=a.sharding) if _empty(a) else next(kept)
+                                        for a in leaves])
 
 
 def _from_orbax(text: str, tb) -> bool:

@@ -177,6 +177,7 @@ def train_batch(batch: Batch, b: int, placement: Placement, session: Session, st
 
     for c in range(done, batch.calls):
         carries, metrics = batch.chunk(carries, hps, np.int32(c))  # dispatched asynchronously
+        carries = placement.place(carries)  # the executable returns empty arrays (MJX's) replicated: as it takes them
         if pending is not None:
             collect(*pending)
         now = time.perf_counter()

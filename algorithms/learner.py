@@ -48,6 +48,18 @@ def soft_update(target, online, tau):
     return jax.tree.map(lambda t, o: (1.0 - tau) * t + tau * o, target, online)
 
 
+def warm_start(state, params):
+    """A learner's fresh ``state`` with ``params`` as its networks (fine-tuning, ``engine/warm.py``): its
+    target networks, where it keeps them (``state.target``: all of ``params`` or some of its networks),
+    copies of them; optimiser moments and counters as initialised."""
+    target = getattr(state, "target", None)
+    if target is None:
+        return state._replace(params=params)
+    if jax.tree.structure(target) == jax.tree.structure(state.params):
+        return state._replace(params=params, target=params)
+    return state._replace(params=params, target={name: params[name] for name in target})
+
+
 def when(pred, update, keep, operands):
     """``update(operands)`` where ``pred``, else ``keep`` (a pytree shaped like ``update``'s result).
 

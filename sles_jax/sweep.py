@@ -37,6 +37,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--slice", metavar="I/N",
                    help="run only the I-th (from 0) of N balanced ranges of the grid's agents, e.g. a job array's "
                         "task; python -m sles_jax.merge joins the N run directories into one")
+    p.add_argument("--init-from", metavar="RUN_DIR",
+                   help="start every agent's networks from those a finished run trained (agent i from its agent i, "
+                        "from its agent of the same seed, or all from its one agent): fine-tuning, e.g. a policy of "
+                        "the kinematic rover in MJX")
     p.add_argument("--checkpoint-every", default=CHECKPOINT_EVERY_S, metavar="SECONDS",
                    type=cli.checked(float, lambda v: True, "a number of seconds (0: after every chunk; "
                                     "negative: only when interrupted)"),
@@ -73,8 +77,8 @@ def _main(argv) -> int:
     every = None if args.checkpoint_every < 0 else args.checkpoint_every
     if args.resume:
         if (args.grid or args.set or args.seeds or args.out or args.fast_nondeterministic or args.fuse is not None
-                or args.slice):
-            raise ConfigError("--resume takes no --grid, --set, --seeds, --out, --slice, --fuse or "
+                or args.slice or args.init_from):
+            raise ConfigError("--resume takes no --grid, --set, --seeds, --out, --slice, --init-from, --fuse or "
                               "--fast-nondeterministic: the run directory has them")
         with distributed.partners_lost():
             resume_sweep(args.resume, progress=not args.no_progress, checkpoint_every=every,
@@ -98,7 +102,7 @@ def _main(argv) -> int:
     with distributed.partners_lost():
         run_sweep(grid, out=args.out, seeds=seeds, overrides=overrides, progress=not args.no_progress,
                   checkpoint_every=every, tensorboard=args.tensorboard, fuse=args.fuse,
-                  slice_=slice_arg(args.slice) if args.slice is not None else None)
+                  slice_=slice_arg(args.slice) if args.slice is not None else None, init_from=args.init_from)
     return 0
 
 

@@ -48,6 +48,9 @@ ROOT = Path(__file__).resolve().parents[1]
      "argument --checkpoint-every: invalid value 'nan': must be a number of seconds"),
     (["--grid", "batch_sizes", "--checkpoint-every", "inf"], "argument --checkpoint-every: invalid value 'inf'"),
     (["--grid", "batch_sizes", "--tensorboard", "--out", ""], "argument --out: invalid value '': must be a directory"),
+    (["--grid", "batch_sizes", "--init-from", "nowhere"], "invalid --init-from 'nowhere': not a run directory"),
+    (["--resume", "somewhere", "--init-from", "nowhere"], "--resume takes no --grid, --set, --seeds, --out, --slice, "
+                                                          "--init-from"),
     ([], "--grid is required"),
 ])
 def test_bad_input_is_one_line_exit_2(argv, needle, capsys, tmp_path, monkeypatch):

@@ -25,7 +25,7 @@ from sles_jax.engine import results, tasks
 from sles_jax.engine.config import ConfigError, group_configs
 from sles_jax.engine.sweep import pad_stack
 
-SAME = ("grid", "task", "overrides", "varied")  # what the slices of one grid share
+SAME = ("grid", "task", "overrides", "varied", "init_from")  # what the slices of one grid share
 
 
 def merge(run_dirs: list, out) -> Path:

@@ -10,7 +10,7 @@ import numpy as np
 from tqdm import tqdm
 
 import envs_mjx
-from sles_jax.engine import distributed, memory
+from sles_jax.engine import distributed, memory, warm
 from sles_jax.engine.checkpoint import Checkpoints, Resume
 from sles_jax.engine.config import Config, Static, stack_hparams
 from sles_jax.engine.fuse import fuse
@@ -116,6 +116,7 @@ class Session:
     total: int  # calls of the whole sweep
     interrupts: Interrupts
     log: ProgressLog
+    start_params: object  # graph -> the trained parameters its agents start from, or None (engine/warm.py)
 
 
 def train_batch(batch: Batch, b: int, placement: Placement, session: Session, start: Resume, finished):
@@ -138,8 +139,13 @@ def train_batch(batch: Batch, b: int, placement: Placement, session: Session, st
         carries = []
         for g, hp in zip(graphs, hps):
             seeds = np.array([c.seed for c in g.configs], np.uint32)
-            init = jax.jit(g.train.init, out_shardings=jax.tree.map(lambda x: x.sharding, g.abstract_carry))
-            carries.append(init(hp, placement.put(np.asarray(jax.vmap(jax.random.PRNGKey)(seeds)))))
+            shardings = jax.tree.map(lambda x: x.sharding, g.abstract_carry)
+            carry = jax.jit(g.train.init, out_shardings=shardings)(
+                hp, placement.put(np.asarray(jax.vmap(jax.random.PRNGKey)(seeds))))
+            params = session.start_params(g)
+            if params is not None:
+                carry = jax.jit(warm.started, out_shardings=shardings, donate_argnums=0)(carry, placement.put(params))
+            carries.append(carry)
         carries, done = tuple(carries), 0
         train_s, chunks = {g.index: 0.0 for g in graphs}, {g.index: [] for g in graphs}
     bar, pending, last_save, last_t = session.bar, None, time.perf_counter(), time.perf_counter()

@@ -21,7 +21,7 @@ from jax.experimental import multihost_utils
 from tqdm import tqdm
 
 import algorithms
-from sles_jax.engine import codegen, distributed, footprint, memory, results, runner, tasks
+from sles_jax.engine import codegen, distributed, footprint, memory, results, runner, tasks, warm
 from sles_jax.engine.checkpoint import Checkpoints, Resume, load_partial, partial_path, save_partial
 from sles_jax.engine.config import ConfigError, group_configs, learner_defaults, show, static_of
 from sles_jax.engine.progress import ProgressLog, tensorboard_writer_class
@@ -80,7 +80,7 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
               overrides: dict | None = None, progress: bool = True, root: str | Path = "runs",
               checkpoint_every: float | None = CHECKPOINT_EVERY_S, tensorboard: bool = False,
               fuse: bool | None = None, deterministic: bool | None = None,
-              slice_: tuple[int, int] | None = None) -> SweepResult:
+              slice_: tuple[int, int] | None = None, init_from: str | Path | None = None) -> SweepResult:
     """Run every agent of ``grid`` and write its run directory; returns what was written.
 
     The grid's graphs (one per static config) run as one compiled executable (``engine/fuse.py``) when
@@ -92,6 +92,7 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
     ``tensorboard``: also write the live progress as TensorBoard event files (``sles_jax.engine.progress``).
     ``slice_=(i, n)``: only the i-th of n balanced ranges of the grid's agents (:func:`slice_of`; a job
     array's task), recorded in ``config.json`` for ``python -m sles_jax.merge``.
+    ``init_from``: a finished run directory whose trained networks start the agents (``engine/warm.py``).
     """
     codegen.configure(deterministic)  # before anything starts JAX (a program's own setup is kept)
     if out is not None and not str(out).strip():
@@ -106,6 +107,9 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
         print(line, file=sys.stderr)
     groups = group_configs(configs)
     picked, total = None, len(configs)
+    source = warm.Source.of_run(init_from, configs) if init_from is not None else None
+    if source is not None and task.run:
+        raise ConfigError(f"invalid --init-from for grid {grid.name!r}: a {grid.task} run trains no agents to start")
     if slice_ is not None:
         if task.run:
             raise ConfigError(f"invalid --slice for grid {grid.name!r}: a {grid.task} run trains no agents to split")
@@ -118,6 +122,8 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
     placement = Placement(graphs=[len(indices) for _, indices, _ in groups])
     graphs = [runner.prepare(g, static, indices, group, placement)
               for g, (static, indices, group) in enumerate(groups)] if not task.run else []
+    for g in graphs:  # refuse networks of other shapes before anything is written
+        warm.starter(source, picked)(g)
     fuse = fuse_by_default(placement.devices) if fuse is None else fuse
     batches, memory_line = memory.plan([runner.estimate(g) for g in graphs], placement.devices, len(configs),
                                        max(g.static.memory_slots for g in graphs), fuse) if graphs else ([], None)
@@ -132,6 +138,8 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
             "fuse": fuse,
             "batches": batches,
             "agents": [c.to_dict() for c in resolved]}
+    if source is not None:
+        meta["init_from"] = source.record()
     if picked is not None:
         meta["slice"] = {"index": slice_[0], "count": slice_[1], "agents": list(picked), "of": total}
     results.write_json(run_dir / "config.json", meta)
@@ -254,7 +262,9 @@ def _execute(run_dir: Path, meta: dict, configs: list, graphs: list, placement: 
         # the bar starts at the chunks already done, so its rate and ETA count only the chunks run from here
         bar = tqdm(total=total, initial=done, unit="chunk", disable=not progress, file=sys.stderr,
                    dynamic_ncols=True)
-        session = runner.Session(run_dir, bar, checkpoints, checkpoint_every, offsets, total, interrupts, log)
+        start_params = warm.starter(warm.Source.from_record(meta.get("init_from")), meta.get("slice", {}).get("agents"))
+        session = runner.Session(run_dir, bar, checkpoints, checkpoint_every, offsets, total, interrupts, log,
+                                 start_params)
         try:
             for b in todo:
                 batch = batches[b]

@@ -27,9 +27,11 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 import envs_mjx.rover as rover
 from envs_mjx.rover import expert
+from sles_jax import configure
 from sles_jax.engine.config import ConfigError
 from sles_jax.engine.results import device_description
 
@@ -55,12 +57,15 @@ def rollout(backend: str, poses, steps: int, act, slip: float = 0.8, agent: str 
         return (state, obs, memory), rover.charging_of(obs.T)
 
     @jax.jit
-    def run(poses):
+    def run(poses):  # the poses split over the devices (a CPU device per core: sles_jax.configure)
         state, obs = jax.vmap(lambda pose: rover.reset_to(params, pose))(poses)
         (state, _, _), charging = jax.lax.scan(one_step, (state, obs, jnp.zeros(len(poses), jnp.int32)), None,
                                                length=steps)
         return charging, state.pose
 
+    devices = jax.devices()
+    if len(poses) % len(devices) == 0:
+        poses = jax.device_put(poses, NamedSharding(Mesh(np.array(devices), ("poses",)), PartitionSpec("poses")))
     return run(poses)
 
 
@@ -85,6 +90,7 @@ def main(argv=None) -> int:
     p.add_argument("--steps", type=int, default=500)
     p.add_argument("--backend", nargs="+", default=["kinematic", "mjx"], choices=rover.BACKENDS)
     args = p.parse_args(argv)
+    configure()  # a CPU device per core, before JAX starts
     try:
         if not args.expert and not args.runs:
             raise ConfigError("give run directories or --expert")

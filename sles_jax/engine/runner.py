@@ -120,7 +120,8 @@ class Session:
 
 
 def train_batch(batch: Batch, b: int, placement: Placement, session: Session, start: Resume, finished):
-    """Train a batch's graphs to their ends, from ``start`` (a checkpoint of this batch) or from the beginning.
+    """Train a batch's graphs to their ends, from ``start`` (a checkpoint of this batch) or from the beginning
+    (the agents' networks from ``session.start_params``: a sweep's ``--init-from``).
 
     Call ``c`` of the fused executable advances every graph that has chunks left by one of its chunks.
     ``finished(graph, curves, params, train_s)`` is called as each graph ends.  A graph's seconds are the

@@ -67,10 +67,9 @@ class Source:
         array whose shape differs."""
         count = jax.tree.leaves(like)[0].shape[0]
         want = traverse_util.flatten_dict(like, sep="/")
-        stacked = {}
-        for i in pad_agents(agents, count):
-            index = self.of[i]
-            have = traverse_util.flatten_dict(results.load_params(self.run_dir, index), sep="/")
+        loaded = {index: traverse_util.flatten_dict(results.load_params(self.run_dir, index), sep="/")
+                  for index in sorted({self.of[i] for i in agents})}  # each source agent read and checked once
+        for index, have in loaded.items():
             for name in sorted(set(want) | set(have)):
                 shape = tuple(want[name].shape[1:]) if name in want else None
                 got = have[name].shape if name in have else None
@@ -79,8 +78,9 @@ class Source:
                                       f"{'missing' if got is None else got} there and "
                                       f"{'absent' if shape is None else shape} in this sweep's learner "
                                       "(the same learner and layer sizes, observation and action sizes are needed)")
-                stacked.setdefault(name, []).append(have[name].astype(want[name].dtype))
-        return traverse_util.unflatten_dict({k: np.stack(v) for k, v in stacked.items()}, sep="/")
+        rows = [loaded[self.of[i]] for i in pad_agents(agents, count)]
+        stacked = {k: np.stack([r[k] for r in rows]).astype(w.dtype) for k, w in want.items()}
+        return traverse_util.unflatten_dict(stacked, sep="/")
 
 
 def starter(source: Source | None, picked=None):

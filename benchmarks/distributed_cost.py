@@ -50,10 +50,12 @@ def main() -> None:
     common = ["sles_jax.sweep", "--grid", a.grid, "--no-progress", *(["--seeds", a.seeds] if a.seeds else []),
               *[x for s in a.set for x in ("--set", s)]]
     out = Path(tempfile.mkdtemp(prefix="distributed_cost_"))
+    print(f"run directories in {out}", flush=True)
     times = {}
     start = time.perf_counter()
     finish([launch([*common, "--out", str(out / "one")])])
     times["one process (one CPU device per core)"] = time.perf_counter() - start
+    print(f"one process: {times['one process (one CPU device per core)']:.1f} s", flush=True)
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
@@ -62,6 +64,7 @@ def main() -> None:
                     "--num-processes", str(a.processes), "--process-id", str(i)], {"SLES_CPU_DEVICES": "1"})
             for i in range(a.processes)])
     times[f"{a.processes} processes x 1 CPU device (--distributed)"] = time.perf_counter() - start
+    print(f"{a.processes} processes: {time.perf_counter() - start:.1f} s", flush=True)
     start = time.perf_counter()
     for i in range(a.slices):
         finish([launch([*common, "--out", str(out / f"slice_{i}"), "--slice", f"{i}/{a.slices}"])])

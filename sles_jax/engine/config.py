@@ -80,6 +80,8 @@ CORE = (  # the method RL = (M, E, RM, RF), thesis eq. 3.3, and the schedule
     Field("steps_per_episode", 200, "environment steps per episode", static=True, check=positive),
     Field("eval_every", 1, "greedy evaluation after every k-th episode", static=True, check=positive),
     Field("eval_episodes", 1, "greedy episodes per evaluation", static=True, check=positive),
+    Field("keep_best", False, "the run's policy is the one of its best evaluation (the first with the highest "
+          "mean test return), not its last: a policy chosen on its tests, as SB3's EvalCallback keeps best_model"),
     Field("warmup_steps", 128, "environment steps before the first gradient step", static=True, check=nonneg),
     Field("train_every", 1, "environment steps per gradient step (thesis: 1; HER paper: 20)", static=True,
           check=positive),
@@ -96,6 +98,7 @@ CORE = (  # the method RL = (M, E, RM, RF), thesis eq. 3.3, and the schedule
 FAMILY = Derived("family", str, lambda configs: algorithms.family_of(configs[0].algorithm), group=True)
 MAX_UPDATES = Derived("max_updates", int, lambda configs: max(c.updates_per_step for c in configs), group=True,
                       default=1)
+KEEPS_BEST = Derived("keeps_best", bool, lambda configs: any(c.keep_best for c in configs), group=True)
 LADDER = Derived("noise_ladder", bool, lambda configs: any(c.actor_noise_alpha > 0 and c.actors > 1
                                                               for c in configs), group=True)
 
@@ -124,7 +127,7 @@ def components() -> list[tuple[str, object]]:
 
 def _declared():
     """Every field once (components may share a declaration), every derived value, every check."""
-    fields, owner, derived, checks = {}, {}, [FAMILY, MAX_UPDATES, LADDER], []
+    fields, owner, derived, checks = {}, {}, [FAMILY, MAX_UPDATES, LADDER, KEEPS_BEST], []
     for where, module in components():
         for f in CORE if module.__name__ == __name__ else getattr(module, "FIELDS", ()):
             if f.name in fields and fields[f.name] != f:

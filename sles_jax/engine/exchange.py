@@ -111,16 +111,18 @@ def halving(key, score, point, coder: Coder, eta: int, fresh: bool) -> Exchange:
 
 
 class Inherited(NamedTuple):
-    """What an exchange hands on: the learner (networks, targets, optimizer), the exploration state and
-    the divergence flag (a diverged agent that copies a healthy one is healthy again)."""
+    """What an exchange hands on: the learner (networks, targets, optimizer), the exploration state, the
+    divergence flag (a diverged agent that copies a healthy one is healthy again) and, with ``keep_best``,
+    the best-tested parameters (the policy the copy's line has reached)."""
 
     learner: object
     explore: object
     diverged_at: jax.Array
+    best: object = None
 
     @classmethod
     def of(cls, agents: AgentState) -> "Inherited":
-        return cls(agents.learner, agents.explore, agents.diverged_at)
+        return cls(agents.learner, agents.explore, agents.diverged_at, agents.best)
 
 
 def apply(exchange: Exchange, state: Inherited, fresh: Inherited | None = None) -> Inherited:

@@ -17,7 +17,9 @@ from sles_jax.engine.fuse import fuse
 from sles_jax.engine.interrupt import Interrupted, Interrupts
 from sles_jax.engine.placement import Placement, pad_agents
 from sles_jax.engine.progress import ProgressLog
-from sles_jax.engine.train import Train, make_train
+from sles_jax.engine.train import Train, make_train, policy_params
+
+POLICY = jax.jit(policy_params)  # the parameters a run saves (the best evaluation's with keep_best)
 
 
 @dataclass
@@ -177,7 +179,7 @@ def train_batch(batch: Batch, b: int, placement: Placement, session: Session, st
                        for k in chunks[g.index][0]}
         curves = curves_of(g.static, per_episode)
         final = placement.get({"discovered": carry.agents.discovered, "diverged_at": carry.agents.diverged_at,
-                               "params": carry.agents.learner.params})
+                               "params": POLICY(carry.agents)})
         curves["goal_discovered"] = np.asarray(final["discovered"])[:n]
         curves["diverged_at"] = np.asarray(final["diverged_at"])[:n]
         finished(g, curves, jax.tree.map(lambda x: np.asarray(x)[:n], final["params"]), train_s[g.index])

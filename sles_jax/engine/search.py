@@ -319,7 +319,7 @@ def _write(run_dir, meta, grid, base, static, coder, configs, outs, first_point,
     per_episode = {k: np.concatenate([o["metrics"][k] for o in outs]).swapaxes(0, 1) for k in outs[0]["metrics"]}
     curves = runner.curves_of(static, per_episode)
     final = placement.get({"discovered": state.carry.agents.discovered, "diverged_at": state.carry.agents.diverged_at,
-                           "params": state.carry.agents.learner.params})
+                           "params": runner.POLICY(state.carry.agents)})
     curves["goal_discovered"], curves["diverged_at"] = np.asarray(final["discovered"]), np.asarray(final["diverged_at"])
     lineage, ids = lineage_of(outs, first_point, coder, interval)
     curves["score"] = np.stack([o["score"] for o in outs], axis=1)

@@ -26,7 +26,9 @@ and explicit state, each testable alone:
   (``diverged_at`` records the step); nothing crosses the agent axis, so the
   other agents never see it;
 * :func:`evaluate` -- after every ``eval_every``-th episode, ``eval_episodes``
-  greedy episodes inside the graph.
+  greedy episodes inside the graph; with ``keep_best`` the parameters of the
+  best test so far are kept (:func:`kept_best`) and saved as the run's policy
+  (:func:`policy_params`).
 
 At an episode's end, before the tests: store-time HER writes the episode's
 relabelled copies (:func:`store_hindsight`, ``her_store_k``) and parameter
@@ -91,6 +93,14 @@ class AgentState(NamedTuple):
     key: jax.Array
     expert: jax.Array  # per actor, int32: the env expert's memory while it drives the episode, else -1
     param_noise: Any = None  # per actor: algorithms/param_noise.State where the graph explores in parameter space
+    best: Any = None  # Best: the parameters of the best evaluation so far, where the graph keeps them (keep_best)
+
+
+class Best(NamedTuple):
+    """``keep_best``: the learner's parameters at its best evaluation so far and that evaluation's mean return."""
+
+    params: Any
+    score: jax.Array  # float32; -inf before the first evaluation
 
 
 class Actor(NamedTuple):
@@ -234,8 +244,10 @@ def init_agent(loop: Loop, hp, key) -> AgentState:
     replay = loop.memory.init(example, static.memory_slots)
     if static.replay_adapt:
         replay = adaptive.attach(replay)
-    return AgentState(loop.learner.init(k_net, x, hp), replay, explore, env_state, obs, jnp.int32(0), jnp.bool_(False),
-                      jnp.int32(-1), key, expert, noise)
+    learner = loop.learner.init(k_net, x, hp)
+    best = Best(learner.params, jnp.float32(-jnp.inf)) if static.keeps_best else None
+    return AgentState(learner, replay, explore, env_state, obs, jnp.int32(0), jnp.bool_(False), jnp.int32(-1), key,
+                      expert, noise, best)
 
 
 class Acted(NamedTuple):
@@ -510,8 +522,8 @@ def live_step(loop: Loop, agent: AgentState, hp, t):
                                               hp, t)
     env_state, obs, expert = over_actors(loop, lambda y, e, k: restart(loop, hp, y, e, k), (0, 0, 0))(
         stepped, acted.expert, actor_keys(loop, k_reset))
-    agent = AgentState(learner_state, replay_state, acted.explore, env_state, obs, agent.step + 1, discovered,
-                       agent.diverged_at, key, expert, agent.param_noise)
+    agent = agent._replace(learner=learner_state, replay=replay_state, explore=acted.explore, env_state=env_state,
+                           obs=obs, step=agent.step + 1, discovered=discovered, key=key, expert=expert)
     return agent, (stepped.reward, loss)
 
 
@@ -588,6 +600,24 @@ def evaluate(loop: Loop, agent: AgentState, hp):
     return jax.vmap(episode)(keys)
 
 
+def kept_best(agent: AgentState, hp, evaluated, eval_return) -> AgentState:
+    """``keep_best``: the parameters just tested become the kept ones where their mean test return beats every
+    earlier test's (strictly: ties keep the earlier policy; a NaN return never wins)."""
+    score = jnp.mean(eval_return)
+    better = hp.keep_best & evaluated & (score > agent.best.score)
+    return agent._replace(best=tree_where(better, Best(agent.learner.params, score), agent.best))
+
+
+def policy_params(agents: AgentState):
+    """The parameters a run saves as its agents' policies: the learner's, or its best evaluation's where it
+    keeps that (an agent that keeps it but was never tested keeps its last)."""
+    if agents.best is None:
+        return agents.learner.params
+    tested = jnp.isfinite(agents.best.score)
+    return jax.tree.map(lambda b, p: jnp.where(tested.reshape(tested.shape + (1,) * (p.ndim - tested.ndim)), b, p),
+                        agents.best.params, agents.learner.params)
+
+
 def held(loop: Loop, replay_state) -> jax.Array:
     """Transitions the replay memory holds: an adaptive window's, else every filled slot."""
     ring = ring_of(loop, replay_state)
@@ -626,6 +656,8 @@ def run_episode(loop: Loop, agent: AgentState, hp, episode):
     with jax.named_scope("eval"):
         eval_return, eval_steps, eval_solved = jax.lax.cond(
             do_eval, lambda a, h: evaluate(loop, a, h), lambda a, h: _no_evaluation(loop, a, h), agent, hp)
+    if static.keeps_best:
+        agent = kept_best(agent, hp, do_eval, eval_return)
     metrics = {
         "train_return": rewards.sum() if static.actors == 1 else rewards.sum(0).mean(),  # an actor's episode
         "loss": jnp.nanmean(losses),

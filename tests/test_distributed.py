@@ -106,15 +106,31 @@ def test_two_processes_stop_together_resume_and_give_what_one_process_gives(tmp_
 
 
 @pytest.mark.slow
-def test_a_process_killed_mid_run_stops_the_others_in_one_line_and_keeps_the_checkpoint(tmp_path):
-    """3 processes x 1 device; SIGKILL to process 2 mid-run (no goodbye, no atexit): process 0 sees its watch
-    connection close and process 1 hears it from process 0; both exit 2 within seconds, each with one line
-    naming process 2, not JAX's heartbeat abort minutes later; the checkpoints stay.  (Process 0's own
-    death races JAX's client, which loses its coordination service at the same moment: not tested.)"""
+def test_four_processes_give_what_one_process_of_four_devices_gives(tmp_path):
+    """4 processes x 1 CPU device against 1 process x 4 devices: one agent per device either way, so the same
+    program per agent; returns and flags exactly, losses within 1e-5; process 0 alone writes the results."""
+    port = free_port()
+    procs = [launch([*SMALL, "--out", str(tmp_path / "one")], devices=4)] + [
+        launch([*SMALL, "--out", str(tmp_path / "four"), "--distributed", "--coordinator", f"127.0.0.1:{port}",
+                "--num-processes", "4", "--process-id", str(i)], devices=1) for i in range(4)]
+    for p in procs:
+        assert p.wait(timeout=300) == 0, p.stderr.read()
+    one, four = summary(tmp_path / "one"), summary(tmp_path / "four")
+    assert len(one) == len(four) == 4
+    for a, b in zip(one, four):
+        for key in ("seed", "final_return", "best_return", "final_solved", "train_return", "status"):
+            assert a[key] == b[key], (key, a, b)
+        np.testing.assert_allclose(float(a["loss"]), float(b["loss"]), rtol=1e-5)
+    assert json.loads((tmp_path / "four" / "config.json").read_text())["processes"] == 4
+
+
+def killed_mid_run(run: Path, count: int, killed: int):
+    """``count`` local processes x 1 device on a long run; SIGKILL to process ``killed`` after the first
+    checkpoint.  Returns the processes and when the signal went."""
     import signal
     import time
 
-    port, run, count, killed = free_port(), tmp_path / "run", 3, 2
+    port = free_port()
     longer = [*SMALL, "--set", "episodes=400", "--set", "steps_per_episode=20", "--checkpoint-every", "0"]
     procs = [launch([*longer, "--out", str(run), "--distributed", "--coordinator", f"127.0.0.1:{port}",
                      "--num-processes", str(count), "--process-id", str(i)], devices=1) for i in range(count)]
@@ -122,7 +138,34 @@ def test_a_process_killed_mid_run_stops_the_others_in_one_line_and_keeps_the_che
     while not list((run / "checkpoints").glob("[0-9]*")) and time.monotonic() < deadline:
         time.sleep(0.2)
     procs[killed].send_signal(signal.SIGKILL)
-    stopped = time.monotonic()
+    return procs, time.monotonic()
+
+
+@pytest.mark.slow
+def test_process_0_killed_mid_run_stops_the_other_at_once(tmp_path):
+    """Process 0 hosts JAX's coordination service: killed, the other process's watch sees its connection
+    close while JAX's client loses the service in the same moment, and whichever comes first ends the
+    process within seconds -- with the watch's one line naming process 0, or JAX's own fatal log (its client
+    takes no Python callback: jaxlib cannot pass it the error; `engine/distributed.py`) -- never a hang
+    or a Python traceback."""
+    import time
+
+    procs, stopped = killed_mid_run(tmp_path / "run", 2, 0)
+    _, err = procs[1].communicate(timeout=60)
+    assert procs[1].returncode != 0 and time.monotonic() - stopped < 30, err
+    ours = "error: process 0 of 2 stopped mid-run (its connection to process 1 closed without a goodbye"
+    assert ours in err or "Terminating process because the JAX distributed service detected fatal errors" in err, err
+    assert "Traceback" not in err and err.count("error:") <= 1, err
+    procs[0].wait(timeout=10)
+
+
+@pytest.mark.slow
+def test_a_process_killed_mid_run_stops_the_others_in_one_line_and_keeps_the_checkpoint(tmp_path):
+    """3 processes x 1 device; SIGKILL to process 2 mid-run (no goodbye, no atexit): process 0 sees its watch
+    connection close and process 1 hears it from process 0; both exit 2 within seconds, each with one line
+    naming process 2, not JAX's heartbeat abort minutes later; the checkpoints stay."""
+    run, count, killed = tmp_path / "run", 3, 2
+    procs, stopped = killed_mid_run(run, count, killed)
     for i, p in enumerate(procs):
         _, err = p.communicate(timeout=60)
         if i != killed:

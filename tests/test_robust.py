@@ -97,7 +97,8 @@ def stopped_at(proc, run: Path, chunks: int = CHUNKS) -> tuple[int, str]:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("extra", [
-    ["--set", "actors=3", "--set", "updates_per_step=2", "--set", "hindsight=her"],  # actors, HER per actor
+    # actors, HER per actor; the kept best test's parameters (keep_best) in the checkpoint
+    ["--set", "actors=3", "--set", "updates_per_step=2", "--set", "hindsight=her", "--set", "keep_best=true"],
     # PPO: 40-step episodes, rollouts of 32, so every chunk ends inside a rollout (the buffer is in the checkpoint)
     ["--set", "algorithm=ppo", "--set", "rollout_steps=32", "--set", "actors=2"],
 ], ids=["actors", "ppo"])

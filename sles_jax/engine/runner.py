@@ -17,9 +17,9 @@ from sles_jax.engine.fuse import fuse
 from sles_jax.engine.interrupt import Interrupted, Interrupts
 from sles_jax.engine.placement import Placement, pad_agents
 from sles_jax.engine.progress import ProgressLog
-from sles_jax.engine.train import Train, make_train, policy_params
+from sles_jax.engine.train import Train, make_train, policy
 
-POLICY = jax.jit(policy_params)  # the parameters a run saves (the best evaluation's with keep_best)
+POLICY = jax.jit(policy)  # what a run saves of each agent (its best test's with keep_best)
 
 
 @dataclass
@@ -178,8 +178,9 @@ def train_batch(batch: Batch, b: int, placement: Placement, session: Session, st
         per_episode = {k: np.concatenate([ch[k] for ch in chunks[g.index]]).swapaxes(0, 1)[:n]
                        for k in chunks[g.index][0]}
         curves = curves_of(g.static, per_episode)
-        final = placement.get({"discovered": carry.agents.discovered, "diverged_at": carry.agents.diverged_at,
-                               "params": POLICY(carry.agents)})
+        saved = POLICY(carry.agents)
+        final = placement.get({"discovered": saved.discovered, "diverged_at": carry.agents.diverged_at,
+                               "params": saved.params})
         curves["goal_discovered"] = np.asarray(final["discovered"])[:n]
         curves["diverged_at"] = np.asarray(final["diverged_at"])[:n]
         finished(g, curves, jax.tree.map(lambda x: np.asarray(x)[:n], final["params"]), train_s[g.index])

@@ -47,7 +47,7 @@ from sles_jax.engine.grid import Grid, expand
 from sles_jax.engine.placement import Placement
 from sles_jax.engine.space import SCORES, Coder, Space, encode
 from sles_jax.engine.sweep import agent_summary
-from sles_jax.engine.train import Carry
+from sles_jax.engine.train import Carry, as_saved
 
 METHODS = ("random", "sha", "pbt")
 # Compiled search chunks by everything that shapes them (static config, agents, space, options but the
@@ -300,9 +300,9 @@ def run_search(grid: Grid, space: Space, options: Options = Options(), *, overri
 
 
 def _retest(train, state: SearchState, key, rounds: int, score: str, placement) -> np.ndarray:
-    """Every agent's mean over ``rounds`` x eval_episodes greedy episodes from held-out keys (gathered from
-    every process's devices)."""
-    agents, n = state.carry.agents, state.point.shape[0]
+    """Every agent's saved policy's mean over ``rounds`` x eval_episodes greedy episodes from held-out keys
+    (gathered from every process's devices)."""
+    agents, n = as_saved(state.carry.agents), state.point.shape[0]
     tests = []
     for r in range(rounds):
         ret, _, solved = train.evaluate(agents._replace(key=jax.random.split(jax.random.fold_in(key, r), n)),
@@ -318,8 +318,9 @@ def _write(run_dir, meta, grid, base, static, coder, configs, outs, first_point,
     configs = [c.replace(**coder.values(final_point[i])) for i, c in enumerate(configs)]
     per_episode = {k: np.concatenate([o["metrics"][k] for o in outs]).swapaxes(0, 1) for k in outs[0]["metrics"]}
     curves = runner.curves_of(static, per_episode)
-    final = placement.get({"discovered": state.carry.agents.discovered, "diverged_at": state.carry.agents.diverged_at,
-                           "params": runner.POLICY(state.carry.agents)})
+    saved = runner.POLICY(state.carry.agents)
+    final = placement.get({"discovered": saved.discovered, "diverged_at": state.carry.agents.diverged_at,
+                           "params": saved.params})
     curves["goal_discovered"], curves["diverged_at"] = np.asarray(final["discovered"]), np.asarray(final["diverged_at"])
     lineage, ids = lineage_of(outs, first_point, coder, interval)
     curves["score"] = np.stack([o["score"] for o in outs], axis=1)

@@ -28,7 +28,7 @@ and explicit state, each testable alone:
 * :func:`evaluate` -- after every ``eval_every``-th episode, ``eval_episodes``
   greedy episodes inside the graph; with ``keep_best`` the parameters of the
   best test so far are kept (:func:`kept_best`) and saved as the run's policy
-  (:func:`policy_params`).
+  (:func:`policy`).
 
 At an episode's end, before the tests: store-time HER writes the episode's
 relabelled copies (:func:`store_hindsight`, ``her_store_k``) and parameter
@@ -97,10 +97,12 @@ class AgentState(NamedTuple):
 
 
 class Best(NamedTuple):
-    """``keep_best``: the learner's parameters at its best evaluation so far and that evaluation's mean return."""
+    """``keep_best``: the learner's parameters at its best evaluation so far, that evaluation's mean return and
+    whether the goal was discovered by then (HERGD's goal input: what the kept policy was tested with)."""
 
     params: Any
     score: jax.Array  # float32; -inf before the first evaluation
+    discovered: jax.Array
 
 
 class Actor(NamedTuple):
@@ -245,7 +247,7 @@ def init_agent(loop: Loop, hp, key) -> AgentState:
     if static.replay_adapt:
         replay = adaptive.attach(replay)
     learner = loop.learner.init(k_net, x, hp)
-    best = Best(learner.params, jnp.float32(-jnp.inf)) if static.keeps_best else None
+    best = Best(learner.params, jnp.float32(-jnp.inf), jnp.bool_(False)) if static.keeps_best else None
     return AgentState(learner, replay, explore, env_state, obs, jnp.int32(0), jnp.bool_(False), jnp.int32(-1), key,
                       expert, noise, best)
 
@@ -606,21 +608,37 @@ def evaluate(loop: Loop, agent: AgentState, hp):
 
 
 def kept_best(agent: AgentState, hp, evaluated, eval_return) -> AgentState:
-    """``keep_best``: the parameters just tested become the kept ones where their mean test return beats every
-    earlier test's (strictly: ties keep the earlier policy; a NaN return never wins)."""
-    score = jnp.mean(eval_return)
+    """``keep_best``: the parameters just tested become the kept ones where their mean test return (over the
+    finite episodes, as ``summary.csv``'s ``best_return``) beats every earlier test's (strictly: ties keep the
+    earlier policy; NaN never wins)."""
+    score = jnp.nanmean(eval_return)
     better = hp.keep_best & evaluated & (score > agent.best.score)
-    return agent._replace(best=tree_where(better, Best(agent.learner.params, score), agent.best))
+    return agent._replace(best=tree_where(better, Best(agent.learner.params, score, agent.discovered), agent.best))
 
 
-def policy_params(agents: AgentState):
-    """The parameters a run saves as its agents' policies: the learner's, or its best evaluation's where it
-    keeps that (an agent that keeps it but was never tested keeps its last)."""
+class Policy(NamedTuple):
+    """What a run saves as an agent's policy: its network parameters and whether it acts on the discovered goal."""
+
+    params: Any
+    discovered: jax.Array
+
+
+def policy(agents: AgentState) -> Policy:
+    """Every agent's saved policy: the learner's, or its best test's where it keeps that (an agent that keeps
+    it but was never tested keeps its last)."""
+    last = Policy(agents.learner.params, agents.discovered)
     if agents.best is None:
-        return agents.learner.params
+        return last
     tested = jnp.isfinite(agents.best.score)
+    kept = Policy(agents.best.params, agents.best.discovered)
     return jax.tree.map(lambda b, p: jnp.where(tested.reshape(tested.shape + (1,) * (p.ndim - tested.ndim)), b, p),
-                        agents.best.params, agents.learner.params)
+                        kept, last)
+
+
+def as_saved(agents: AgentState) -> AgentState:
+    """``agents`` acting with their saved policies (:func:`policy`), as a search re-tests them."""
+    saved = policy(agents)
+    return agents._replace(learner=agents.learner._replace(params=saved.params), discovered=saved.discovered)
 
 
 def held(loop: Loop, replay_state) -> jax.Array:

@@ -2,9 +2,11 @@
 import csv
 import json
 import os
+import signal
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +32,11 @@ def launch(args, devices: int, extra_env=None):
     env = {**os.environ, "SLES_CPU_DEVICES": str(devices), "PYTHONPATH": str(ROOT), **(extra_env or {})}
     return subprocess.Popen([sys.executable, "-m", "sles_jax.sweep", *args], cwd=ROOT, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def saved(run: Path) -> list:
+    """The run's finished checkpoints (Orbax's in-progress ones are ``N.orbax-checkpoint-tmp-*``)."""
+    return [p for p in (run / "checkpoints").glob("*") if p.name.isdigit()]
 
 
 def summary(run_dir: Path) -> list[dict]:
@@ -70,9 +77,6 @@ def test_two_processes_stop_together_resume_and_give_what_one_process_gives(tmp_
     reaches process 1 only: both stop after the same chunk with one checkpoint (exit 130); a resume in one
     process is refused in one line; both resume, and the results are the one-process run's (returns exactly,
     losses within 1e-5), written by process 0."""
-    import signal
-    import time
-
     longer = [*SMALL, "--set", "episodes=60", "--set", "steps_per_episode=20", "--checkpoint-every", "0"]
     one = launch([*longer, "--out", str(tmp_path / "one")], devices=2)
     port, run = free_port(), tmp_path / "two"
@@ -82,7 +86,7 @@ def test_two_processes_stop_together_resume_and_give_what_one_process_gives(tmp_
     procs = [launch([*longer, "--out", str(run), *dist(0, port)], devices=1),
              launch([*longer, "--out", str(run), "--distributed"], devices=1, extra_env=env)]
     deadline = time.monotonic() + 240
-    while not list((run / "checkpoints").glob("[0-9]*")) and time.monotonic() < deadline:
+    while not saved(run) and time.monotonic() < deadline:
         time.sleep(0.2)
     procs[1].send_signal(signal.SIGTERM)
     codes = [p.wait(timeout=300) for p in procs]
@@ -127,15 +131,12 @@ def test_four_processes_give_what_one_process_of_four_devices_gives(tmp_path):
 def killed_mid_run(run: Path, count: int, killed: int):
     """``count`` local processes x 1 device on a long run; SIGKILL to process ``killed`` after the first
     checkpoint.  Returns the processes and when the signal went."""
-    import signal
-    import time
-
     port = free_port()
     longer = [*SMALL, "--set", "episodes=400", "--set", "steps_per_episode=20", "--checkpoint-every", "0"]
     procs = [launch([*longer, "--out", str(run), "--distributed", "--coordinator", f"127.0.0.1:{port}",
                      "--num-processes", str(count), "--process-id", str(i)], devices=1) for i in range(count)]
     deadline = time.monotonic() + 240
-    while not list((run / "checkpoints").glob("[0-9]*")) and time.monotonic() < deadline:
+    while not saved(run) and time.monotonic() < deadline:
         time.sleep(0.2)
     procs[killed].send_signal(signal.SIGKILL)
     return procs, time.monotonic()
@@ -148,8 +149,6 @@ def test_process_0_killed_mid_run_stops_the_other_at_once(tmp_path):
     process within seconds -- with the watch's one line naming process 0, or JAX's own fatal log (its client
     takes no Python callback: jaxlib cannot pass it the error; `engine/distributed.py`) -- never a hang
     or a Python traceback."""
-    import time
-
     procs, stopped = killed_mid_run(tmp_path / "run", 2, 0)
     _, err = procs[1].communicate(timeout=60)
     assert procs[1].returncode != 0 and time.monotonic() - stopped < 30, err
@@ -175,7 +174,7 @@ def test_a_process_killed_mid_run_stops_the_others_in_one_line_and_keeps_the_che
                                    f"without a goodbye: killed or crashed); process {i} stops too") and \
                 "Traceback" not in err and err.count("error:") == 1, err
     assert time.monotonic() - stopped < 30  # JAX's own heartbeat would wait SLES_DISTRIBUTED_TIMEOUT (120 s)
-    assert list((run / "checkpoints").glob("[0-9]*")) and not (run / "summary.csv").exists()
+    assert saved(run) and not (run / "summary.csv").exists()
 
 
 @pytest.mark.slow

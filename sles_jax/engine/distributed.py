@@ -21,7 +21,11 @@ it in one line.  They then keep a watch connection each to process 0 for the
 whole run (:class:`Watch`): a process that dies *during* it (killed, crashed)
 closes its end, and process 0 says so in one line and exits 2 at once, rather
 than hanging in a collective until JAX's heartbeat aborts it minutes later
-with a C++ log.  A process that ends normally says goodbye first.  If process
+with a C++ log; process 0, which hosts JAX's coordination service, leaves
+last (after the others close their ends, at most ``SETTLE_S``), so that none
+of them is aborted by JAX's client with a C++ log when the service vanishes.
+After its line a stopping process says nothing more (the failing collectives'
+tracebacks go to /dev/null).  A process that ends normally says goodbye first.  If process
 0 itself dies, the others see its connection close as well, but JAX's client
 there loses the coordination service (which lives in process 0) in the same
 moment and often aborts with its own C++ log before the watch's line is out:
@@ -236,10 +240,30 @@ class Watch:
         sys.stderr.write(f"error: {what}; process {self.index} stops too: start them all again (a sweep resumes "
                          "its last checkpoint with --resume RUN_DIR)\n")
         sys.stderr.flush()
+        quiet = os.open(os.devnull, os.O_WRONLY)  # the line is said: the collectives failing now say nothing more
+        os.dup2(quiet, 2)
         for conn in self.peers.values():  # the others learn who it was (not just that this one went)
             with contextlib.suppress(OSError):
                 conn.sendall(self.LOST + f"{who}\n".encode())
+        if self.index == 0:  # JAX's coordination service lives here: the others go first, each with this line,
+            self._others_gone(time.monotonic() + SETTLE_S)  # not JAX's abort when the service vanishes under it
         os._exit(2)
+
+    def _others_gone(self, deadline: float) -> None:
+        """Wait until every other process has closed its watch connection, or ``deadline``."""
+        open_ = list(self.peers.values())
+        while open_ and time.monotonic() < deadline:
+            try:
+                ready, _, _ = select.select(open_, [], [], max(0.0, deadline - time.monotonic()))
+            except (OSError, ValueError):
+                return
+            for conn in ready:
+                try:
+                    gone = not conn.recv(64)
+                except OSError:
+                    gone = True
+                if gone:
+                    open_.remove(conn)
 
     def goodbye(self) -> None:
         """This process ends normally: the others stop watching it."""

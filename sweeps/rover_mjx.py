@@ -13,7 +13,7 @@ agent, a fresh replay memory filled by the trained policy for 1 000 steps before
     python -m benchmarks.rover_docking runs/rover_mjx --backend mjx --poses 200
 
 The first two commands take 6.5-9.4 min for 3 seeds on the 2-core CPU (54-68 s kinematic, 336-497 s MJX);
-over fresh seeds 3-11 the policies dock from 0.864 (95 % t 0.82..0.91) of 200 held-out thesis starts in
+over fresh seeds 3-11 the policies dock from 0.864 (95 % t 0.81..0.91) of 200 held-out thesis starts in
 MJX, against 0.735 before the fine-tuning (seeds 3-5), but stay docked from only 0.693
 (benchmarks/RESULTS.md).  Run without ``--init-from`` it trains in MJX from scratch.
 """

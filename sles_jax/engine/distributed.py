@@ -280,8 +280,8 @@ def partners_lost():
     or the coordinator's timeout) is a one-line ``ConfigError`` instead of XLA's traceback."""
     try:
         yield
-    except jax.errors.JaxRuntimeError as e:
-        if jax.process_count() == 1:
+    except (jax.errors.JaxRuntimeError, ValueError) as e:  # gloo's failures reach Python as ValueError
+        if jax.process_count() == 1 or (not isinstance(e, jax.errors.JaxRuntimeError) and "Gloo" not in str(e)):
             raise
         if WATCH is not None:  # a partner's death breaks the collective and closes its watch at once: let the
             time.sleep(SETTLE_S)  # watch name it (it exits the process) rather than say "lost the others"

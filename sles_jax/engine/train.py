@@ -629,10 +629,8 @@ def policy(agents: AgentState) -> Policy:
     last = Policy(agents.learner.params, agents.discovered)
     if agents.best is None:
         return last
-    tested = jnp.isfinite(agents.best.score)
     kept = Policy(agents.best.params, agents.best.discovered)
-    return jax.tree.map(lambda b, p: jnp.where(tested.reshape(tested.shape + (1,) * (p.ndim - tested.ndim)), b, p),
-                        kept, last)
+    return jax.vmap(tree_where)(jnp.isfinite(agents.best.score), kept, last)
 
 
 def as_saved(agents: AgentState) -> AgentState:

@@ -106,6 +106,16 @@ def curves_of(static: Static, per_episode: dict) -> dict:
     return out
 
 
+def saved_policies(agents, placement: Placement, curves: dict, n: int):
+    """What a finished graph saves of its first ``n`` agents: their policies' parameters (host arrays,
+    returned), and in ``curves`` whether each acts on the discovered goal and where it diverged."""
+    saved = POLICY(agents)
+    final = placement.get({"discovered": saved.discovered, "diverged_at": agents.diverged_at, "params": saved.params})
+    curves["goal_discovered"] = np.asarray(final["discovered"])[:n]
+    curves["diverged_at"] = np.asarray(final["diverged_at"])[:n]
+    return jax.tree.map(lambda x: np.asarray(x)[:n], final["params"])
+
+
 @dataclass
 class Session:
     """What the host loop shares across a sweep's batches: progress bar, checkpoints, signals, progress log."""
@@ -178,12 +188,7 @@ def train_batch(batch: Batch, b: int, placement: Placement, session: Session, st
         per_episode = {k: np.concatenate([ch[k] for ch in chunks[g.index]]).swapaxes(0, 1)[:n]
                        for k in chunks[g.index][0]}
         curves = curves_of(g.static, per_episode)
-        saved = POLICY(carry.agents)
-        final = placement.get({"discovered": saved.discovered, "diverged_at": carry.agents.diverged_at,
-                               "params": saved.params})
-        curves["goal_discovered"] = np.asarray(final["discovered"])[:n]
-        curves["diverged_at"] = np.asarray(final["diverged_at"])[:n]
-        finished(g, curves, jax.tree.map(lambda x: np.asarray(x)[:n], final["params"]), train_s[g.index])
+        finished(g, curves, saved_policies(carry.agents, placement, curves, n), train_s[g.index])
 
     for c in range(done, batch.calls):
         carries, metrics = batch.chunk(carries, hps, np.int32(c))  # dispatched asynchronously

@@ -318,10 +318,7 @@ def _write(run_dir, meta, grid, base, static, coder, configs, outs, first_point,
     configs = [c.replace(**coder.values(final_point[i])) for i, c in enumerate(configs)]
     per_episode = {k: np.concatenate([o["metrics"][k] for o in outs]).swapaxes(0, 1) for k in outs[0]["metrics"]}
     curves = runner.curves_of(static, per_episode)
-    saved = runner.POLICY(state.carry.agents)
-    final = placement.get({"discovered": saved.discovered, "diverged_at": state.carry.agents.diverged_at,
-                           "params": saved.params})
-    curves["goal_discovered"], curves["diverged_at"] = np.asarray(final["discovered"]), np.asarray(final["diverged_at"])
+    params = runner.saved_policies(state.carry.agents, placement, curves, n)
     lineage, ids = lineage_of(outs, first_point, coder, interval)
     curves["score"] = np.stack([o["score"] for o in outs], axis=1)
     curves["lineage"] = ids
@@ -333,7 +330,7 @@ def _write(run_dir, meta, grid, base, static, coder, configs, outs, first_point,
              "score": float(curves["score"][i, -1]), "retest": float(retest[i]),
              **agent_summary(curves, i, static.episodes)} for i in range(n)]
     for i in range(n):
-        results.save_params(run_dir, i, jax.tree.map(lambda x: np.asarray(x)[i], final["params"]))
+        results.save_params(run_dir, i, jax.tree.map(lambda x: x[i], params))
     results.write_npz(run_dir / "curves.npz", curves)
     results.write_csv(run_dir / "lineage.csv", lineage)
     unresolved = {k: None for k in STATIC_FIELDS if getattr(base, k) is None}

@@ -34,6 +34,7 @@ policies differ on the same start.
 from __future__ import annotations
 
 import argparse
+import sys
 from typing import Callable, NamedTuple
 
 import numpy as np
@@ -117,7 +118,7 @@ def verdict(lows: dict, high: float, mark: float) -> str:
     return "above" if min(lows.values()) > mark else "below" if high < mark else "undecided"
 
 
-def main() -> None:
+def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("rates", nargs="+", type=float, help="each seed's docking rate")
     p.add_argument("--mark", type=float, default=0.85)
@@ -126,12 +127,15 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0, help="of the synthetic draws")
     p.add_argument("--check-bounds", type=int, default=0, metavar="SETS",
                    help="check the lowest bound on SETS synthetic sets per model (each calibrated with 2 000 trials)")
-    a = p.parse_args()
+    a = p.parse_args(argv)
     values = np.asarray(a.rates)
     if values.size < 2 or not ((0 <= values) & (values <= 1)).all():
-        p.error(f"invalid rates {a.rates}: give two or more docking rates, each in [0, 1]")
+        print(f"error: invalid rates {a.rates}: give two or more docking rates, each in [0, 1]", file=sys.stderr)
+        return 2
     if a.starts < 1 or a.trials < 100:
-        p.error(f"invalid --starts {a.starts} / --trials {a.trials}: need >= 1 start and >= 100 trials")
+        print(f"error: invalid --starts {a.starts} / --trials {a.trials}: need >= 1 start and >= 100 trials",
+              file=sys.stderr)
+        return 2
     rng = np.random.default_rng(a.seed)
     k, (mean, low, high) = values.size, t_interval(values)
     lows, upper = bounds(values, a.starts, a.trials, rng)
@@ -152,7 +156,8 @@ def main() -> None:
             wrong = sum(min(bounds(v, a.starts, 2_000, rng)[0].values()) > m.mean for v in sets)
             ci = scipy.stats.binomtest(int(wrong), a.check_bounds).proportion_ci()
             print(f"  {m.label}: {wrong / a.check_bounds:.3f} ({ci.low:.3f}..{ci.high:.3f})")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -65,3 +65,12 @@ def test_the_t_interval_covers_normal_seeds_and_calls_skewed_ones_too_high_too_o
     assert share == pytest.approx(0.95, abs=0.01) and above == pytest.approx(0.025, abs=0.006)
     share, above = di.coverage(di.low_tail_model(rng, 0.86, 0.06), 200, 9, 20_000, rng)
     assert share < 0.9 and above > 0.08
+
+
+@pytest.mark.parametrize("argv, needle", [(["0.9"], "invalid rates [0.9]"),
+                                          (["0.9", "1.2"], "invalid rates [0.9, 1.2]"),
+                                          (["0.9", "0.8", "--starts", "0"], "invalid --starts 0")])
+def test_bad_input_is_one_line_and_exit_2(argv, needle, capsys):
+    assert di.main(argv) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.count("\n") == 1 and err.startswith("error: ") and needle in err

@@ -101,7 +101,9 @@ def stopped_at(proc, run: Path, chunks: int = CHUNKS) -> tuple[int, str]:
     ["--set", "actors=3", "--set", "updates_per_step=2", "--set", "hindsight=her", "--set", "keep_best=true"],
     # PPO: 40-step episodes, rollouts of 32, so every chunk ends inside a rollout (the buffer is in the checkpoint)
     ["--set", "algorithm=ppo", "--set", "rollout_steps=32", "--set", "actors=2"],
-], ids=["actors", "ppo"])
+    # actors and learner on the two devices (engine/pipeline.py): a chunk's carry is whole again at its end
+    ["--set", "actors=2", "--set", "pipeline=4", "--set", "replay=pprop"],
+], ids=["actors", "ppo", "pipeline"])
 def test_interrupted_mid_episode_and_resumed_equals_uninterrupted(tmp_path, extra):
     """A sweep stopped by SIGINT after two chunks and resumed gives the uninterrupted run's results."""
     args = [*SMALL, "--seeds", "1", *extra]

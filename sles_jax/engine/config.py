@@ -89,6 +89,10 @@ CORE = (  # the method RL = (M, E, RM, RF), thesis eq. 3.3, and the schedule
           "the thesis's A3C-style future work)", static=True, check=positive),
     Field("updates_per_step", 1, "gradient steps per learning step of the actors together (the replay ratio)",
           check=positive),
+    Field("pipeline", 0, "0: an agent's whole step on one device; K >= 1: its actors on one device and its learner "
+          "on another, concurrently, exchanging the transitions and the parameters every K steps (off-policy "
+          "learners; the learner's minibatches miss the newest K steps, the actors act on parameters up to K "
+          "updates old)", static=True, check=nonneg),
     Field("actor_noise_alpha", 0.0, "Ape-X's exploration ladder over the actors: actor i's epsilon and noise "
           "times 0.4^(alpha i / (actors - 1)) (Ape-X: 7; 0: all actors alike)", check=nonneg),
     Field("chunk_episodes", 1, "episodes per compiled chunk call (must divide episodes)", static=True,
@@ -108,6 +112,15 @@ def check(cfg):
         return f"invalid eval_every {cfg.eval_every}: must be <= episodes ({cfg.episodes})"
     if cfg.episodes % cfg.chunk_episodes:
         return f"invalid chunk_episodes {cfg.chunk_episodes}: must divide episodes ({cfg.episodes})"
+    if cfg.pipeline:
+        if getattr(algorithms.get(algorithms.family_of(cfg.algorithm)), "ROLLOUT", False):
+            return (f"invalid pipeline {cfg.pipeline}: {cfg.algorithm} learns on-policy; "
+                    "pipeline takes off-policy learners")
+        if cfg.exploration == "param":
+            return (f"invalid pipeline {cfg.pipeline}: parameter noise adapts on the learner's memory; "
+                    "choose another exploration")
+        if cfg.steps_per_episode % cfg.pipeline:
+            return f"invalid pipeline {cfg.pipeline}: must divide steps_per_episode ({cfg.steps_per_episode})"
     return None
 
 

@@ -47,14 +47,15 @@ def nbytes(tree) -> int:
 
 
 def estimate(static: Static, abstract_carry, agents: int, obs_size: int) -> Estimate:
-    """Bytes one graph needs on its devices (all devices together)."""
+    """Bytes one graph needs on its devices (all devices together; a pipelined agent is on two)."""
+    copies = 2 if static.pipeline else 1
     replay = nbytes(abstract_carry.agents.replay)
     other = nbytes(abstract_carry) - replay
     width = sum(static.hidden) + 4 * obs_size  # hidden layers plus inputs (obs, goal) and outputs
     per_row = width * 4 * static.learner.PASSES
     acting = (static.actors + static.eval_episodes) * width * 4 * 4  # every actor's and test episode's forward pass
     working = agents * (static.max_batch * per_row + acting)
-    return Estimate(replay, other, working)
+    return Estimate(copies * replay, copies * other, copies * working)
 
 
 def available(device) -> tuple[int, str]:

@@ -57,7 +57,7 @@ class Batch:
 def prepare(index: int, static: Static, agents: list, configs: list[Config], placement: Placement) -> Graph:
     """Build the graph's functions and its state's shapes; nothing is compiled or allocated yet."""
     configs = pad_agents(configs, placement.padded(len(configs)))
-    train = make_train(static)
+    train = make_train(static, placement.mesh)
     hp = placement.abstract(stack_hparams(configs))
     keys = jax.ShapeDtypeStruct((len(configs), 2), np.uint32, sharding=placement.agents)
     abstract = placement.abstract(jax.eval_shape(train.init, hp, keys))

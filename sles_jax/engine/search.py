@@ -44,7 +44,7 @@ from tqdm import tqdm
 from sles_jax.engine import codegen, exchange, memory, results, runner
 from sles_jax.engine.config import FIELDS, STATIC_FIELDS, ConfigError, HParams, coerce, resolve_group, stack_hparams
 from sles_jax.engine.grid import Grid, expand
-from sles_jax.engine.placement import Placement
+from sles_jax.engine.placement import Placement, stages_for
 from sles_jax.engine.space import SCORES, Coder, Space, encode
 from sles_jax.engine.sweep import agent_summary
 from sles_jax.engine.train import Carry, as_saved
@@ -254,7 +254,7 @@ def run_search(grid: Grid, space: Space, options: Options = Options(), *, overri
     agents = [base.replace(seed=base.seed + options.seed * n + i, **coder.values(first_point[i])) for i in range(n)]
     static, resolved = resolve_group(agents + [agents[0].replace(**{k: v}) for k, v in extremes])
     configs = resolved[:n]
-    placement = Placement.dividing(n)
+    placement = Placement.dividing(n, stages_for([static]))
     if n % placement.count:
         raise ConfigError(f"invalid --agents {n}: must be a multiple of the device count ({placement.count}), "
                           "since exchanges run across the whole agent axis")

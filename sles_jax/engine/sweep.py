@@ -27,7 +27,7 @@ from sles_jax.engine.config import ConfigError, group_configs, learner_defaults,
 from sles_jax.engine.progress import ProgressLog, tensorboard_writer_class
 from sles_jax.engine.grid import Grid, expand, varied_fields
 from sles_jax.engine.interrupt import Interrupted, Interrupts
-from sles_jax.engine.placement import Placement
+from sles_jax.engine.placement import Placement, stages_for
 from sles_jax.engine.fuse import TRACE_COUNT
 
 CURVE_FILL = {np.dtype(np.float32): np.nan, np.dtype(np.int32): -1, np.dtype(np.bool_): False}
@@ -119,7 +119,8 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
     for _, indices, group in groups:
         for i, c in zip(indices, group):
             resolved[i] = c
-    placement = Placement(graphs=[len(indices) for _, indices, _ in groups])
+    placement = Placement(graphs=[len(indices) for _, indices, _ in groups],
+                          stages=stages_for(static for static, _, _ in groups))
     graphs = [runner.prepare(g, static, indices, group, placement)
               for g, (static, indices, group) in enumerate(groups)] if not task.run else []
     for g in graphs:  # refuse networks of other shapes before anything is written
@@ -134,7 +135,7 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
             "command": sys.argv if progress else None, "started": datetime.now().isoformat(timespec="seconds"),
             "device": results.device_description(), "versions": results.versions(),
             "tensorboard": tensorboard, "graphs": [{"static": vars(s), "agents": idx} for s, idx, _ in groups],
-            "devices": placement.count, "processes": jax.process_count(), "determinism": codegen.mode(),
+            "devices": len(placement.devices), "processes": jax.process_count(), "determinism": codegen.mode(),
             "fuse": fuse,
             "batches": batches,
             "agents": [c.to_dict() for c in resolved]}
@@ -218,7 +219,8 @@ def resume_sweep(run_dir: str | Path, *, progress: bool = True,
         raise ConfigError(f"{str(run_dir)!r} ran in {started} process(es): resume it in as many "
                           f"(this is {jax.process_count()}; --distributed starts more)")
     cpu = jax.devices()[0].platform == "cpu"
-    placement = Placement(jax.devices()[:meta.get("devices", 1 if cpu else len(jax.devices()))])
+    placement = Placement(jax.devices()[:meta.get("devices", 1 if cpu else len(jax.devices()))],
+                          stages=stages_for(static for static, _, _ in groups))
     graphs = [runner.prepare(g, static, indices, group, placement)
               for g, (static, indices, group) in enumerate(groups)]
     print(f"resuming {meta['grid']} in {run_dir}", file=sys.stderr)

@@ -53,6 +53,10 @@ actor there is no actor axis and the graph is the one-environment loop of
 algorithms 3-5.  Optionally the actors explore on Ape-X's ladder
 (``actor_noise_alpha``: actor i's epsilon and noise times 0.4^(alpha i/(E-1))).
 
+With ``pipeline`` K the chunk runs every agent's actors and learner on two
+devices at once, exchanging every K steps (``engine/pipeline.py``), from the
+same stages: :func:`actors_step` and :func:`learn` (its priorities deferred).
+
 Random streams: a step splits the agent's key into :data:`STEP_KEYS` and draws
 from those through the named streams below (with E actors, each stage key is
 split once more, one per actor); the same seed gives the same run.
@@ -68,7 +72,8 @@ import envs_mjx
 from algorithms import actions as actions_lib, demonstrations, exploration, networks, param_noise, replay as replay_lib
 from algorithms.replay import Transition, adaptive, hindsight, nstep, uniform
 from sles_jax.declare import env_hook, env_step as step_result, own_reward
-from sles_jax.engine.config import Static
+from sles_jax.engine import placement
+from sles_jax.engine.config import ConfigError, Static
 
 STEP_KEYS = ("carry", "act", "env", "reset", "learn")  # jax.random.split(agent.key, 5), in this order
 ACT_LEARNER, ACT_EXPERT, ACT_WARMUP = 1, 2, 3  # fold_in(act key, .): the learner's own sampling, the expert's, warm-up
@@ -458,8 +463,18 @@ def _rollout_update(loop: Loop, agent: AgentState, replay_state, key, hp):
     return learner_state, loss
 
 
-def _gradient_step(loop: Loop, agent: AgentState, replay_state, key, hp, t):
-    """A learning step's gradient step and the sampled slots' priorities: ``(learner, replay, loss)``."""
+class Priorities(NamedTuple):
+    """A learning step's sampled slots and their TD errors, a row per gradient step, for the memory to take
+    later (:func:`reprioritise`; ``engine/pipeline.py``)."""
+
+    indices: jax.Array
+    td: jax.Array
+    used: jax.Array  # bool: a sample of a gradient step taken (False: nothing to take)
+
+
+def _gradient_step(loop: Loop, agent: AgentState, replay_state, key, hp, t, defer=False):
+    """A learning step's gradient step and the sampled slots' priorities: ``(learner, replay, loss)``; with
+    ``defer`` the memory is not touched and :class:`Priorities` take the replay's place."""
     if loop.static.on_policy:  # a rollout complete: the learner's update on it; nothing to re-prioritise
         learner_state, loss = jax.lax.cond(learns(loop.static, t), lambda a, r: _rollout_update(loop, a, r, key, hp),
                                            lambda a, r: (a.learner, jnp.float32(jnp.nan)), agent, replay_state)
@@ -468,32 +483,47 @@ def _gradient_step(loop: Loop, agent: AgentState, replay_state, key, hp, t):
     learner_state, indices, td, used, loss = jax.lax.cond(
         learns(loop.static, t), lambda *a: _update(loop, *a), lambda *a: _no_update(loop, *a),
         agent, replay_state, key, hp, t)
+    if defer:
+        return learner_state, Priorities(indices, td, used), loss
     with jax.named_scope("replay_update"):
         replay_state = loop.memory.update(replay_state, indices, td, used, hp)
     return learner_state, replay_state, loss
 
 
-def learn(loop: Loop, agent: AgentState, replay_state, key, hp, t):
+def learn(loop: Loop, agent: AgentState, replay_state, key, hp, t, defer=False):
     """``(learner state, replay state, loss)`` after global step ``t``: if :func:`learns`, ``updates_per_step``
     gradient steps (each on a fresh minibatch, then its slots' priorities); else as they were (loss NaN).
-    The loss is the mean over the gradient steps taken."""
-    learner_state, replay_state, loss = _gradient_step(loop, agent, replay_state, key, hp, t)
+    The loss is the mean over the gradient steps taken.  With ``defer`` every gradient step samples the memory
+    as it is and the result's second item is their :class:`Priorities` (``max_updates`` rows)."""
+    learner_state, held, loss = _gradient_step(loop, agent, replay_state, key, hp, t, defer)
+    if defer:
+        held = jax.tree.map(lambda x: jnp.zeros((loop.static.max_updates, *x.shape), x.dtype).at[0].set(x), held)
     if loop.static.max_updates == 1:
-        return learner_state, replay_state, loss
+        return learner_state, held, loss
 
     def more(i, carry):
         """Gradient step ``i`` (from 1) for the agents that take that many, the others as they are."""
-        learner_state, replay_state, total = carry
+        learner_state, held, total = carry
         k = jax.random.fold_in(key, UPDATE_STREAM + i)
         takes = i < hp.updates_per_step
-        new, replay_new, l = _gradient_step(loop, agent._replace(learner=learner_state), replay_state, k, hp, t)
+        new, out, l = _gradient_step(loop, agent._replace(learner=learner_state), replay_state if defer else held,
+                                     k, hp, t, defer)
         learner_state = tree_where(takes, new, learner_state)
-        replay_state = tree_where(takes, replay_new, replay_state)
-        return learner_state, replay_state, total + jnp.where(takes, l, 0.0)
+        if defer:
+            held = jax.tree.map(lambda rows, x: rows.at[i].set(x), held, out._replace(used=out.used & takes))
+        else:
+            held = tree_where(takes, out, held)
+        return learner_state, held, total + jnp.where(takes, l, 0.0)
 
-    learner_state, replay_state, total = jax.lax.fori_loop(1, loop.static.max_updates, more,
-                                                           (learner_state, replay_state, loss))
-    return learner_state, replay_state, total / jnp.minimum(hp.updates_per_step, loop.static.max_updates)
+    learner_state, held, total = jax.lax.fori_loop(1, loop.static.max_updates, more, (learner_state, held, loss))
+    return learner_state, held, total / jnp.minimum(hp.updates_per_step, loop.static.max_updates)
+
+
+def reprioritise(loop: Loop, replay_state, priorities: Priorities, hp):
+    """Deferred :class:`Priorities` (any leading axes: steps, gradient steps) into the memory, in order."""
+    rows = jax.tree.map(lambda x: x.reshape((-1, x.shape[-1])), priorities)
+    with jax.named_scope("replay_update"):
+        return jax.lax.scan(lambda m, p: (loop.memory.update(m, *p, hp), None), replay_state, rows)[0]
 
 
 def restart(loop: Loop, hp, stepped: Stepped, expert, key):
@@ -508,11 +538,10 @@ def restart(loop: Loop, hp, stepped: Stepped, expert, key):
             jnp.where(done & (expert >= 0), 0, expert))
 
 
-def live_step(loop: Loop, agent: AgentState, hp, t):
-    """One step of a live agent: every actor acts, steps its environment and rewards itself; the transitions
-    are stored; the learner learns; terminal states restart."""
-    with jax.named_scope("keys"):
-        key, k_act, k_env, k_reset, k_learn = jax.random.split(agent.key, len(STEP_KEYS))
+def actors_step(loop: Loop, agent: AgentState, hp, t, k_act, k_env, k_reset):
+    """Every actor acts through the learner's parameters, steps its environment and rewards itself; terminal
+    states restart.  ``(agent, transitions, reward)``: the agent's actors moved on and ``discovered`` updated
+    (its learner, replay memory, step and key as they were)."""
     actor = actor_of(agent)
     with jax.named_scope("act"):
         each_hp, hp_axis = actor_hparams(loop, hp)
@@ -524,14 +553,21 @@ def live_step(loop: Loop, agent: AgentState, hp, t):
         discovered = agent.discovered | (stepped.reached if loop.static.actors == 1 else jnp.any(stepped.reached))
     items = over_actors(loop, lambda a, x, y: transition(loop, a, agent.step, hp, x, y), (0, 0, 0))(
         actor, acted, stepped)
-    replay_state = store(loop, agent.replay, items, hp)
-    learner_state, replay_state, loss = learn(loop, agent._replace(discovered=discovered), replay_state, k_learn,
-                                              hp, t)
     env_state, obs, expert = over_actors(loop, lambda y, e, k: restart(loop, hp, y, e, k), (0, 0, 0))(
         stepped, acted.expert, actor_keys(loop, k_reset))
-    agent = agent._replace(learner=learner_state, replay=replay_state, explore=acted.explore, env_state=env_state,
-                           obs=obs, step=agent.step + 1, discovered=discovered, key=key, expert=expert)
-    return agent, (stepped.reward, loss)
+    moved = agent._replace(explore=acted.explore, env_state=env_state, obs=obs, discovered=discovered, expert=expert)
+    return moved, items, stepped.reward
+
+
+def live_step(loop: Loop, agent: AgentState, hp, t):
+    """One step of a live agent: the actors' step (:func:`actors_step`), their transitions stored, the
+    learner's learning step."""
+    with jax.named_scope("keys"):
+        key, k_act, k_env, k_reset, k_learn = jax.random.split(agent.key, len(STEP_KEYS))
+    moved, items, r = actors_step(loop, agent, hp, t, k_act, k_env, k_reset)
+    replay_state = store(loop, agent.replay, items, hp)
+    learner_state, replay_state, loss = learn(loop, moved, replay_state, k_learn, hp, t)
+    return moved._replace(learner=learner_state, replay=replay_state, step=agent.step + 1, key=key), (r, loss)
 
 
 def guard(loop: Loop, before: AgentState, after: AgentState, r, loss, t):
@@ -650,9 +686,9 @@ def _no_evaluation(loop: Loop, agent: AgentState, hp):
     return (jnp.full((e,), jnp.nan, jnp.float32), jnp.full((e,), -1, jnp.int32), jnp.zeros((e,), jnp.bool_))
 
 
-def run_episode(loop: Loop, agent: AgentState, hp, episode):
-    """Training episode ``episode`` (from 0) of one agent (each of its actors starting its own), then its greedy
-    tests if one is due."""
+def start_episode(loop: Loop, agent: AgentState, hp, episode) -> AgentState:
+    """Training episode ``episode``'s start: every actor resets its environment (and draws its expert and its
+    parameter noise's direction)."""
     static = loop.static
     key, k_reset = jax.random.split(agent.key)
     keys = actor_keys(loop, k_reset)
@@ -664,12 +700,22 @@ def run_episode(loop: Loop, agent: AgentState, hp, episode):
                            key=key, expert=expert)
     if static.param_noise:  # a fresh direction of noise for every actor's episode
         agent = agent._replace(param_noise=over_actors(loop, param_noise.next_episode, 0)(agent.param_noise))
-    ts = episode * static.steps_per_episode + jnp.arange(static.steps_per_episode)
-    agent, (rewards, losses) = jax.lax.scan(lambda a, t: step(loop, a, hp, t), agent, ts)
+    return agent
+
+
+def episode_steps(loop: Loop, episode):
+    """The global steps of training episode ``episode``."""
+    return episode * loop.static.steps_per_episode + jnp.arange(loop.static.steps_per_episode)
+
+
+def finish_episode(loop: Loop, agent: AgentState, hp, episode, rewards, losses):
+    """After an episode's steps (``rewards``, ``losses``: per step): the episode-end stages, the greedy tests
+    if due, and the episode's metrics."""
+    static = loop.static
     if static.her_store_k:
         agent = store_hindsight(loop, agent, hp)
     if static.param_noise:
-        agent = adapt_param_noise(loop, agent, hp, ts[-1])
+        agent = adapt_param_noise(loop, agent, hp, episode_steps(loop, episode)[-1])
     agent = agent._replace(replay=loop.memory.end_episode(agent.replay, hp))
     if static.replay_adapt:
         agent = resize_replay(loop, agent, hp)
@@ -692,8 +738,18 @@ def run_episode(loop: Loop, agent: AgentState, hp, episode):
     return agent, metrics
 
 
-def make_train(static: Static) -> Train:
-    """The graph of ``static``: its agents' init and chunk, vmapped over agents and jitted."""
+def run_episode(loop: Loop, agent: AgentState, hp, episode):
+    """Training episode ``episode`` (from 0) of one agent (each of its actors starting its own), then its greedy
+    tests if one is due."""
+    agent = start_episode(loop, agent, hp, episode)
+    agent, (rewards, losses) = jax.lax.scan(lambda a, t: step(loop, a, hp, t), agent, episode_steps(loop, episode))
+    return finish_episode(loop, agent, hp, episode, rewards, losses)
+
+
+def make_train(static: Static, mesh=None) -> Train:
+    """The graph of ``static``: its agents' init and chunk, vmapped over agents and jitted.  With ``pipeline``
+    the chunk runs each agent's actors and learner on two devices (``engine/pipeline.py``) over ``mesh``'s
+    ``stage`` axis (the placement's: ``Placement(..., stages=2)``; default all devices in pairs)."""
     loop = loop_of(static)
 
     def init(hparams, keys) -> Carry:
@@ -706,6 +762,13 @@ def make_train(static: Static) -> Train:
 
         return jax.lax.scan(one_episode, carry, None, length=static.chunk_episodes)
 
+    if static.pipeline:
+        from sles_jax.engine import pipeline  # it builds on this module's stages
+
+        if mesh is not None and "stage" not in mesh.axis_names:
+            raise ConfigError(f"invalid pipeline {static.pipeline}: the graph is placed on devices without stages "
+                              "(engine/placement.py: Placement(..., stages=2))")
+        chunk = pipeline.make_chunk(loop, placement.pair_mesh() if mesh is None else mesh)
     return Train(init=jax.jit(init), chunk=jax.jit(chunk, donate_argnums=0),
                  evaluate=jax.jit(jax.vmap(lambda a, hp: evaluate(loop, a, hp))),
                  step=jax.jit(jax.vmap(lambda a, hp, t: step(loop, a, hp, t), in_axes=(0, 0, None))))

@@ -3,6 +3,7 @@
     pip install ".[anchors]"       # rejax, gymnax, Stable-Baselines3, torch (see the README)
     python benchmarks/anchors.py --algorithm td3 --agents 1 64 --steps 2000
     python benchmarks/anchors.py --algorithm ddpg --agents 1 64 1024
+    python benchmarks/anchors.py --algorithm td3 --agents 1 --num-envs 64 --no-sb3 --pipeline 8 --repeat 5
 
 ``--algorithm td3`` (like for like): sles-jax's TD3 and rejax's TD3 with the
 same settings -- hidden 64/64 ReLU (rejax's fixed sizes), two critics, policy
@@ -21,13 +22,17 @@ makes), so every code runs as its own users get it; sles-jax runs as a sweep
 places it (one CPU device per core; ``SLES_CPU_DEVICES=1`` for one).  Rates
 are agent-steps per second, compilation and learning starts excluded; SB3 is
 one agent per process, one torch thread.  A column is '-' where its library is
-not installed.
+not installed.  ``--pipeline K`` adds our pipelined graph (``engine/pipeline.py``:
+the actors on one device, the learner on the other, exchanging every K steps)
+as a column of its own; ``--repeat N`` measures every cell N times, interleaved
+(one process per measurement), and prints each cell's median with its range.
 """
 from __future__ import annotations
 
 import argparse
 import json
 import os
+import statistics
 import subprocess
 import sys
 import time
@@ -112,8 +117,9 @@ def _timed(algo, agents: int, steps: int, profile: bool, num_envs: int):
     return [rate, ops / (steps / num_envs), op_s / (agents * steps) * 1e6]
 
 
-def ours(algorithm: str, agents: int, profile: bool = False, actors: int = 1):
-    """Our env-steps/s (all agents, ``actors`` environments each, one gradient step per vector step)."""
+def ours(algorithm: str, agents: int, profile: bool = False, actors: int = 1, pipeline: int = 0):
+    """Our env-steps/s (all agents, ``actors`` environments each, one gradient step per vector step;
+    ``pipeline`` K: actors and learner on two devices)."""
     import jax
 
     from benchmarks.throughput import measure, prepare
@@ -125,7 +131,7 @@ def ours(algorithm: str, agents: int, profile: bool = False, actors: int = 1):
     if algorithm == "ppo":  # its defaults; timed over two rollouts
         return measure(algorithm, agents, steps=2 * s["rollout"], repeats=3, overrides=dict(actors=actors))[0] * actors
     overrides = dict(hidden=s["hidden"], gamma=s["gamma"], tau=s["tau"], exploration="gauss", gauss_sigma=s["noise"],
-                     actors=actors)
+                     actors=actors, pipeline=pipeline)
     if algorithm == "td3":
         overrides.update(policy_delay=s["policy_delay"], target_noise=s["target_noise"], noise_clip=s["noise_clip"])
     rate = measure(algorithm, agents, steps=200, repeats=3, overrides=overrides)[0] * actors
@@ -162,6 +168,10 @@ def main() -> None:
                    help="environments per agent: rejax's num_envs, our actors (one gradient step per vector step)")
     p.add_argument("--profile", action="store_true",
                    help="also profile one call of each JAX program: ops (kernels on a GPU) per step, op time")
+    p.add_argument("--pipeline", type=int, default=0, metavar="K",
+                   help="also our pipelined graph, exchanging every K steps (a column of its own)")
+    p.add_argument("--repeat", type=int, default=1, metavar="N",
+                   help="measure every cell N times, interleaved; print medians (ranges) and each round's ratios")
     p.add_argument("--only", help=argparse.SUPPRESS)  # one measurement, in the process this script starts
     args = p.parse_args()
     if args.only:
@@ -173,28 +183,63 @@ def main() -> None:
             sys.exit(3)
         print(json.dumps(rate))
         return
+    if args.profile and args.repeat > 1:
+        p.error("--profile measures once: leave out --repeat")
     from sles_jax.engine.results import device_description
 
     a = args.algorithm
     sb3 = None if args.no_sb3 or a == "ppo" else in_process("sb3", a, args.steps)
     print(f"{a}; device: {device_description()}\n")
-    extra = " | ops/step sles | ops/step rejax | op us/env-step sles | op us/env-step rejax" if args.profile else ""
+    piped = [f"sles-jax {a} pipeline {args.pipeline}", "pipelined/rejax"] if args.pipeline else []
+    extra = ["ops/step sles", "ops/step rejax", "op us/env-step sles", "op us/env-step rejax"] if args.profile else []
     cadence = ("one update of 4 epochs x 4 minibatches per 128-step rollout" if a == "ppo" else
                "one gradient step per vector step")
-    print(f"Rates: environment steps per second, all agents together ({cadence} of num_envs environments).\n")
-    print(f"| agents | num_envs | sles-jax {a} | rejax {REJAX[a]} | SB3 {a.upper()} (1 thread, 1 agent) | sles/rejax | "
-          f"sles/SB3{extra} |")
-    print("|---:|---:|---:|---:|---:|---:|---:|" + "---:|" * (4 if args.profile else 0))
+    print(f"Rates: environment steps per second, all agents together ({cadence} of num_envs environments)"
+          + (f"; each cell the median (range) of {args.repeat} interleaved rounds, a ratio the median of the "
+             "rounds' own ratios" if args.repeat > 1 else "") + ".\n")
+    columns = ["agents", "num_envs", f"sles-jax {a}", f"rejax {REJAX[a]}", f"SB3 {a.upper()} (1 thread, 1 agent)",
+               "sles/rejax", "sles/SB3", *piped, *extra]
+    print("| " + " | ".join(columns) + " |\n|" + "---:|" * len(columns))
     for agents, envs in ((n, e) for n in args.agents for e in args.num_envs):
-        mine = in_process("ours", a, agents, args.profile, envs)
-        theirs = in_process("rejax", a, agents, args.steps, args.profile, envs)
-        (mine, *mine_ops), (theirs, *their_ops) = (x if isinstance(x, list) else [x] for x in (mine, theirs or 0))
-        cells = [f"{mine:,.0f}", f"{theirs:,.0f}" if theirs else "-", f"{sb3:,.0f}" if sb3 else "-",
-                 f"{mine / theirs:.2f}x" if theirs else "-", f"{mine / sb3:,.0f}x" if sb3 else "-"]
+        rounds, mine_ops, their_ops = [], [], []
+        for _ in range(args.repeat):
+            mine = in_process("ours", a, agents, args.profile, envs)
+            pipe = in_process("ours", a, agents, False, envs, args.pipeline) if args.pipeline else None
+            theirs = in_process("rejax", a, agents, args.steps, args.profile, envs) or 0
+            (mine, *mine_ops), (theirs, *their_ops) = (x if isinstance(x, list) else [x] for x in (mine, theirs))
+            rounds.append((mine, pipe, theirs))
+        mine, theirs = (_median([r[i] for r in rounds]) for i in (0, 2))
+        cells = [_cell(mine), _cell(theirs) if theirs[0] else "-", f"{sb3:,.0f}" if sb3 else "-",
+                 _ratio(rounds, 0) if theirs[0] else "-", f"{mine[0] / sb3:,.0f}x" if sb3 else "-"]
+        if args.pipeline:
+            cells += [_cell(_median([r[1] for r in rounds])), _ratio(rounds, 1) if theirs[0] else "-"]
         if args.profile:
             cells += [f"{mine_ops[0]:.0f}", f"{their_ops[0]:.0f}" if their_ops else "-", f"{mine_ops[1]:.3f}",
                       f"{their_ops[1]:.3f}" if their_ops else "-"]
         print(f"| {agents} | {envs} | " + " | ".join(cells) + " |", flush=True)
+        if args.repeat > 1:
+            print("  rounds (ours, " + ("pipelined, " if args.pipeline else "") + "rejax): "
+                  + "; ".join(", ".join(f"{x:,.0f}" for x in r if x is not None) for r in rounds), flush=True)
+
+
+def _median(values: list) -> tuple:
+    """``(median, low, high)`` of ``values``."""
+    return statistics.median(values), min(values), max(values)
+
+
+def _cell(rate: tuple) -> str:
+    """A median rate, with its range where the rounds differ."""
+    median, low, high = rate
+    return f"{median:,.0f}" if low == high else f"{median:,.0f} ({low:,.0f}-{high:,.0f})"
+
+
+def _ratio(rounds: list, which: int) -> str:
+    """Ours (``which`` 0) or pipelined (1) over rejax: the median of the rounds' ratios, with their range."""
+    ratios = [r[which] / r[2] for r in rounds]
+    if len(ratios) == 1:
+        return f"{ratios[0]:.2f}x"
+    median, low, high = _median(ratios)
+    return f"{median:.2f}x ({low:.2f}-{high:.2f})"
 
 
 if __name__ == "__main__":

@@ -5,15 +5,20 @@
 
 Tasks: ``ddqn`` -- DDQN + EXPR + EG on shaped bit-flip (n = 12); ``ddpg`` --
 DDPG + EXPR + OU on the shaped pendulum (torque +-2); ``td3`` -- the same with
-TD3 (``benchmarks/anchors.py`` sets it like rejax's).  Both with the thesis's
-networks (hidden 64/128), batch 64, a gradient step from the first step on (no
-warm-up) and no evaluation inside the timed chunks.  Compilation and a first
-warm chunk are excluded; the time is the median over ``--repeats`` chunk calls
-of ``--steps`` steps each.  The agents are placed as a sweep places them: on
-the CPU over one device per core (``SLES_CPU_DEVICES=1`` for one), padded to a
+TD3 (``benchmarks/anchors.py`` sets it like rejax's); ``rover_mjx`` -- the
+real rover in MJX as ``--grid rover_mjx`` trains it (its 128-128 networks, 4
+actors, 4 gradient steps per vector step, demonstrations; one agent only: the
+runner places an MJX state over several devices, this script does not).  The
+others with the thesis's networks (hidden 64/128); all with batch 64 (``--set
+batch_size=...``), a gradient step from the first step on (no warm-up) and no
+evaluation inside the timed chunks.  Compilation and a first warm chunk are
+excluded; the time is the median over ``--repeats`` chunk calls of
+``--steps`` steps each.  The agents are placed as a sweep places them: on the
+CPU over one device per core (``SLES_CPU_DEVICES=1`` for one), padded to a
 multiple of the devices used (only the asked-for agents count).  Prints a
 Markdown table row per task and agent count, with the device; ``--set
-key=value`` changes the measured config.
+key=value`` changes the measured config (``--set pipeline=K``: actors and
+learner on two devices, ``engine/pipeline.py``).
 """
 from __future__ import annotations
 
@@ -26,11 +31,13 @@ import numpy as np
 
 from sles_jax.engine import codegen
 from sles_jax.engine.config import Config, group_configs, parse_set, stack_hparams
-from sles_jax.engine.placement import Placement, pad_agents
+from sles_jax.engine.placement import Placement, pad_agents, stages_for
 from sles_jax.engine.results import device_description
 from sles_jax.engine.train import make_train
+from sweeps.rover_mjx import GRID as ROVER_MJX
 
 
+SCHEDULE = ("episodes", "eval_every", "eval_episodes", "chunk_episodes", "warmup_steps", "steps_per_episode")
 TASKS = {
     "ddqn": dict(env="bitflip", algorithm="ddqn", n=12, reward="shaped"),
     "ddpg": dict(env="pendulum", algorithm="ddpg", exploration="ou", max_torque=2.0, reward="shaped"),
@@ -38,6 +45,8 @@ TASKS = {
     "td3": dict(env="pendulum", algorithm="td3", exploration="ou", max_torque=2.0, reward="shaped", hidden=(64, 128),
                 critic_action_layer=1),
     "ppo": dict(env="gymnax:CartPole-v1", algorithm="ppo", reward="env"),  # its defaults: 8 actors, T 128
+    # the real rover in MJX as --grid rover_mjx trains it: 4 actors, 4 gradient steps per vector step, demonstrations
+    "rover_mjx": {k: v for k, v in ROVER_MJX.base.items() if k not in SCHEDULE},
 }
 
 
@@ -50,8 +59,8 @@ def prepare(task: str, agents: int, steps: int, overrides: dict | None = None, c
     cfg = Config(**{**TASKS[task], "batch_size": 64, "steps_per_episode": steps, "warmup_steps": 0,
                     **(overrides or {}), "episodes": episodes, "eval_every": episodes})
     [(static, _, configs)] = group_configs([cfg.replace(seed=i) for i in range(agents)])
-    train = make_train(static)
-    placement = Placement(graphs=[agents])  # as a sweep places them: over the CPU's cores or the GPUs
+    placement = Placement(graphs=[agents], stages=stages_for([static]))  # as a sweep places them
+    train = make_train(static, placement.mesh)
     configs = pad_agents(configs, placement.padded(agents))
     hp = placement.put(stack_hparams(configs))
     carry = placement.place(train.init(hp, placement.put(np.asarray(jax.vmap(jax.random.PRNGKey)(np.asarray(hp.seed))))))

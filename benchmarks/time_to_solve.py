@@ -33,7 +33,7 @@ import scipy.stats
 
 from sles_jax.engine import codegen
 from sles_jax.engine.config import Config, ConfigError, group_configs, parse_set, stack_hparams
-from sles_jax.engine.placement import Placement, pad_agents
+from sles_jax.engine.placement import Placement, pad_agents, stages_for
 from sles_jax.engine.results import device_description
 from sles_jax.engine.train import features, loop_of, make_train
 
@@ -76,8 +76,8 @@ def run(algorithm: str, actors: int, seeds: int, overrides: dict, max_episodes: 
     cfg = Config(**{**TASK, "algorithm": algorithm, "episodes": max_episodes, "eval_every": max_episodes,
                     "actors": actors, **overrides})
     [(static, _, configs)] = group_configs([cfg.replace(seed=cfg.seed + s) for s in range(seeds)])
-    t = make_train(static)
-    placement = Placement(graphs=[seeds])
+    placement = Placement(graphs=[seeds], stages=stages_for([static]))  # as a sweep places them
+    t = make_train(static, placement.mesh)
     padded = pad_agents(configs, placement.padded(seeds))
     hp = placement.put(stack_hparams(padded))
     keys = placement.put(np.asarray(jax.vmap(jax.random.PRNGKey)(np.asarray([c.seed for c in padded], np.uint32))))

@@ -66,10 +66,10 @@ def test_behaviour_cloning_counts_the_demonstrations_only():
 
 @pytest.mark.slow  # one small training graph (~25 s on the 2 cores)
 def test_demonstrations_enter_the_replay_memory_and_teach_the_real_rover_to_dock():
-    """The real rover, rover_docking's curriculum and reward, table 4.1's OU noise, a tiny learner (64/64, 40
-    episodes of 150 steps); three agents without demonstrations, three with ``demo_prob`` 0.5 and ``bc_weight``
-    25.  About half the latter's episodes are expert-driven (the ``demo`` metric; 120 episodes, binomial sd
-    0.046), marked so in the replay memory, and most of those dock within the 150 steps (the expert docks through OU
+    """The real rover, rover_docking's curriculum and reward, table 4.1's OU noise, a tiny learner (64/64, 60
+    episodes of 150 steps; at 40 an AVX2 EPYC's rounding left it 8 docked tests, not 10); three agents
+    without demonstrations, three with ``demo_prob`` 0.5 and ``bc_weight`` 25.  About half the latter's episodes are expert-driven (the ``demo`` metric; 180 episodes, binomial sd
+    0.037), marked so in the replay memory, and most of those dock within the 150 steps (the expert docks through OU
     noise from 95 % of even the thesis's starts in 500, ``benchmarks/rover_probes.py explore``; OU noise alone
     from 10 % of the curriculum's; the replay memory, in step order, charges in the episode).  The memory keeps the expert's own action beside the executed, noisy one: the
     parked expert's (0, 0) while charging.  Then the greedy tests (20 per agent, from the thesis's starts):
@@ -77,7 +77,7 @@ def test_demonstrations_enter_the_replay_memory_and_teach_the_real_rover_to_dock
     that docked came at episode 600, benchmarks/RESULTS.md)."""
     from sles_jax.engine.train import make_train
 
-    episodes, steps, n = 40, 150, 3
+    episodes, steps, n = 60, 150, 3
     base = Config(env="rover", algorithm="ddpg", exploration="ou", reward="docking", rover_agent="real",
                   rover_curriculum=0.8, episodes=episodes, steps_per_episode=steps, eval_every=episodes,
                   eval_episodes=20, warmup_steps=600, hidden=(64, 64), batch_size=64, chunk_episodes=episodes,
@@ -90,7 +90,7 @@ def test_demonstrations_enter_the_replay_memory_and_teach_the_real_rover_to_dock
     carry, metrics = train.chunk(train.init(hp, jax.vmap(jax.random.PRNGKey)(jnp.arange(2 * n))), hp)
     demo = np.asarray(metrics["demo"]).T  # [agents, episodes]
     data = jax.tree.map(np.asarray, carry.agents.replay.data)
-    assert not demo[:n].any() and abs(demo[n:].mean() - 0.5) < 3 * 0.046
+    assert not demo[:n].any() and abs(demo[n:].mean() - 0.5) < 3 * 0.037
     np.testing.assert_array_equal(data.demo.reshape(2 * n, episodes, steps), np.repeat(demo[..., None], steps, -1))
     charging = data.next_obs[..., -1] > 0.5  # [agents, slots]
     docked_in_training = charging.reshape(2 * n, episodes, steps).any(-1)
@@ -99,4 +99,4 @@ def test_demonstrations_enter_the_replay_memory_and_teach_the_real_rover_to_dock
     parked = charging & data.demo & np.all(data.expert_action == 0.0, axis=-1)
     assert parked[n:].sum(1).min() > 0 and not np.any(np.all(data.action[parked] == 0.0, axis=-1))
     docked = np.asarray(metrics["eval_solved"])[-1]  # [agents, tests]
-    assert docked[n:].sum() >= 10 and docked[n:].sum() > 3 * docked[:n].sum(), docked.sum(-1)  # 16 and 0 here
+    assert docked[n:].sum() >= 10 and docked[n:].sum() > 3 * docked[:n].sum(), docked.sum(-1)  # 15 and 0 (AVX2 EPYC)

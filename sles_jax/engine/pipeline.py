@@ -137,8 +137,8 @@ def block(loop: train.Loop, agent: train.AgentState, hp, ts, role):
     key, keys = step_keys(agent, ts.shape[0])
     acting = agent._replace(learner=_Acting(agent.learner.params), replay=None, diverged_at=None, key=None, best=None)
     acting, (items, r) = _on(role, ACTORS, lambda a: _actors(loop, hp, ts, keys, a), acting)
-    learning = train.AgentState(agent.learner, None, None, None, None, None, agent.discovered, agent.diverged_at,
-                                None, None)
+    learning = train.AgentState(learner=agent.learner, replay=None, explore=None, env_state=None, obs=None, step=None,
+                                discovered=agent.discovered, diverged_at=agent.diverged_at, key=None, expert=None)
     learning, (priorities, loss, frozen) = _on(role, LEARNER, lambda a, m: _learner(loop, hp, ts, keys, a, m),
                                                learning, agent.replay)
     (items, r, discovered), (params, diverged_at, loss, frozen) = exchange(

@@ -57,11 +57,14 @@ def test_exchange_is_exact_for_every_dtype_both_ways():
             np.testing.assert_array_equal(got.view(np.uint8), want.view(np.uint8))  # bit for bit: NaN, -0.0
 
 
-def test_without_learning_it_is_the_one_device_loop():
+@pytest.mark.parametrize("kw", [dict(actors=3), dict(actors=1, replay="pprop", random_warmup=False)],
+                         ids=["actors", "one-actor-pprop"])
+def test_without_learning_it_is_the_one_device_loop(kw):
     """No gradient step in the run (warm-up longer than it): the actors' stage alone decides everything, so the
-    pipelined graph's environments, exploration, memory and returns are the one-device graph's."""
-    plain, m_plain, _ = run(actors=3, warmup_steps=10_000)
-    piped, m_piped, _ = run(actors=3, warmup_steps=10_000, pipeline=4)
+    pipelined graph's environments, exploration, memory and returns are the one-device graph's (exactly on one
+    machine; within float32 rounding were XLA to fuse the two programs' ops differently)."""
+    plain, m_plain, _ = run(warmup_steps=10_000, **kw)
+    piped, m_piped, _ = run(warmup_steps=10_000, pipeline=4, **kw)
     for field in ("env_state", "obs", "explore", "step", "key", "replay", "discovered"):
         for a, b in zip(jax.tree.leaves(getattr(plain.agents, field)), jax.tree.leaves(getattr(piped.agents, field))):
             np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5, err_msg=field)
@@ -111,6 +114,12 @@ def test_a_diverging_learner_freezes_and_its_actors_read_nan():
 def test_what_it_cannot_pipeline_is_refused_naming_the_value(kw, says):
     with pytest.raises(ConfigError, match=r"invalid pipeline 4: .*" + re.escape(says)):
         group_configs([Config(env="pendulum", algorithm="td3", steps_per_episode=12, pipeline=4).replace(**kw)])
+
+
+def test_a_block_larger_than_the_memory_is_refused():
+    with pytest.raises(ConfigError, match=re.escape("invalid pipeline 12: a block's 12 x 4 transitions exceed the "
+                                                    "replay memory's 40 slots")):
+        graph(actors=4, pipeline=12, capacity=40)
 
 
 def test_an_odd_device_count_is_refused():

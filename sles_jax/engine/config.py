@@ -92,7 +92,7 @@ CORE = (  # the method RL = (M, E, RM, RF), thesis eq. 3.3, and the schedule
     Field("pipeline", 0, "0: an agent's whole step on one device; K >= 1: its actors on one device and its learner "
           "on another, concurrently, exchanging the transitions and the parameters every K steps (off-policy "
           "learners; the learner's minibatches miss the newest K steps, the actors act on parameters up to K "
-          "updates old)", static=True, check=nonneg),
+          "learning steps old)", static=True, check=nonneg),
     Field("actor_noise_alpha", 0.0, "Ape-X's exploration ladder over the actors: actor i's epsilon and noise "
           "times 0.4^(alpha i / (actors - 1)) (Ape-X: 7; 0: all actors alike)", check=nonneg),
     Field("chunk_episodes", 1, "episodes per compiled chunk call (must divide episodes)", static=True,

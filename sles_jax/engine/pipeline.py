@@ -18,7 +18,10 @@ the actors' device.  Against the one-device loop:
   priorities of what they sampled (PER) reach the memory at the block's end;
 * the actors act on the parameters of the last exchange, up to K learning
   steps old (Ape-X's actors fetch the learner's every 400 frames; Horgan et al.
-  2018, sec. 3).
+  2018, sec. 3);
+* the learner's ``discovered`` (HERGD's goal input) is the last exchange's, and
+  the ``updates_per_step`` gradient steps of a learning step sample the same
+  priorities.
 
 Without gradient steps the two loops are the same.  Each device holds the whole
 agent and what it does not own goes stale between exchanges; a chunk's result
@@ -130,9 +133,10 @@ def _on(role, mine, run, state, *operands):
 
 def block(loop: train.Loop, agent: train.AgentState, hp, ts, role):
     """The ``K`` steps ``ts``: the actors' on device :data:`ACTORS` and the learner's on :data:`LEARNER`
-    at once, then the exchange; the learner's device applies its deferred priorities and stores the actors'
-    transitions (in that order: the priorities are of slots sampled before), and both take the actors'
-    ``discovered`` and the learner's parameters and guard.  ``(agent, (reward, loss))``, the reward NaN where
+    at once, then the exchange; both devices apply the deferred priorities and store the actors' transitions
+    (in that order: the priorities are of slots sampled before; the actors' device keeps an unused copy, which
+    costs it less than a branch would), and take the actors' ``discovered`` and the learner's parameters and
+    guard.  ``(agent, (reward, loss))``, the reward NaN where
     the learner had frozen the agent (as :func:`train.guard` masks it)."""
     key, keys = step_keys(agent, ts.shape[0])
     acting = agent._replace(learner=_Acting(agent.learner.params), replay=None, diverged_at=None, key=None, best=None)

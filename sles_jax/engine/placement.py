@@ -47,6 +47,8 @@ class Placement:
         """On one host, the most places (devices, or pairs with ``stages`` 2) that divide ``agents`` (a search's
         exchanges span the whole axis)."""
         devices = jax.devices()
+        if stages > 1:
+            pair_mesh(devices)  # refuses too few devices in one line
         if jax.process_count() == 1:
             places = max(d for d in range(1, len(devices) // stages + 1) if agents % d == 0)
             devices = devices[:places * stages]

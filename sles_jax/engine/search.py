@@ -256,7 +256,8 @@ def run_search(grid: Grid, space: Space, options: Options = Options(), *, overri
     configs = resolved[:n]
     placement = Placement.dividing(n, stages_for([static]))
     if n % placement.count:
-        raise ConfigError(f"invalid --agents {n}: must be a multiple of the device count ({placement.count}), "
+        raise ConfigError(f"invalid --agents {n}: must be a multiple of the devices (pairs with pipeline) used "
+                          f"({placement.count}), "
                           "since exchanges run across the whole agent axis")
     signature = (static, n, placement.count, coder.signature(), space.score, tuple(exchange_at),
                  dataclasses.replace(options, seed=0, retests=0))

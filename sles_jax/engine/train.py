@@ -765,6 +765,9 @@ def make_train(static: Static, mesh=None) -> Train:
     if static.pipeline:
         from sles_jax.engine import pipeline  # it builds on this module's stages
 
+        if static.pipeline * static.actors > static.memory_slots:  # a block's writes would overlap themselves
+            raise ConfigError(f"invalid pipeline {static.pipeline}: a block's {static.pipeline} x {static.actors} "
+                              f"transitions exceed the replay memory's {static.memory_slots} slots")
         if mesh is not None and "stage" not in mesh.axis_names:
             raise ConfigError(f"invalid pipeline {static.pipeline}: the graph is placed on devices without stages "
                               "(engine/placement.py: Placement(..., stages=2))")

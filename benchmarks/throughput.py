@@ -56,7 +56,8 @@ def prepare(task: str, agents: int, steps: int, overrides: dict | None = None, c
     ``overrides`` may set ``episodes`` to size the replay memory as a long run
     would (only ``chunks`` chunks are meant to run; the evaluation at the end never does)."""
     episodes = max(chunks + 1, (overrides or {}).get("episodes", 0))
-    cfg = Config(**{**TASKS[task], "batch_size": 64, "steps_per_episode": steps, "warmup_steps": 0,
+    cfg = Config(**{**TASKS[task], "batch_size": 64, "steps_per_episode": steps,
+                    "warmup_steps": (overrides or {}).get("pipeline", 0),  # a pipeline's memory lags K steps
                     **(overrides or {}), "episodes": episodes, "eval_every": episodes})
     [(static, _, configs)] = group_configs([cfg.replace(seed=i) for i in range(agents)])
     placement = Placement(graphs=[agents], stages=stages_for([static]))  # as a sweep places them

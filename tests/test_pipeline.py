@@ -75,7 +75,8 @@ def test_without_learning_it_is_the_one_device_loop(kw):
 @pytest.mark.parametrize("k", [1, 4, 12])
 def test_every_transition_is_stored_once_in_step_order_and_every_gradient_step_taken(k):
     actors, steps, episodes, upd = 2, 12, 3, 2
-    carry, metrics, static = run(chunks=episodes, actors=actors, pipeline=k, updates_per_step=upd)
+    carry, metrics, static = run(chunks=episodes, actors=actors, pipeline=k, updates_per_step=upd,
+                                 warmup_steps=max(8, k))
     ring = jax.tree.map(lambda x: x[0], carry.agents.replay)
     assert int(ring.size) == actors * steps * episodes == static.slots
     np.testing.assert_array_equal(ring.data.step, np.tile(np.repeat(np.arange(steps), actors), episodes))
@@ -85,9 +86,10 @@ def test_every_transition_is_stored_once_in_step_order_and_every_gradient_step_t
             np.testing.assert_array_equal(ring.data.next_obs[ep[:-1]], ring.data.obs[ep[1:]])
     learning_steps = steps * episodes - static.warmup_steps
     assert int(carry.agents.learner.updates[0]) == upd * learning_steps
-    assert np.isfinite(metrics["loss"]).all() and np.isfinite(metrics["train_return"]).all()
+    learnt = metrics["loss"][static.warmup_steps // steps:]  # episodes with a gradient step
+    assert np.isfinite(learnt).all() and np.isfinite(metrics["train_return"]).all()
     # the actors act on the learner's parameters: those of the last exchange, the run's last step
-    start = graph(actors=actors, pipeline=k)
+    start = graph(actors=actors, pipeline=k, warmup_steps=max(8, k))
     first = start[0].init(start[2], start[3]).agents.learner.params
     moved = jax.tree.map(lambda a, b: np.abs(np.asarray(a) - np.asarray(b)).max(), first, carry.agents.learner.params)
     assert max(jax.tree.leaves(moved)) > 0
@@ -110,6 +112,7 @@ def test_a_diverging_learner_freezes_and_its_actors_read_nan():
     (dict(algorithm="ppo"), "learns on-policy"),
     (dict(exploration="param"), "parameter noise"),
     (dict(steps_per_episode=10), "must divide steps_per_episode (10)"),
+    (dict(warmup_steps=3), "warmup_steps (3) must be >= K"),
 ])
 def test_what_it_cannot_pipeline_is_refused_naming_the_value(kw, says):
     with pytest.raises(ConfigError, match=r"invalid pipeline 4: .*" + re.escape(says)):
@@ -119,7 +122,7 @@ def test_what_it_cannot_pipeline_is_refused_naming_the_value(kw, says):
 def test_a_block_larger_than_the_memory_is_refused():
     with pytest.raises(ConfigError, match=re.escape("invalid pipeline 12: a block's 12 x 4 transitions exceed the "
                                                     "replay memory's 40 slots")):
-        graph(actors=4, pipeline=12, capacity=40)
+        graph(actors=4, pipeline=12, capacity=40, warmup_steps=12)
 
 
 def test_an_odd_device_count_is_refused():
@@ -157,3 +160,19 @@ def test_a_search_of_pipelined_agents_exchanges_whole_agents(tmp_path):
     assert res.compile_count == 1 and len(res.summary) == 4
     assert any(r["event"] == "copy" for r in res.lineage)
     assert all(np.isfinite(float(r["final_return"])) for r in res.summary)
+
+
+def test_the_actors_act_on_the_parameters_of_the_last_exchange():
+    """Exchanges every 4 steps, no exploration noise: the actions stored in episode 2's first block are the
+    greedy actions of the learner's parameters at the end of episode 1 (what the last exchange handed the
+    actors), not of its first ones."""
+    t, static, hp, keys = graph(actors=2, pipeline=4, exploration="none", random_warmup=False, warmup_steps=4)
+    carry, _ = t.chunk(t.init(hp, keys), hp)
+    start = jax.tree.map(lambda x: x[0], t.init(hp, keys).agents.learner.params)
+    after_one = jax.tree.map(lambda x: x[0], carry.agents.learner.params)
+    carry, _ = t.chunk(carry, hp)
+    data = jax.tree.map(lambda x: np.asarray(x[0, 24:32]), carry.agents.replay.data)  # its first 4 steps x 2
+    loop = train.loop_of(static)
+    greedy = jax.vmap(lambda p, o: loop.learner.greedy(p, o, None), in_axes=(None, 0))
+    np.testing.assert_allclose(data.action, np.asarray(greedy(after_one, data.obs)), rtol=1e-5, atol=1e-6)
+    assert np.abs(data.action - np.asarray(greedy(start, data.obs))).max() > 1e-3

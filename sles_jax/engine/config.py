@@ -121,6 +121,9 @@ def check(cfg):
                     "choose another exploration")
         if cfg.steps_per_episode % cfg.pipeline:
             return f"invalid pipeline {cfg.pipeline}: must divide steps_per_episode ({cfg.steps_per_episode})"
+        if cfg.warmup_steps < cfg.pipeline:  # else the first learning steps would sample an empty memory
+            return (f"invalid pipeline {cfg.pipeline}: the learner's memory lags K steps, so warmup_steps "
+                    f"({cfg.warmup_steps}) must be >= K")
     return None
 
 

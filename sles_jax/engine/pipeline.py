@@ -32,7 +32,8 @@ policy).  Both devices run the episode-end stages and the tests on the same
 exchanged parameters and keys; the metrics are the learner device's.  An
 exchange costs tens of microseconds on a CPU (a rendezvous of the two devices'
 threads), hence K.  Off-policy learners only; not with parameter noise (it
-adapts on the memory the actors do not hold).
+adapts on the memory the actors do not hold); ``warmup_steps`` >= K, so that no
+gradient step samples a memory the first exchange has not filled yet.
 """
 from __future__ import annotations
 

@@ -92,7 +92,7 @@ def rejax_rate(algorithm: str, agents: int, steps: int, profile: bool = False, n
     steps = max(steps, 200 * num_envs)  # at least as many vector steps as our timed chunk
     algo = TD3.create(env="Pendulum-v1", policy_delay=s["policy_delay"], target_noise=s["target_noise"],
                       target_noise_clip=s["noise_clip"], exploration_noise=s["noise"], batch_size=64,
-                      num_envs=num_envs, fill_buffer=64 * num_envs, buffer_size=max(steps, 1024),
+                      num_envs=num_envs, fill_buffer=64 * num_envs, buffer_size=max(2 * steps, 1024),
                       learning_rate=1e-3, gamma=s["gamma"],
                       polyak=1.0 - s["tau"], total_timesteps=steps, eval_freq=steps, skip_initial_evaluation=True,
                       actor_kwargs={"activation": "relu"}, critic_kwargs={"activation": "relu"})
@@ -100,20 +100,25 @@ def rejax_rate(algorithm: str, agents: int, steps: int, profile: bool = False, n
 
 
 def _timed(algo, agents: int, steps: int, profile: bool, num_envs: int):
-    """A rejax program's env-steps/s (all agents; compiled and run once before the timed run)."""
+    """A rejax program's env-steps/s (all agents), timed as ours is: over ``steps`` steps that all learn.
+
+    A fresh ``train`` spends its first ``fill_buffer`` steps filling the memory without a gradient step (at
+    64 environments a third of a 12 800-step run), so the timed call continues the state a first call left:
+    every one of its steps takes its updates, as every step of our timed chunks does."""
     import jax
 
     keys = jax.random.split(jax.random.PRNGKey(0), agents)
-    train = jax.jit(jax.vmap(algo.train)).lower(keys).compile()
-    jax.block_until_ready(train(keys))  # warm
+    state, _ = jax.jit(jax.vmap(algo.train))(keys)  # init, the fill and `steps` steps; compiles the first call
+    train = jax.jit(jax.vmap(lambda ts: algo.train(train_state=ts)[0])).lower(state).compile()
+    jax.block_until_ready(train(state))  # warm
     start = time.perf_counter()
-    jax.block_until_ready(train(keys))
+    jax.block_until_ready(train(state))
     rate = agents * steps / (time.perf_counter() - start)
     if not profile:
         return rate
     from benchmarks.breakdown import profile_ops
 
-    op_s, ops = profile_ops(train, keys)
+    op_s, ops = profile_ops(train, state)
     return [rate, ops / (steps / num_envs), op_s / (agents * steps) * 1e6]
 
 

@@ -57,11 +57,16 @@ def test_exchange_is_exact_for_every_dtype_both_ways():
             np.testing.assert_array_equal(got.view(np.uint8), want.view(np.uint8))  # bit for bit: NaN, -0.0
 
 
-@pytest.mark.parametrize("kw", [dict(actors=3), dict(actors=1, replay="pprop", random_warmup=False)],
-                         ids=["actors", "one-actor-pprop"])
+@pytest.mark.parametrize("kw", [
+    dict(actors=3), dict(actors=1, replay="pprop", random_warmup=False),
+    pytest.param(dict(actors=2, n_step=3), marks=pytest.mark.slow),
+    pytest.param(dict(actors=2, replay_adapt=True, replay_min=8, replay_step=8, replay_old=4), marks=pytest.mark.slow),
+    pytest.param(dict(env="bitflip", algorithm="ddqn", hindsight="her", actors=2), marks=pytest.mark.slow),
+], ids=["actors", "one-actor-pprop", "n-step", "adaptive-replay", "bitflip-her"])
 def test_without_learning_it_is_the_one_device_loop(kw):
     """No gradient step in the run (warm-up longer than it): the actors' stage alone decides everything, so the
-    pipelined graph's environments, exploration, memory and returns are the one-device graph's (exactly on one
+    pipelined graph's environments, exploration, memory and returns are the one-device graph's -- also with the
+    stages' hooks: n-step returns, the adaptive memory, HER's relabelling at the episode's end (exactly on one
     machine; within float32 rounding were XLA to fuse the two programs' ops differently)."""
     plain, m_plain, _ = run(warmup_steps=10_000, **kw)
     piped, m_piped, _ = run(warmup_steps=10_000, pipeline=4, **kw)
@@ -69,7 +74,8 @@ def test_without_learning_it_is_the_one_device_loop(kw):
         for a, b in zip(jax.tree.leaves(getattr(plain.agents, field)), jax.tree.leaves(getattr(piped.agents, field))):
             np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5, err_msg=field)
     np.testing.assert_allclose(m_plain["train_return"], m_piped["train_return"], rtol=1e-5)
-    np.testing.assert_array_equal(np.asarray(plain.agents.learner.updates), np.asarray(piped.agents.learner.updates))
+    for a, b in zip(jax.tree.leaves(plain.agents.learner), jax.tree.leaves(piped.agents.learner)):
+        np.testing.assert_array_equal(a, b)  # neither took a gradient step
 
 
 @pytest.mark.parametrize("k", [1, 4, 12])

@@ -7,10 +7,11 @@
 
 ``--algorithm td3`` (like for like): sles-jax's TD3 and rejax's TD3 with the
 same settings -- hidden 64/64 ReLU (rejax's fixed sizes), two critics, policy
-delay 2, target noise 0.2 clipped to 0.5, Gaussian exploration noise 0.1 (ours:
-OU with theta 1, which is that), batch 64, Adam 1e-3, gamma 0.99, tau 0.005,
-one env step and one critic update per agent-step.  (rejax also clips the
-gradients' norm and runs Pendulum-v1 from gymnax.)  SB3's TD3 likewise, one agent.
+delay 2, target noise 0.2 clipped to 0.5, Gaussian exploration noise 0.1, the
+action at the critic's input, batch 64, Adam 1e-3, gamma 0.99, tau 0.005, one
+env step and one critic update per agent-step.  (rejax also clips the
+gradients' norm, scores its actor's loss with both critics and runs Pendulum-v1
+from gymnax; we also run the NaN guard.)  SB3's TD3 likewise, one agent.
 
 ``--algorithm ddpg``: sles-jax's DDPG with the thesis's 64/128 networks against
 rejax's TD3 configured as close to DDPG as it allows (policy delay 1, no
@@ -20,12 +21,16 @@ Each anchor runs in a process of its own that does not import sles-jax (whose
 engine changes how JAX lowers random numbers and how many CPU devices it
 makes), so every code runs as its own users get it; sles-jax runs as a sweep
 places it (one CPU device per core; ``SLES_CPU_DEVICES=1`` for one).  Rates
-are agent-steps per second, compilation and learning starts excluded; SB3 is
+are agent-steps per second, compilation and learning starts excluded (rejax: the difference between a fresh
+run of twice the steps and one of the steps, so its fill of the memory without gradient steps is left out
+as our warm-up is); SB3 is
 one agent per process, one torch thread.  A column is '-' where its library is
 not installed.  ``--pipeline K`` adds our pipelined graph (``engine/pipeline.py``:
 the actors on one device, the learner on the other, exchanging every K steps)
 as a column of its own; ``--repeat N`` measures every cell N times, interleaved
-(one process per measurement), and prints each cell's median with its range.
+(one process per measurement), and prints each cell's median with its range.  ``--rejax-unrolled`` adds
+rejax with the unrolled Threefry lowering our engine gives the CPU (``engine/codegen.py``: a code-generation
+choice, not work left out), as a column of its own.
 """
 from __future__ import annotations
 
@@ -73,9 +78,15 @@ def sb3_rate(algorithm: str, steps: int) -> float:
     return steps / (time.perf_counter() - start)
 
 
-def rejax_rate(algorithm: str, agents: int, steps: int, profile: bool = False, num_envs: int = 1):
-    """rejax's env-steps/s (all agents, ``num_envs`` environments each, one critic update per vector step)."""
-    import jax
+def rejax_rate(algorithm: str, agents: int, steps: int, profile: bool = False, num_envs: int = 1,
+               unrolled: bool = False, buffer: int | None = None):
+    """rejax's env-steps/s (all agents, ``num_envs`` environments each, one critic update per vector step);
+    ``unrolled``: with the unrolled Threefry lowering our engine gives the CPU (``engine/codegen.py``);
+    ``buffer``: TD3's replay size (None: rejax's default, 131 072)."""
+    if unrolled:
+        from sles_jax.engine.codegen import unroll_threefry
+
+        unroll_threefry()
     from rejax import PPO, TD3
 
     s = SETTINGS[algorithm]
@@ -84,42 +95,59 @@ def rejax_rate(algorithm: str, agents: int, steps: int, profile: bool = False, n
 
         env, env_params = gymnax.make("CartPole-v1")
         steps = max(steps, 2 * s["rollout"] * num_envs)  # at least two rollouts
-        algo = PPO.create(env=env, env_params=env_params, num_envs=num_envs, num_steps=s["rollout"],
-                          num_epochs=s["epochs"], num_minibatches=s["minibatches"], total_timesteps=steps,
-                          eval_freq=steps, skip_initial_evaluation=True, learning_rate=2.5e-4, gamma=0.99,
-                          gae_lambda=0.95, clip_eps=0.2, ent_coef=0.01, vf_coef=0.5, max_grad_norm=0.5)
-        return _timed(algo.replace(eval_callback=lambda algo, ts, rng: ()), agents, steps, profile, num_envs)
+
+        def make(total):
+            return PPO.create(env=env, env_params=env_params, num_envs=num_envs, num_steps=s["rollout"],
+                              num_epochs=s["epochs"], num_minibatches=s["minibatches"], total_timesteps=total,
+                              eval_freq=total, skip_initial_evaluation=True, learning_rate=2.5e-4, gamma=0.99,
+                              gae_lambda=0.95, clip_eps=0.2, ent_coef=0.01, vf_coef=0.5, max_grad_norm=0.5)
+        return _timed(make, agents, steps, profile, num_envs)
     steps = max(steps, 200 * num_envs)  # at least as many vector steps as our timed chunk
-    algo = TD3.create(env="Pendulum-v1", policy_delay=s["policy_delay"], target_noise=s["target_noise"],
-                      target_noise_clip=s["noise_clip"], exploration_noise=s["noise"], batch_size=64,
-                      num_envs=num_envs, fill_buffer=64 * num_envs, buffer_size=max(2 * steps, 1024),
-                      learning_rate=1e-3, gamma=s["gamma"],
-                      polyak=1.0 - s["tau"], total_timesteps=steps, eval_freq=steps, skip_initial_evaluation=True,
-                      actor_kwargs={"activation": "relu"}, critic_kwargs={"activation": "relu"})
-    return _timed(algo.replace(eval_callback=lambda algo, ts, rng: ()), agents, steps, profile, num_envs)
+
+    size = {} if buffer is None else {"buffer_size": buffer}  # the same in both runs: its sampling is O(size)
+
+    def make(total):
+        return TD3.create(env="Pendulum-v1", policy_delay=s["policy_delay"], target_noise=s["target_noise"],
+                          target_noise_clip=s["noise_clip"], exploration_noise=s["noise"], batch_size=64,
+                          num_envs=num_envs, fill_buffer=64 * num_envs, **size, learning_rate=1e-3, gamma=s["gamma"], polyak=1.0 - s["tau"], total_timesteps=total,
+                          eval_freq=total, skip_initial_evaluation=True, actor_kwargs={"activation": "relu"},
+                          critic_kwargs={"activation": "relu"})
+    return _timed(make, agents, steps, profile, num_envs)
 
 
-def _timed(algo, agents: int, steps: int, profile: bool, num_envs: int):
+def _timed(make, agents: int, steps: int, profile: bool, num_envs: int, calls: int = 3):
     """A rejax program's env-steps/s (all agents), timed as ours is: over ``steps`` steps that all learn.
 
-    A fresh ``train`` spends its first ``fill_buffer`` steps filling the memory without a gradient step (at
-    64 environments a third of a 12 800-step run), so the timed call continues the state a first call left:
-    every one of its steps takes its updates, as every step of our timed chunks does."""
+    ``make(total)`` is the algorithm for a run of ``total`` env steps.  A fresh ``train`` spends its first
+    ``fill_buffer`` steps filling the memory with no gradient step (at 64 environments a third of a
+    12 800-step run), so the rate is that of the difference between a fresh run of ``2 x steps`` and one of
+    ``steps`` (each the median of ``calls`` calls, interleaved): both pay the start and the fill, the
+    difference is ``steps`` steps that all learn, on the code path rejax's users run (a vmapped fresh
+    ``train``; continuing a passed-in state would batch its step counter and turn its conds into selects)."""
     import jax
 
     keys = jax.random.split(jax.random.PRNGKey(0), agents)
-    state, _ = jax.jit(jax.vmap(algo.train))(keys)  # init, the fill and `steps` steps; compiles the first call
-    train = jax.jit(jax.vmap(lambda ts: algo.train(train_state=ts)[0])).lower(state).compile()
-    jax.block_until_ready(train(state))  # warm
-    start = time.perf_counter()
-    jax.block_until_ready(train(state))
-    rate = agents * steps / (time.perf_counter() - start)
+    programs = [jax.jit(jax.vmap(make(n).replace(eval_callback=lambda algo, ts, rng: ()).train)).lower(keys)
+                .compile() for n in (steps, 2 * steps)]
+    times = [[], []]
+    for program in programs:
+        jax.block_until_ready(program(keys))  # warm
+    for _ in range(calls):
+        for program, seconds in zip(programs, times):
+            start = time.perf_counter()
+            jax.block_until_ready(program(keys))
+            seconds.append(time.perf_counter() - start)
+    extra = statistics.median(times[1]) - statistics.median(times[0])
+    if extra <= 0:
+        raise RuntimeError(f"rejax's run of {2 * steps} steps was not slower than its run of {steps}: "
+                           "the machine too noisy to time it")
+    rate = agents * steps / extra
     if not profile:
         return rate
     from benchmarks.breakdown import profile_ops
 
-    op_s, ops = profile_ops(train, state)
-    return [rate, ops / (steps / num_envs), op_s / (agents * steps) * 1e6]
+    (short_s, short_ops), (long_s, long_ops) = (profile_ops(program, keys) for program in programs)
+    return [rate, (long_ops - short_ops) / (steps / num_envs), (long_s - short_s) / (agents * steps) * 1e6]
 
 
 def ours(algorithm: str, agents: int, profile: bool = False, actors: int = 1, pipeline: int = 0):
@@ -138,7 +166,8 @@ def ours(algorithm: str, agents: int, profile: bool = False, actors: int = 1, pi
     overrides = dict(hidden=s["hidden"], gamma=s["gamma"], tau=s["tau"], exploration="gauss", gauss_sigma=s["noise"],
                      actors=actors, pipeline=pipeline)
     if algorithm == "td3":
-        overrides.update(policy_delay=s["policy_delay"], target_noise=s["target_noise"], noise_clip=s["noise_clip"])
+        overrides.update(policy_delay=s["policy_delay"], target_noise=s["target_noise"], noise_clip=s["noise_clip"],
+                         critic_action_layer=0)  # rejax's critic takes the action with the observation
     rate = measure(algorithm, agents, steps=200, repeats=3, overrides=overrides)[0] * actors
     if not profile:
         return rate
@@ -175,6 +204,11 @@ def main() -> None:
                    help="also profile one call of each JAX program: ops (kernels on a GPU) per step, op time")
     p.add_argument("--pipeline", type=int, default=0, metavar="K",
                    help="also our pipelined graph, exchanging every K steps (a column of its own)")
+    p.add_argument("--rejax-unrolled", action="store_true",
+                   help="also rejax with the unrolled Threefry lowering our engine gives the CPU (a column of its own)")
+    p.add_argument("--rejax-buffer", type=int, metavar="N",
+                   help="rejax TD3's replay size (default: its own, 131 072; it samples without replacement over "
+                        "the whole memory, O(N) per minibatch -- ours samples O(batch))")
     p.add_argument("--repeat", type=int, default=1, metavar="N",
                    help="measure every cell N times, interleaved; print medians (ranges) and each round's ratios")
     p.add_argument("--only", help=argparse.SUPPRESS)  # one measurement, in the process this script starts
@@ -194,8 +228,11 @@ def main() -> None:
 
     a = args.algorithm
     sb3 = None if args.no_sb3 or a == "ppo" else in_process("sb3", a, args.steps)
-    print(f"{a}; device: {device_description()}\n")
+    memory = "" if a == "ppo" else f"; rejax's replay size {args.rejax_buffer or 131_072:,}" + (
+        "" if args.rejax_buffer else " (its default)")
+    print(f"{a}; device: {device_description()}{memory}\n")
     piped = [f"sles-jax {a} pipeline {args.pipeline}", "pipelined/rejax"] if args.pipeline else []
+    unrolled = [f"rejax {REJAX[a]}, unrolled Threefry", "sles/rejax unrolled"] if args.rejax_unrolled else []
     extra = ["ops/step sles", "ops/step rejax", "op us/env-step sles", "op us/env-step rejax"] if args.profile else []
     cadence = ("one update of 4 epochs x 4 minibatches per 128-step rollout" if a == "ppo" else
                "one gradient step per vector step")
@@ -203,27 +240,33 @@ def main() -> None:
           + (f"; each cell the median (range) of {args.repeat} interleaved rounds, a ratio the median of the "
              "rounds' own ratios" if args.repeat > 1 else "") + ".\n")
     columns = ["agents", "num_envs", f"sles-jax {a}", f"rejax {REJAX[a]}", f"SB3 {a.upper()} (1 thread, 1 agent)",
-               "sles/rejax", "sles/SB3", *piped, *extra]
+               "sles/rejax", "sles/SB3", *piped, *unrolled, *extra]
     print("| " + " | ".join(columns) + " |\n|" + "---:|" * len(columns))
     for agents, envs in ((n, e) for n in args.agents for e in args.num_envs):
         rounds, mine_ops, their_ops = [], [], []
         for _ in range(args.repeat):
             mine = in_process("ours", a, agents, args.profile, envs)
             pipe = in_process("ours", a, agents, False, envs, args.pipeline) if args.pipeline else None
-            theirs = in_process("rejax", a, agents, args.steps, args.profile, envs) or 0
+            theirs = in_process("rejax", a, agents, args.steps, args.profile, envs, False, args.rejax_buffer) or 0
+            fast = ((in_process("rejax", a, agents, args.steps, False, envs, True, args.rejax_buffer) or 0)
+                    if args.rejax_unrolled else None)
             (mine, *mine_ops), (theirs, *their_ops) = (x if isinstance(x, list) else [x] for x in (mine, theirs))
-            rounds.append((mine, pipe, theirs))
+            rounds.append((mine, pipe, theirs, fast))
         mine, theirs = (_median([r[i] for r in rounds]) for i in (0, 2))
         cells = [_cell(mine), _cell(theirs) if theirs[0] else "-", f"{sb3:,.0f}" if sb3 else "-",
                  _ratio(rounds, 0) if theirs[0] else "-", f"{mine[0] / sb3:,.0f}x" if sb3 else "-"]
         if args.pipeline:
             cells += [_cell(_median([r[1] for r in rounds])), _ratio(rounds, 1) if theirs[0] else "-"]
+        if args.rejax_unrolled:
+            fast = _median([r[3] for r in rounds])
+            cells += [_cell(fast) if fast[0] else "-", _ratio(rounds, 0, over=3) if fast[0] else "-"]
         if args.profile:
             cells += [f"{mine_ops[0]:.0f}", f"{their_ops[0]:.0f}" if their_ops else "-", f"{mine_ops[1]:.3f}",
                       f"{their_ops[1]:.3f}" if their_ops else "-"]
         print(f"| {agents} | {envs} | " + " | ".join(cells) + " |", flush=True)
         if args.repeat > 1:
-            print("  rounds (ours, " + ("pipelined, " if args.pipeline else "") + "rejax): "
+            print("  rounds (ours, " + ("pipelined, " if args.pipeline else "") + "rejax"
+                  + (", rejax unrolled" if args.rejax_unrolled else "") + "): "
                   + "; ".join(", ".join(f"{x:,.0f}" for x in r if x is not None) for r in rounds), flush=True)
 
 
@@ -238,9 +281,10 @@ def _cell(rate: tuple) -> str:
     return f"{median:,.0f}" if low == high else f"{median:,.0f} ({low:,.0f}-{high:,.0f})"
 
 
-def _ratio(rounds: list, which: int) -> str:
-    """Ours (``which`` 0) or pipelined (1) over rejax: the median of the rounds' ratios, with their range."""
-    ratios = [r[which] / r[2] for r in rounds]
+def _ratio(rounds: list, which: int, over: int = 2) -> str:
+    """Ours (``which`` 0) or pipelined (1) over rejax (``over`` 2; 3: rejax unrolled): the median of the
+    rounds' ratios, with their range."""
+    ratios = [r[which] / r[over] for r in rounds]
     if len(ratios) == 1:
         return f"{ratios[0]:.2f}x"
     median, low, high = _median(ratios)

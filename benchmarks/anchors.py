@@ -150,6 +150,17 @@ def _timed(make, agents: int, steps: int, profile: bool, num_envs: int, calls: i
     return [rate, (long_ops - short_ops) / (steps / num_envs), (long_s - short_s) / (agents * steps) * 1e6]
 
 
+def our_settings(algorithm: str, actors: int, pipeline: int = 0) -> dict:
+    """Our config overrides for ``algorithm`` (td3 or ddpg) with ``SETTINGS``' values, as compared here."""
+    s = SETTINGS[algorithm]
+    overrides = dict(hidden=s["hidden"], gamma=s["gamma"], tau=s["tau"], exploration="gauss", gauss_sigma=s["noise"],
+                     actors=actors, pipeline=pipeline)
+    if algorithm == "td3":
+        overrides.update(policy_delay=s["policy_delay"], target_noise=s["target_noise"], noise_clip=s["noise_clip"],
+                         critic_action_layer=0)  # rejax's critic takes the action with the observation
+    return overrides
+
+
 def ours(algorithm: str, agents: int, profile: bool = False, actors: int = 1, pipeline: int = 0):
     """Our env-steps/s (all agents, ``actors`` environments each, one gradient step per vector step;
     ``pipeline`` K: actors and learner on two devices)."""
@@ -163,11 +174,7 @@ def ours(algorithm: str, agents: int, profile: bool = False, actors: int = 1, pi
     s = SETTINGS[algorithm]
     if algorithm == "ppo":  # its defaults; timed over two rollouts
         return measure(algorithm, agents, steps=2 * s["rollout"], repeats=3, overrides=dict(actors=actors))[0] * actors
-    overrides = dict(hidden=s["hidden"], gamma=s["gamma"], tau=s["tau"], exploration="gauss", gauss_sigma=s["noise"],
-                     actors=actors, pipeline=pipeline)
-    if algorithm == "td3":
-        overrides.update(policy_delay=s["policy_delay"], target_noise=s["target_noise"], noise_clip=s["noise_clip"],
-                         critic_action_layer=0)  # rejax's critic takes the action with the observation
+    overrides = our_settings(algorithm, actors, pipeline)
     rate = measure(algorithm, agents, steps=200, repeats=3, overrides=overrides)[0] * actors
     if not profile:
         return rate

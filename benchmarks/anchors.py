@@ -4,6 +4,7 @@
     python benchmarks/anchors.py --algorithm td3 --agents 1 64 --steps 2000
     python benchmarks/anchors.py --algorithm ddpg --agents 1 64 1024
     python benchmarks/anchors.py --algorithm td3 --agents 1 --num-envs 64 --no-sb3 --pipeline 8 --repeat 5
+    python benchmarks/anchors.py --algorithm td3 --agents 1 --num-envs 64 --no-sb3 --rejax-buffer 64000 --repeat 5
 
 ``--algorithm td3`` (like for like): sles-jax's TD3 and rejax's TD3 with the
 same settings -- hidden 64/64 ReLU (rejax's fixed sizes), two critics, policy
@@ -21,16 +22,24 @@ Each anchor runs in a process of its own that does not import sles-jax (whose
 engine changes how JAX lowers random numbers and how many CPU devices it
 makes), so every code runs as its own users get it; sles-jax runs as a sweep
 places it (one CPU device per core; ``SLES_CPU_DEVICES=1`` for one).  Rates
-are agent-steps per second, compilation and learning starts excluded (rejax: the difference between a fresh
-run of twice the steps and one of the steps, so its fill of the memory without gradient steps is left out
-as our warm-up is); SB3 is
-one agent per process, one torch thread.  A column is '-' where its library is
-not installed.  ``--pipeline K`` adds our pipelined graph (``engine/pipeline.py``:
-the actors on one device, the learner on the other, exchanging every K steps)
-as a column of its own; ``--repeat N`` measures every cell N times, interleaved
-(one process per measurement), and prints each cell's median with its range.  ``--rejax-unrolled`` adds
-rejax with the unrolled Threefry lowering our engine gives the CPU (``engine/codegen.py``: a code-generation
-choice, not work left out), as a column of its own.
+are agent-steps per second, compilation and learning starts excluded (rejax:
+the difference between a fresh run of twice the steps and one of the steps, so
+its fill of the memory without gradient steps is left out as our warm-up is);
+SB3 is one agent per process, one torch thread.  A column is '-' where its
+library is not installed.
+
+rejax TD3 draws each minibatch without replacement over its whole memory
+(O(memory size)); ours draws with replacement (O(batch)).  Its memory is its
+default (131 072 transitions) unless ``--rejax-buffer N``; ours is sized by the
+benchmark's episodes (64 000 slots at 64 actors; ``benchmarks/replay_size.py``
+shows our rate against that size).
+
+``--pipeline K`` adds our pipelined graph (``engine/pipeline.py``: the actors
+on one device, the learner on the other, exchanging every K steps) as a column
+of its own; ``--rejax-unrolled`` adds rejax with the unrolled Threefry lowering
+our engine gives the CPU (``engine/codegen.py``: a code-generation choice, not
+work left out); ``--repeat N`` measures every cell N times, interleaved (one
+process per measurement), and prints each cell's median with its range.
 """
 from __future__ import annotations
 
@@ -109,8 +118,9 @@ def rejax_rate(algorithm: str, agents: int, steps: int, profile: bool = False, n
     def make(total):
         return TD3.create(env="Pendulum-v1", policy_delay=s["policy_delay"], target_noise=s["target_noise"],
                           target_noise_clip=s["noise_clip"], exploration_noise=s["noise"], batch_size=64,
-                          num_envs=num_envs, fill_buffer=64 * num_envs, **size, learning_rate=1e-3, gamma=s["gamma"], polyak=1.0 - s["tau"], total_timesteps=total,
-                          eval_freq=total, skip_initial_evaluation=True, actor_kwargs={"activation": "relu"},
+                          num_envs=num_envs, fill_buffer=64 * num_envs, **size, learning_rate=1e-3,
+                          gamma=s["gamma"], polyak=1.0 - s["tau"], total_timesteps=total, eval_freq=total,
+                          skip_initial_evaluation=True, actor_kwargs={"activation": "relu"},
                           critic_kwargs={"activation": "relu"})
     return _timed(make, agents, steps, profile, num_envs)
 

@@ -241,6 +241,8 @@ def main() -> None:
         return
     if args.profile and args.repeat > 1:
         p.error("--profile measures once: leave out --repeat")
+    if args.rejax_buffer is not None and args.rejax_buffer < 64:
+        p.error(f"invalid --rejax-buffer {args.rejax_buffer}: must hold a batch (>= 64)")
     from sles_jax.engine.results import device_description
 
     a = args.algorithm

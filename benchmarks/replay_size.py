@@ -27,10 +27,13 @@ def main() -> None:
     codegen.configure()  # as a sweep runs
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--actors", type=int, default=64)
-    p.add_argument("--slots", type=int, nargs="+", default=[64_000, 499_968],
-                   help="memory sizes (at most the capacity field's 500 000)")
+    p.add_argument("--slots", type=int, nargs="+", default=[64_000, 499_968], help="memory sizes, each >= 64")
     p.add_argument("--rounds", type=int, default=3)
     args = p.parse_args()
+    for value, name, least in [(args.actors, "--actors", 1), (args.rounds, "--rounds", 1),
+                               *((n, "--slots", 64) for n in args.slots)]:
+        if value < least:
+            p.error(f"invalid {name} {value}: must be >= {least}")
     steps, graphs = 200, []
     for slots in args.slots:
         episodes = -(-slots // (steps * args.actors)) + 1  # enough episodes that the memory is `slots` long

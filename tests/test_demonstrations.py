@@ -68,8 +68,9 @@ def test_behaviour_cloning_counts_the_demonstrations_only():
 def test_demonstrations_enter_the_replay_memory_and_teach_the_real_rover_to_dock():
     """The real rover, rover_docking's curriculum and reward, table 4.1's OU noise, a tiny learner (64/64, 60
     episodes of 150 steps; at 40 an AVX2 EPYC's rounding left it 8 docked tests, not 10); three agents
-    without demonstrations, three with ``demo_prob`` 0.5 and ``bc_weight`` 25.  About half the latter's episodes are expert-driven (the ``demo`` metric; 180 episodes, binomial sd
-    0.037), marked so in the replay memory, and most of those dock within the 150 steps (the expert docks through OU
+    without demonstrations, three with ``demo_prob`` 0.5 and ``bc_weight`` 25.  About half the latter's
+    episodes are expert-driven (the ``demo`` metric; 180 episodes, binomial sd 0.037), marked so in the replay
+    memory, and most of those dock within the 150 steps (the expert docks through OU
     noise from 95 % of even the thesis's starts in 500, ``benchmarks/rover_probes.py explore``; OU noise alone
     from 10 % of the curriculum's; the replay memory, in step order, charges in the episode).  The memory keeps the expert's own action beside the executed, noisy one: the
     parked expert's (0, 0) while charging.  Then the greedy tests (20 per agent, from the thesis's starts):

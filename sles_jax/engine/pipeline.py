@@ -97,7 +97,7 @@ def step_keys(agent: train.AgentState, k: int):
     """The next ``k`` steps' keys (``train.STEP_KEYS``, a leading axis of ``k``) and the agent's key after them,
     as ``k`` calls of :func:`train.live_step` split them."""
     def one(key, _):
-        key, *stage = jax.random.split(key, len(train.STEP_KEYS))
+        key, stage = train.step_split(key)
         return key, jnp.stack(stage)
     return jax.lax.scan(one, agent.key, None, length=k)
 
@@ -176,17 +176,10 @@ def owned(agents: train.AgentState) -> train.AgentState:
 def make_chunk(loop: train.Loop, mesh: Mesh):
     """``chunk(carry, hparams)`` as :func:`train.make_train` gives it, each agent pipelined over ``mesh``'s
     ``stage`` axis (its agents over ``agents``)."""
-    static = loop.static
 
     def local(carry: train.Carry, hparams):
         role = jax.lax.axis_index("stage")
-
-        def one_episode(carry: train.Carry, _):
-            agents, metrics = jax.vmap(lambda a, hp: episode(loop, a, hp, carry.episode, role))(carry.agents,
-                                                                                                hparams)
-            return train.Carry(agents, carry.episode + 1), metrics
-
-        out = jax.lax.scan(one_episode, carry, None, length=static.chunk_episodes)
+        out = train.chunk_of(loop, lambda loop, a, hp, number: episode(loop, a, hp, number, role))(carry, hparams)
         return jax.tree.map(lambda x: x[None], out)  # a leading stage axis: each device's own
 
     def chunk(carry: train.Carry, hparams):

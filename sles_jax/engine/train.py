@@ -559,11 +559,17 @@ def actors_step(loop: Loop, agent: AgentState, hp, t, k_act, k_env, k_reset):
     return moved, items, stepped.reward
 
 
+def step_split(key):
+    """A step's split of the agent's key: ``(the agent's next key, (act, env, reset, learn keys))``."""
+    key, *stages = jax.random.split(key, len(STEP_KEYS))
+    return key, tuple(stages)
+
+
 def live_step(loop: Loop, agent: AgentState, hp, t):
     """One step of a live agent: the actors' step (:func:`actors_step`), their transitions stored, the
     learner's learning step."""
     with jax.named_scope("keys"):
-        key, k_act, k_env, k_reset, k_learn = jax.random.split(agent.key, len(STEP_KEYS))
+        key, (k_act, k_env, k_reset, k_learn) = step_split(agent.key)
     moved, items, r = actors_step(loop, agent, hp, t, k_act, k_env, k_reset)
     replay_state = store(loop, agent.replay, items, hp)
     learner_state, replay_state, loss = learn(loop, moved, replay_state, k_learn, hp, t)
@@ -746,6 +752,18 @@ def run_episode(loop: Loop, agent: AgentState, hp, episode):
     return finish_episode(loop, agent, hp, episode, rewards, losses)
 
 
+def chunk_of(loop: Loop, episode_fn):
+    """``chunk(carry, hparams)``: ``chunk_episodes`` training episodes of every agent (vmapped), each
+    ``episode_fn(loop, agent, hp, episode)`` -> ``(agent, metrics)``."""
+    def chunk(carry: Carry, hparams):
+        def one_episode(carry: Carry, _):
+            agents, metrics = jax.vmap(lambda a, hp: episode_fn(loop, a, hp, carry.episode))(carry.agents, hparams)
+            return Carry(agents, carry.episode + 1), metrics
+
+        return jax.lax.scan(one_episode, carry, None, length=loop.static.chunk_episodes)
+    return chunk
+
+
 def make_train(static: Static, mesh=None) -> Train:
     """The graph of ``static``: its agents' init and chunk, vmapped over agents and jitted.  With ``pipeline``
     the chunk runs each agent's actors and learner on two devices (``engine/pipeline.py``) over ``mesh``'s
@@ -755,14 +773,9 @@ def make_train(static: Static, mesh=None) -> Train:
     def init(hparams, keys) -> Carry:
         return Carry(jax.vmap(lambda hp, k: init_agent(loop, hp, k))(hparams, keys), jnp.int32(0))
 
-    def chunk(carry: Carry, hparams):
-        def one_episode(carry: Carry, _):
-            agents, metrics = jax.vmap(lambda a, hp: run_episode(loop, a, hp, carry.episode))(carry.agents, hparams)
-            return Carry(agents, carry.episode + 1), metrics
-
-        return jax.lax.scan(one_episode, carry, None, length=static.chunk_episodes)
-
-    if static.pipeline:
+    if not static.pipeline:
+        chunk = chunk_of(loop, run_episode)
+    else:
         from sles_jax.engine import pipeline  # it builds on this module's stages
 
         if static.pipeline * static.actors > static.memory_slots:  # a block's writes would overlap themselves

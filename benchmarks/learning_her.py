@@ -148,7 +148,7 @@ def search(n: int, episodes: int, search_seeds: int, seeds: int, overrides: dict
                    episodes, settings[order[0]])
 
 
-def main() -> None:
+def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--n", type=int, default=50)
     p.add_argument("--episodes", type=int, default=60000)
@@ -158,7 +158,7 @@ def main() -> None:
     p.add_argument("--search", action="store_true", help="select a setting from SEARCH first, then check it")
     p.add_argument("--search-seeds", type=int, default=2)
     p.add_argument("--out", default=None)
-    args = p.parse_args()
+    args = p.parse_args(argv)
     try:
         if args.n < 1:
             raise ConfigError(f"invalid --n {args.n}: must be >= 1")

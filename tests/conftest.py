@@ -39,14 +39,16 @@ settings.register_profile("suite", deadline=None)
 settings.load_profile("suite")
 
 
+@pytest.hookimpl(tryfirst=True)  # before ``-m`` deselects
 def pytest_collection_modifyitems(items):
-    """Tests on the session's trained agents are slow (the fixture trains them: about 45 s on 2 cores).
+    """Tests on the session's trained agents are slow (the fixture trains them: about 45 s on 2 cores), and so
+    is every test of the full tier (``full`` is a part of ``slow``: the quick loop ``-m "not slow"`` skips it).
 
     The suite runs on two pytest-xdist workers (pyproject's addopts); tests that share one of our module- or
     session-scoped fixtures (trained agents, a reference run) go to one worker, so it is built once.
     """
     for item in items:
-        if "trained" in getattr(item, "fixturenames", ()):
+        if "trained" in getattr(item, "fixturenames", ()) or item.get_closest_marker("full"):
             item.add_marker(pytest.mark.slow)
         info = getattr(item, "_fixtureinfo", None)
         shared = sorted({d.func.__module__ for defs in (info.name2fixturedefs.values() if info else ())
@@ -54,29 +56,48 @@ def pytest_collection_modifyitems(items):
                          and d.func.__module__.split(".")[-1].startswith(("test_", "conftest"))})
         if shared:
             item.add_marker(pytest.mark.xdist_group("+".join(shared)))
+    # The longest work first, so no worker starts a long serial chain while the other runs out of work: the
+    # groups of a shared fixture (each one worker's), then the other slow tests, then the quick ones
+    # (pytest-xdist hands out work in this order; the sort is stable, so a module's group stays together).
+    items.sort(key=lambda item: 0 if item.get_closest_marker("xdist_group") else
+               1 if item.get_closest_marker("slow") else 2)
 
 
 BIPOLAR = {"input_scale": 2.0, "input_shift": -1.0}  # bits as -1/+1: export must fold this map into layer 1
 
 
+class Trained:
+    """Small trained agents of every learner/environment pairing: ``trained[name] -> (run_dir, agent index)``.
+
+    Each environment's sweep trains when one of its agents is first asked for (the default tier asks for the
+    bit-flip agents only; the pendulum's are the full tier's)."""
+
+    SWEEPS = {
+        "pend": ({"env": "pendulum", "max_torque": 2.0, "episodes": 4, "steps_per_episode": 50, "eval_every": 4,
+                  "warmup_steps": 32, "hidden": (32, 32)},
+                 {"ddpg_pendulum": {"algorithm": "ddpg"}, "dqn_pendulum": {"algorithm": "dqn"},
+                  "ppo_pendulum": {"algorithm": "ppo", "norm_obs": True, "rollout_steps": 25, "actors": 4}}),  # clips
+        "bits": ({"env": "bitflip", "n": 6, "n_max": 8, "episodes": 4, "steps_per_episode": 50, "warmup_steps": 32,
+                  "hidden": (32, 32)},
+                 {"ddqn_bitflip": {"algorithm": "ddqn"}, "ddpg_bitflip": {"algorithm": "ddpg", **BIPOLAR},
+                  "her_bitflip": {"algorithm": "ddqn", "hindsight": "her"},
+                  "her_bitflip_bipolar": {"algorithm": "ddqn", "hindsight": "her", **BIPOLAR}}),
+    }
+
+    def __init__(self, root):
+        self.root, self.runs = root, {}
+
+    def __getitem__(self, name):
+        from sles_jax import Grid, run_sweep
+
+        sweep = next(s for s, (_, agents) in self.SWEEPS.items() if name in agents)
+        base, agents = self.SWEEPS[sweep]
+        if sweep not in self.runs:
+            grid = Grid(name=sweep, description="", base=base, axes={"method": list(agents.values())}, seeds=1)
+            self.runs[sweep] = run_sweep(grid, out=self.root / sweep, progress=False, checkpoint_every=None).run_dir
+        return self.runs[sweep], list(agents).index(name)
+
+
 @pytest.fixture(scope="session")
 def trained(tmp_path_factory):
-    """Small trained agents of every learner/environment pairing: name -> (run_dir, agent index)."""
-    from sles_jax import Grid, run_sweep
-
-    root = tmp_path_factory.mktemp("trained")
-    pend = run_sweep(Grid(name="pend", description="", base={
-        "env": "pendulum", "max_torque": 2.0, "episodes": 4, "steps_per_episode": 50, "eval_every": 4,
-        "warmup_steps": 32, "hidden": (32, 32)}, axes={"method": [
-            {"algorithm": "ddpg"}, {"algorithm": "dqn"},
-            {"algorithm": "ppo", "norm_obs": True, "rollout_steps": 25, "actors": 4}]}, seeds=1),  # clips inputs
-        out=root / "pend", progress=False, checkpoint_every=None)
-    bits = run_sweep(Grid(name="bits", description="", base={
-        "env": "bitflip", "n": 6, "n_max": 8, "episodes": 4, "steps_per_episode": 50, "warmup_steps": 32,
-        "hidden": (32, 32)}, axes={"method": [{"algorithm": "ddqn"}, {"algorithm": "ddpg", **BIPOLAR},
-                                              {"algorithm": "ddqn", "hindsight": "her"},
-                                              {"algorithm": "ddqn", "hindsight": "her", **BIPOLAR}]}, seeds=1),
-        out=root / "bits", progress=False, checkpoint_every=None)
-    return {"ddpg_pendulum": (pend.run_dir, 0), "dqn_pendulum": (pend.run_dir, 1), "ppo_pendulum": (pend.run_dir, 2),
-            "ddqn_bitflip": (bits.run_dir, 0), "ddpg_bitflip": (bits.run_dir, 1), "her_bitflip": (bits.run_dir, 2),
-            "her_bitflip_bipolar": (bits.run_dir, 3)}
+    return Trained(tmp_path_factory.mktemp("trained"))

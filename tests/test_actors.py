@@ -85,6 +85,7 @@ def test_a_step_of_e_actors_enters_prioritized_replay_at_the_largest_priority():
     np.testing.assert_array_equal(np.asarray(state.ring.data.obs[:4, 0]), [0, 1, 2, 3])
 
 
+@pytest.mark.full
 def test_updates_per_step_takes_that_many_gradient_steps_per_agent():
     """Two agents in one graph, 1 and 3 gradient steps per learning step: after 12 steps with warm-up 4 (8
     learning steps), their Adam step counts are 8 and 24."""
@@ -133,6 +134,7 @@ def test_the_memory_estimate_counts_the_actors():
     assert eight.other_state > one.other_state and eight.working > one.working
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_demonstrations_drive_some_of_an_agents_actors():
     """demo_prob 0.5 over 16 actors: the expert drives about half of them (each actor's own draw), and their
@@ -146,6 +148,7 @@ def test_demonstrations_drive_some_of_an_agents_actors():
     np.testing.assert_array_equal(ring.data.demo.reshape(10, 16), np.broadcast_to(demo, (10, 16)))
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_a_search_with_actors_copies_learners_and_keeps_every_actors_environment(tmp_path):
     from sles_jax import Grid, LogUniform, Space, run_search

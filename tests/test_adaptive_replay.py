@@ -86,6 +86,7 @@ def numpy_q(params, x):
     return x
 
 
+@pytest.mark.full
 def test_in_the_loop_the_size_follows_the_oldest_td_errors_and_never_exceeds_its_slots():
     """DQN on 4 bits, one episode a call: each check's mean |TD| equals a NumPy Q-network's on the oldest held
     slots (y = r + gamma (1 - terminal) max Q(s')), the limit moves by the rule, held <= limit <= slots."""

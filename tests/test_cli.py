@@ -166,11 +166,22 @@ def test_list_and_help_from_another_directory(tmp_path):
     (["--search", "--search-seeds", "0"], "invalid --search-seeds 0: must be >= 1"),
     (["--search", "--seeds", "0"], "invalid --seeds 0: must be >= 1"),
 ])
+def test_learning_her_bad_input_is_one_line_exit_2(args, needle, tmp_path, capsys):
+    """In this process (the checks come before any training); the script as a script: the test below."""
+    from benchmarks import learning_her
+
+    with pytest.raises(SystemExit) as exited:
+        learning_her.main([*args, "--out", str(tmp_path / "run")])
+    assert exited.value.code == 2
+    assert_one_line_error(capsys.readouterr().err, needle)
+    assert not (tmp_path / "run").exists()
+
+
 @pytest.mark.slow
-def test_learning_her_bad_input_is_one_line_exit_2(args, needle, tmp_path):
+def test_learning_her_as_a_script_exits_2_in_one_line(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT), "JAX_PLATFORMS": "cpu"}
-    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "learning_her.py"), *args, "--out",
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "learning_her.py"), "--n", "0", "--out",
                            str(tmp_path / "run")], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
-    assert proc.stderr.count("\n") == 1 and proc.stderr.startswith("error: ") and needle in proc.stderr, proc.stderr
+    assert_one_line_error(proc.stderr, "invalid --n 0: must be >= 1")
     assert not (tmp_path / "run").exists()

@@ -41,7 +41,7 @@ def test_the_engine_unrolls_threefry_with_bit_identical_draws_and_makes_a_device
     assert draws("engine")[1] == f"False {len(os.sched_getaffinity(0))}"  # default: one per core
 
 
-@pytest.mark.parametrize("bad", ["0", "two", "-1"])
+@pytest.mark.parametrize("bad", ["0", pytest.param("two", marks=pytest.mark.full), pytest.param("-1", marks=pytest.mark.full)])
 def test_a_bad_cpu_device_count_is_one_line(bad):
     out = subprocess.run([sys.executable, "-m", "sles_jax.sweep", "--grid", "batch_sizes"], capture_output=True,
                          text=True, timeout=120, cwd=ROOT,
@@ -192,6 +192,7 @@ def test_the_engine_asks_for_deterministic_gpu_ops_unless_opted_out(choice, flag
 
 
 @pytest.mark.slow
+@pytest.mark.full  # the choice itself: test_the_engine_asks_for_deterministic_gpu_ops_unless_opted_out
 @pytest.mark.parametrize("fast", [False, True])
 def test_config_json_records_the_determinism_and_a_resume_keeps_it(tmp_path, fast):
     import json

@@ -27,6 +27,11 @@ CASES = {
 }
 
 
+def cases(full=(), without=()):
+    """CASES as parameters, those in ``full`` in the full tier (the rover's and Brax's cost the most to compile)."""
+    return [pytest.param(e, marks=pytest.mark.full) if e in full else e for e in CASES if e not in without]
+
+
 def test_every_registered_environment_has_a_case():
     assert set(envs_mjx.ENVS) <= set(CASES)
     assert {name.partition(":")[0] for name in CASES if ":" in name} >= {"gymnax", "brax"}
@@ -39,7 +44,7 @@ def static_and_hp(env: str, **extra):
     return static, resolved[0]
 
 
-@pytest.mark.parametrize("env", CASES)
+@pytest.mark.parametrize("env", cases(full=("brax:inverted_pendulum",)))
 def test_environment_follows_the_contract(env):
     module = envs_mjx.get(env)
     assert isinstance(module, EnvironmentModule)
@@ -88,7 +93,8 @@ def test_environment_follows_the_contract(env):
     np.testing.assert_array_equal(np.asarray(again[1][0]), np.asarray(obs))  # same key, same rollout
 
 
-@pytest.mark.parametrize("env", [e for e in CASES if e not in ("gymnax:Pendulum-v1", "brax:inverted_pendulum")])
+@pytest.mark.parametrize("env", cases(full=("rover", "gymnax:CartPole-v1", "bitflip"),
+                                        without=("gymnax:Pendulum-v1", "brax:inverted_pendulum")))
 def test_environment_trains_in_the_loop(env):  # the adapters' learning: test_gymnax_learning.py, RESULTS.md
     static, cfg = static_and_hp(env)
     train = make_train(static)
@@ -123,7 +129,7 @@ def test_terminal_state_restarts_the_task_within_the_episode():
     assert set(np.flatnonzero(data.reward[:size] == 1.0)) == set(terminal)
 
 
-@pytest.mark.parametrize("env", CASES)
+@pytest.mark.parametrize("env", cases(full=("rover",)))
 def test_optional_environment_hooks_keep_their_contract(env):
     """Each optional hook an environment has (``ENV_HOOKS``) answers as declared; without it, what stands in."""
     module = envs_mjx.get(env)

@@ -63,6 +63,7 @@ def test_help_and_list_show_each_learners_defaults(capsys):
     assert "tau=0.005" in td3 and "hidden=400,300" in td3 and "exploration=gauss" in td3
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_config_json_records_the_values_each_agent_ran_with(tmp_path):
     out = tmp_path / "run"

@@ -64,6 +64,7 @@ def test_behaviour_cloning_counts_the_demonstrations_only():
     np.testing.assert_allclose(float(got), 3.25 / 3, rtol=1e-6)
 
 
+@pytest.mark.full
 @pytest.mark.slow  # one small training graph (~25 s on the 2 cores)
 def test_demonstrations_enter_the_replay_memory_and_teach_the_real_rover_to_dock():
     """The real rover, rover_docking's curriculum and reward, table 4.1's OU noise, a tiny learner (64/64, 60

@@ -44,6 +44,7 @@ def summary(run_dir: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_pbt_across_two_processes_exchanges_what_one_process_would(tmp_path):
     """The population's exchange is a collective over the global agent axis: the lineage (every copy and
@@ -70,6 +71,7 @@ def test_pbt_across_two_processes_exchanges_what_one_process_would(tmp_path):
         [{k: v for k, v in r.items() if k not in timing} for r in two]
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_two_processes_stop_together_resume_and_give_what_one_process_gives(tmp_path):
     """2 processes x 1 CPU device (process 0 told by the flags, process 1 by the environment variables: both
@@ -110,22 +112,23 @@ def test_two_processes_stop_together_resume_and_give_what_one_process_gives(tmp_
 
 
 @pytest.mark.slow
-def test_four_processes_give_what_one_process_of_four_devices_gives(tmp_path):
-    """4 processes x 1 CPU device against 1 process x 4 devices: one agent per device either way, so the same
-    program per agent; returns and flags exactly, losses within 1e-5; process 0 alone writes the results."""
+@pytest.mark.parametrize("count", [2, pytest.param(4, marks=pytest.mark.full)])
+def test_n_processes_give_what_one_process_of_n_devices_gives(tmp_path, count):
+    """N processes x 1 CPU device against 1 process x N devices: as many agents per device either way, so the
+    same program per agent; returns and flags exactly, losses within 1e-5; process 0 alone writes the results."""
     port = free_port()
-    procs = [launch([*SMALL, "--out", str(tmp_path / "one")], devices=4)] + [
-        launch([*SMALL, "--out", str(tmp_path / "four"), "--distributed", "--coordinator", f"127.0.0.1:{port}",
-                "--num-processes", "4", "--process-id", str(i)], devices=1) for i in range(4)]
+    procs = [launch([*SMALL, "--out", str(tmp_path / "one")], devices=count)] + [
+        launch([*SMALL, "--out", str(tmp_path / "many"), "--distributed", "--coordinator", f"127.0.0.1:{port}",
+                "--num-processes", str(count), "--process-id", str(i)], devices=1) for i in range(count)]
     for p in procs:
         assert p.wait(timeout=300) == 0, p.stderr.read()
-    one, four = summary(tmp_path / "one"), summary(tmp_path / "four")
+    one, four = summary(tmp_path / "one"), summary(tmp_path / "many")
     assert len(one) == len(four) == 4
     for a, b in zip(one, four):
         for key in ("seed", "final_return", "best_return", "final_solved", "train_return", "status"):
             assert a[key] == b[key], (key, a, b)
         np.testing.assert_allclose(float(a["loss"]), float(b["loss"]), rtol=1e-5)
-    assert json.loads((tmp_path / "four" / "config.json").read_text())["processes"] == 4
+    assert json.loads((tmp_path / "many" / "config.json").read_text())["processes"] == count
 
 
 def killed_mid_run(run: Path, count: int, killed: int):
@@ -142,6 +145,7 @@ def killed_mid_run(run: Path, count: int, killed: int):
     return procs, time.monotonic()
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_process_0_killed_mid_run_stops_the_other_at_once(tmp_path):
     """Process 0 hosts JAX's coordination service: killed, the other process's watch sees its connection
@@ -158,6 +162,7 @@ def test_process_0_killed_mid_run_stops_the_other_at_once(tmp_path):
     procs[0].wait(timeout=10)
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_a_process_killed_mid_run_stops_the_others_in_one_line_and_keeps_the_checkpoint(tmp_path):
     """3 processes x 1 device; SIGKILL to process 2 mid-run (no goodbye, no atexit): process 0 sees its watch
@@ -177,6 +182,7 @@ def test_a_process_killed_mid_run_stops_the_others_in_one_line_and_keeps_the_che
     assert saved(run) and not (run / "summary.csv").exists()
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_a_process_whose_partners_never_come_gets_a_one_line_error(tmp_path):
     p = launch([*SMALL, "--out", str(tmp_path / "alone"), "--distributed", "--coordinator",
@@ -221,6 +227,7 @@ SLICED_AXES = {"method": [{"algorithm": "ddqn", "episodes": 2}, {"algorithm": "d
                "batch_size": [8, 16]}  # two graphs, 8 agents: slices of 2, 3, 3 cut through both
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_slices_merged_equal_the_whole_run(tmp_path):
     from sles_jax import Grid, run_sweep

@@ -27,8 +27,8 @@ int main(void) {
     }
 }
 """
-AGENTS = ["ddpg_pendulum", "dqn_pendulum", "ppo_pendulum", "ddqn_bitflip", "ddpg_bitflip", "her_bitflip",
-          "her_bitflip_bipolar"]
+AGENTS = [pytest.param(name, marks=pytest.mark.full) for name in ("ddpg_pendulum", "dqn_pendulum", "ppo_pendulum")] + [
+    "ddqn_bitflip", "ddpg_bitflip", "her_bitflip", "her_bitflip_bipolar"]  # the pendulum's agents: the full tier
 
 
 def states(run_dir, index, count=500, seed=0):

@@ -107,6 +107,7 @@ def test_figures_best_on_an_ou_study_says_so_in_one_line(ou_run, capsys):
     one_line_error(capsys, ["--best", str(ou_run)], "is a ou_study run: table 3.3 needs bit-flip or pendulum")
 
 
+@pytest.mark.full  # the plain run's case above stays
 def test_figures_on_an_interrupted_protocol_run_says_so_in_one_line(tmp_path, capsys):
     grid = Grid(name="proto", description="", base={"env": "bitflip", "episodes": 2, "steps_per_episode": 8,
                                                     "hidden": (8, 8), "warmup_steps": 4, "n_max": 2,

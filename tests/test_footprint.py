@@ -84,6 +84,7 @@ def test_on_policy_learners_count_their_rollout(algorithm):
         fp["bytes_optimizer"] < fp["bytes_networks_float32"])
 
 
+@pytest.mark.full  # the footprint by hand: the tests above
 def test_a_sweep_records_the_footprint_in_its_summary(tmp_path):
     from sles_jax import Grid, run_sweep
 

@@ -57,6 +57,7 @@ def test_fused_graphs_equal_separate_graphs_bitwise():
         assert len(metrics[g]) == len(alone[g][1]) and all(same(a, b) for a, b in zip(metrics[g], alone[g][1]))
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_every_named_grid_fuses_into_one_executable_on_an_80_gib_card(monkeypatch):
     """The thesis's grids at full size: their graphs fit one 80 GiB accelerator together, so each runs as one

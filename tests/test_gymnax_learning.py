@@ -16,6 +16,7 @@ from benchmarks.learning_gymnax import gym_returns  # noqa: E402
 from sles_jax import Grid, load_policy, run_sweep  # noqa: E402
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_ddqn_learns_gymnax_cartpole_judged_in_gymnasium(tmp_path):
     res = run_sweep(Grid(name="cartpole", description="", base={

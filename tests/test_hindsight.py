@@ -88,6 +88,7 @@ def test_goal_inputs_by_method_and_hergd_discovery():
     np.testing.assert_array_equal(out.goal[:, 0], -7.0)
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_hergd_discovers_the_goal_in_training(tmp_path):
     """The training loop flips ``discovered`` once the agent reaches the target (tiny n: found quickly)."""
@@ -106,6 +107,7 @@ def test_hergd_discovers_the_goal_in_training(tmp_path):
     assert never.curves["goal_discovered"].tolist() == [False]
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_her_learns_random_goals_where_the_same_agent_without_relabelling_does_not(tmp_path):
     """The learning check of ``benchmarks/learning_her.py`` at CI size: 12 random bits, 1 000 episodes.
@@ -198,6 +200,7 @@ def test_blocks_of_copies_wrap_where_the_slots_end(prioritized):
         np.testing.assert_allclose(float(sumtree.total(state.trees)), capacity)
 
 
+@pytest.mark.full
 def test_store_time_hergd_over_pprop_writes_k_copies_per_episode_in_the_loop():
     """Two training episodes of HERGD(PPROP) with her_store_k = 4: the memory holds each step five times, the
     copies' goals are achieved states of their episode, each copy has its own priority, and the losses are finite."""

@@ -67,6 +67,7 @@ def test_the_saved_policy_is_the_one_of_the_best_test_and_training_is_unchanged(
     assert not all(np.array_equal(a[0], b[0]) for a, b in zip(jax.tree.leaves(params[best]), jax.tree.leaves(params[-1])))
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_a_sweep_saves_the_kept_policy(tmp_path):
     """Through run_sweep (two CPU devices, results written): the keeper's saved parameters are the ones of its

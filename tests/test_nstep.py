@@ -92,7 +92,7 @@ def test_learners_bootstrap_with_the_samples_discount():
     np.testing.assert_allclose(y, [1.0 + 0.729 * 3.0, 1.0], rtol=1e-6)  # terminal: nothing bootstrapped
 
 
-@pytest.mark.parametrize("algorithm", ["ddqn", "sac"])  # DDPG and TD3 bootstrap as SAC, less its entropy term
+@pytest.mark.parametrize("algorithm", ["ddqn", pytest.param("sac", marks=pytest.mark.full)])  # DDPG and TD3 bootstrap as SAC, less its entropy term
 def test_n_step_learners_train_in_the_loop(algorithm):
     from sles_jax.engine import train
     from sles_jax.engine.config import group_configs, stack_hparams

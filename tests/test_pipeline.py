@@ -63,6 +63,7 @@ def test_exchange_is_exact_for_every_dtype_both_ways():
     pytest.param(dict(actors=2, replay_adapt=True, replay_min=8, replay_step=8, replay_old=4), marks=pytest.mark.slow),
     pytest.param(dict(env="bitflip", algorithm="ddqn", hindsight="her", actors=2), marks=pytest.mark.slow),
 ], ids=["actors", "one-actor-pprop", "n-step", "adaptive-replay", "bitflip-her"])
+@pytest.mark.full
 def test_without_learning_it_is_the_one_device_loop(kw):
     """No gradient step in the run (warm-up longer than it): the actors' stage alone decides everything, so the
     pipelined graph's environments, exploration, memory and returns are the one-device graph's -- also with the
@@ -78,6 +79,7 @@ def test_without_learning_it_is_the_one_device_loop(kw):
         np.testing.assert_array_equal(a, b)  # neither took a gradient step
 
 
+@pytest.mark.full
 @pytest.mark.parametrize("k", [1, 4, 12])
 def test_every_transition_is_stored_once_in_step_order_and_every_gradient_step_taken(k):
     actors, steps, episodes, upd = 2, 12, 3, 2
@@ -107,6 +109,7 @@ def test_several_agents_share_the_pair_and_stay_their_own():
     assert len({float(r) for r in metrics["train_return"].ravel()}) == 3  # seeds differ
 
 
+@pytest.mark.full
 def test_a_diverging_learner_freezes_and_its_actors_read_nan():
     carry, metrics, _ = run(actors=2, pipeline=4, critic_lr=1e30, actor_lr=1e30)
     assert int(carry.agents.diverged_at[0]) >= 0
@@ -152,6 +155,7 @@ def test_the_memory_estimate_counts_both_devices_of_a_pair():
     assert (two.other_state, two.working) == (2 * one.other_state, 2 * one.working)
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_a_search_of_pipelined_agents_exchanges_whole_agents(tmp_path):
     """PBT over pipelined agents: the exchanges see each agent whole (its actors' and its learner's parts)."""
@@ -168,6 +172,7 @@ def test_a_search_of_pipelined_agents_exchanges_whole_agents(tmp_path):
     assert all(np.isfinite(float(r["final_return"])) for r in res.summary)
 
 
+@pytest.mark.full
 def test_the_actors_act_on_the_parameters_of_the_last_exchange():
     """Exchanges every 4 steps, no exploration noise: the actions stored in episode 2's first block are the
     greedy actions of the learner's parameters at the end of episode 1 (what the last exchange handed the

@@ -78,7 +78,7 @@ def test_value_loss_clips_around_the_rollouts_values():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("algorithm,floor", [("ppo", 150), ("a2c", 60)])
+@pytest.mark.parametrize("algorithm,floor", [("ppo", 150), pytest.param("a2c", 60, marks=pytest.mark.full)])
 def test_learns_gymnax_cartpole_and_fails_when_the_update_does_nothing(tmp_path, algorithm, floor):
     pytest.importorskip("gymnax")
     res = run_sweep(Grid(name=algorithm, description="", base={
@@ -101,6 +101,7 @@ def test_minibatches_must_divide_the_rollout(tmp_path):
         validate(Config(algorithm="ppo", env="gymnax:CartPole-v1", reward="env", minibatches=3, actors=1, rollout_steps=128))
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_pbt_on_ppos_learning_rate_and_entropy_coefficient_compiles_once(tmp_path):
     from sles_jax import LogUniform, Space, Uniform, run_search
@@ -129,6 +130,7 @@ def test_running_observation_statistics_match_numpy_over_all_batches():
     np.testing.assert_array_equal(normalised({**stats, "on": jnp.float32(0)}, x), x)
 
 
+@pytest.mark.full
 def test_a_continuous_ppo_policy_loads_and_exports_as_it_acts(tmp_path):
     """With observation normalisation: the export folds it and clips its inputs (some of these are)."""
     from sles_jax import load_policy
@@ -150,6 +152,7 @@ def test_a_continuous_ppo_policy_loads_and_exports_as_it_acts(tmp_path):
     np.testing.assert_allclose(export.numpy_act(exported, obs), policy(obs), rtol=1e-4, atol=1e-5)
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_a_diverging_ppo_agent_is_frozen_and_the_others_are_untouched(tmp_path):
     base = {"env": "gymnax:CartPole-v1", "algorithm": "ppo", "episodes": 2, "steps_per_episode": 64,

@@ -15,6 +15,7 @@ def test_stopping_rule_by_hand():
     assert sequential_outcome({1: [True], 2: [True]}) == [1, 2]
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_vmapped_protocol_equals_sequential_protocol(tmp_path):
     grid = Grid(name="proto", description="", base=TINY, axes={"method": [{"replay": "expr"}]}, seeds=5,

@@ -45,6 +45,7 @@ def test_quick_scale_compares_methods_on_five_seeds_or_attempts():
             assert (stage.seeds or stage.grid.seeds) >= 5, stage.name
 
 
+@pytest.mark.full
 def test_dry_run_prints_every_stage_with_agents_memory_and_projected_time(capsys):
     assert main(["--scale", "quick", "--dry-run"]) == 0
     out = capsys.readouterr().out
@@ -77,13 +78,23 @@ def test_from_refuses_a_run_no_stage_needs(tmp_path, capsys):
     assert "is a 'batch_sizes' run: no stage needs it" in capsys.readouterr().err
 
 
-@pytest.mark.slow
-def test_report_end_to_end_on_a_tiny_run_and_a_rerun_reuses_it(tmp_path, capsys, monkeypatch):
+@pytest.fixture(scope="module")
+def tiny_report(tmp_path_factory):
+    """The report of :func:`tiny_stages`: ``(its folder, REPORT.md)``."""
     from sles_jax.thesis import stats
 
-    monkeypatch.setattr(stats, "N_BOOT", 1000)  # the report's 4 000 draws only narrow the noise of its se
-    out = tmp_path / "rep"
-    path = reproduce.reproduce("quick", out, only=tiny_stages(), progress=False)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(stats, "N_BOOT", 1000)  # the report's 4 000 draws only narrow the noise of its se
+        out = tmp_path_factory.mktemp("report") / "rep"
+        return out, reproduce.reproduce("quick", out, only=tiny_stages(), progress=False)
+
+
+@pytest.mark.slow
+def test_report_end_to_end_on_a_tiny_run_and_a_rerun_reuses_it(tiny_report, monkeypatch):
+    from sles_jax.thesis import stats
+
+    monkeypatch.setattr(stats, "N_BOOT", 1000)
+    out, path = tiny_report
     text = path.read_text()
     assert f"**{len(claims.CLAIMS)} claims: " in text
     for c in claims.CLAIMS:
@@ -104,15 +115,18 @@ def test_report_end_to_end_on_a_tiny_run_and_a_rerun_reuses_it(tmp_path, capsys,
     assert strip(again.read_text()) == strip(text)
     # --from puts a finished run in a stage's place
     assert reproduce.read_from([out / "runs" / "rover"]) == {"rover": out / "runs" / "rover"}
-    second_stage_decides_on_fresh_seeds(out, monkeypatch)
 
 
-def second_stage_decides_on_fresh_seeds(out, monkeypatch):
+@pytest.mark.full
+def test_second_stage_decides_on_fresh_seeds(tiny_report, monkeypatch):
     """``--decide`` on the finished tiny report: one claim forced to take 3 fresh attempts runs its stage from
     seed 1000 and is decided on that run alone; every other undecided claim is listed with its limit; a rerun
     resumes the plan, and another budget is refused."""
     from sles_jax.engine.config import ConfigError
-    from sles_jax.thesis import decide
+    from sles_jax.thesis import decide, stats
+
+    monkeypatch.setattr(stats, "N_BOOT", 1000)
+    out = tiny_report[0]
 
     real = decide.need
     forced = "bf_s_her_worse"

@@ -104,6 +104,7 @@ def stopped_at(proc, run: Path, chunks: int = CHUNKS) -> tuple[int, str]:
     # actors and learner on the two devices (engine/pipeline.py): a chunk's carry is whole again at its end
     ["--set", "actors=2", "--set", "pipeline=4", "--set", "replay=pprop"],
 ], ids=["actors", "ppo", "pipeline"])
+@pytest.mark.full
 def test_interrupted_mid_episode_and_resumed_equals_uninterrupted(tmp_path, extra):
     """A sweep stopped by SIGINT after two chunks and resumed gives the uninterrupted run's results."""
     args = [*SMALL, "--seeds", "1", *extra]
@@ -123,6 +124,7 @@ def steps(run: Path) -> list:
     return sorted(int(p.name) for p in (run / "checkpoints").iterdir() if p.name.isdigit())
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_sigint_and_sigterm_checkpoint_and_resume_equals_uninterrupted(tmp_path, reference):
     """Only interrupts save here (--checkpoint-every -1): Ctrl-C, then SIGTERM during the resumed run, then the
@@ -155,6 +157,7 @@ def test_sigint_and_sigterm_checkpoint_and_resume_equals_uninterrupted(tmp_path,
     assert 0.25 * per_chunk * (CHUNKS - n) <= remaining <= 4 * per_chunk * (CHUNKS - n), shown
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_a_fused_sweep_interrupted_and_resumed_equals_uninterrupted(tmp_path):
     """Two graphs (DDPG; DQN and DDQN) as one executable: Ctrl-C after two chunks, resume, and every agent's
@@ -178,6 +181,7 @@ def test_a_fused_sweep_interrupted_and_resumed_equals_uninterrupted(tmp_path):
     same_results(reference, run)
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_a_second_sigint_exits_at_once(tmp_path):
     """Chunks of several seconds here: the second Ctrl-C does not wait for the one in flight."""
@@ -247,6 +251,7 @@ def tree_digest(path: Path) -> str:
     return h.hexdigest()
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_resume_after_a_damaged_checkpoint_equals_uninterrupted(two_checkpoints, tmp_path, reference):
     source, last = two_checkpoints
@@ -260,6 +265,7 @@ def test_resume_after_a_damaged_checkpoint_equals_uninterrupted(two_checkpoints,
     same_results(reference, run)
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_resume_refuses_when_no_checkpoint_reads_back_and_changes_nothing(two_checkpoints, tmp_path):
     source, last = two_checkpoints
@@ -277,6 +283,7 @@ def test_resume_refuses_when_no_checkpoint_reads_back_and_changes_nothing(two_ch
     assert tree_digest(run) == before
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_failed_restores_print_nothing_but_their_reason(two_checkpoints, tmp_path, capfd):
     """20 resumes of checkpoints with zero-length or truncated data: each is refused with its reason, and
@@ -354,6 +361,7 @@ def test_sigkill_at_any_moment_then_resume_equals_uninterrupted(tmp_path, refere
     assert len(steps(run)) <= 2
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_resume_of_a_finished_run_is_refused(reference):
     again = cli("--resume", str(reference))
@@ -411,6 +419,7 @@ print(json.dumps({"devices": jax.device_count()}))
 """
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_sharded_over_four_devices_equals_one_device(tmp_path):
     # optimised code generation (not the suite's -O0), under which this comparison was established

@@ -122,7 +122,8 @@ def rollout(kind, backend, actions, pose0):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("kind, pos_tol, yaw_tol", [("simple", 0.06, 0.25), ("real", 0.10, 0.15)])
+@pytest.mark.parametrize("kind, pos_tol, yaw_tol", [("simple", 0.06, 0.25),
+                                                        pytest.param("real", 0.10, 0.15, marks=pytest.mark.full)])
 def test_kinematic_backend_tracks_mjx(kind, pos_tol, yaw_tol):
     """Same smooth random actions for 2 s from the same pose: positions within ``pos_tol`` m, headings within
     ``yaw_tol`` rad (the real rover's kinematic slip factor 0.8 is calibrated against MJX)."""
@@ -187,6 +188,7 @@ def test_docking_reward_is_the_hybrid_less_the_energy_cost():
     assert "hybrid" == list(rover.REWARDS)[0]  # saved runs of the thesis's reward index it by position
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_scripted_expert_docks_from_the_thesis_start_poses():
     """The task is feasible: the expert of envs_mjx/rover/expert.py (true pose) docks from >= 90 % of 100 thesis
@@ -202,6 +204,7 @@ def test_scripted_expert_docks_from_the_thesis_start_poses():
     assert np.all(np.abs(np.asarray(depth)[on_pads] - 0.10) < 0.06)  # where the pads are (0.04-0.16)
 
 
+@pytest.mark.full
 @pytest.mark.slow  # a training sweep's compilation (~40 s on the loaded 2 cores); the tests above check the parts
 def test_training_starts_from_the_curriculum_and_tests_as_the_thesis(tmp_path):
     """``rover_curriculum`` moves the training resets only: 2-step episodes of an untrained agent see the LED
@@ -231,6 +234,7 @@ def test_docking_evaluation_refuses_bad_input(argv, message, capsys):
     assert err.startswith("error: ") and message in err and err.count("\n") == 1
 
 
+@pytest.mark.full
 def test_randomised_resets_draw_each_rovers_physics_within_the_ranges_and_tests_stay_nominal():
     """rover_randomize 1: 2 000 resets' slip, wheel gains and sensor noise lie in RANGES around the nominal
     rover and spread over them; a rover with gains (0.8, 1.2) sent straight turns left; its sensor noise has
@@ -262,6 +266,7 @@ def test_randomised_resets_draw_each_rovers_physics_within_the_ranges_and_tests_
     assert float(tested.dynamics.slip) == pytest.approx(0.8) and not np.asarray(tested.dynamics.noise).any()
 
 
+@pytest.mark.full
 def test_calibration_observations_cover_the_sensors_ranges_and_the_way_to_the_pads():
     """The int8 export's calibration inputs: real sensor readings (ranges within the finders' reach, IR in
     [0, 1], a unit compass, speeds within V_MAX), half of them on the curriculum's way to the station (the IR

@@ -92,6 +92,7 @@ def test_greedy_is_tanh_of_the_mean_and_the_export_head_gives_it():
     assert sampled.shape == greedy.shape and not np.allclose(sampled, greedy)  # behaviour samples the policy
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_sac_everywhere_ddpg_goes(tmp_path):
     """A SAC grid (autotune and entropy_scale as data: one graph), its saved policies and the export."""
@@ -110,6 +111,7 @@ def test_sac_everywhere_ddpg_goes(tmp_path):
         np.testing.assert_allclose(numpy_act(exported(res.run_dir, i), obs), policy(obs), rtol=1e-4, atol=1e-4)
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_sac_learns_the_pendulum_with_its_own_defaults(tmp_path):
     """SAC's paper defaults (hidden 64/64 for CI).  Measured on the 2-core AMD EPYC: learning -207/-265/-105,

@@ -156,6 +156,7 @@ def searched(tmp_path_factory):
     return grid, runs
 
 
+@pytest.mark.full  # a whole search: the module's fixture
 def test_a_search_compiles_once_and_its_lineage_file_matches_the_copies_made(searched):
     """Each agent's final networks must be exactly those its recorded lineage started with (lr = 0): the
     file's copies are checked against the states themselves."""
@@ -194,6 +195,7 @@ def test_a_search_compiles_once_and_its_lineage_file_matches_the_copies_made(sea
     assert lineage_figure.draw(res.run_dir).stat().st_size > 0  # the figure of this lineage draws
 
 
+@pytest.mark.full
 def test_same_seed_same_search_another_seed_another_and_no_recompilation(searched):
     _, (a, b, c) = searched
     assert (a.compile_count, b.compile_count, c.compile_count) == (1, 0, 0)  # seeds are data: one executable
@@ -202,6 +204,7 @@ def test_same_seed_same_search_another_seed_another_and_no_recompilation(searche
     assert [r["eps_end"] for r in a.summary] != [r["eps_end"] for r in c.summary]
 
 
+@pytest.mark.full
 def test_the_best_agents_set_line_gives_its_config_in_a_plain_sweep(searched, monkeypatch):
     """The printed line, through the sweep CLI's own parsing, is the best agent's config: the same per-agent
     arrays bit for bit and the same static config (so the same graph)."""

@@ -29,7 +29,8 @@ def server(trained, request):
     thread.join(timeout=5)
 
 
-@pytest.mark.parametrize("server", ["ddpg_pendulum", "dqn_pendulum", "ddqn_bitflip"], indirect=True)
+@pytest.mark.parametrize("server", [pytest.param("ddpg_pendulum", marks=pytest.mark.full),
+                                    pytest.param("dqn_pendulum", marks=pytest.mark.full), "ddqn_bitflip"], indirect=True)
 def test_actions_over_udp_equal_in_process_actions(server):
     srv, run_dir, index = server
     policy = load_policy(run_dir, index)
@@ -44,6 +45,7 @@ def test_actions_over_udp_equal_in_process_actions(server):
     assert remote.retransmissions == 0
 
 
+@pytest.mark.full
 @pytest.mark.parametrize("server", ["ddpg_pendulum"], indirect=True)
 def test_an_episode_completes_under_30_percent_loss(server):
     srv, run_dir, index = server
@@ -85,6 +87,7 @@ def test_bad_datagrams_are_answered_with_errors_and_counted_never_fatal(server):
     assert srv.dropped["not a state"] == 1 and srv.dropped["truncated"] == 2
 
 
+@pytest.mark.full  # asks for a pendulum agent too
 @pytest.mark.parametrize("server", ["ddqn_bitflip"], indirect=True)
 def test_a_robot_of_another_policy_is_told_in_one_line(server, trained, capsys):
     """The issue's cases: another agent of the same run, and a robot from another run (another bit length)."""
@@ -104,6 +107,7 @@ def test_a_robot_of_another_policy_is_told_in_one_line(server, trained, capsys):
     assert srv.answered == 0
 
 
+@pytest.mark.full
 @pytest.mark.parametrize("server", ["ddpg_pendulum"], indirect=True)
 def test_the_server_compiles_before_it_listens_and_counts_are_per_episode(server, capsys):
     srv, run_dir, index = server

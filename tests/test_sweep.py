@@ -18,18 +18,19 @@ def sweep(tmp_path, name="g", base=None, axes=None, seeds=2, **kw):
     return run_sweep(grid, out=tmp_path / name, progress=False, **kw)
 
 
-@pytest.mark.slow
 def test_dynamic_fields_share_one_compilation(tmp_path):
-    axes = {"batch_size": [8, 16, 32], "algorithm": ["dqn", "ddqn"], "lr": [1e-3, 3e-4], "n": [3, 5],
+    """The engine's one-compile promise, in the quick loop: at tiny shapes (2 episodes of 10 steps)."""
+    axes = {"batch_size": [8, 16], "algorithm": ["dqn", "ddqn"], "lr": [1e-3, 3e-4], "n": [3, 5],
             "reward": ["shaped", "nonshaped"], "gamma": [0.9, 0.98]}
-    res = sweep(tmp_path, axes=axes)
+    res = sweep(tmp_path, axes=axes, seeds=1, base={"episodes": 2, "steps_per_episode": 10})
     assert res.compile_count == 1
-    assert len(res.summary) == 3 * 2 * 2 * 2 * 2 * 2 * 2
+    assert len(res.summary) == 2 * 2 * 2 * 2 * 2 * 2
     with open(res.run_dir / "summary.csv") as f:
         header = next(csv.reader(f))
     assert header[:9] == ["agent", "graph", "batch_size", "algorithm", "lr", "n", "reward", "gamma", "seed"]
 
 
+@pytest.mark.full  # the quick loop's tests/test_fuse.py checks fused == separate bitwise on the same graphs' kind
 @pytest.mark.slow
 def test_static_groups_fuse_into_one_executable_and_equal_separate_graphs(tmp_path):
     """DDQN with 2 episodes beside DDPG with 3: two graphs, one compilation, and every agent's curves and
@@ -63,6 +64,7 @@ def test_same_seed_same_result_different_seed_different(tmp_path):
     assert not np.array_equal(a.curves["loss"][0], a.curves["loss"][1])
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_batch_size_as_data_matches_a_graph_compiled_for_it(tmp_path):
     """An agent with B = 8 inside a max_batch = 32 graph trains as it would in a graph built for 8."""
@@ -117,6 +119,7 @@ def test_ddqn_learns_shaped_bitflip_n8(tmp_path):
 
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_pendulum_grid_one_graph_per_family_and_figures(tmp_path):
     from sles_jax.thesis import figures
@@ -175,6 +178,7 @@ def test_ou_study_reproduces_table_3_2(tmp_path, capsys):
         assert f["window_abs"].shape == (12, 5, 20) and f["near_zero_runs"].shape == (12, 5)
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_random_search_runs_every_sample_in_one_graph(tmp_path, capsys):
     from sweeps import random_search_ddpg
@@ -187,6 +191,7 @@ def test_random_search_runs_every_sample_in_one_graph(tmp_path, capsys):
 
 
 @pytest.mark.slow
+@pytest.mark.full  # the stage alone: tests/test_stages.py
 @pytest.mark.parametrize("train_every", [1, 3])
 def test_train_every_sets_the_number_of_gradient_steps(train_every):
     from sles_jax.engine.config import hparams, resolve_group
@@ -204,6 +209,7 @@ def test_train_every_sets_the_number_of_gradient_steps(train_every):
 
 
 @pytest.mark.slow
+@pytest.mark.full
 @pytest.mark.parametrize("algorithm, hindsight", [("ddqn", "her"), ("ddpg", "none")])  # each learner, each input
 def test_learning_sees_the_input_map(algorithm, hindsight):
     """With ``input_scale = input_shift = 0`` every network input is 0, so a learner that trains on the

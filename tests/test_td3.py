@@ -89,6 +89,7 @@ def test_policy_delay_is_per_agent_data_in_one_vmapped_update():
     assert not same(actor(twice, 0), actor(once, 0)) and same(actor(twice, 1), actor(once, 1))
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_td3_everywhere_ddpg_goes(tmp_path):
     """A TD3 grid (policy_delay and twin_q as data: one graph), its saved policies, the export and the server."""
@@ -112,6 +113,7 @@ def test_td3_everywhere_ddpg_goes(tmp_path):
     server.close()
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_td3_learns_the_pendulum_with_its_own_defaults(tmp_path):
     """TD3's paper defaults (hidden 64/64 for CI).  Measured on the 2-core AMD EPYC: learning -320/-283/-132,

@@ -112,6 +112,7 @@ def test_init_from_refuses_what_cannot_start_the_sweep_before_writing_anything(s
                   init_from=tmp_path / "missing")
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_a_kinematic_rover_policy_starts_an_mjx_sweep_of_two_agents_on_two_devices(tmp_path):
     """The use it is for (sweeps/rover_mjx.py): networks trained on the planar model go on in MJX.  Two agents

@@ -87,12 +87,17 @@ def greedy_trajectory(policy, agent: str, backend: str, steps: int, seed: int = 
     params = rover.default_params(agent, backend, slip=policy.config.rover_slip)
     state, obs = (jax.jit(lambda key: rover.reset(params, key))(jax.random.PRNGKey(seed)) if pose is None else
                   rover.reset_to(params, jnp.asarray(pose, jnp.float32)))  # jitted: the curriculum's draw is a loop
-    step = jax.jit(lambda s, a: rover.step(params, s, a, None))
+
+    @jax.jit
+    def step(state, action):  # the reward and the charging flag inside: no op-by-op dispatch (and compile) per step
+        state, obs, _ = rover.step(params, state, action, None)
+        return state, obs, rover.reward_hybrid(params, None, None, obs, None), rover.charging_of(obs)
+
     poses, total, charged = [np.asarray(state.pose)], 0.0, False
     for _ in range(steps):
-        state, obs, _ = step(state, jnp.asarray(policy(np.asarray(obs)), jnp.float32))
-        total += float(rover.reward_hybrid(params, None, None, obs, None))
-        charged |= bool(rover.charging_of(obs))
+        state, obs, r, charging = step(state, jnp.asarray(policy(np.asarray(obs)), jnp.float32))
+        total += float(r)
+        charged |= bool(charging)
         poses.append(np.asarray(state.pose))
     return np.array(poses), total, charged
 

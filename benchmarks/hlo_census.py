@@ -1,0 +1,173 @@
+"""What the compiled training chunk does on every environment step, counted from its HLO (issue 44).
+
+    python benchmarks/hlo_census.py                           # every learner family, 1 and 64 agents
+    python benchmarks/hlo_census.py --family ppo td3 --agents 1 --steps 64
+
+For each family (``dqn``, ``ddqn``, ``ddpg``, ``td3``, ``sac`` -- off-policy; ``ppo``, ``a2c`` -- on-policy)
+the chunk is compiled as ``benchmarks/throughput.py`` compiles it (learning from the first step, no test inside
+the timed chunk) on whatever backend JAX runs, and its optimised HLO (``compiled.as_text()``) is read: the
+per-step loop is the ``while`` whose known trip count is the episode's ``--steps``; inside its body (and every
+computation it calls, nested loops and branches included) the script counts
+
+* ``conditional``: a ``lax.cond`` / ``lax.switch`` kept as a branch (on a GPU, XLA copies each predicate to the
+  host and waits for it: the host cannot run ahead);
+* ``param copies``: ``copy`` instructions (outside fusions) whose array has the shape of one of the learner's
+  parameter leaves (a cond's pass-through branch forces these; another array of that shape, a layer's
+  activations of one agent say, counts too);
+* ``scatter``: scatter instructions, inside fusions too;
+* ``fusion``: fused kernels, the launches of a GPU step;
+* ``while``: nested loops.
+
+It prints a Markdown table, one row per family and agent count, with the device.  ``tests/test_hlo_census.py``
+holds the CPU counts to a ceiling, so a change that adds a branch or a copy to the step is caught without a GPU.
+"""
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from collections import Counter
+from pathlib import Path
+
+import jax
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: benchmarks/ is a package of the root
+from benchmarks.throughput import prepare  # noqa: E402
+
+FAMILIES = {  # family -> (throughput.py's task, its overrides)
+    "dqn": ("ddqn", {"algorithm": "dqn"}),
+    "ddqn": ("ddqn", {}),
+    "ddpg": ("ddpg", {}),
+    "td3": ("td3", {}),
+    "sac": ("ddpg", {"algorithm": "sac", "exploration": "none"}),
+    "ppo": ("ppo", {}),
+    "a2c": ("ppo", {"algorithm": "a2c"}),
+}
+KINDS = ("conditional", "param copies", "scatter", "fusion", "while")
+HEADER = re.compile(r"^(?:ENTRY )?%?([\w.\-]+) \(.*\{$")
+CALLED = re.compile(r"(?:calls|to_apply|body|condition|true_computation|false_computation)=%?([\w.\-]+)")
+BRANCHES = re.compile(r"branch_computations=\{([^}]*)\}")
+TRIP = re.compile(r'"known_trip_count":\{"n":"(\d+)"\}')
+SHAPE = re.compile(r"^[a-z]\w*\[([\d,]*)\]")
+
+
+def computations(text: str) -> tuple[dict[str, list[str]], str]:
+    """The HLO module's computations (name -> its instruction lines) and the name of its entry."""
+    out, name, entry = {}, None, None
+    for line in text.splitlines():
+        header = HEADER.match(line)
+        if header:
+            name = header[1]
+            out[name] = []
+            entry = name if line.startswith("ENTRY") else entry
+        elif line.startswith("}"):
+            name = None
+        elif name is not None and "=" in line:
+            out[name].append(line.strip())
+    return out, entry
+
+
+def instruction(line: str) -> tuple[str, str]:
+    """``(result shape, opcode)`` of an instruction line (``ROOT %x = f32[2]{0} add(...)``)."""
+    rhs = line.split("=", 1)[1].lstrip()
+    if rhs.startswith("("):  # a tuple shape: skip its balanced parentheses
+        depth = 0
+        for i, ch in enumerate(rhs):
+            depth += ch == "("
+            depth -= ch == ")"
+            if depth == 0:
+                break
+        shape, rest = rhs[:i + 1], rhs[i + 1:].lstrip()
+    else:
+        shape, _, rest = rhs.partition(" ")
+    return shape, rest.split("(", 1)[0]
+
+
+def callees(line: str) -> list[str]:
+    names = CALLED.findall(line)
+    for group in BRANCHES.findall(line):
+        names += [n.strip().lstrip("%") for n in group.split(",") if n.strip()]
+    return names
+
+
+def step_bodies(comps: dict, entry: str, steps: int) -> list[str]:
+    """The bodies of the ``while`` loops that run ``steps`` times outside any conditional branch: the chunk's
+    per-step training loop (the tests' greedy episodes, as long, run inside the branch of a test episode)."""
+    bodies, seen, todo = [], set(), [entry]
+    while todo:
+        name = todo.pop()
+        if name in seen or name not in comps:
+            continue
+        seen.add(name)
+        for line in comps[name]:
+            op, trip = instruction(line)[1], TRIP.search(line)
+            if op == "while" and trip and int(trip[1]) == steps:
+                bodies.append(re.search(r"body=%?([\w.\-]+)", line)[1])
+            elif op not in ("conditional", "fusion"):
+                todo += callees(line)
+    return bodies
+
+
+def dims(shape: str) -> tuple | None:
+    match = SHAPE.match(shape)
+    return None if match is None else tuple(int(d) for d in match[1].split(",") if d)
+
+
+def census(text: str, steps: int, param_shapes) -> Counter:
+    """Counts of :data:`KINDS` in the per-step loop body of an HLO module's text (every computation it reaches;
+    a fusion's own computation is read for its scatters only)."""
+    comps, entry = computations(text)
+    bodies = step_bodies(comps, entry, steps)
+    if not bodies:
+        raise ValueError(f"no while loop with a known trip count of {steps} in the module")
+    params = {tuple(s) for s in param_shapes}
+    count, seen, todo = Counter(loops=len(bodies)), set(), [(b, False) for b in bodies]
+    while todo:
+        name, fused = todo.pop()
+        if (name, fused) in seen or name not in comps:
+            continue
+        seen.add((name, fused))
+        for line in comps[name]:
+            shape, op = instruction(line)
+            if op == "scatter":
+                count["scatter"] += 1
+            if not fused:
+                if op in ("conditional", "fusion", "while"):
+                    count[op] += 1
+                if op == "copy" and dims(shape) in params:
+                    count["param copies"] += 1
+            todo += [(c, fused or op == "fusion") for c in callees(line)]
+    return count
+
+
+def compiled_chunk(family: str, agents: int, steps: int):
+    """``(HLO text, the learner's parameter shapes with the agent axis)`` of a family's compiled chunk."""
+    task, overrides = FAMILIES[family]
+    _, chunk, carry, _, _ = prepare(task, agents, steps, overrides)
+    shapes = [np.shape(x) for x in jax.tree.leaves(carry.agents.learner.params)]
+    return chunk.as_text(), shapes
+
+
+def main(argv=None) -> None:
+    from sles_jax.engine import codegen
+    from sles_jax.engine.results import device_description
+
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--family", nargs="+", default=list(FAMILIES), choices=list(FAMILIES))
+    p.add_argument("--agents", nargs="+", type=int, default=[1, 64])
+    p.add_argument("--steps", type=int, default=64, help="steps per episode: the per-step loop's trip count")
+    args = p.parse_args(argv)
+    codegen.configure()
+    print(f"device: {device_description()}; per-step loop body of the compiled chunk, {args.steps} steps an episode")
+    print("| family | agents | " + " | ".join(KINDS) + " |")
+    print("|---|---:|" + "---:|" * len(KINDS))
+    for family in args.family:
+        for agents in args.agents:
+            text, shapes = compiled_chunk(family, agents, args.steps)
+            count = census(text, args.steps, shapes)
+            print(f"| {family} | {agents} | " + " | ".join(str(count[k]) for k in KINDS) + " |", flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from sles_jax.engine import codegen
+from sles_jax.engine import cli, codegen
 from sles_jax.engine.config import ConfigError
 from sles_jax.engine.sweep import CHECKPOINT_EVERY_S
 from sles_jax.thesis import decide, reproduce as reproduce_lib
@@ -29,8 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"seconds between checkpoints of a running stage (default {CHECKPOINT_EVERY_S:g})")
     p.add_argument("--stages", nargs="+", default=None, metavar="STAGE",
                    help="run only these stages (e.g. one per GPU lease); the report covers every finished stage")
-    p.add_argument("--fast-nondeterministic", action="store_true",
-                   help="on a GPU, let XLA use its faster nondeterministic scatters and reductions")
+    cli.add_device_choices(p)
     p.add_argument("--decide", action="store_true",
                    help="the second stage: decide --out's undecided claims on fresh seeds (sles_jax/thesis/decide.py)")
     p.add_argument("--budget-min", type=float, default=180.0, metavar="MIN",
@@ -57,7 +56,7 @@ def _decide(args) -> int:
 def main(argv=None) -> int:
     try:
         args = build_parser().parse_args(argv)
-        codegen.configure(deterministic=not args.fast_nondeterministic)
+        codegen.configure(deterministic=not args.fast_nondeterministic, compile_cache=not args.no_compile_cache)
         if args.scale not in reproduce_lib.SCALES:
             raise ConfigError(f"invalid --scale {args.scale!r}: allowed are {', '.join(reproduce_lib.SCALES)}")
         if args.decide:

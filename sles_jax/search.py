@@ -65,8 +65,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "samples: copy | fresh (default %(default)s)")
     p.add_argument("--retests", type=int, default=d.retests,
                    help="held-out greedy re-test at the end: rounds of eval_episodes (default %(default)s)")
-    p.add_argument("--fast-nondeterministic", action="store_true",
-                   help="on a GPU, let XLA use its faster nondeterministic scatters and reductions")
+    cli.add_device_choices(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     distributed.add_arguments(p)
     return p
@@ -74,7 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _main(argv) -> int:
     args = build_parser().parse_args(argv)
-    codegen.configure(deterministic=not args.fast_nondeterministic)
+    codegen.configure(deterministic=not args.fast_nondeterministic, compile_cache=not args.no_compile_cache)
     distributed.from_arguments(args)
     if args.list:
         for name in sweeps.names():

@@ -54,9 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="run the grid's graphs as one executable (the CPU's default)")
     fusing.add_argument("--no-fuse", dest="fuse", action="store_false",
                         help="compile and run the grid's graphs one after another (a GPU's default)")
-    p.add_argument("--fast-nondeterministic", action="store_true",
-                   help="on a GPU, let XLA use its faster nondeterministic scatters and reductions (the same "
-                        "command may then give other results; config.json records the mode)")
+    cli.add_device_choices(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -73,6 +71,8 @@ def _main(argv) -> int:
     args = build_parser().parse_args(argv)
     if not args.resume:  # a resumed run keeps the determinism it started with (resume_sweep)
         codegen.configure(deterministic=not args.fast_nondeterministic)
+    if not args.no_compile_cache:
+        codegen.use_compile_cache()
     distributed.from_arguments(args)
     every = None if args.checkpoint_every < 0 else args.checkpoint_every
     if args.resume:

@@ -33,6 +33,7 @@ def draws(mode: str, **env) -> list[str]:
     return out.stdout.splitlines()
 
 
+@pytest.mark.slow
 def test_the_engine_unrolls_threefry_with_bit_identical_draws_and_makes_a_device_per_core():
     plain, engine = draws("plain"), draws("engine", SLES_CPU_DEVICES="3")
     assert plain[0] == engine[0]  # the same bits from the same keys
@@ -155,6 +156,7 @@ def jax_state(mode: str) -> dict:
     return json.loads(out.stdout.splitlines()[-1])
 
 
+@pytest.mark.slow
 def test_importing_the_project_changes_nothing_of_jax():
     """Every module of sles_jax, algorithms, envs_mjx and sweeps imported: JAX's configuration, its CPU device
     count and its lowering of a random draw are those of a program that imported none of them, and
@@ -230,3 +232,55 @@ print(json.dumps({"done": done, "same": before == after, "devices": jax.device_c
     got = json.loads(out.stdout.splitlines()[-1])
     assert got["same"] and got["devices"] == 1
     assert not got["done"]["cpu_devices"] and not got["done"]["unrolled_threefry"]
+
+
+@pytest.mark.parametrize("env, expected", [
+    ({}, Path("/home/u/.cache/sles-jax/xla")), ({"XDG_CACHE_HOME": "/xdg"}, Path("/xdg/sles-jax/xla")),
+    ({"JAX_COMPILATION_CACHE_DIR": "/jax"}, Path("/jax")),
+    ({"SLES_COMPILE_CACHE": "/mine", "JAX_COMPILATION_CACHE_DIR": "/jax"}, Path("/mine")),
+    ({"SLES_COMPILE_CACHE": "off"}, None), ({"SLES_COMPILE_CACHE": "0"}, None), ({"SLES_COMPILE_CACHE": "No"}, None),
+])
+def test_the_compile_cache_folder_follows_the_environment(monkeypatch, env, expected):
+    from sles_jax.engine import codegen
+
+    for name in ("SLES_COMPILE_CACHE", "JAX_COMPILATION_CACHE_DIR", "XDG_CACHE_HOME"):
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setenv("HOME", "/home/u")
+    for name, value in env.items():
+        monkeypatch.setenv(name, value)
+    assert codegen.compile_cache_dir() == expected
+
+
+def sweep_with_cache(tmp_path, name, *flags, cache="cache"):
+    """A tiny sweep in a fresh process whose only compilation cache is the command line's own."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("JAX_COMPILATION_CACHE", "JAX_PERSISTENT_CACHE"))}
+    env |= {"SLES_COMPILE_CACHE": str(tmp_path / cache) if cache != "off" else "off", "PYTHONPATH": str(ROOT),
+            "XDG_CACHE_HOME": str(tmp_path / "xdg")}  # the default folder, where nothing is named
+    return subprocess.run([sys.executable, "-m", "sles_jax.sweep", "--grid", "batch_sizes", "--seeds", "1", "--set",
+                           "batch_size=8", "--set", "n=3", "--set", "episodes=2", "--set", "steps_per_episode=10",
+                           "--set", "warmup_steps=4", "--set", "hidden=8,8", "--no-progress", "--out",
+                           str(tmp_path / name), *flags], capture_output=True, text=True, timeout=300, env=env)
+
+
+@pytest.mark.full  # two sweeps in fresh processes; the folder's choice: the test above
+def test_a_second_identical_run_compiles_nothing_new(tmp_path):
+    """The command line keeps its compiled programs: the first run fills the cache, the same run again adds no
+    entry (everything it compiled came from the cache); an unusable folder is one line, before any run."""
+    entries = lambda: sorted(p.name for p in (tmp_path / "cache").iterdir())  # noqa: E731
+    assert sweep_with_cache(tmp_path, "first").returncode == 0
+    first = entries()
+    assert first
+    done = sweep_with_cache(tmp_path, "again")
+    assert done.returncode == 0 and entries() == first, done.stderr
+    (tmp_path / "file").write_text("")
+    bad = sweep_with_cache(tmp_path, "bad", cache="file/xla")
+    assert bad.returncode == 2 and not (tmp_path / "bad").exists()
+    assert_one_line_error(bad.stderr, "invalid SLES_COMPILE_CACHE")
+
+
+@pytest.mark.full
+def test_the_compile_cache_turned_off_writes_nothing(tmp_path):
+    assert sweep_with_cache(tmp_path, "flag", "--no-compile-cache").returncode == 0
+    assert not (tmp_path / "cache").exists()
+    assert sweep_with_cache(tmp_path, "env", cache="off").returncode == 0
+    assert not (tmp_path / "xdg" / "sles-jax").exists() and not (tmp_path / "cache").exists()

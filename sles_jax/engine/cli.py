@@ -46,6 +46,16 @@ def out_dir(text: str) -> str:
     return text
 
 
+def add_device_choices(p: argparse.ArgumentParser) -> None:
+    """The flags of how a command line meets the device (``engine/codegen.py``), the same in each."""
+    p.add_argument("--fast-nondeterministic", action="store_true",
+                   help="on a GPU, let XLA use its faster nondeterministic scatters and reductions (the same "
+                        "command may then give other results; config.json records the mode)")
+    p.add_argument("--no-compile-cache", action="store_true",
+                   help="compile afresh: no persistent compilation cache (default: $SLES_COMPILE_CACHE, else "
+                        "~/.cache/sles-jax/xla; SLES_COMPILE_CACHE=off turns it off too)")
+
+
 def run(body: Callable[[], int]) -> int:
     """``body()``, with a ``ConfigError`` printed as ``error: ...`` on one line and exit status 2."""
     try:

@@ -32,10 +32,18 @@ default the engine asks XLA for deterministic GPU ops
 starts); ``configure(deterministic=False)`` (``--fast-nondeterministic``) does
 not, and an ``XLA_FLAGS`` that names the flag itself is left alone.  The CPU is
 deterministic either way.  ``mode()`` says what a run got (``config.json``).
+
+``compile_cache()`` (issue 44): the command lines keep XLA's compiled programs between runs in JAX's
+persistent compilation cache, so the same sweep run again on the same machine skips XLA's compilation (its
+tracing remains): in ``$SLES_COMPILE_CACHE``, else JAX's own ``JAX_COMPILATION_CACHE_DIR``, else
+``$XDG_CACHE_HOME/sles-jax/xla`` (``~/.cache/sles-jax/xla``).  ``--no-compile-cache`` or
+``SLES_COMPILE_CACHE=off`` turns it off; a program of one's own and the benchmarks (which time compilation)
+get it only by asking (``configure(compile_cache=True)``).
 """
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import jax
 
@@ -84,14 +92,51 @@ def gpu_determinism(deterministic: bool) -> bool:
     return DETERMINISTIC_FLAG in os.environ.get("XLA_FLAGS", "").split()
 
 
-def configure(deterministic: bool | None = None) -> dict:
-    """One CPU device per core (``use_cpu_cores``), the unrolled Threefry lowering (``unroll_threefry``) and
-    deterministic GPU ops unless ``deterministic`` is False (``gpu_determinism``); returns which took effect.
-    ``deterministic=None`` keeps an earlier call's choice (default: deterministic).  Safe to call again."""
+def configure(deterministic: bool | None = None, compile_cache: bool = False) -> dict:
+    """One CPU device per core (``use_cpu_cores``), the unrolled Threefry lowering (``unroll_threefry``),
+    deterministic GPU ops unless ``deterministic`` is False (``gpu_determinism``) and, with ``compile_cache``, the
+    persistent compilation cache (:func:`use_compile_cache`); returns which took effect.  ``deterministic=None``
+    keeps an earlier call's choice (default: deterministic).  Safe to call again."""
     if deterministic is not None:
         _CHOICE["deterministic"] = deterministic
     return {"cpu_devices": use_cpu_cores(), "unrolled_threefry": unroll_threefry(),
-            "gpu_deterministic_ops": gpu_determinism(_CHOICE.get("deterministic", True))}
+            "gpu_deterministic_ops": gpu_determinism(_CHOICE.get("deterministic", True)),
+            "compile_cache": use_compile_cache() if compile_cache else jax.config.jax_compilation_cache_dir}
+
+
+CACHE_ENV = "SLES_COMPILE_CACHE"  # a folder for the compiled programs, or off / 0 / no / false for none
+CACHE_OFF = ("off", "0", "no", "false")
+
+
+def compile_cache_dir() -> Path | None:
+    """Where the command lines keep compiled programs (the module's docstring); None where it is turned off."""
+    own = os.environ.get(CACHE_ENV, "").strip()
+    if own.lower() in CACHE_OFF:
+        return None
+    if own:
+        return Path(own).expanduser()
+    if os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+        return Path(os.environ["JAX_COMPILATION_CACHE_DIR"])
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "sles-jax" / "xla"
+
+
+def use_compile_cache() -> str | None:
+    """JAX's persistent compilation cache at :func:`compile_cache_dir` (a folder a program set already stays);
+    returns the folder in use, or None."""
+    if jax.config.jax_compilation_cache_dir:
+        return jax.config.jax_compilation_cache_dir
+    where = compile_cache_dir()
+    if where is None:
+        return None
+    try:
+        where.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ConfigError(f"invalid {CACHE_ENV} {str(where)!r}: cannot make the folder ({err.strerror}); "
+                          f"name a writable folder, or {CACHE_ENV}=off") from None
+    jax.config.update("jax_compilation_cache_dir", str(where))
+    if "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS" not in os.environ:  # JAX's 1 s floor skips the many small
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)  # programs a run compiles too
+    return str(where)
 
 
 def mode() -> dict:

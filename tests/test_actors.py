@@ -22,6 +22,7 @@ def graph(n_agents=1, **kw):
     return train.make_train(static), static, stack_hparams(configs), keys
 
 
+@pytest.mark.slow
 def test_e_actors_store_e_transitions_a_step_in_one_memory_each_in_its_own_slots():
     t, static, hp, keys = graph(actors=4)
     carry, metrics = t.chunk(t.init(hp, keys), hp)
@@ -100,6 +101,7 @@ def test_updates_per_step_takes_that_many_gradient_steps_per_agent():
     assert np.isfinite(np.asarray(metrics["loss"])).all()
 
 
+@pytest.mark.slow
 def test_ape_x_ladder_gives_each_actor_its_own_epsilon():
     """EG with epsilon 0.4 throughout, alpha 7 over 8 actors (Ape-X): actor i acts at random with probability
     0.4^(1 + 7 i / 7); a random action differs from the greedy one with probability (K - 1) / K."""

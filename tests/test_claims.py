@@ -162,6 +162,7 @@ def test_every_quote_is_the_thesis_verbatim():
             assert normalise(part) in text, (c.id, part)
 
 
+@pytest.mark.slow
 def test_every_claim_agrees_in_the_thesis_world(thesis_results):
     verdicts = {r.claim.id: r for r in thesis_results}
     wrong = {k: [(t.label, t.verdict, t.reason) for t in r.tests] for k, r in verdicts.items() if r.verdict != "agrees"}

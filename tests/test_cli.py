@@ -96,6 +96,7 @@ def set_values():
     return st.one_of(words, plausible.map(str), plausible.map(str), numbers.map(str), st.text(max_size=12))
 
 
+@pytest.mark.slow
 def test_set_property_validates_or_exits_2_in_one_line(monkeypatch):
     """Generated ``--set`` keys and values: each either validates or is one line, exit 2, never a traceback.
     (Integers well past int32 and uint32 too: validation refuses what the per-agent arrays cannot hold.)"""

@@ -27,9 +27,11 @@ CASES = {
 }
 
 
-def cases(full=(), without=()):
-    """CASES as parameters, those in ``full`` in the full tier (the rover's and Brax's cost the most to compile)."""
-    return [pytest.param(e, marks=pytest.mark.full) if e in full else e for e in CASES if e not in without]
+def cases(full=(), slow=(), without=()):
+    """CASES as parameters, those in ``full`` in the full tier, those in ``slow`` out of the quick loop (the
+    rover's and Brax's cost the most to compile)."""
+    return [pytest.param(e, marks=pytest.mark.full) if e in full else pytest.param(e, marks=pytest.mark.slow)
+            if e in slow else e for e in CASES if e not in without]
 
 
 def test_every_registered_environment_has_a_case():
@@ -44,7 +46,7 @@ def static_and_hp(env: str, **extra):
     return static, resolved[0]
 
 
-@pytest.mark.parametrize("env", cases(full=("brax:inverted_pendulum",)))
+@pytest.mark.parametrize("env", cases(full=("brax:inverted_pendulum",), slow=("rover",)))
 def test_environment_follows_the_contract(env):
     module = envs_mjx.get(env)
     assert isinstance(module, EnvironmentModule)
@@ -95,6 +97,7 @@ def test_environment_follows_the_contract(env):
 
 @pytest.mark.parametrize("env", cases(full=("rover", "gymnax:CartPole-v1", "bitflip"),
                                         without=("gymnax:Pendulum-v1", "brax:inverted_pendulum")))
+@pytest.mark.slow
 def test_environment_trains_in_the_loop(env):  # the adapters' learning: test_gymnax_learning.py, RESULTS.md
     static, cfg = static_and_hp(env)
     train = make_train(static)
@@ -106,6 +109,7 @@ def test_environment_trains_in_the_loop(env):  # the adapters' learning: test_gy
     assert bool(jnp.all(jnp.isfinite(metrics["loss"]))) and not bool(metrics["diverged"].any())
 
 
+@pytest.mark.slow
 def test_terminal_state_restarts_the_task_within_the_episode():
     """Chain of 3 cells, random actions: after every terminal transition the next stored one starts at cell 0,
     and a terminal's stored target bootstraps nothing (the learner sees ``terminal``)."""
@@ -173,6 +177,7 @@ def test_every_exploration_method_and_memory_follows_the_contract():
     assert not isinstance(object(), ReplayMemory)  # the protocol check can fail
 
 
+@pytest.mark.slow
 def test_learners_bootstrap_through_a_truncation_and_not_through_the_goal():
     """A 3-cell corridor with a time limit of its own of 2 steps, inside a 40-step window, random actions:
     every corridor episode lasts two steps (the goal is two steps away), so the window holds 20 of them, and

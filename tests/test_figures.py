@@ -48,6 +48,7 @@ def ou_run(tmp_path_factory):
                      overrides={"steps_per_episode": 400}).run_dir
 
 
+@pytest.mark.slow
 def test_ou_figures_are_labelled_and_show_the_oua_readings(ou_run, tmp_path, saved_figures):
     paths = figures.draw(ou_run, tmp_path)
     assert sorted(p.name for p in paths) == ["fig_3_2_ou.png", "fig_3_3_oua.png"]

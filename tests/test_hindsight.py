@@ -138,6 +138,7 @@ def ring_of_actors(actors=2, episodes=2, capacity=80):
     return ring
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("actors", [1, 2])
 def test_store_time_copies_take_future_goals_of_the_same_actor_and_episode(actors):
     k, ring = 4, ring_of_actors(actors)

@@ -51,6 +51,7 @@ def chunk_by_chunk(configs):
     return carry, params, np.stack(returns, axis=1)  # returns: [agent, test]
 
 
+@pytest.mark.slow
 def test_the_saved_policy_is_the_one_of_the_best_test_and_training_is_unchanged():
     """Two agents of one graph, the same seed, one keeping its best: they train identically; the keeper's
     policy is exactly the parameters that ran its test with the highest mean return (NumPy's argmax over the

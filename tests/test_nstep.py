@@ -45,7 +45,8 @@ def reference(ring, i, n, actors, reward=None):
         slot = following
 
 
-@pytest.mark.parametrize("actors, steps", [(1, 40), (1, 90), (2, 40)])  # 90 x 1 and 40 x 2 wrap the 64 slots
+@pytest.mark.parametrize("actors, steps", [(1, 40), pytest.param(1, 90, marks=pytest.mark.slow),  # 90 x 1 and 40 x 2
+                                           pytest.param(2, 40, marks=pytest.mark.slow)])  # wrap the 64 slots
 @pytest.mark.parametrize("n", [1, 3, 5])
 def test_n_step_samples_equal_a_numpy_loop(actors, steps, n):
     ring = filled_ring(actors, steps)
@@ -92,6 +93,7 @@ def test_learners_bootstrap_with_the_samples_discount():
     np.testing.assert_allclose(y, [1.0 + 0.729 * 3.0, 1.0], rtol=1e-6)  # terminal: nothing bootstrapped
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algorithm", ["ddqn", pytest.param("sac", marks=pytest.mark.full)])  # DDPG and TD3 bootstrap as SAC, less its entropy term
 def test_n_step_learners_train_in_the_loop(algorithm):
     from sles_jax.engine import train

@@ -50,6 +50,7 @@ def test_the_distance_equals_numpy():
     np.testing.assert_allclose(d, np.mean(np.argmax(obs @ w, 1) != np.argmax(obs @ v, 1)))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algorithm, env", [pytest.param("ddpg", "pendulum", marks=pytest.mark.full), ("dqn", "bitflip")])
 def test_the_loop_acts_with_perturbed_parameters_and_adapts_once_per_episode(algorithm, env):
     from sles_jax.engine import train

@@ -103,6 +103,7 @@ def test_every_transition_is_stored_once_in_step_order_and_every_gradient_step_t
     assert max(jax.tree.leaves(moved)) > 0
 
 
+@pytest.mark.slow
 def test_several_agents_share_the_pair_and_stay_their_own():
     carry, metrics, _ = run(n_agents=3, chunks=1, actors=2, pipeline=4)
     assert carry.agents.obs.shape[0] == 3

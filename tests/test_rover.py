@@ -140,6 +140,7 @@ def test_kinematic_backend_tracks_mjx(kind, pos_tol, yaw_tol):
     assert np.linalg.norm(mjx[-1, :2] - np.asarray(pose0[:2])) > 0.3  # it did drive
 
 
+@pytest.mark.slow
 def test_curriculum_starts():
     """Training starts of the curriculum (issue 16): difficulty u uniform, the pose u of the way from docked to a
     thesis start; clear of walls.  With ``curriculum`` 0 the reset is the thesis's, draw for draw."""

@@ -51,6 +51,7 @@ def test_squashed_gaussian_log_prob_and_samples():
     np.testing.assert_allclose(u.std(0), np.exp([-0.5, 0.1]), rtol=0.03)
 
 
+@pytest.mark.slow
 def test_soft_target_by_hand():
     """y = r + gamma (1 - done) (min_i Qi'(s', a') - alpha log pi(a'|s')), a' ~ pi(s') from the update's key."""
     hp, learner, state, batch = sac_setup()

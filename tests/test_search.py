@@ -54,6 +54,7 @@ def leaves(tree, i):
     return [np.asarray(x)[i] for x in jax.tree.leaves(tree)]
 
 
+@pytest.mark.slow
 def test_a_pbt_step_copies_exactly_the_intended_states_and_perturbs_only_the_searched_fields():
     coder, hp, point, agents = initialised(4)
     agents = agents._replace(diverged_at=np.array([-1, 7, -1, -1], np.int32))  # agent 1 had diverged

@@ -70,6 +70,7 @@ def test_store_writes_the_transition_into_the_next_slot():
     assert float(replay.data.reward[0]) == float(stepped.reward)
 
 
+@pytest.mark.slow
 def test_learn_takes_a_step_only_after_the_warmup_and_every_train_every_th_step():
     loop, hp, agent = loop_and_agent(train_every=3)
     replay = agent.replay

@@ -23,6 +23,7 @@ def critic(twins, i):
     return jax.tree.map(lambda x: x[i], twins)
 
 
+@pytest.mark.slow
 def test_with_its_tricks_off_td3_is_ddpg():
     """policy_delay 1, no smoothing noise, one critic's target, the action joining the critic at DDPG's layer:
     the actor, critic 1, the targets and the TD errors move exactly as DDPG's update moves them from the same
@@ -72,6 +73,7 @@ def test_actor_and_targets_move_every_policy_delay_th_update():
     assert moved == [(i % 3 == 0, i % 3 == 0, True) for i in range(7)]
 
 
+@pytest.mark.slow
 def test_policy_delay_is_per_agent_data_in_one_vmapped_update():
     """Two agents in one vmapped call, policy_delay 1 and 2: after two updates from the same networks the
     first agent's actor has moved twice, the second's once (its second update leaves the actor alone)."""

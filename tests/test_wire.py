@@ -2,6 +2,7 @@
 import struct
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -27,6 +28,7 @@ def test_random_bytes_never_raise(data):
 @settings(max_examples=2000)
 @given(v=values, seq=st.integers(0, 2**32 - 1), cut=st.integers(0, 300), flips=st.lists(
     st.tuples(st.integers(0, 300), st.integers(0, 255)), max_size=8), extra=st.binary(max_size=16))
+@pytest.mark.slow
 def test_mutated_messages_never_raise(v, seq, cut, flips, extra):
     data = bytearray(wire.encode(wire.STATE, seq, v))
     for pos, byte in flips:

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Every GPU measurement recorded in benchmarks/RESULTS.md, by stage:
 #   bash benchmarks/gpu_runs.sh OUT_DIR STAGE...
-# Stages: throughput breakdown anchors determinism time_to_solve replay fuse rover_speed rover_grid pendulum bitflip her search
+# Stages: census throughput breakdown anchors determinism time_to_solve replay fuse rover_speed rover_grid pendulum bitflip her search
 # (HER_DEADLINE: see her; BREAKDOWN_TASKS / BREAKDOWN_AGENTS narrow the breakdown; STAGE_TIMEOUT (s) caps each stage)
 # reproduce (REPRODUCE_STAGES: which stages of `python -m sles_jax.reproduce --scale thesis`, default all but the rover);
 # reproduce_report (the same into runs/reproduce_thesis, a comma-joined group of stages at a time before REPORT_DEADLINE, the
@@ -17,6 +17,8 @@ for stage in "$@"; do
   log="$out/$stage.log"
   echo "== $stage $(date -u +%FT%TZ)" | tee "$log"
   case $stage in
+    census)  # issue 44: the per-step loop body of every family's compiled chunk on the GPU, beside the CPU's in RESULTS
+      python3 benchmarks/hlo_census.py --agents 1 64 1024 2>&1 | grep -vi warn | tee -a "$log" ;;
     throughput) python3 benchmarks/throughput.py --task ddpg ddqn td3 --agents 1 64 1024 4096 2>&1 | tee -a "$log" ;;
     breakdown) timeout "${STAGE_TIMEOUT:-86400}" python3 -m benchmarks.breakdown --task ${BREAKDOWN_TASKS:-ddqn ddpg td3} \
                  --agents ${BREAKDOWN_AGENTS:-1 64 1024 4096} 2>&1 | tee -a "$log" ;;

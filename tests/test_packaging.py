@@ -13,7 +13,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("sles_jax", "envs_mjx", "algorithms", "sweeps")
 # import name -> distribution name, where they differ
-DISTRIBUTIONS = {"orbax": "orbax-checkpoint", "mujoco_playground": "playground", "tensorboardX": "tensorboardX"}
+DISTRIBUTIONS = {"orbax": "orbax-checkpoint", "mujoco_playground": "playground"}
 
 
 def requirement_name(spec: str) -> str:

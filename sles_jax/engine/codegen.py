@@ -33,7 +33,7 @@ starts); ``configure(deterministic=False)`` (``--fast-nondeterministic``) does
 not, and an ``XLA_FLAGS`` that names the flag itself is left alone.  The CPU is
 deterministic either way.  ``mode()`` says what a run got (``config.json``).
 
-``compile_cache()`` (issue 44): the command lines keep XLA's compiled programs between runs in JAX's
+``use_compile_cache()`` (issue 44): the command lines keep XLA's compiled programs between runs in JAX's
 persistent compilation cache, so the same sweep run again on the same machine skips XLA's compilation (its
 tracing remains): in ``$SLES_COMPILE_CACHE``, else JAX's own ``JAX_COMPILATION_CACHE_DIR``, else
 ``$XDG_CACHE_HOME/sles-jax/xla`` (``~/.cache/sles-jax/xla``).  ``--no-compile-cache`` or

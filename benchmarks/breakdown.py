@@ -72,7 +72,7 @@ def step_cost(train, carry, hp) -> dict:
     A program sharded over devices is analysed per device: its share of the agents."""
     leaf = jax.tree.leaves(carry.agents)[0]
     agents = leaf.shape[0] / len(leaf.sharding.device_set)
-    cost = train.step.lower(carry.agents, hp, jnp.int32(0)).compile().cost_analysis()
+    cost = train.agent_step.lower(carry.agents, hp, jnp.int32(0)).compile().cost_analysis()
     cost = cost[0] if isinstance(cost, (list, tuple)) else cost
     return {"flops": cost.get("flops", 0.0) / agents, "bytes": cost.get("bytes accessed", 0.0) / agents}
 

@@ -6,7 +6,8 @@
 For each family (``dqn``, ``ddqn``, ``ddpg``, ``td3``, ``sac`` -- off-policy; ``ppo``, ``a2c`` -- on-policy)
 the chunk is compiled as ``benchmarks/throughput.py`` compiles it (learning from the first step, no test inside
 the timed chunk) on whatever backend JAX runs, and its optimised HLO (``compiled.as_text()``) is read: the
-per-step loop is the ``while`` whose known trip count is the episode's ``--steps``; inside its body (and every
+per-step loop is the ``while`` whose known trip count is the episode's ``--steps`` (an on-policy learner's: its
+block's, gcd(steps, rollout_steps)); inside its body (and every
 computation it calls, nested loops and branches included) the script counts
 
 * ``conditional``: a ``lax.cond`` / ``lax.switch`` kept as a branch (on a GPU, XLA copies each predicate to the
@@ -24,6 +25,7 @@ holds the CPU counts to a ceiling, so a change that adds a branch or a copy to t
 from __future__ import annotations
 
 import argparse
+import math
 import re
 import sys
 from collections import Counter
@@ -33,6 +35,7 @@ import jax
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: benchmarks/ is a package of the root
+from algorithms.replay import Transition  # noqa: E402
 from benchmarks.throughput import prepare  # noqa: E402
 
 FAMILIES = {  # family -> (throughput.py's task, its overrides)
@@ -42,7 +45,7 @@ FAMILIES = {  # family -> (throughput.py's task, its overrides)
     "td3": ("td3", {}),
     "sac": ("ddpg", {"algorithm": "sac", "exploration": "none"}),
     "ppo": ("ppo", {}),
-    "a2c": ("ppo", {"algorithm": "a2c"}),
+    "a2c": ("ppo", {"algorithm": "a2c", "rollout_steps": 16}),  # T dividing the episode (its 5 would not 64)
 }
 KINDS = ("conditional", "param copies", "scatter", "fusion", "while")
 HEADER = re.compile(r"^(?:ENTRY )?%?([\w.\-]+) \(.*\{$")
@@ -142,11 +145,15 @@ def census(text: str, steps: int, param_shapes) -> Counter:
 
 
 def compiled_chunk(family: str, agents: int, steps: int):
-    """``(HLO text, the learner's parameter shapes with the agent axis)`` of a family's compiled chunk."""
+    """``(HLO text, the learner's parameter shapes with the agent axis, the per-step loop's trip count)`` of a
+    family's compiled chunk: the episode's steps, or an on-policy learner's blocks of gcd(steps, T) steps
+    (``engine/on_policy.py``; T read off its rollout buffer, ``[agents, T, actors, ...]``)."""
     task, overrides = FAMILIES[family]
     _, chunk, carry, _, _ = prepare(task, agents, steps, overrides)
     shapes = [np.shape(x) for x in jax.tree.leaves(carry.agents.learner.params)]
-    return chunk.as_text(), shapes
+    replay = carry.agents.replay
+    trip = math.gcd(steps, jax.tree.leaves(replay)[0].shape[1]) if isinstance(replay, Transition) else steps
+    return chunk.as_text(), shapes, trip
 
 
 def main(argv=None) -> None:
@@ -164,8 +171,8 @@ def main(argv=None) -> None:
     print("|---|---:|" + "---:|" * len(KINDS))
     for family in args.family:
         for agents in args.agents:
-            text, shapes = compiled_chunk(family, agents, args.steps)
-            count = census(text, args.steps, shapes)
+            text, shapes, trip = compiled_chunk(family, agents, args.steps)
+            count = census(text, trip, shapes)
             print(f"| {family} | {agents} | " + " | ".join(str(count[k]) for k in KINDS) + " |", flush=True)
 
 

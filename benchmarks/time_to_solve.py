@@ -35,7 +35,8 @@ from sles_jax.engine import codegen
 from sles_jax.engine.config import Config, ConfigError, group_configs, parse_set, stack_hparams
 from sles_jax.engine.placement import Placement, pad_agents, stages_for
 from sles_jax.engine.results import device_description
-from sles_jax.engine.train import features, loop_of, make_train
+from sles_jax.engine.agent_state import features
+from sles_jax.engine.train import loop_of, make_train
 
 HELD_OUT = 10_000  # Gymnasium reset seeds HELD_OUT, HELD_OUT + 1, ...: nothing in training draws from them
 TASK = {"env": "pendulum", "reward": "shaped", "max_torque": 2.0, "steps_per_episode": 200, "chunk_episodes": 1}

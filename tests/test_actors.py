@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from algorithms.replay import Transition, hindsight, prioritized, uniform
-from sles_jax.engine import runner, train
+from sles_jax.engine import acting, agent_state, runner, train
 from sles_jax.engine.config import Config, group_configs, stack_hparams
 from sles_jax.engine.placement import Placement
 
@@ -110,13 +110,13 @@ def test_ape_x_ladder_gives_each_actor_its_own_epsilon():
     (static, _, (cfg,)), = group_configs([cfg])
     loop = train.loop_of(static)
     hp = jax.tree.map(lambda x: jnp.asarray(x)[0], stack_hparams([cfg]))
-    agent = train.init_agent(loop, hp, jax.random.PRNGKey(0))
-    each, axis = train.actor_hparams(loop, hp)
-    greedy = jax.vmap(lambda o: loop.learner.greedy(agent.learner.params, train.features(loop, o, None, hp, False),
+    agent = agent_state.init_agent(loop, hp, jax.random.PRNGKey(0))
+    each, axis = agent_state.actor_hparams(loop, hp)
+    greedy = jax.vmap(lambda o: loop.learner.greedy(agent.learner.params, agent_state.features(loop, o, None, hp, False),
                                                     loop.actions.mask(loop.env.params_from(static, hp))))(agent.obs)
-    draws = jax.vmap(lambda k: jax.vmap(lambda a, h, kk: train.act(loop, agent.learner.params, a, agent.discovered,
+    draws = jax.vmap(lambda k: jax.vmap(lambda a, h, kk: acting.act(loop, agent.learner.params, a, agent.discovered,
                                                                     h, 0, kk).action, in_axes=(0, axis, 0))(
-        train.actor_of(agent), each, jax.random.split(k, 8)))(jax.random.split(jax.random.PRNGKey(1), 4000))
+        agent_state.actor_of(agent), each, jax.random.split(k, 8)))(jax.random.split(jax.random.PRNGKey(1), 4000))
     differ = np.asarray(draws != greedy[None]).mean(0)
     expected = 0.4 ** (1 + np.arange(8)) * 7 / 8
     assert np.all(np.abs(differ - expected) <= 4 * np.sqrt(expected * (1 - expected) / 4000) + 1e-3), differ

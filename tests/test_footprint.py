@@ -76,9 +76,9 @@ def test_actor_critic_learners_on_the_pendulum_by_hand(algorithm):
 def test_on_policy_learners_count_their_rollout(algorithm):
     static, fp = measured(algorithm, "pendulum")
     # the rollout: rollout_steps x actors slots of float32 obs, action, reward, next obs, a bool terminal, an
-    # int32 step and a bool episode end (GAE's cut)
+    # int32 step and a bool episode end (GAE's cut); no ring counters (engine/on_policy.py writes it by step)
     assert static.memory_slots == static.rollout_steps * static.actors
-    assert fp["bytes_replay"] == static.memory_slots * (4 * 3 + 4 + 4 + 4 * 3 + 1 + 4 + 1) + 8
+    assert fp["bytes_replay"] == static.memory_slots * (4 * 3 + 4 + 4 + 4 * 3 + 1 + 4 + 1)
     # PPO's Adam keeps two moments of every trained parameter, A2C's RMSprop one
     assert fp["bytes_optimizer"] > fp["bytes_networks_float32"] if algorithm == "ppo" else (
         fp["bytes_optimizer"] < fp["bytes_networks_float32"])

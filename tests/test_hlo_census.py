@@ -96,8 +96,8 @@ CEILINGS = {
     "ddpg": {"conditional": 1, "param copies": 14, "scatter": 0},
     "td3": {"conditional": 2, "param copies": 45, "scatter": 0},
     "sac": {"conditional": 1, "param copies": 12, "scatter": 0},
-    "ppo": {"conditional": 2, "param copies": 52, "scatter": 1},
-    "a2c": {"conditional": 2, "param copies": 38, "scatter": 1},
+    "ppo": {"conditional": 0, "param copies": 0, "scatter": 0},  # a scan of acting steps (engine/on_policy.py)
+    "a2c": {"conditional": 0, "param copies": 0, "scatter": 0},
 }
 DEFAULT_TIER = ("ddpg", "ppo")  # one family of each loop; the others: -m full
 
@@ -106,7 +106,7 @@ DEFAULT_TIER = ("ddpg", "ppo")  # one family of each loop; the others: -m full
 @pytest.mark.parametrize("family", [f if f in DEFAULT_TIER else pytest.param(f, marks=pytest.mark.full)
                                     for f in CEILINGS])
 def test_the_compiled_step_adds_no_branch_copy_or_scatter(family):
-    text, shapes = compiled_chunk(family, 1, 64)
-    count = census(text, 64, shapes)
+    text, shapes, trip = compiled_chunk(family, 1, 64)
+    count = census(text, trip, shapes)
     over = {k: (count[k], most) for k, most in CEILINGS[family].items() if count[k] > most}
     assert not over, f"{family}'s per-step loop body has more than its ceiling (found, ceiling): {over}"

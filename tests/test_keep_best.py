@@ -6,7 +6,7 @@ import pytest
 from flax import traverse_util
 
 from sles_jax import Grid, run_sweep
-from sles_jax.engine import train
+from sles_jax.engine import agent_state, episodes, train
 from sles_jax.engine.config import Config, group_configs, stack_hparams
 
 PENDULUM = {"env": "pendulum", "algorithm": "ddpg", "exploration": "ou", "max_torque": 2.0, "episodes": 8,
@@ -16,22 +16,22 @@ PENDULUM = {"env": "pendulum", "algorithm": "ddpg", "exploration": "ou", "max_to
 
 def test_the_first_strictly_best_test_is_kept_and_nan_never_wins():
     hp = type("HP", (), {"keep_best": jnp.bool_(True)})()
-    agent = train.AgentState(*(None,) * 6, jnp.bool_(False), *(None,) * 3,
-                             best=train.Best(jnp.float32(0.0), jnp.float32(-jnp.inf), jnp.bool_(False)))
+    agent = agent_state.AgentState(*(None,) * 6, jnp.bool_(False), *(None,) * 3,
+                             best=agent_state.Best(jnp.float32(0.0), jnp.float32(-jnp.inf), jnp.bool_(False)))
     scores = [-5.0, 1.0, 3.0, 3.0, np.nan, 2.0, 7.0]
     tested = [True, True, True, True, True, True, False]  # the last "test" did not run
     for i, (s, t) in enumerate(zip(scores, tested)):
         agent = agent._replace(learner=type("L", (), {"params": jnp.float32(i)})(), discovered=jnp.bool_(i >= 2))
-        agent = train.kept_best(agent, hp, jnp.bool_(t), jnp.full((2,), s, jnp.float32))
+        agent = episodes.kept_best(agent, hp, jnp.bool_(t), jnp.full((2,), s, jnp.float32))
     assert float(agent.best.params) == 2.0 and float(agent.best.score) == 3.0 and bool(agent.best.discovered)
     off = type("HP", (), {"keep_best": jnp.bool_(False)})()
-    assert float(train.kept_best(agent, off, jnp.bool_(True), jnp.full((2,), 99.0)).best.score) == 3.0
+    assert float(episodes.kept_best(agent, off, jnp.bool_(True), jnp.full((2,), 99.0)).best.score) == 3.0
 
 
 def test_the_saved_policy_is_the_kept_one_only_where_a_test_was_kept():
     learner = type("L", (), {"params": {"w": jnp.zeros((2, 3, 4))}})()
-    best = train.Best({"w": jnp.ones((2, 3, 4))}, jnp.array([1.5, -jnp.inf], jnp.float32), jnp.array([False, False]))
-    policy = train.policy(train.AgentState(learner, *(None,) * 5, jnp.array([True, True]), *(None,) * 3, best=best))
+    best = agent_state.Best({"w": jnp.ones((2, 3, 4))}, jnp.array([1.5, -jnp.inf], jnp.float32), jnp.array([False, False]))
+    policy = episodes.policy(agent_state.AgentState(learner, *(None,) * 5, jnp.array([True, True]), *(None,) * 3, best=best))
     np.testing.assert_array_equal(policy.params["w"][0], 1.0)
     np.testing.assert_array_equal(policy.params["w"][1], 0.0)
     np.testing.assert_array_equal(policy.discovered, [False, True])  # the kept test's flag, else the last
@@ -61,7 +61,7 @@ def test_the_saved_policy_is_the_one_of_the_best_test_and_training_is_unchanged(
     np.testing.assert_array_equal(returns[0], returns[1])
     best = int(np.argmax(returns[0]))
     assert best != len(params) - 1, "the check needs a best test before the last (pick another seed)"
-    policy = jax.tree.map(np.asarray, train.policy(carry.agents).params)
+    policy = jax.tree.map(np.asarray, episodes.policy(carry.agents).params)
     for kept, at_best, last in zip(jax.tree.leaves(policy), jax.tree.leaves(params[best]), jax.tree.leaves(params[-1])):
         np.testing.assert_array_equal(kept[0], at_best[0])
         np.testing.assert_array_equal(kept[1], last[1])

@@ -53,7 +53,7 @@ def test_the_distance_equals_numpy():
 @pytest.mark.slow
 @pytest.mark.parametrize("algorithm, env", [pytest.param("ddpg", "pendulum", marks=pytest.mark.full), ("dqn", "bitflip")])
 def test_the_loop_acts_with_perturbed_parameters_and_adapts_once_per_episode(algorithm, env):
-    from sles_jax.engine import train
+    from sles_jax.engine import acting, agent_state, train
     from sles_jax.engine.config import group_configs, stack_hparams
 
     kw = {"n": 4} if env == "bitflip" else {}
@@ -77,7 +77,7 @@ def test_the_loop_acts_with_perturbed_parameters_and_adapts_once_per_episode(alg
     for i, uses in ((0, True), (1, False)):  # only the agent exploring in parameter space acts perturbed
         agent = jax.tree.map(lambda x: x[i], agents)
         h = jax.tree.map(lambda x: x[i], hps)
-        acting = train.acting_params(loop, agent.learner.params, train.actor_of(agent), h)
-        same = all(bool(jnp.array_equal(a, b)) for a, b in zip(jax.tree.leaves(acting),
+        params = acting.acting_params(loop, agent.learner.params, agent_state.actor_of(agent), h)
+        same = all(bool(jnp.array_equal(a, b)) for a, b in zip(jax.tree.leaves(params),
                                                                 jax.tree.leaves(agent.learner.params)))
         assert same != uses

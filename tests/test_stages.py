@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sles_jax.engine import train
+from sles_jax.engine import acting, agent_state, episodes, off_policy, train
 from sles_jax.engine.config import Config, group_configs, stack_hparams
 
 
@@ -18,12 +18,12 @@ def loop_and_agent(seed=0, **kw):
     (static, _, (cfg,)), = group_configs([cfg])
     loop = train.loop_of(static)
     hp = jax.tree.map(lambda x: jnp.asarray(x)[0], stack_hparams([cfg]))
-    return loop, hp, train.init_agent(loop, hp, jax.random.PRNGKey(seed))
+    return loop, hp, agent_state.init_agent(loop, hp, jax.random.PRNGKey(seed))
 
 
 def act(loop, agent, hp, t, key):
     """The act stage for an agent's one actor."""
-    return train.act(loop, agent.learner.params, train.actor_of(agent), agent.discovered, hp, t, key)
+    return acting.act(loop, agent.learner.params, agent_state.actor_of(agent), agent.discovered, hp, t, key)
 
 
 def test_env_step_is_gymnasiums_pendulum_and_rewards_as_it_does():
@@ -32,7 +32,7 @@ def test_env_step_is_gymnasiums_pendulum_and_rewards_as_it_does():
     gym.reset(seed=0)
     gym.state = np.array([float(agent.env_state.theta), float(agent.env_state.theta_dot)])
     for a in (0.5, -1.0, 0.25, 1.0):  # the learner's [-1, 1] action, scaled onto +-2 N*m
-        stepped = train.env_step(loop, train.actor_of(agent), hp, jnp.array([a]), jax.random.PRNGKey(0))
+        stepped = acting.env_step(loop, agent_state.actor_of(agent), hp, jnp.array([a]), jax.random.PRNGKey(0))
         obs, reward, *_ = gym.step(np.array([2.0 * a]))
         np.testing.assert_allclose(stepped.next_obs, obs, atol=1e-5)
         np.testing.assert_allclose(stepped.reward, reward, rtol=1e-5, atol=1e-5)
@@ -49,7 +49,7 @@ def test_act_draws_uniform_warmup_actions_then_explores():
     keys = jax.random.split(jax.random.PRNGKey(3), 4000)
     during = jax.vmap(lambda k: act(loop, agent, hp, jnp.int32(0), k).action[0])(keys)
     assert stats.kstest(np.asarray(during), stats.uniform(-1, 2).cdf).pvalue > 1e-3
-    greedy = loop.learner.greedy(agent.learner.params, train.features(loop, agent.obs, None, hp, agent.discovered),
+    greedy = loop.learner.greedy(agent.learner.params, agent_state.features(loop, agent.obs, None, hp, agent.discovered),
                                  None)
     after = jax.vmap(lambda k: act(loop, agent, hp, jnp.int32(8), k).action)(keys[:5])
     np.testing.assert_array_equal(after, jnp.broadcast_to(greedy, after.shape))
@@ -60,9 +60,9 @@ def test_act_draws_uniform_warmup_actions_then_explores():
 def test_store_writes_the_transition_into_the_next_slot():
     loop, hp, agent = loop_and_agent()
     acted = act(loop, agent, hp, jnp.int32(0), jax.random.PRNGKey(1))
-    stepped = train.env_step(loop, train.actor_of(agent), hp, acted.action, jax.random.PRNGKey(2))
-    item = train.transition(loop, train.actor_of(agent), agent.step, hp, acted, stepped)
-    replay = train.store(loop, agent.replay, item, hp)
+    stepped = acting.env_step(loop, agent_state.actor_of(agent), hp, acted.action, jax.random.PRNGKey(2))
+    item = acting.transition(loop, agent_state.actor_of(agent), agent.step, hp, acted, stepped)
+    replay = off_policy.store(loop, agent.replay, item, hp)
     assert int(replay.size) == 1 and int(replay.pos) == 1
     np.testing.assert_array_equal(replay.data.obs[0], agent.obs)
     np.testing.assert_array_equal(replay.data.next_obs[0], stepped.next_obs)
@@ -76,13 +76,13 @@ def test_learn_takes_a_step_only_after_the_warmup_and_every_train_every_th_step(
     replay = agent.replay
     for t in range(8):  # fill 8 slots with the agent's own steps
         acted = act(loop, agent, hp, jnp.int32(t), jax.random.PRNGKey(t))
-        stepped = train.env_step(loop, train.actor_of(agent), hp, acted.action, jax.random.PRNGKey(100 + t))
-        replay = train.store(loop, replay, train.transition(loop, train.actor_of(agent), agent.step, hp, acted, stepped),
+        stepped = acting.env_step(loop, agent_state.actor_of(agent), hp, acted.action, jax.random.PRNGKey(100 + t))
+        replay = off_policy.store(loop, replay, acting.transition(loop, agent_state.actor_of(agent), agent.step, hp, acted, stepped),
                              hp)
         agent = agent._replace(env_state=stepped.env_state, obs=stepped.next_obs)
     moved = []
     for t in (7, 8, 9, 10, 11):
-        learner, _, loss = train.learn(loop, agent, replay, jax.random.PRNGKey(t), hp, jnp.int32(t))
+        learner, _, loss = off_policy.learn(loop, agent, replay, jax.random.PRNGKey(t), hp, jnp.int32(t))
         same = all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(learner.params),
                                                          jax.tree.leaves(agent.learner.params)))
         moved.append(not same)
@@ -94,14 +94,14 @@ def test_guard_freezes_a_diverged_agent_at_its_last_finite_parameters():
     loop, hp, before = loop_and_agent()
     after = before._replace(learner=before.learner._replace(
         params=jax.tree.map(lambda x: x + 1.0, before.learner.params)))
-    agent, r, loss = train.guard(loop, before, after, jnp.float32(-1.0), jnp.float32(jnp.nan), jnp.int32(9))
+    agent, r, loss = off_policy.guard(loop, before, after, jnp.float32(-1.0), jnp.float32(jnp.nan), jnp.int32(9))
     assert int(agent.diverged_at) == 9 and np.isnan(r) and np.isnan(loss)
     assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(agent.learner.params),
                                                      jax.tree.leaves(before.learner.params)))
-    fine, r, loss = train.guard(loop, before, after, jnp.float32(-1.0), jnp.float32(0.5), jnp.int32(9))
+    fine, r, loss = off_policy.guard(loop, before, after, jnp.float32(-1.0), jnp.float32(0.5), jnp.int32(9))
     assert int(fine.diverged_at) == -1 and float(r) == -1.0 and float(loss) == 0.5
     # once frozen, always frozen, whatever the later loss
-    later, _, loss = train.guard(loop, agent, after, jnp.float32(-1.0), jnp.float32(0.5), jnp.int32(10))
+    later, _, loss = off_policy.guard(loop, agent, after, jnp.float32(-1.0), jnp.float32(0.5), jnp.int32(10))
     assert int(later.diverged_at) == 9 and np.isnan(loss)
 
 
@@ -112,11 +112,11 @@ def test_restart_resets_the_task_after_a_terminal_state_only():
     (static, _, (cfg,)), = group_configs([cfg])
     loop = train.loop_of(static)
     hp = jax.tree.map(lambda x: jnp.asarray(x)[0], stack_hparams([cfg]))
-    agent = train.init_agent(loop, hp, jax.random.PRNGKey(0))
+    agent = agent_state.init_agent(loop, hp, jax.random.PRNGKey(0))
     right = jnp.int32(1)
     for _ in range(2):  # two steps right reach the end of a 3-cell corridor
-        stepped = train.env_step(loop, train.actor_of(agent), hp, right, jax.random.PRNGKey(0))
-        env_state, obs, _ = train.restart(loop, hp, stepped, jnp.int32(-1), jax.random.PRNGKey(1))
+        stepped = acting.env_step(loop, agent_state.actor_of(agent), hp, right, jax.random.PRNGKey(0))
+        env_state, obs, _ = acting.restart(loop, hp, stepped, jnp.int32(-1), jax.random.PRNGKey(1))
         agent = agent._replace(env_state=env_state, obs=obs)
         if not bool(stepped.terminal):
             np.testing.assert_array_equal(obs, stepped.next_obs)
@@ -130,15 +130,15 @@ def test_evaluate_returns_what_gymnasium_gives_the_same_greedy_policy(seed):
     """The greedy test episode's return (20 steps) equals Pendulum-v1's summed rewards when Gymnasium's own
     environment is driven by the same actor from the same start."""
     loop, hp, agent = loop_and_agent(seed)
-    ret, first, solved = train.evaluate(loop, agent, hp)
-    key = jax.random.split(jax.random.fold_in(agent.key, train.EVAL_STREAM), 1)[0]
+    ret, first, solved = episodes.evaluate(loop, agent, hp)
+    key = jax.random.split(jax.random.fold_in(agent.key, agent_state.EVAL_STREAM), 1)[0]
     start, _ = loop.env.reset(loop.env.params_from(loop.static, hp), jax.random.split(key)[0])
     gym = gymnasium.make("Pendulum-v1").unwrapped
     obs, _ = gym.reset(seed=0)
     gym.state = np.array([float(start.theta), float(start.theta_dot)])
     obs, total = gym._get_obs(), 0.0
     for _ in range(20):
-        a = loop.learner.greedy(agent.learner.params, train.features(loop, jnp.asarray(obs, jnp.float32), None, hp,
+        a = loop.learner.greedy(agent.learner.params, agent_state.features(loop, jnp.asarray(obs, jnp.float32), None, hp,
                                                                       agent.discovered), None)
         obs, r, *_ = gym.step(2.0 * np.asarray(a))
         total += r

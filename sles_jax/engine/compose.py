@@ -105,7 +105,24 @@ def adaptive_replay(cfg):
     return None
 
 
-RULES = (actions, learner_statics, demos, hindsight, n_step, adaptive_replay)
+def rollouts(cfg):
+    """An on-policy learner learns once per rollout from the rollout itself (``engine/on_policy.py``): no extra
+    gradient steps a step, no replay memory for parameter noise to adapt on or store-time HER to write to."""
+    if not getattr(_learner(cfg), "ROLLOUT", False):
+        return None
+    if cfg.updates_per_step != 1:
+        return (f"invalid updates_per_step {cfg.updates_per_step} for {cfg.algorithm}: it updates once per rollout "
+                "(epochs sets its passes; updates_per_step must be 1)")
+    if cfg.exploration == "param":
+        return (f"invalid exploration 'param' for {cfg.algorithm}: parameter noise adapts on a replay memory, and "
+                f"{cfg.algorithm} learns from rollouts (its own policy explores: exploration none)")
+    if cfg.her_store_k:
+        return (f"invalid her_store_k {cfg.her_store_k} for {cfg.algorithm}: store-time HER writes a replay memory, "
+                f"and {cfg.algorithm} learns from rollouts (her_store_k 0)")
+    return None
+
+
+RULES = (actions, learner_statics, demos, hindsight, n_step, adaptive_replay, rollouts)
 
 
 def check(cfg):

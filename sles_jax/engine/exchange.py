@@ -47,7 +47,7 @@ import jax
 import jax.numpy as jnp
 
 from sles_jax.engine.space import Coder
-from sles_jax.engine.train import AgentState, tree_where
+from sles_jax.engine.agent_state import AgentState, tree_where
 
 
 class Exchange(NamedTuple):

@@ -6,9 +6,9 @@ neither needs the other's result, so the two can run side by side where there
 are two devices for one agent (a single seed on a 2-core CPU, or a sweep with
 fewer agents than devices).  With ``pipeline`` K >= 1 a graph runs over a mesh
 axis ``stage`` of two devices (``engine/placement.py``): in every block of K
-steps device :data:`ACTORS` runs the actors' K steps (:func:`train.actors_step`)
-and device :data:`LEARNER` the learner's K learning steps (:func:`train.learn`
-under :func:`train.guard`), each a real branch of its own, concurrently; then
+steps device :data:`ACTORS` runs the actors' K steps (:func:`actors_step`)
+and device :data:`LEARNER` the learner's K learning steps (:func:`off_policy.learn`
+under :func:`off_policy.guard`), each a real branch of its own, concurrently; then
 one all-reduce (:func:`exchange`) hands the K steps' transitions and rewards to
 the learner's device and the parameters, the guard's verdict and the losses to
 the actors' device.  Against the one-device loop:
@@ -43,7 +43,9 @@ import jax
 import jax.numpy as jnp
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from sles_jax.engine import train
+from sles_jax.engine import episodes, off_policy
+from sles_jax.engine.acting import actors_step, step_split
+from sles_jax.engine.agent_state import AgentState, Carry, Loop, held
 
 ACTORS, LEARNER = 0, 1  # the devices of the ``stage`` axis
 ACTOR_FIELDS = ("explore", "env_state", "obs", "step", "expert", "param_noise")  # AgentState's fields the actors own
@@ -93,32 +95,32 @@ def exchange(role, from_actors, from_learner):
     return tuple(out)
 
 
-def step_keys(agent: train.AgentState, k: int):
-    """The next ``k`` steps' keys (``train.STEP_KEYS``, a leading axis of ``k``) and the agent's key after them,
-    as ``k`` calls of :func:`train.live_step` split them."""
+def step_keys(agent: AgentState, k: int):
+    """The next ``k`` steps' keys (``agent.STEP_KEYS``, a leading axis of ``k``) and the agent's key after them,
+    as ``k`` calls of :func:`off_policy.live_step` split them."""
     def one(key, _):
-        key, stage = train.step_split(key)
+        key, stage = step_split(key)
         return key, jnp.stack(stage)
     return jax.lax.scan(one, agent.key, None, length=k)
 
 
-def _actors(loop: train.Loop, hp, ts, keys, agent: train.AgentState):
-    """The actors' ``K`` steps (:func:`train.actors_step`) on the parameters they hold: ``(agent, (transitions,
+def _actors(loop: Loop, hp, ts, keys, agent: AgentState):
+    """The actors' ``K`` steps (:func:`actors_step`) on the parameters they hold: ``(agent, (transitions,
     reward))``, stacked over the steps."""
     def one(agent, x):
         t, (k_act, k_env, k_reset, _) = x
-        moved, items, r = train.actors_step(loop, agent, hp, t, k_act, k_env, k_reset)
+        moved, items, r = actors_step(loop, agent, hp, t, k_act, k_env, k_reset)
         return moved._replace(step=agent.step + 1), (items, r)
     return jax.lax.scan(one, agent, (ts, keys))
 
 
-def _learner(loop: train.Loop, hp, ts, keys, agent: train.AgentState, replay):
-    """The learner's ``K`` learning steps (:func:`train.learn`, deferred priorities) under the guard, on
+def _learner(loop: Loop, hp, ts, keys, agent: AgentState, replay):
+    """The learner's ``K`` learning steps (:func:`off_policy.learn`, deferred priorities) under the guard, on
     ``replay`` as it is: ``(agent, (priorities, loss, frozen))``, stacked over the steps."""
     def one(agent, x):
         t, (_, _, _, k_learn) = x
-        learner_state, priorities, loss = train.learn(loop, agent, replay, k_learn, hp, t, defer=True)
-        agent, _, loss = train.guard(loop, agent, agent._replace(learner=learner_state), jnp.float32(0), loss, t)
+        learner_state, priorities, loss = off_policy.learn(loop, agent, replay, k_learn, hp, t, defer=True)
+        agent, _, loss = off_policy.guard(loop, agent, agent._replace(learner=learner_state), jnp.float32(0), loss, t)
         return agent, (priorities, loss, agent.diverged_at >= 0)
     return jax.lax.scan(one, agent, (ts, keys))
 
@@ -132,23 +134,23 @@ def _on(role, mine, run, state, *operands):
     return jax.lax.cond(role == mine, run, skip, state, *operands)
 
 
-def block(loop: train.Loop, agent: train.AgentState, hp, ts, role):
+def block(loop: Loop, agent: AgentState, hp, ts, role):
     """The ``K`` steps ``ts``: the actors' on device :data:`ACTORS` and the learner's on :data:`LEARNER`
     at once, then the exchange; both devices apply the deferred priorities and store the actors' transitions
     (in that order: the priorities are of slots sampled before; the actors' device keeps an unused copy, which
     costs it less than a branch would), and take the actors' ``discovered`` and the learner's parameters and
     guard.  ``(agent, (reward, loss))``, the reward NaN where
-    the learner had frozen the agent (as :func:`train.guard` masks it)."""
+    the learner had frozen the agent (as :func:`off_policy.guard` masks it)."""
     key, keys = step_keys(agent, ts.shape[0])
     acting = agent._replace(learner=_Acting(agent.learner.params), replay=None, diverged_at=None, key=None, best=None)
     acting, (items, r) = _on(role, ACTORS, lambda a: _actors(loop, hp, ts, keys, a), acting)
-    learning = train.AgentState(learner=agent.learner, replay=None, explore=None, env_state=None, obs=None, step=None,
+    learning = AgentState(learner=agent.learner, replay=None, explore=None, env_state=None, obs=None, step=None,
                                 discovered=agent.discovered, diverged_at=agent.diverged_at, key=None, expert=None)
     learning, (priorities, loss, frozen) = _on(role, LEARNER, lambda a, m: _learner(loop, hp, ts, keys, a, m),
                                                learning, agent.replay)
     (items, r, discovered), (params, diverged_at, loss, frozen) = exchange(
         role, (items, r, acting.discovered), (learning.learner.params, learning.diverged_at, loss, frozen))
-    replay = train.reprioritise(loop, agent.replay, priorities, hp)
+    replay = off_policy.reprioritise(loop, agent.replay, priorities, hp)
     # the K steps' transitions in step order (actor e of step s at s E + e), as K stores would write them
     flat = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[1 + (loop.static.actors > 1):]), items)
     with jax.named_scope("replay_add"):
@@ -158,40 +160,42 @@ def block(loop: train.Loop, agent: train.AgentState, hp, ts, role):
     return agent, (jnp.where(frozen.reshape(frozen.shape + (1,) * (r.ndim - 1)), jnp.nan, r), loss)
 
 
-def episode(loop: train.Loop, agent: train.AgentState, hp, number, role):
-    """Training episode ``number`` as :func:`train.run_episode` runs it, its steps in blocks of ``K``."""
-    agent = train.start_episode(loop, agent, hp, number)
-    ts = train.episode_steps(loop, number).reshape(-1, loop.static.pipeline)
+def episode(loop: Loop, agent: AgentState, hp, number, role):
+    """Training episode ``number`` as :func:`off_policy.run_episode` runs it, its steps in blocks of ``K``."""
+    agent = episodes.start_episode(loop, agent, hp, number)
+    ts = episodes.episode_steps(loop, number).reshape(-1, loop.static.pipeline)
     agent, (r, loss) = jax.lax.scan(lambda a, t: block(loop, a, hp, t, role), agent, ts)
-    return train.finish_episode(loop, agent, hp, number, r.reshape((-1,) + r.shape[2:]), loss.reshape(-1))
+    agent = off_policy.end_of_episode(loop, agent, hp, number)
+    return episodes.finish_episode(loop, agent, hp, number, r.reshape((-1,) + r.shape[2:]), loss.reshape(-1),
+                                   held(loop, agent.replay))
 
 
-def owned(agents: train.AgentState) -> train.AgentState:
+def owned(agents: AgentState) -> AgentState:
     """``agents`` with a leading ``stage`` axis -> each field from the device that owns it."""
-    pick = {f: getattr(agents, f) for f in train.AgentState._fields}
-    return train.AgentState(**{f: jax.tree.map(lambda x: x[ACTORS if f in ACTOR_FIELDS else LEARNER], v)
+    pick = {f: getattr(agents, f) for f in AgentState._fields}
+    return AgentState(**{f: jax.tree.map(lambda x: x[ACTORS if f in ACTOR_FIELDS else LEARNER], v)
                                for f, v in pick.items()})
 
 
-def make_chunk(loop: train.Loop, mesh: Mesh):
+def make_chunk(loop: Loop, mesh: Mesh):
     """``chunk(carry, hparams)`` as :func:`train.make_train` gives it, each agent pipelined over ``mesh``'s
     ``stage`` axis (its agents over ``agents``)."""
 
-    def local(carry: train.Carry, hparams):
+    def local(carry: Carry, hparams):
         role = jax.lax.axis_index("stage")
-        out = train.chunk_of(loop, lambda loop, a, hp, number: episode(loop, a, hp, number, role))(carry, hparams)
+        out = episodes.chunk_of(loop, lambda loop, a, hp, number: episode(loop, a, hp, number, role))(carry, hparams)
         return jax.tree.map(lambda x: x[None], out)  # a leading stage axis: each device's own
 
-    def chunk(carry: train.Carry, hparams):
+    def chunk(carry: Carry, hparams):
         agents, per_agent = PartitionSpec("agents"), PartitionSpec(None, "agents")  # metrics: [episode, agent]
         staged, metrics = jax.shard_map(
-            local, mesh=mesh, in_specs=(train.Carry(agents, PartitionSpec()), agents),
-            out_specs=(train.Carry(PartitionSpec("stage", "agents"), PartitionSpec("stage")),
+            local, mesh=mesh, in_specs=(Carry(agents, PartitionSpec()), agents),
+            out_specs=(Carry(PartitionSpec("stage", "agents"), PartitionSpec("stage")),
                        PartitionSpec("stage", None, "agents")), check_vma=False)(carry, hparams)
         # the metrics are the learner device's, but for whether an expert drove the episode: the actors' field
         metrics = {k: v[ACTORS if k == "demo" else LEARNER] for k, v in metrics.items()}
         at = lambda spec: lambda x: jax.lax.with_sharding_constraint(x, NamedSharding(mesh, spec))  # noqa: E731
-        return (train.Carry(jax.tree.map(at(agents), owned(staged.agents)), at(PartitionSpec())(staged.episode[0])),
+        return (Carry(jax.tree.map(at(agents), owned(staged.agents)), at(PartitionSpec())(staged.episode[0])),
                 jax.tree.map(at(per_agent), metrics))
 
     return chunk

@@ -17,7 +17,9 @@ from sles_jax.engine.fuse import fuse
 from sles_jax.engine.interrupt import Interrupted, Interrupts
 from sles_jax.engine.placement import Placement, pad_agents
 from sles_jax.engine.progress import ProgressLog
-from sles_jax.engine.train import Train, make_train, policy
+from sles_jax.engine.agent_state import Train
+from sles_jax.engine.episodes import policy
+from sles_jax.engine.train import make_train
 
 POLICY = jax.jit(policy)  # what a run saves of each agent (its best test's with keep_best)
 

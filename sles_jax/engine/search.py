@@ -47,7 +47,8 @@ from sles_jax.engine.grid import Grid, expand
 from sles_jax.engine.placement import Placement, stages_for
 from sles_jax.engine.space import SCORES, Coder, Space, encode
 from sles_jax.engine.sweep import agent_summary
-from sles_jax.engine.train import Carry, as_saved
+from sles_jax.engine.agent_state import Carry
+from sles_jax.engine.episodes import as_saved
 
 METHODS = ("random", "sha", "pbt")
 # Compiled search chunks by everything that shapes them (static config, agents, space, options but the

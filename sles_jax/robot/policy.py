@@ -10,7 +10,8 @@ import numpy as np
 from sles_jax.declare import env_hook
 from sles_jax.engine import results
 from sles_jax.engine.config import Config, ConfigError, Static, hparams, static_of
-from sles_jax.engine.train import features, loop_of
+from sles_jax.engine.agent_state import features
+from sles_jax.engine.train import loop_of
 from sles_jax.robot import wire
 
 

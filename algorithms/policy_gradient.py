@@ -1,5 +1,5 @@
 """The on-policy actor-critic pieces PPO and A2C share: a policy and a value network trained on the agent's own
-rollouts (the engine's rollout stage, ``sles_jax/engine/train.py``: T steps of the agent's E actors, then one
+rollouts (the engine's on-policy loop, ``sles_jax/engine/on_policy.py``: T steps of the agent's E actors, then one
 update; no replay memory).
 
 * **Policy.** Discrete actions: a categorical over the actor's logits (greedy: the argmax of the valid ones).

@@ -14,7 +14,7 @@ Per task (``benchmarks/throughput.py``'s) and agent count it prints:
   small ones shaped like the agents' layers (JAX);
 * the share of the profiled CPU time (``jax.profiler`` trace of one chunk
   call; every executed XLA op attributed through its HLO metadata to the named
-  scope of ``engine/train.py`` it came from): ``learner_update``,
+  scope of the engine's loop it came from): ``learner_update``,
   ``replay_sample``, ``relabel``, ``replay_update`` (the priority tree),
   ``replay_add``, ``act`` (the learner's action + exploration), ``env``
   (step + reward), ``freeze`` (the NaN guard), ``keys``, ``eval``, ``other``

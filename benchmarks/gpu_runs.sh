@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Every GPU measurement recorded in benchmarks/RESULTS.md, by stage:
 #   bash benchmarks/gpu_runs.sh OUT_DIR STAGE...
-# Stages: census throughput breakdown anchors determinism time_to_solve replay fuse rover_speed rover_grid pendulum bitflip her search
+# Stages: census loops throughput breakdown anchors determinism time_to_solve replay fuse rover_speed rover_grid pendulum bitflip her search
 # (HER_DEADLINE: see her; BREAKDOWN_TASKS / BREAKDOWN_AGENTS narrow the breakdown; STAGE_TIMEOUT (s) caps each stage)
 # reproduce (REPRODUCE_STAGES: which stages of `python -m sles_jax.reproduce --scale thesis`, default all but the rover);
 # reproduce_report (the same into runs/reproduce_thesis, a comma-joined group of stages at a time before REPORT_DEADLINE, the
@@ -19,6 +19,14 @@ for stage in "$@"; do
   case $stage in
     census)  # issue 44: the per-step loop body of every family's compiled chunk on the GPU, beside the CPU's in RESULTS
       python3 benchmarks/hlo_census.py --agents 1 64 1024 2>&1 | grep -vi warn | tee -a "$log" ;;
+    loops)  # issue 44: the family loops against the engine of 87f9829 (BASE, a checkout of it: git archive 87f9829),
+      # side by side on this GPU, then PPO and TD3 against rejax
+      python3 -m benchmarks.versus "${BASE:-.base}" --task ppo ddpg td3 --agents 1 1024 --rounds 1 2>&1 | tee -a "$log"
+      python3 -m benchmarks.versus "${BASE:-.base}" --task ddpg --agents 4096 --rounds 1 2>&1 | tee -a "$log"
+      python3 benchmarks/anchors.py --algorithm ppo --agents 1 64 1024 --no-sb3 2>&1 | grep -vi warn | tee -a "$log"
+      python3 benchmarks/anchors.py --algorithm td3 --agents 1 --no-sb3 2>&1 | grep -vi warn | tee -a "$log"
+      python3 benchmarks/anchors.py --algorithm td3 --agents 1 --num-envs 64 --rejax-buffer 64000 --no-sb3 2>&1 \
+        | grep -vi warn | tee -a "$log" ;;
     throughput) python3 benchmarks/throughput.py --task ddpg ddqn td3 --agents 1 64 1024 4096 2>&1 | tee -a "$log" ;;
     breakdown) timeout "${STAGE_TIMEOUT:-86400}" python3 -m benchmarks.breakdown --task ${BREAKDOWN_TASKS:-ddqn ddpg td3} \
                  --agents ${BREAKDOWN_AGENTS:-1 64 1024 4096} 2>&1 | tee -a "$log" ;;

@@ -26,7 +26,7 @@ HERE = Path(__file__).resolve().parents[1]
 
 def rate(checkout: Path, task: str, agents: int, steps: int, repeats: int, sets: list) -> float:
     """Agent-steps/s of ``checkout``'s throughput.py for one task and agent count, in a fresh process."""
-    env = {**os.environ, "PYTHONPATH": str(checkout)}
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(checkout), os.environ.get("PYTHONPATH", "")])}
     out = subprocess.run([sys.executable, "benchmarks/throughput.py", "--task", task, "--agents", str(agents),
                           "--steps", str(steps), "--repeats", str(repeats), *(a for s in sets for a in ("--set", s))],
                          cwd=checkout, env=env, capture_output=True, text=True, check=True).stdout

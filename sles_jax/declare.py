@@ -97,7 +97,7 @@ class LearnerModule(Protocol):
     demonstrations (``bc_weight``).
     ``ROLLOUT = True``: an on-policy learner, whose ``update`` gets the agent's
     whole rollout (``[rollout_steps, actors]`` transitions, ``done`` marking episode
-    ends) instead of replay minibatches (``sles_jax/engine/train.py``'s rollout stage).
+    ends) instead of replay minibatches (``sles_jax/engine/on_policy.py``).
     """
 
     ALGORITHMS: tuple  # the names ``algorithm=`` takes (DQN and DDQN share one learner)

@@ -1,4 +1,4 @@
-"""``keep_best``: a run's policy is its best test's parameters, not its last (``engine/train.py: kept_best``)."""
+"""``keep_best``: a run's policy is its best test's parameters, not its last (``engine/episodes.py: kept_best``)."""
 import jax
 import jax.numpy as jnp
 import numpy as np

@@ -1,6 +1,7 @@
-"""The training step's stages (``sles_jax/engine/train.py``), each alone, against independent references:
-Gymnasium's Pendulum-v1 for the environment stage and the greedy test, the distributions of the warm-up
-draws, the replay memory's slots, the learning schedule, the NaN guard, the restart on a terminal state."""
+"""The training step's stages (``sles_jax/engine/acting.py``, ``off_policy.py``, ``episodes.py``), each alone,
+against independent references: Gymnasium's Pendulum-v1 for the environment stage and the greedy test, the
+distributions of the warm-up draws, the replay memory's slots, the learning schedule, the NaN guard, the
+restart on a terminal state."""
 import gymnasium
 import jax
 import jax.numpy as jnp

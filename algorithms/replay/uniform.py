@@ -75,9 +75,11 @@ def capacity_of(state: State) -> int:
 
 
 def add(state: State, transition, hp=None) -> State:
-    """Write ``transition`` at ``pos``, overwriting the oldest when full."""
+    """Write ``transition`` at ``pos``, overwriting the oldest when full (one slot: under ``vmap`` a scatter
+    marked unique and in bounds, which a GPU writes without atomics)."""
     capacity = capacity_of(state)
-    data = jax.tree.map(lambda buf, x: buf.at[state.pos].set(x), state.data, transition)
+    data = jax.tree.map(lambda buf, x: buf.at[state.pos].set(x, unique_indices=True, mode="promise_in_bounds"),
+                        state.data, transition)
     return State(data, (state.pos + 1) % capacity, jnp.minimum(state.size + 1, capacity), _written(state, 1))
 
 

@@ -46,14 +46,9 @@ def act(loop: Loop, params, actor: Actor, discovered, hp, t, key) -> Acted:
         behaviour, expert = demonstrations.act(loop.env, actions, env_params, expert, actor.env_state, actor.obs,
                                                behaviour, jax.random.fold_in(key, ACT_EXPERT))
     action, explore_state = loop.explore.act(actor.explore, key, behaviour, mask, hp, t)
-    if static.warmup_random:  # TD3's and SAC's start steps: uniform actions until learning starts
-
-        def warming(action):
-            uniform = exploration.uniform_action(jax.random.fold_in(key, ACT_WARMUP), action, mask)
-            return jnp.where(hp.random_warmup & (actor.expert < 0), uniform, action)
-
-        # drawn only in the warm-up: a schedule of the shared step counter, so a real branch under vmap
-        action = jax.lax.cond(t < static.warmup_steps, warming, lambda a: a, action)
+    if static.warmup_random:  # TD3's and SAC's start steps: uniform actions until learning starts (a select)
+        uniform = exploration.uniform_action(jax.random.fold_in(key, ACT_WARMUP), action, mask)
+        action = jnp.where((t < static.warmup_steps) & hp.random_warmup & (actor.expert < 0), uniform, action)
     return Acted(action, behaviour, explore_state, expert)
 
 

@@ -142,7 +142,7 @@ class ProgressLog:
 
 
 def learning_steps(static, episodes: int) -> int:
-    """The learning steps (``engine/train.py: learns``) among an agent's first ``episodes`` episodes."""
+    """The learning steps (``engine/off_policy.py: learns``) among an agent's first ``episodes`` episodes."""
     steps = episodes * static.steps_per_episode - static.warmup_steps
     return max(0, -(-steps // static.train_every))
 

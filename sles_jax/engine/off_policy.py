@@ -96,20 +96,13 @@ def _gradient_step(loop: Loop, agent: AgentState, replay_state, key, hp, t, defe
     """A learning step's gradient step and the sampled slots' priorities: ``(learner, replay, loss)``; with
     ``defer`` the memory is not touched and :class:`Priorities` take the replay's place.
 
-    Learning every step after the warm-up (``train_every`` 1), the gradient step is computed every step and
-    kept where :func:`learns` (a select XLA fuses into the update's last kernels): no branch, so a GPU never
-    waits for the predicate on the host; the warm-up's few discarded updates are the price.  Else it is a
-    branch, taken every ``train_every``-th step; the replay memory stays outside it, so its (large) buffers
-    are never copied between branches."""
-    static = loop.static
-    if static.train_every == 1:
-        taken = _update(loop, agent, replay_state, key, hp, t)
-        learner_state, indices, td, used, loss = tree_where(learns(static, t), taken,
-                                                            _no_update(loop, agent, replay_state, key, hp, t))
-    else:
-        learner_state, indices, td, used, loss = jax.lax.cond(
-            learns(static, t), lambda *a: _update(loop, *a), lambda *a: _no_update(loop, *a),
-            agent, replay_state, key, hp, t)
+    A branch, taken on learning steps: computing the update every step and keeping it by a select instead
+    (no branch) ran 0.71-0.86x as fast on the 2-core CPU (the select passes over every learner array each
+    step; RESULTS.md, issue 44).  The replay memory stays outside the branch, so its (large) buffers are never
+    copied between branches."""
+    learner_state, indices, td, used, loss = jax.lax.cond(
+        learns(loop.static, t), lambda *a: _update(loop, *a), lambda *a: _no_update(loop, *a),
+        agent, replay_state, key, hp, t)
     if defer:
         return learner_state, Priorities(indices, td, used), loss
     with jax.named_scope("replay_update"):

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import sles_jax.thesis  # noqa: F401  (registers the thesis's task hooks)
 import sweeps
-from sles_jax.engine import memory, results, runner, tasks
+from sles_jax.engine import calibrate as calibration, memory, results, runner, tasks
 from sles_jax.engine.config import ConfigError, group_configs
 from sles_jax.engine.grid import Grid, expand
 from sles_jax.engine.placement import Placement
@@ -155,8 +155,10 @@ def _expand(stage: Stage) -> list:
     return group_configs(expand(grid, stage.overrides, stage.seeds))
 
 
-def plan(stage: Stage, with_memory: bool = True) -> Plan:
-    """Graphs, agent-steps, the largest graph's memory (``runner.estimate``) and projected seconds of a stage."""
+def plan(stage: Stage, with_memory: bool = True, calibrate: bool = False) -> Plan:
+    """Graphs, agent-steps, the largest graph's memory (``runner.estimate``) and projected seconds of a stage:
+    from :data:`RATES`, or with ``calibrate`` on this machine's kind of device from a few seconds of each of
+    its graphs run here (``engine/calibrate.py``)."""
     if stage.timing_cases:
         n = len(stage.timing_cases)
         return Plan(stage, [], 0, 0, {k: n * (COMPILE_S[k] + TIMING_ROUND_S * stage.timing_repeats) for k in COMPILE_S})
@@ -164,7 +166,8 @@ def plan(stage: Stage, with_memory: bool = True) -> Plan:
         return Plan(stage, [], 0, 0, {"cpu": 10.0, "gpu": 10.0})
     groups = _expand(stage)
     placement = Placement() if with_memory else None
-    largest, steps, projected = 0, 0.0, {k: 0.0 for k in RATES}
+    devices = len(Placement(graphs=[len(indices) for _, indices, _ in groups]).devices)
+    largest, steps, projected, calibrated = 0, 0.0, {k: 0.0 for k in RATES}, 0.0
     graphs = []
     for g, (static, indices, configs) in enumerate(groups):
         agents = len(indices)
@@ -179,9 +182,13 @@ def plan(stage: Stage, with_memory: bool = True) -> Plan:
             if kind == "gpu":
                 seconds = max(seconds, per_agent * GPU_STEP_S)
             projected[kind] += seconds + COMPILE_S[kind]
+        if calibrate:
+            calibrated += calibration.graph_seconds(static, configs, devices)
         if with_memory:
             largest = max(largest, runner.estimate(runner.prepare(g, static, indices, configs, placement)).total)
         graphs.append((agents, static))
+    if calibrate:
+        projected[device_kind()] = calibrated
     return Plan(stage, graphs, steps, largest, projected)
 
 
@@ -304,9 +311,10 @@ def reproduce(scale: str, out: Path, from_dirs=(), checkpoint_every: float | Non
 def dry_run(scale: str) -> None:
     kind = device_kind()
     total = {k: 0.0 for k in COMPILE_S}
-    print(f"--scale {scale}: {len(stages(scale))} stages (device here: {results.device_description()})")
+    print(f"--scale {scale}: {len(stages(scale))} stages (device here: {results.device_description()}; each "
+          "graph timed here for a few seconds, engine/calibrate.py)")
     for k, stage in enumerate(stages(scale), 1):
-        p = plan(stage)
+        p = plan(stage, calibrate=True)
         for d in total:
             total[d] += p.projected_s[d]
         print(f"  [{k}] {stage.name}: {describe(p, kind)}")

@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 from sles_jax import reproduce as cli
-from sles_jax.engine import tasks
+from sles_jax.engine import codegen, tasks
 from sles_jax.engine.results import device_description
 from sles_jax.thesis import reproduce
 
@@ -30,6 +30,7 @@ def main(argv=None) -> None:
                                                              "rover's)")
     args = p.parse_args(argv)
     os.environ["SLES_COMPILE_CACHE"] = "off"
+    codegen.configure(compile_cache=False)  # as the command line runs (its CPU devices), before JAX starts
     todo = [s for s in reproduce.stages(args.scale) if s.grid is not None and not tasks.get(s.grid.task).run
             and (s.name in args.stages if args.stages else s.name != "rover")]
     kind = reproduce.device_kind()

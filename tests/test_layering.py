@@ -108,17 +108,37 @@ print(json.dumps(out))
         assert others == [] and not any(m.startswith("envs_mjx") for m in loaded), (name, loaded)
 
 
-def test_the_analyses_import_no_module_that_imports_them_back():
-    """No import cycle among the thesis's modules (at any depth of a file): the figures draw on the
-    protocol, the OU study and the rover figures, and those on the plot helpers only."""
+def cycles(package: str) -> list[str]:
+    """The modules of ``package`` (a folder under the repository) that reach themselves through imports among
+    its own modules, at any depth of a file."""
     import pkgutil
 
-    import sles_jax.thesis as thesis
-
-    names = [f"sles_jax.thesis.{m.name}" for m in pkgutil.iter_modules(thesis.__path__)]
+    names = [f"{package}.{m.name}" for m in pkgutil.iter_modules([str(ROOT / package.replace(".", "/"))])]
     graph = {n: {i for i in imports_of(ROOT / (n.replace(".", "/") + ".py")) if i in names} for n in names}
 
     def reaches(a, b, seen=()):
         return any(c == b or (c not in seen and reaches(c, b, seen + (c,))) for c in graph[a])
 
-    assert [n for n in names if reaches(n, n)] == []
+    return [n for n in names if reaches(n, n)]
+
+
+def test_the_analyses_import_no_module_that_imports_them_back():
+    """No import cycle among the thesis's modules: the figures draw on the protocol, the OU study and the rover
+    figures, and those on the plot helpers only."""
+    assert cycles("sles_jax.thesis") == []
+
+
+def test_the_engine_imports_no_module_that_imports_it_back():
+    """No import cycle among the engine's modules (a function-level import counts): the loop's rooms
+    (agent_state, acting, off_policy, on_policy, episodes) under train.py, the pipeline on the rooms."""
+    assert cycles("sles_jax.engine") == []
+
+
+def test_a_cycle_is_found(tmp_path, monkeypatch):
+    package = tmp_path / "pkg"
+    package.mkdir()
+    (package / "a.py").write_text("def f():\n    from pkg import b\n")
+    (package / "b.py").write_text("from pkg.a import f\n")
+    (package / "c.py").write_text("import pkg.a\n")
+    monkeypatch.setattr(__import__(__name__), "ROOT", tmp_path)
+    assert sorted(cycles("pkg")) == ["pkg.a", "pkg.b"]

@@ -7,7 +7,7 @@ Per task (``benchmarks/throughput.py``'s) and agent count it prints:
 
 * agent-steps/s of the chunk (``throughput.measure``);
 * FLOPs and bytes accessed per agent-step, from XLA's cost analysis of one
-  compiled vmapped step that learns (``Train.step``; XLA counts a loop body
+  compiled vmapped step that learns (``Train.agent_step``, off-policy; XLA counts a loop body
   once, so the chunk's own analysis is not per step);
 * the achieved FLOP rate against the same machine's rates measured in the
   same run: one large float32 matrix product (NumPy) and a vmapped batch of
@@ -69,7 +69,10 @@ def _timed(fn) -> float:
 def step_cost(train, carry, hp) -> dict:
     """XLA's cost analysis of one vmapped learning step (global step past warm-up), per agent.
 
-    A program sharded over devices is analysed per device: its share of the agents."""
+    A program sharded over devices is analysed per device: its share of the agents.  An on-policy or pipelined
+    graph has no single step to analyse (``Train.agent_step`` is None): NaN."""
+    if train.agent_step is None:
+        return {"flops": float("nan"), "bytes": float("nan")}
     leaf = jax.tree.leaves(carry.agents)[0]
     agents = leaf.shape[0] / len(leaf.sharding.device_set)
     cost = train.agent_step.lower(carry.agents, hp, jnp.int32(0)).compile().cost_analysis()

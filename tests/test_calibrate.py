@@ -10,7 +10,7 @@ from sles_jax.engine.config import Config, group_configs
 
 def graph(agents, **kw):
     base = dict(env="bitflip", n=4, episodes=4, steps_per_episode=16, eval_every=2, eval_episodes=1,
-                hidden=(8, 8), batch_size=8, warmup_steps=8, **kw)
+                hidden=(8, 8), batch_size=8, warmup_steps=40, **kw)  # episodes 0 and 1 warm-up only
     (static, _, configs), = group_configs([Config(seed=i, **base) for i in range(agents)])
     return static, configs
 
@@ -18,19 +18,21 @@ def graph(agents, **kw):
 def test_the_projection_runs_the_line_through_two_measured_agent_counts(monkeypatch):
     here = len(jax.devices())
     static, configs = graph(600 * here)
-    # a step costs 0.1 s fixed and 0.01 s per agent a device: measured at SMALL and LARGE agents a device
-    cost = lambda per_device: calibrate.Measured(2.0, 0.1 + 0.01 * per_device, 0.05, per_device)  # noqa: E731
+    # an episode costs 0.1 s fixed and 0.01 s per agent a device (a warm-up one half that): measured at SMALL and
+    # LARGE agents a device
+    cost = lambda n: calibrate.Measured(2.0, (0.1 + 0.01 * n) / 2, 0.1 + 0.01 * n, 0.05, n)  # noqa: E731
     monkeypatch.setattr(calibrate, "measure", lambda s, c, agents: cost(math.ceil(agents / here)))
-    # 600 agents a device: 4 episodes of 0.1 + 6 s and 2 rounds of tests of 0.05 s
-    assert calibrate.graph_seconds(static, configs, here) == pytest.approx(2.0 + 4 * 6.1 + 2 * 0.05)
+    # 600 agents a device: 2 warm-up episodes of 3.05 s, 2 learning ones of 6.1 s, 2 rounds of tests of 0.05 s
+    assert calibrate.graph_seconds(static, configs, here) == pytest.approx(2.0 + 2 * 3.05 + 2 * 6.1 + 2 * 0.05)
 
 
 def test_a_small_graph_is_measured_at_its_own_size(monkeypatch):
     static, configs = graph(3)
     seen = []
     monkeypatch.setattr(calibrate, "measure", lambda s, c, agents: seen.append(agents) or calibrate.Measured(
-        1.0, 0.5, 0.25, math.ceil(agents / len(jax.devices()))))
-    assert calibrate.graph_seconds(static, configs, len(jax.devices())) == pytest.approx(1.0 + 4 * 0.5 + 2 * 0.25)
+        1.0, 0.2, 0.5, 0.25, math.ceil(agents / len(jax.devices()))))
+    assert calibrate.graph_seconds(static, configs, len(jax.devices())) == pytest.approx(
+        1.0 + 2 * 0.2 + 2 * 0.5 + 2 * 0.25)
     assert seen == [3]
 
 
@@ -38,5 +40,5 @@ def test_a_small_graph_is_measured_at_its_own_size(monkeypatch):
 def test_a_measurement_times_the_graphs_parts():
     static, configs = graph(6)
     m = calibrate.measure(static, configs, 6)
-    assert m.compile_s > 0 and m.test_s > 0 and math.isfinite(m.episode_s) and m.episode_s > 0
+    assert m.compile_s > 0 and m.test_s > 0 and m.warmup_s > 0 and m.episode_s > 0
     assert m.per_device == math.ceil(6 / len(jax.devices()))

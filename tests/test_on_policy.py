@@ -12,10 +12,10 @@ from sles_jax.engine.config import Config, ConfigError, group_configs, stack_hpa
 EPISODES = 3
 
 
-def one_agent(steps, rollout):
+def one_agent(steps, rollout, **kw):
     cfg = Config(env="bitflip", n=4, algorithm="ppo", reward="shaped", episodes=EPISODES, steps_per_episode=steps,
                  rollout_steps=rollout, actors=2, minibatches=2, epochs=1, hidden=(8, 8), eval_every=EPISODES,
-                 batch_size=4)
+                 batch_size=4, **kw)
     (static, _, configs), = group_configs([cfg])
     loop = train.loop_of(static)
     hp = jax.tree.map(lambda x: jnp.asarray(x)[0], stack_hparams(configs))
@@ -66,6 +66,19 @@ def test_the_rollout_loop_updates_where_and_on_what_a_step_by_step_loop_would(st
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
     has_update = [any((e * steps + j + 1) % rollout == 0 for j in range(steps)) for e in range(EPISODES)]
     assert [np.isfinite(x) for x in losses] == has_update  # NaN in an episode without a rollout's end
+
+
+@pytest.mark.slow
+def test_a_diverging_agent_freezes_at_a_rollouts_end_inside_an_episode():
+    """The NaN hold where the update runs behind the block's branch (T = 8 in 12-step episodes)."""
+    loop, hp, agent = one_agent(12, 8, pg_lr=1e38, max_grad_norm=1e30, norm_adv=False)
+    run = jax.jit(lambda a, e: on_policy.run_episode(loop, a, hp, e))
+    for e in range(EPISODES):
+        agent, metrics = run(agent, jnp.int32(e))
+    frozen = int(agent.diverged_at)
+    assert frozen >= 0 and (frozen + 1) % 8 == 0  # at a rollout's end, where the parameters change
+    assert all(np.isfinite(x).all() for x in jax.tree.leaves(agent.learner.params))  # its last finite ones
+    assert np.isnan(float(metrics["train_return"])) and np.isnan(float(metrics["loss"]))  # masked from then on
 
 
 @pytest.mark.parametrize("setting, message", [

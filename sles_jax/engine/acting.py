@@ -22,8 +22,8 @@ from algorithms import demonstrations, exploration, param_noise
 from algorithms.replay import Transition
 from sles_jax.declare import env_hook, env_step as step_result
 from sles_jax.engine.agent_state import (ACT_EXPERT, ACT_LEARNER, ACT_WARMUP, STEP_KEYS, Actor, AgentState, Loop,
-                                   actor_hparams, actor_keys, actor_of, features, goal_of, over_actors, reward,
-                                   stores_done, training_params, tree_where, virtual)
+                                         actor_hparams, actor_keys, actor_of, features, goal_of, over_actors, reward,
+                                         stores_done, training_params, tree_where, virtual)
 
 
 class Acted(NamedTuple):

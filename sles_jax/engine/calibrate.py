@@ -1,16 +1,18 @@
 """A graph's training time on the machine at hand, projected from a few seconds of running it (issue 44).
 
 :func:`graph_seconds` compiles the graph itself (its static config: networks, memory, batch, episode length,
-tests) with one episode per chunk for a few of its agents, runs two chunks, and times the second and one call
-of its greedy tests -- at two agent counts (:data:`SMALL`, :data:`LARGE` agents a device, or the graph's own
-count where it is smaller), since a step's cost is a fixed part plus a part per agent.  The line through the
-two points, at the agents each device carries in the real run, gives::
+tests) with one episode per chunk for a few of its agents, runs two chunks and times each and one call of its
+greedy tests -- at two agent counts (:data:`SMALL`, :data:`LARGE` agents a device, or the graph's own count
+where it is smaller), since a step's cost is a fixed part plus a part per agent.  The line through the two
+points, at the agents each device carries in the real run, gives::
 
-    seconds = compile + episodes x training episode + tests x one round of tests
+    seconds = compile + warm-up episodes x one of them + learning episodes x one of them + tests x one round
 
-Every step of an episode costs the same after compilation: an off-policy learner computes its gradient step
-in the warm-up too (``engine/off_policy.py``), an on-policy one updates where its rollouts end.  The devices
-are the placement's of the whole stage (``engine/placement.py``).
+An off-policy learner's warm-up skips the gradient step, so its graph is measured with a warm-up of one
+episode: the first chunk times a warm-up episode, the second a learning one; the real run's warm-up episodes
+are ``warmup_steps // steps_per_episode``.  An on-policy learner's two episodes are averaged (its updates fall
+where its rollouts end; with T > 2 S neither may hold one, and the projection is short).  The devices are the
+placement's of the whole stage (``engine/placement.py``).
 """
 from __future__ import annotations
 
@@ -31,7 +33,8 @@ SMALL, LARGE = 8, 64  # agents a device at the two measured points
 @dataclasses.dataclass(frozen=True)
 class Measured:
     compile_s: float
-    episode_s: float  # one training episode of the measured agents, without its tests
+    warmup_s: float  # one warm-up episode of the measured agents (off-policy: no gradient step)
+    episode_s: float  # one learning episode of the measured agents, without its tests
     test_s: float  # one round of greedy tests of the measured agents
     per_device: int  # measured agents a device
 
@@ -39,7 +42,8 @@ class Measured:
 def measure(static: Static, configs: list, agents: int) -> Measured:
     """A graph's compile time and the time of one training episode and one round of tests for its first
     ``agents`` agents (``configs``: its agents' resolved configs)."""
-    one = dataclasses.replace(static, chunk_episodes=1)
+    one = dataclasses.replace(static, chunk_episodes=1,
+                              warmup_steps=static.warmup_steps if static.on_policy else static.steps_per_episode)
     placement = Placement(graphs=[agents], stages=stages_for([static]))
     train = make_train(one, placement.mesh)
     hp = placement.put(stack_hparams(pad_agents(configs[:agents], placement.padded(agents))))
@@ -48,18 +52,20 @@ def measure(static: Static, configs: list, agents: int) -> Measured:
     start = time.perf_counter()
     chunk = train.chunk.lower(carry, hp).compile()
     compile_s = time.perf_counter() - start
-    carry, metrics = chunk(carry, hp)  # episode 0
-    jax.block_until_ready(metrics)
-    start = time.perf_counter()
-    carry, metrics = chunk(carry, hp)  # episode 1, its tests where they are due
-    jax.block_until_ready(metrics)
-    chunk_s = time.perf_counter() - start
+    times = []
+    for _ in range(2):  # episode 0 (off-policy: the warm-up), episode 1 and its tests where they are due
+        start = time.perf_counter()
+        carry, metrics = chunk(carry, hp)
+        jax.block_until_ready(metrics)
+        times.append(time.perf_counter() - start)
     jax.block_until_ready(train.evaluate(carry.agents, hp))  # compiled and warm
     start = time.perf_counter()
     jax.block_until_ready(train.evaluate(carry.agents, hp))
     test_s = time.perf_counter() - start
-    tested = 2 % static.eval_every == 0  # episode 1 ends with tests
-    return Measured(compile_s, max(chunk_s - tested * test_s, 0.0), test_s,
+    warmup_s, episode_s = times[0] - (static.eval_every == 1) * test_s, times[1] - (2 % static.eval_every == 0) * test_s
+    if static.on_policy:
+        warmup_s = episode_s = (warmup_s + episode_s) / 2
+    return Measured(compile_s, max(warmup_s, 0.0), max(episode_s, 0.0), test_s,
                     math.ceil(agents / len(placement.devices)))
 
 
@@ -75,5 +81,7 @@ def graph_seconds(static: Static, configs: list, devices: int) -> float:
             return a * per_device / small.per_device
         return a + (b - a) * (per_device - small.per_device) / (large.per_device - small.per_device)
 
-    return large.compile_s + (static.episodes * at(small.episode_s, large.episode_s)
+    warm = 0 if static.on_policy else min(static.episodes, static.warmup_steps // static.steps_per_episode)
+    return large.compile_s + (warm * at(small.warmup_s, large.warmup_s)
+                              + (static.episodes - warm) * at(small.episode_s, large.episode_s)
                               + static.num_evals * at(small.test_s, large.test_s))

@@ -19,7 +19,7 @@ import jax.numpy as jnp
 from algorithms import demonstrations, param_noise
 from sles_jax.declare import env_hook, env_step as step_result
 from sles_jax.engine.agent_state import (EVAL_STREAM, AgentState, Best, Carry, Loop, actor_keys, features, goal_of,
-                                   over_actors, reward, training_params, tree_where)
+                                         over_actors, reward, training_params, tree_where)
 
 
 def start_episode(loop: Loop, agent: AgentState, hp, episode) -> AgentState:

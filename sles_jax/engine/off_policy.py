@@ -26,8 +26,8 @@ from algorithms import exploration, param_noise
 from algorithms.replay import Transition, adaptive, hindsight, nstep, uniform
 from sles_jax.engine.acting import actors_step, step_split
 from sles_jax.engine.agent_state import (HER_STORE_STREAM, LEARN_UPDATE, PARAM_STREAM, REPLAY_STREAM, UPDATE_STREAM,
-                                   AgentState, Loop, agent_reward, hold, held, learner_action_mask, net_input,
-                                   over_actors, ring_of, tree_where)
+                                         AgentState, Loop, agent_reward, hold, held, learner_action_mask, net_input,
+                                         over_actors, ring_of, tree_where)
 from sles_jax.engine.config import Static
 from sles_jax.engine.episodes import episode_steps, finish_episode, start_episode
 

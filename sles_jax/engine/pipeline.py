@@ -96,7 +96,7 @@ def exchange(role, from_actors, from_learner):
 
 
 def step_keys(agent: AgentState, k: int):
-    """The next ``k`` steps' keys (``agent.STEP_KEYS``, a leading axis of ``k``) and the agent's key after them,
+    """The next ``k`` steps' keys (``agent_state.STEP_KEYS``, a leading axis of ``k``) and the agent's key after them,
     as ``k`` calls of :func:`off_policy.live_step` split them."""
     def one(key, _):
         key, stage = step_split(key)
@@ -145,7 +145,7 @@ def block(loop: Loop, agent: AgentState, hp, ts, role):
     acting = agent._replace(learner=_Acting(agent.learner.params), replay=None, diverged_at=None, key=None, best=None)
     acting, (items, r) = _on(role, ACTORS, lambda a: _actors(loop, hp, ts, keys, a), acting)
     learning = AgentState(learner=agent.learner, replay=None, explore=None, env_state=None, obs=None, step=None,
-                                discovered=agent.discovered, diverged_at=agent.diverged_at, key=None, expert=None)
+                          discovered=agent.discovered, diverged_at=agent.diverged_at, key=None, expert=None)
     learning, (priorities, loss, frozen) = _on(role, LEARNER, lambda a, m: _learner(loop, hp, ts, keys, a, m),
                                                learning, agent.replay)
     (items, r, discovered), (params, diverged_at, loss, frozen) = exchange(

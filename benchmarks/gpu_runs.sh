@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Every GPU measurement recorded in benchmarks/RESULTS.md, by stage:
 #   bash benchmarks/gpu_runs.sh OUT_DIR STAGE...
-# Stages: census loops throughput breakdown anchors determinism time_to_solve replay fuse rover_speed rover_grid pendulum bitflip her search
+# Stages: census loops td3_delay throughput breakdown anchors determinism time_to_solve replay fuse rover_speed rover_grid pendulum bitflip her search
 # (HER_DEADLINE: see her; BREAKDOWN_TASKS / BREAKDOWN_AGENTS narrow the breakdown; STAGE_TIMEOUT (s) caps each stage)
 # reproduce (REPRODUCE_STAGES: which stages of `python -m sles_jax.reproduce --scale thesis`, default all but the rover);
 # reproduce_report (the same into runs/reproduce_thesis, a comma-joined group of stages at a time before REPORT_DEADLINE, the
@@ -27,6 +27,9 @@ for stage in "$@"; do
       python3 benchmarks/anchors.py --algorithm td3 --agents 1 --no-sb3 2>&1 | grep -vi warn | tee -a "$log"
       python3 benchmarks/anchors.py --algorithm td3 --agents 1 --num-envs 64 --rejax-buffer 64000 --no-sb3 2>&1 \
         | grep -vi warn | tee -a "$log" ;;
+    td3_delay)  # issue 44: TD3's shared policy delay as a static phase (branch td3-static-delay, carried as TD3_BRANCH:
+      # git archive td3-static-delay | tar -x -C .td3) against main, side by side on this GPU (this / other < 1: the branch is faster)
+      python3 -m benchmarks.versus "${TD3_BRANCH:-.td3}" --task td3 --agents 1 64 1024 --rounds 2 2>&1 | tee -a "$log" ;;
     throughput) python3 benchmarks/throughput.py --task ddpg ddqn td3 --agents 1 64 1024 4096 2>&1 | tee -a "$log" ;;
     breakdown) timeout "${STAGE_TIMEOUT:-86400}" python3 -m benchmarks.breakdown --task ${BREAKDOWN_TASKS:-ddqn ddpg td3} \
                  --agents ${BREAKDOWN_AGENTS:-1 64 1024 4096} 2>&1 | tee -a "$log" ;;

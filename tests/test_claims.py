@@ -116,7 +116,7 @@ def test_the_largest_solved_n_has_an_interval_on_both_sides():
     assert sample.point() == 3 and iv.low < 3 < iv.high
     draws = sample.stat(sample.draw(stats.rng_for("m"), 4000))
     assert 0.30 < np.mean(draws > 3) < 0.40 and np.mean(draws < 3) < 0.01
-    assert sample.less(0).k == 4 and stats.paired(sample.less(2), sample.less(2))
+    assert sample.less(0).k == 4 and stats.same_units(sample.less(2), sample.less(2))
 
 
 def test_p_values_decide_as_the_interval_does_and_holm_by_hand():
@@ -270,6 +270,98 @@ def test_interval_coverage_at_five_units_holds_and_a_narrow_interval_fails():
     assert narrow < 0.93
 
 
+def _two_arm_coverage(make, truth, trials, seed, n_boot=1000):
+    """The share of ``trials`` pairs of samples ``make(rng) -> (a, b)`` whose interval of ``a - b`` holds
+    ``truth``."""
+    rng = np.random.default_rng(seed)
+    hits = 0
+    for _ in range(trials):
+        iv = stats.interval(*make(rng), rng, n_boot=n_boot)
+        hits += iv.low <= truth <= iv.high
+    return hits / trials
+
+
+LOGISTIC = {c: 1 / (1 + np.exp(np.arange(1, 9) - c)) for c in (4.0, 5.0)}  # p_n of two methods, n = 1..8
+
+
+def _protocol_truth(statistic, cells, attempts):
+    """E[statistic of method 4.0] - E[statistic of method 5.0] at ``attempts`` attempts, by simulation."""
+    rng = np.random.default_rng(99)
+    value = lambda c: stats.protocol_outcome(rng.random((cells, 20_000, 8, attempts))
+                                             < LOGISTIC[c][None, None, :, None], statistic).mean()
+    return value(4.0) - value(5.0)
+
+
+def _protocol_arms(statistic, cells, attempts):
+    arm = lambda r, c: stats.protocol_sample(r.random((cells, 8, attempts)) < LOGISTIC[c][None, :, None],
+                                             statistic, ("attempt",), "")
+    return lambda r: (arm(r, 4.0), arm(r, 5.0))
+
+
+def test_two_arm_intervals_cover_paired_and_unpaired_at_5_and_34_units():
+    """Issue 45: the report's tests are differences of two arms.  Per-seed means, paired (the arms share seeds,
+    and a seed effect) and unpaired, at 5 and 34 seeds; the protocol's success rate and largest n at 5 attempts
+    (4 cells at 34: the next test) (two methods on logistic success curves, outcomes independent,
+    as two agents' are), the arms' outcomes drawn jointly from the attempts' joint outcomes.  Measured, two
+    seeds each: success rate 0.939 / 0.959 (5 attempts, 1 000 trials), 0.977 / 0.980 (34, 300 trials),
+    0.963 / 0.967 (4 cells, 34), largest n 0.990 / 0.997 (5).  The old pairing of protocol arms by shared
+    uniforms against each arm's own rate covered 0.87-0.88 of the success rate's difference: the check fails
+    it."""
+    for k in (5, 34):
+        seeds, others = ("seed", tuple(range(k))), ("seed", tuple(range(k, 2 * k)))
+
+        def paired(r):
+            z = 3 * r.standard_normal(k)  # the seed's own effect, shared by both arms
+            return (stats.mean_sample(z + r.standard_normal(k), seeds),
+                    stats.mean_sample(z + 0.5 + r.standard_normal(k), seeds))
+
+        unpaired = lambda r: (stats.mean_sample(r.standard_normal(k), seeds),
+                              stats.mean_sample(0.5 + 2 * r.standard_normal(k), others))
+        for make in (paired, unpaired):
+            assert _two_arm_coverage(make, -0.5, 600, seed=k) >= 0.93, (k, make.__name__)
+    for statistic, cells, attempts, trials in (("success_rate", 1, 5, 1000), ("max_n", 1, 5, 300)):
+        share = _two_arm_coverage(_protocol_arms(statistic, cells, attempts),
+                                  _protocol_truth(statistic, cells, attempts), trials, seed=1)
+        assert share >= 0.93, (statistic, cells, attempts, share)
+
+    rng, truth, hits = np.random.default_rng(5), _protocol_truth("success_rate", 1, 5), 0
+    for _ in range(200):  # the old pairing: one set of uniforms redraws both arms
+        a, b = _protocol_arms("success_rate", 1, 5)(rng)
+        d = a.draw(rng, 1000)
+        half = 1.96 * np.std(a.stat(d) - b.stat(d), ddof=1)
+        hits += abs(a.value - b.value - truth) <= half
+    assert hits / 200 < 0.93, hits / 200
+
+
+@pytest.mark.full
+@pytest.mark.slow
+def test_two_protocol_arms_cover_averaged_over_four_cells_at_34_attempts():
+    """The same check at 34 attempts, averaged over 4 (method, batch size) cells (measured: 0.963 and 0.967)."""
+    share = _two_arm_coverage(_protocol_arms("success_rate", 4, 34), _protocol_truth("success_rate", 4, 34), 300,
+                              seed=1)
+    assert share >= 0.93, share
+
+
+def test_an_equivalence_verdict_at_the_margin_agrees_rarely():
+    """A "~" test agrees when the interval of the difference lies inside +-margin (two one-sided tests at
+    2.5 % each): where the true difference sits on the margin, fewer than 5 % of samples agree (paired seeds,
+    5 and 34 of them; the protocol's success rate, 34 attempts)."""
+    for k in (5, 34):
+        seeds = ("seed", tuple(range(k)))
+        rng, agree = np.random.default_rng(k), 0
+        for _ in range(400):
+            z = 3 * rng.standard_normal(k)  # the seed effect both arms share
+            a = stats.mean_sample(z + 1.0 + rng.standard_normal(k), seeds)  # truth: a - b = 1.0 = the margin
+            b = stats.mean_sample(z + rng.standard_normal(k), seeds)
+            agree += stats.verdict(stats.interval(a, b, rng, n_boot=500), "~", 0.0, 1.0) == stats.AGREES
+        assert agree / 400 < 0.05, (k, agree / 400)
+    margin, rng, agree = _protocol_truth("success_rate", 1, 34), np.random.default_rng(7), 0
+    for _ in range(200):
+        iv = stats.interval(*_protocol_arms("success_rate", 1, 34)(rng), rng, n_boot=500)
+        agree += stats.verdict(iv, "~", 0.0, margin) == stats.AGREES
+    assert agree / 200 < 0.05, agree / 200
+
+
 def test_holm_over_the_family_and_the_robustness_rule_give_the_final_verdicts(thesis_results):
     evaluated = claims.decide(copy.deepcopy(thesis_results))
     family = [t for r in evaluated if r.claim.kind != claims.SANITY for t in r.tests if t.counted and t.interval]
@@ -282,8 +374,10 @@ def test_holm_over_the_family_and_the_robustness_rule_give_the_final_verdicts(th
     for r in evaluated:
         robust = np.isnan(r.robustness) or r.robustness >= stats.ROBUST
         assert r.final == (r.adjusted if robust else "undecided"), r.claim.id
-    assert any(r.verdict == "agrees" and r.adjusted == "undecided" for r in evaluated)  # Holm is stricter
-    assert any(r.robustness < stats.ROBUST for r in evaluated)  # the robustness rule had something to do
+    for t in family[:2]:  # each decided alone (p < 0.025), not together (Holm: the smaller doubled): stricter
+        t.p = (0.02, 0.98)
+    claims.decide(evaluated)
+    assert [t.adjusted for t in family[:2]] == ["undecided"] * 2
     fragile = next(r for r in evaluated if r.final == "agrees")
     fragile.robustness = 0.6  # 3 of 5 leave-one-out subsets keep the verdict
     assert claims.decide(evaluated) and (fragile.adjusted, fragile.final) == ("agrees", "undecided")

@@ -19,11 +19,13 @@ import numpy as np
 from sles_jax.engine import results
 
 SEEDS = 5
+SCALE = 2  # bit-flip: each k below counts SCALE attempts, so SCALE * SEEDS attempts per n (the report's protocol
+ATTEMPTS = SCALE * SEEDS  # intervals draw the arms' joint outcomes, smoothed: a contrast needs that many, issue 45)
 N = 16
-# bit-flip, per (reward, algorithm): memory -> (cap, k) at the large batch: attempts (seeds) 0 .. k-1 solve every
+# bit-flip, per (reward, algorithm): memory -> (cap, k) at the large batch: attempts (seeds) 0 .. SCALE k - 1 solve every
 # n <= cap and no attempt solves a larger n.  k is what the success rate sees ("solves more consistently": DDQN's
 # k is DQN's + 1 at the same caps), cap what the largest solved n sees.  Non-shaped, at the small batch, every
-# memory but EXPR solves with one attempt fewer ("larger batch sizes ... with HER, HERGD or PPROP really help");
+# memory but EXPR solves with half the attempts ("larger batch sizes ... with HER, HERGD or PPROP really help");
 # shaped, both batches alike.  (The report's protocol intervals redraw outcomes from smoothed rates, so
 # contrasts of a single n or a single consistent attempt are not decided: these are wide on purpose.)
 CAPS = {
@@ -72,14 +74,15 @@ def bitflip(root: Path, reward: str, world: str) -> Path:
         for memory, (replay, hindsight) in MEMORY.items():
             for b, batch in enumerate(BATCHES):
                 cap, k = CAPS[(reward, algorithm)][memory] if world == "thesis" else (6, SEEDS)
+                solving = SCALE * k  # attempts 0 .. solving - 1 solve
                 if reward == "nonshaped" and memory != "EXPR" and batch == BATCHES[0]:
-                    k = max(1, k - 1)
+                    solving = SCALE * k // 2
                 for n in range(1, N + 1):
-                    for seed in range(SEEDS):
+                    for seed in range(ATTEMPTS):
                         agents.append(_agent(env="bitflip", algorithm=algorithm, replay=replay, hindsight=hindsight,
                                              reward=reward, batch_size=batch, n=n, seed=seed,
                                              exploration="eg" if algorithm != "ddpg" else "egc"))
-                        solved = n <= cap and seed < k if world == "thesis" else (n <= cap or (n + seed) % 3 == 0)
+                        solved = n <= cap and seed < solving if world == "thesis" else (n <= cap or (n + seed) % 3 == 0)
                         summary.append({"agent": len(summary), "solved_episode": 3 if solved else ""})
     return _write(root / f"bitflip_{reward}", {"grid": f"bitflip_{reward}", "task": "bitflip_protocol",
                                                "agents": agents}, summary)

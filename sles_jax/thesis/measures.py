@@ -108,7 +108,7 @@ def sample(runs: dict[str, RunData], arm: Arm) -> stats.Sample:
     s = METRICS[arm.metric](run, arm)
     if arm.minus is not None:
         other = sample(runs, arm.minus)
-        if not stats.paired(s, other):
+        if not stats.same_units(s, other):
             raise Unmeasurable(f"{arm.label()}: the two arms of the difference are not over the same units")
         s = stats.combine(s, other, np.subtract)
     return s

@@ -14,14 +14,20 @@ protocol data at 5 units.  Two refinements keep it honest where the data are deg
 * bit-flip protocol samples resample *outcomes*, not attempts: attempt ``a`` at ``n`` of a cell succeeds in a
   draw when its uniform falls below the Jeffreys-smoothed rate ``(s_n + 1/2) / (A + 1)`` of that cell, so an
   n that no attempt solved can be solved in a draw and one that every attempt solved can fail -- the largest
-  solved n has an interval on both sides of what was observed.  Paired arms (same cells' shape, same
-  attempts) share the uniforms; the interval takes the normal quantile, as the standard error is the
-  outcome model's (at 5 attempts a t(4) quantile covered 0.99-1.0 in simulation, the normal 0.94-1.0).
+  solved n has an interval on both sides of what was observed.  Two arms over the same attempts (the same
+  seeds of the same cells) redraw their outcomes *jointly* (:func:`protocol_difference`): at each cell and
+  n, an attempt's pair of outcomes comes from the smoothed shares of the four joint outcomes the attempts
+  showed, ``(c_xy + 1/4) / (A + 1)`` (each arm's own share is then its Jeffreys rate), so two arms move
+  together in the draws as much as their real outcomes did.  Shared uniforms against each arm's own rate (before issue 45) made them move together
+  far more than that: such a paired difference covered 0.87-0.88 in simulation.  The interval takes the
+  normal quantile, as the standard error is the outcome model's (at 5 attempts a t(4) quantile covered
+  0.99-1.0 in simulation, the normal 0.94-1.0).
 * a proportion whose ``k`` units are all equal (every seed at 0, say) has zero spread, which is no evidence
   of zero spread: its standard error is floored at the Jeffreys one, ``sqrt(p (1 - p) / k)`` with
   ``p = (k x + 1/2) / (k + 1)``.
 
-Where both samples are over the same units (agents sharing seeds) the draws are paired.  Every draw comes
+Where both samples are over the same seeds (agents sharing seeds) the seed draws are paired: resampling seeds
+jointly keeps the two arms' real joint outcomes.  Every draw comes
 from a ``numpy.random.Generator`` seeded from the claim's id (:func:`rng_for`), so a report is reproducible
 and one claim's draws do not depend on the others.
 
@@ -77,6 +83,8 @@ class Sample:
     kind: str = "index"
     dof: float | None = None  # degrees of freedom of the interval's t quantile (None: k - 1)
     short_of: str = ""  # set where the run is shorter than the claim's horizon: it can confirm, not refute
+    minus: Callable[["Sample", Callable], "Sample"] | None = None  # (other, op) -> op(self, other) drawn jointly
+    outcomes: np.ndarray | None = None  # the protocol's bool outcomes [cells, N, A] (what ``minus`` pairs)
 
     def point(self) -> float:
         return self.value
@@ -122,16 +130,30 @@ def resampled(values: np.ndarray, statistic: Callable[[np.ndarray], np.ndarray],
 
 
 def combine(a: Sample, b: Sample, op: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> Sample:
-    """``op(a, b)`` of two paired samples as one sample (e.g. a difference inside a difference)."""
-    if not paired(a, b):
+    """``op(a, b)`` of two samples over the same units as one sample (e.g. a difference inside a difference):
+    seeds resampled jointly, or the protocol's outcomes drawn jointly (:func:`protocol_difference`)."""
+    if not same_units(a, b):
         raise ValueError("combine needs samples over the same units")
-    return Sample(a.k, float(op(np.float64(a.value), np.float64(b.value))), lambda d: op(a.stat(d), b.stat(d)),
-                  a.shape, a.units, a.count, lambda j: combine(a.less(j), b.less(j), op),
-                  math.hypot(a.floor, b.floor), a.kind, a.dof)
+    if a.kind != "index" and paired(a, b):
+        return a.minus(b, op)
+    value, less = float(op(np.float64(a.value), np.float64(b.value))), lambda j: combine(a.less(j), b.less(j), op)
+    if a.kind == "index":
+        return Sample(a.k, value, lambda d: op(a.stat(d), b.stat(d)), a.shape, a.units, a.count, less,
+                      math.hypot(a.floor, b.floor), a.kind, a.dof)
+    # outcome draws with no joint model (a difference of differences): the two drawn independently
+    return Sample(a.k, value, lambda d: op(a.stat(d[:, 0]), b.stat(d[:, 1])), (2, *a.shape), a.units, a.count,
+                  less, math.hypot(a.floor, b.floor), a.kind, a.dof)
+
+
+def same_units(a: Sample, b: Sample) -> bool:
+    """Both over the same units and shapes (the same seeds, or the same attempts of the same cells)."""
+    return a.shape == b.shape and a.units == b.units and a.kind == b.kind
 
 
 def paired(a: Sample, b: Sample) -> bool:
-    return a.shape == b.shape and a.units == b.units and a.kind == b.kind
+    """Whether ``a - b`` is drawn jointly: seeds resampled together, or the protocol's outcomes drawn from the
+    arms' joint outcomes (module docstring)."""
+    return same_units(a, b) and (a.kind == "index" or (a.minus is not None and b.outcomes is not None))
 
 
 @dataclass(frozen=True)
@@ -165,25 +187,25 @@ def _dof(sample: Sample) -> float:
 
 
 def interval(a: Sample, b: Sample | None, rng: np.random.Generator, n_boot: int | None = None) -> Interval:
-    """Point value and 95 % interval of ``a`` or, with ``b``, of ``a - b`` (paired where units match):
+    """Point value and 95 % interval of ``a`` or, with ``b``, of ``a - b`` (paired where :func:`paired`):
     ``value +- t(0.975, df) se``, ``se`` from ``n_boot`` bootstrap draws (default ``N_BOOT``; module
     docstring), ``df = k - 1`` for index resampling (unpaired: the smaller), the normal quantile for the
     protocol's outcome draws."""
     n_boot = N_BOOT if n_boot is None else n_boot
+    if b is not None and paired(a, b):
+        return replace(interval(combine(a, b, np.subtract), None, rng, n_boot), paired=True)
     draws_a = a.draw(rng, n_boot)
     floor2 = a.floor ** 2 + (b.floor ** 2 if b is not None else 0.0)
-    if b is None or paired(a, b):
-        pair = b is not None
-        var = _variance(a, a.stat(draws_a) - (b.stat(draws_a) if pair else 0.0))
+    if b is None:
+        var = _variance(a, a.stat(draws_a))
         df = _dof(a)
     else:
-        pair = False
         var = _variance(a, a.stat(draws_a)) + _variance(b, b.stat(b.draw(rng, n_boot)))
         df = min(_dof(a), _dof(b))
     value = a.value - (b.value if b is not None else 0.0)
     se = math.sqrt(var + floor2)
     half = _t().ppf(0.5 + LEVEL / 2, df) * se if df >= 1 else math.inf
-    return Interval(float(value), float(value - half), float(value + half), pair, se, df)
+    return Interval(float(value), float(value - half), float(value + half), False, se, df)
 
 
 def percentile_bounds(values: np.ndarray, rng: np.random.Generator, n_boot: int = N_BOOT,
@@ -280,6 +302,33 @@ def protocol_outcome(s: np.ndarray, statistic: str) -> np.ndarray:
     return (solved / (visited.sum(axis=-1) * s.shape[-1])).mean(axis=0)
 
 
+def _joint_rates(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``[cells, N, 4]``: the smoothed shares ``(c + 1/4) / (A + 1)`` of the joint outcomes (a, b) = (0, 0),
+    (0, 1), (1, 0), (1, 1) over the attempts, cumulated (a uniform below entry j draws outcome j or an earlier
+    one).  Each arm's own share is then its Jeffreys rate ``(s + 1/2) / (A + 1)``, as :func:`protocol_sample`
+    draws it alone."""
+    codes = 2 * a.astype(int) + b.astype(int)  # [cells, N, A]
+    counts = np.stack([(codes == c).sum(axis=-1) for c in range(4)], axis=-1)
+    return np.cumsum((counts + 0.25) / (a.shape[-1] + 1), axis=-1)
+
+
+def protocol_difference(a: np.ndarray, b: np.ndarray, statistic: str, op, units: tuple, count: str) -> Sample:
+    """``op(statistic of a, statistic of b)`` of two protocol arms over the same attempts (bool ``[cells, N,
+    A]`` each), drawn jointly: attempt ``t`` of cell ``c`` at ``n`` gets the joint outcome its uniform picks
+    from :func:`_joint_rates`."""
+    cum = _joint_rates(a, b)
+
+    def stat(u):
+        u = np.moveaxis(u, 1, 0)  # [cells, B, N, A]
+        code = (u[..., None] >= cum[:, None, :, None, :3]).sum(axis=-1)  # 0..3
+        return op(protocol_outcome(code >= 2, statistic), protocol_outcome(code % 2 == 1, statistic))
+
+    value = float(op(protocol_outcome(a[:, None], statistic)[0], protocol_outcome(b[:, None], statistic)[0]))
+    less = lambda j: protocol_difference(np.delete(a, j, axis=2), np.delete(b, j, axis=2), statistic, op, units,
+                                         count)
+    return Sample(a.shape[-1], value, stat, a.shape, tuple(units), count, less, kind="uniform", dof=math.inf)
+
+
 def protocol_sample(success: np.ndarray, statistic: str, units: tuple, count: str) -> Sample:
     """The protocol's statistic over ``success`` (bool ``[cells, N, A]``) as a sample whose draws are
     outcomes: attempt ``a`` of cell ``c`` at ``n`` succeeds when its own uniform is below the cell's
@@ -293,4 +342,6 @@ def protocol_sample(success: np.ndarray, statistic: str, units: tuple, count: st
                   lambda u: protocol_outcome(np.moveaxis(u, 1, 0) < rate[:, None, :, None], statistic),
                   (cells, n_values, attempts), tuple(units), count,
                   lambda j: protocol_sample(np.delete(success, j, axis=2), statistic, units, count),
-                  kind="uniform", dof=math.inf)
+                  kind="uniform", dof=math.inf,
+                  minus=lambda other, op: protocol_difference(success, other.outcomes, statistic, op, units, count),
+                  outcomes=success)

@@ -364,23 +364,58 @@ def test_an_equivalence_verdict_at_the_margin_agrees_rarely():
 
 def test_holm_over_the_family_and_the_robustness_rule_give_the_final_verdicts(thesis_results):
     evaluated = claims.decide(copy.deepcopy(thesis_results))
-    family = [t for r in evaluated if r.claim.kind != claims.SANITY for t in r.tests if t.counted and t.interval]
-    p = np.array([min(1.0, 2 * min(t.p)) for t in family])
+    family = [r for r in evaluated if r.claim.kind != claims.SANITY and not r.unmet]
+    # the thesis world has no disagreeing direction: a claim's p is its tests' largest two-sided agree p
+    # (1 while one is unmeasured), and it agrees after Holm exactly when its adjusted p < 0.05
+    p = np.array([max(min(1.0, 2 * t.p[0]) if t.interval else 1.0 for t in r.tests if t.counted) for r in family])
     order, m = np.argsort(p, kind="stable"), len(p)
     adjusted = np.empty(m)
     adjusted[order] = np.minimum(1.0, np.maximum.accumulate((m - np.arange(m)) * p[order]))
-    # the thesis world has no disagreeing direction: a test agrees after Holm exactly when its adjusted p < 0.05
-    assert [t.adjusted for t in family] == ["agrees" if a < 0.05 else "undecided" for a in adjusted]
+    assert [r.adjusted for r in family] == ["agrees" if a < 0.05 else "undecided" for a in adjusted]
     for r in evaluated:
         robust = np.isnan(r.robustness) or r.robustness >= stats.ROBUST
         assert r.final == (r.adjusted if robust else "undecided"), r.claim.id
-    for t in family[:2]:  # each decided alone (p < 0.025), not together (Holm: the smaller doubled): stricter
-        t.p = (0.02, 0.98)
+    one_test = [r for r in family if len(r.tests) == 1][:2]
+    for r in one_test:  # each decided alone (p < 0.025), not together (Holm: the smaller doubled): stricter
+        r.tests[0].p = (0.02, 0.98)
     claims.decide(evaluated)
-    assert [t.adjusted for t in family[:2]] == ["undecided"] * 2
+    assert [r.adjusted for r in one_test] == ["undecided"] * 2
     fragile = next(r for r in evaluated if r.final == "agrees")
     fragile.robustness = 0.6  # 3 of 5 leave-one-out subsets keep the verdict
     assert claims.decide(evaluated) and (fragile.adjusted, fragile.final) == ("agrees", "undecided")
+
+
+def _claim(cid, *ps, kind=claims.FINDING, reason=""):
+    """A claim whose tests have the one-sided p-values ``ps`` = ((p_agree, p_disagree), ...)."""
+    c = claims.Claim(cid, "3.4.2", "fig", "quote", (), "reading", kind=kind)
+    iv = stats.Interval(0.0, -1.0, 1.0, False, 0.5, 4)
+    tests = [claims.TestResult(f"{cid}{i}", stats.UNDECIDED, interval=iv, p=p, reason=reason) for i, p in enumerate(ps)]
+    return claims.ClaimResult(c, stats.UNDECIDED, tests)
+
+
+def test_holm_over_claims_by_hand():
+    """Issue 45's rule on a small family, worked by hand (two-sided p = 2 x one-sided).  A: two tests agreeing at
+    0.001 and 0.004 -> the claim's agree p is the larger, 0.004.  B: one test, 0.02.  C: three tests, one leaning
+    against at 0.004 -> disagree p = 3 x 0.004 = 0.012.  D: 0.04.  Holm over (0.004, 0.02, 0.012, 0.04): sorted
+    0.004 x 4 = 0.016, 0.012 x 3 = 0.036, 0.02 x 2 = 0.04, 0.04 x 1 = 0.04, all below 0.05: A, B and D agree, C
+    disagrees, and C's leaning test disagrees at its claim's multiplier (0.036 / 0.012 = 3: 0.004 x 3 x 3 =
+    0.036).  With a fifth claim E at 0.08: 0.004 x 5 = 0.02, 0.012 x 4 = 0.048, 0.02 x 3 = 0.06, then 0.08:
+    only A and C stay decided."""
+    a = _claim("A", (0.0005, 0.9995), (0.002, 0.998))
+    b = _claim("B", (0.01, 0.99))
+    c = _claim("C", (0.3, 0.7), (0.998, 0.002), (0.4, 0.6))
+    d = _claim("D", (0.02, 0.98))
+    sanity = _claim("S", (0.2, 0.8), kind=claims.SANITY)  # a family of its own: 0.4, undecided
+    assert claims.claim_p(a) == pytest.approx((0.004, 1.0)) and claims.claim_p(c) == pytest.approx((1.0, 0.012))
+    claims.decide([a, b, c, d, sanity])
+    assert [r.adjusted for r in (a, b, c, d, sanity)] == ["agrees", "agrees", "disagrees", "agrees", "undecided"]
+    assert [t.adjusted for t in c.tests] == ["undecided", "disagrees", "undecided"]
+    e = _claim("E", (0.04, 0.96))
+    claims.decide([a, b, c, d, e])
+    assert [r.adjusted for r in (a, b, c, d, e)] == ["agrees", "undecided", "disagrees", "undecided", "undecided"]
+    short = _claim("F", (0.999, 0.0001), reason="the run is shorter than the claim's horizon")
+    claims.decide([short])
+    assert short.adjusted == "undecided"  # a short run cannot refute
 
 
 def test_an_unmet_precondition_or_a_repeated_test_does_not_decide(worlds):

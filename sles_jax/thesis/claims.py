@@ -632,20 +632,45 @@ def evaluate(claim: Claim, runs: dict[str, RunData]) -> ClaimResult:
     return ClaimResult(claim, verdict, tests, robustness, unmet)
 
 
+def claim_p(r: ClaimResult) -> tuple[float, float]:
+    """The claim's two-sided p-values ``(agree, disagree)`` from its counted tests' (issue 45): it agrees only
+    if every test agrees, so its agree p is the largest of theirs (an intersection-union test, no correction
+    within the claim; 1 while a test is unmeasured); it disagrees if any test does, so its disagree p is the
+    smallest times the number of tests (Bonferroni within the claim), over the tests that can refute (a run
+    short of the claim's horizon cannot)."""
+    counted = [t for t in r.tests if t.counted]
+    two = lambda p: min(1.0, 2 * p)
+    measured = [t for t in counted if t.interval is not None]
+    agree = max((two(t.p[0]) for t in measured), default=1.0) if measured and len(measured) == len(counted) else 1.0
+    refuting = [two(t.p[1]) for t in measured if not t.reason]
+    disagree = min(1.0, len(counted) * min(refuting)) if refuting else 1.0
+    return agree, disagree
+
+
 def decide(evaluated: list[ClaimResult]) -> list[ClaimResult]:
-    """Holm's correction over the family of every counted, measured test of the findings and our hypotheses
-    (sanity checks apart, each its own family), then each claim's final verdict: the adjusted one where its
-    robustness is at least ``stats.ROBUST`` (or not defined), else undecided."""
+    """Holm's correction over claims: one p-value per claim (:func:`claim_p`, the smaller of its two, in the
+    direction it points) in the family of the findings and our hypotheses (the sanity checks a family of their
+    own); a claim with an unmet precondition is undecided and not in the family.  Each test's ``adjusted``
+    verdict is its own at the multiplier its claim received.  Then each claim's final verdict: the adjusted one
+    where its robustness is at least ``stats.ROBUST`` (or not defined), else undecided."""
     for kinds in ((FINDING, OURS), (SANITY,)):
-        family = [t for r in evaluated if r.claim.kind in kinds for t in r.tests if t.counted and t.interval]
-        adjusted = stats.holm([min(1.0, 2 * min(t.p)) for t in family])
-        for t, p in zip(family, adjusted):
-            direction = stats.AGREES if t.p[0] <= t.p[1] else stats.DISAGREES
-            t.adjusted = direction if p < 1 - stats.LEVEL else stats.UNDECIDED
-            if t.adjusted == stats.DISAGREES and t.reason:
-                t.adjusted = stats.UNDECIDED  # a run short of the claim's horizon can confirm, not refute
+        family = [r for r in evaluated if r.claim.kind in kinds and not r.unmet]
+        ps = [claim_p(r) for r in family]
+        adjusted = stats.holm([min(p) for p in ps])
+        for r, (agree, disagree), held in zip(family, ps, adjusted):
+            direction = stats.AGREES if agree <= disagree else stats.DISAGREES
+            r.adjusted = direction if held < 1 - stats.LEVEL else stats.UNDECIDED
+            factor = held / min(agree, disagree) if min(agree, disagree) > 0 else 1.0
+            counted = sum(t.counted for t in r.tests)
+            for t in r.tests:
+                if t.counted and t.interval is not None:
+                    t_agree, t_disagree = min(1.0, 2 * t.p[0]), min(1.0, 2 * t.p[1]) * counted
+                    t.adjusted = (stats.AGREES if t_agree * factor < 1 - stats.LEVEL else
+                                  stats.DISAGREES if t_disagree * factor < 1 - stats.LEVEL and not t.reason else
+                                  stats.UNDECIDED)
     for r in evaluated:
-        r.adjusted = stats.UNDECIDED if r.unmet else stats.overall([t.adjusted for t in r.tests if t.counted])
+        if r.unmet:
+            r.adjusted = stats.UNDECIDED
         robust = math.isnan(r.robustness) or r.robustness >= stats.ROBUST
         r.final = r.adjusted if robust else stats.UNDECIDED
     return evaluated

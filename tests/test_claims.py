@@ -427,3 +427,21 @@ def test_an_unmet_precondition_or_a_repeated_test_does_not_decide(worlds):
     twice = dataclasses.replace(claim, tests=(claim.tests[0], claim.tests[0]), requires=())
     first, second = claims.evaluate(twice, worlds["thesis"]).tests
     assert first.counted and second.repeat_of == first.label
+
+
+def test_the_same_comparison_in_two_runs_is_no_repeat(worlds):
+    """Issue 45: "DDQN above DQN and DDPG" on bit-flip with either reward labels its shaped and non-shaped tests
+    alike; keyed on the label alone, the shaped half was dropped as a repeat of the non-shaped one."""
+    claim = next(c for c in claims.CLAIMS if c.id == "ddqn_for_discrete_actions")
+    result = claims.evaluate(claim, worlds["thesis"])
+    assert len({t.label for t in result.tests}) == 2 and all(t.counted for t in result.tests)
+    assert {t.runs for t in result.tests} == {("bitflip_nonshaped",) * 2, ("bitflip_shaped",) * 2}
+
+
+def test_an_unmeasurable_similar_test_keeps_its_margin(worlds):
+    """Issue 45: a "~" test whose run is missing kept relation and threshold but dropped its margin, so the
+    report read |A| <= 0 for a +-2 500 test."""
+    similar = next(c for c in claims.CLAIMS for t in c.tests if isinstance(t, claims.Compare) and t.margin == 2500.0)
+    runs = {k: v for k, v in worlds["thesis"].items() if k not in similar.runs}
+    [test] = [t for t in claims.evaluate(similar, runs).tests if t.relation == "~"]
+    assert test.reason and test.margin == 2500.0

@@ -493,6 +493,7 @@ class TestResult:
     p: tuple = (1.0, 1.0)  # one-sided (p_agree, p_disagree): stats.p_values
     adjusted: str = stats.UNDECIDED  # the verdict after Holm's correction over the report's family (decide)
     repeat_of: str = ""  # the label of an earlier test of the claim that this one repeats (not counted)
+    runs: tuple = ()  # the runs its arms read (a repeat reads the same runs with the same arms)
 
     @property
     def counted(self) -> bool:
@@ -536,6 +537,11 @@ def _verdict(iv: stats.Interval, test: Compare, short: str) -> str:
     return stats.UNDECIDED if verdict == stats.DISAGREES and short else verdict  # not yet is not never
 
 
+def _runs_of(*arms) -> tuple:
+    """The runs ``arms`` (and the arms they subtract) read, in order."""
+    return tuple(x.run for arm in arms if arm is not None for x in (arm, arm.minus) if x is not None)
+
+
 def _compare(test: Compare, runs, rng) -> TestResult:
     label = test.a.label() + (f" vs {test.b.label()}" if test.b else f" vs {test.threshold:g}")
     try:
@@ -546,7 +552,8 @@ def _compare(test: Compare, runs, rng) -> TestResult:
         label = a.label() + (f" vs {b.label()}" if b else "")
         sa, sb = sample(runs, a), (sample(runs, b) if b else None)
     except Unmeasurable as e:
-        return TestResult(label, stats.UNDECIDED, relation=test.relation, threshold=test.threshold, reason=str(e))
+        return TestResult(label, stats.UNDECIDED, relation=test.relation, threshold=test.threshold,
+                          margin=test.margin, ratio=test.ratio, reason=str(e), runs=_runs_of(test.a, test.b))
     iv = stats.interval(sa, sb, rng)
     short = sa.short_of or (sb.short_of if sb else "")
     units = min(sa.k, sb.k) if sb else sa.k
@@ -554,7 +561,8 @@ def _compare(test: Compare, runs, rng) -> TestResult:
                      for j in range(units)) if units > 2 else ()
     return TestResult(label, _verdict(iv, test, short), sa.point(), sb.point() if sb else None, iv, sa.count,
                       test.relation, test.threshold, test.margin, test.ratio, reason=short, units=units,
-                      left_out=left_out, p=stats.p_values(iv, test.relation, test.threshold, test.margin))
+                      left_out=left_out, p=stats.p_values(iv, test.relation, test.threshold, test.margin),
+                      runs=_runs_of(a, b))
 
 
 def candidates(run: RunData, best: Best) -> list[dict]:
@@ -616,7 +624,7 @@ def evaluate(claim: Claim, runs: dict[str, RunData]) -> ClaimResult:
     seen = {}
     for t in tests:  # a test whose arms resolve to an earlier one's (a run of one batch size) is not counted twice
         if t.interval is not None:
-            key = (t.label, t.relation, t.threshold, t.margin)
+            key = (t.runs, t.label, t.relation, t.threshold, t.margin)
             t.repeat_of = seen.get(key, "")
             seen.setdefault(key, t.label)
     verdict = stats.overall([t.verdict for t in tests if t.counted])

@@ -60,6 +60,8 @@ def test_limits_that_no_seeds_lift_and_the_units_a_claim_takes():
     lean = measured(-0.2, 0.1)
     assert decide.need(result(measured(0.05, 0.1), lean), z, 400).units == math.ceil(decide.units_needed(lean, z))
     assert decide.need(result(b), z, 20).limit == decide.CAP  # needs about 40
+    short = decide.need(result(b), z, 20, scale="quick")  # at a shortened scale the budget is the limit
+    assert short.limit == decide.BUDGET and short.why.startswith("budget: rerun at --scale thesis")
 
 
 def test_the_plan_takes_claims_fewest_units_first_within_the_budget():

@@ -22,7 +22,9 @@ undecided finding and hypothesis of ours is sorted by what limits it:
   ``k'``) -- or, where a test leans towards disagreeing, that test alone
   (the smallest such ``k'``); never fewer than the first block's units.
 
-Claims needing more than ``--max-units`` are left out (**cap**); the others
+Claims needing more than ``--max-units`` are left out: at ``--scale thesis`` as **cap**, at a shorter
+scale as **budget** (an effect near zero in a shortened run says to rerun at the thesis's scale, not
+how many seeds the short run would need; issue 45); the others
 are taken, fewest units first, while the projected time of the stages they
 need (each stage run once, at the largest units any taken claim needs of it)
 stays within ``--budget-min`` (**time** otherwise).  The plan is printed and
@@ -99,8 +101,10 @@ def z_for(tests: int) -> float:
     return NormalDist().inv_cdf(1 - (1 - stats.LEVEL) / 2 / max(tests, 1))
 
 
-def need(r: claims_lib.ClaimResult, z_alpha: float, max_units: int) -> Need:
-    """The limit and units of one undecided claim (module docstring)."""
+def need(r: claims_lib.ClaimResult, z_alpha: float, max_units: int, scale: str = "thesis") -> Need:
+    """The limit and units of one undecided claim (module docstring); at a scale shorter than the thesis's, a
+    claim needing more than ``max_units`` is limited by the budget (its effect is near zero at this budget:
+    rerun at ``--scale thesis``), not by the seeds."""
     if r.unmet:
         return Need(r, BUDGET, why=f"precondition {r.unmet}")
     counted = [t for t in r.tests if t.counted]
@@ -119,6 +123,8 @@ def need(r: claims_lib.ClaimResult, z_alpha: float, max_units: int) -> Need:
     if math.isinf(units):
         return Need(r, EFFECT, why="an undecided test's estimate lies on its boundary or has no spread")
     units = max(math.ceil(units), max(t.units for t in counted))
+    if units > max_units and scale != "thesis":
+        return Need(r, BUDGET, units, f"budget: rerun at --scale thesis (about {units} units at --scale {scale})")
     if units > max_units:
         return Need(r, CAP, units, f"needs about {units} units")
     return Need(r, TAKEN, units)
@@ -193,7 +199,7 @@ def decide(out: Path, scale: str, budget_s: float, max_units: int, stages: list 
     evaluated = claims_lib.judge(first_block(out))
     undecided = candidates(evaluated, by_name)
     z_alpha = z_for(sum(t.counted for r in undecided for t in r.tests))
-    needs = [need(r, z_alpha, max_units) for r in undecided]
+    needs = [need(r, z_alpha, max_units, scale) for r in undecided]
     if log is not None:  # resume the plan as made: its stages, and each claim's limit and units
         if set(log["needs"]) != {n.result.claim.id for n in needs}:
             raise ConfigError(f"the report in {str(out)!r} has other undecided claims than {str(here)!r} was "

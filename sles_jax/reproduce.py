@@ -20,7 +20,8 @@ def build_parser() -> argparse.ArgumentParser:
             raise ConfigError(message)
 
     p = Parser(prog="python -m sles_jax.reproduce", description=reproduce_lib.__doc__.split("\n")[0])
-    p.add_argument("--scale", required=True, help="quick (an hour on 2 CPU cores) or thesis (the full protocol, GPU)")
+    p.add_argument("--scale", required=True,
+                   help="quick (about half an hour on 2 CPU cores) or thesis (the full protocol, GPU)")
     p.add_argument("--out", default=None, help="output directory (default: runs/reproduce_<scale>)")
     p.add_argument("--from", dest="from_dirs", nargs="+", default=[], metavar="RUN_DIR",
                    help="finished run directories to use instead of running their stage")

@@ -1,6 +1,7 @@
 """What ``pip install .`` delivers: every third-party import declared, every file the code opens at run time in
 the wheel, and the installed package working from a folder outside the checkout (issue 43)."""
 import ast
+import importlib
 import os
 import shutil
 import subprocess
@@ -73,6 +74,18 @@ def test_every_third_party_import_is_declared():
             missing.append(f"{module} ({where[0][0]}:{where[0][1]}): not in "
                            f"{'dependencies' if needed_always else 'dependencies or an extra'}")
     assert not missing, "undeclared imports:\n" + "\n".join(missing)
+
+
+def test_every_command_line_has_a_console_script():
+    """Each ``python -m sles_jax.NAME`` command line (a module of ``sles_jax`` run as ``__main__``) is also the
+    console script ``sles-NAME`` (underscores as dashes), whose entry point is that module's ``main``."""
+    scripts = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
+    commands = sorted(p.stem for p in (ROOT / "sles_jax").glob("*.py") if '__name__ == "__main__"' in p.read_text())
+    assert sorted(scripts) == sorted("sles-" + c.replace("_", "-") for c in commands)
+    for name, target in scripts.items():
+        module, attr = target.split(":")
+        assert module == "sles_jax." + name.removeprefix("sles-").replace("-", "_") and attr == "main", name
+        assert callable(getattr(importlib.import_module(module), attr)), target
 
 
 def test_the_scan_sees_an_undeclared_import(tmp_path, monkeypatch):

@@ -246,7 +246,7 @@ def render(scale: str, evaluated: list, runs: dict[str, RunData], log: dict, wri
         out.append(f"| {k} | [{r.claim.id}](#{k}-{r.claim.id.replace('_', '-')}) | {r.claim.kind} | "
                    f"{r.claim.section} | {r.verdict} | {r.adjusted} | {_robustness(r)} | **{r.final}** | "
                    f"{measured(first)[2]}{note} |")
-    scale_note = ("These runs are cut to fit an hour on two CPU cores: every comparison keeps 5 seeds (bit-flip: 5 "
+    scale_note = ("These runs are cut to fit half an hour on two CPU cores: every comparison keeps 5 seeds (bit-flip: 5 "
                   "attempts per n), while episodes, the n range, the batch sizes and the rover's horizon shrink (the "
                   "thesis: 50 episodes per attempt, n up to 32, batch 16/32/64/128, pendulum 250 episodes x 300 steps, "
                   "rover 1 500 episodes with 64 seeds); a verdict here is a verdict at this budget. "

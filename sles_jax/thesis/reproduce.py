@@ -6,7 +6,7 @@ the OU study, the training-time study (fig. 3.5), the bit-flip protocol with
 both rewards, the pendulum with both rewards and the rover.  ``thesis`` is the
 thesis's protocol in full (GPU work); ``quick`` shrinks episodes, the n range
 and the batch sizes -- never the seeds: every claim that compares methods has
-5 seeds or 5 attempts per n -- to fit an hour on two CPU cores.  Every stage
+5 seeds or 5 attempts per n -- to fit half an hour on two CPU cores.  Every stage
 prints its projected time (agent-steps x measured seconds per agent-step of
 this kind of device) before it starts.
 

@@ -4,12 +4,13 @@ video recorder) and other libraries can use them:
     import gymnasium, sles_jax.gym_envs
     env = gymnasium.make("sles_jax/BitFlip-v0", n=12, reward="nonshaped", render_mode="rgb_array")
     env = gymnasium.make("sles_jax/Pendulum-v0", max_torque=1.0)
+    env = gymnasium.make("sles_jax/Rover-v0", agent="real", backend="mjx")
 
 Each is the same pure step function the training graph runs (``envs_mjx/bitflip.py``, ``envs_mjx/pendulum.py``),
 jitted for one environment, with the reward function (RF) the agent applies to what it senses and the
 thesis's episode length as Gymnasium's truncation: bit-flip 200 flips (thesis 3.4.2), the pendulum 300 steps
-(thesis 3.4.3).  ``info["is_success"]`` is the task's own success test (the target vector; within 1 degree
-of upright).  Reset keys come from ``reset(seed=...)`` through Gymnasium's ``np_random``.  ``render_mode
+(thesis 3.4.3), the rover 500 control steps of 0.1 s (thesis 4.4).  ``info["is_success"]`` is the task's own
+success test (the target vector; within 1 degree of upright; charging).  Reset keys come from ``reset(seed=...)`` through Gymnasium's ``np_random``.  ``render_mode
 "rgb_array"`` draws a frame with NumPy alone (no display): the bits against the target, or the pendulum's rod.
 """
 from __future__ import annotations
@@ -20,7 +21,9 @@ import jax.numpy as jnp
 import numpy as np
 from gymnasium import spaces
 
+import envs_mjx.rover as rover
 from envs_mjx import bitflip, pendulum
+from envs_mjx.rover import geometry as geo
 
 FRAME = 128  # rendered frames are FRAME x FRAME pixels (bit-flip: FRAME / 4 high)
 
@@ -128,5 +131,47 @@ class Pendulum(JaxEnv):
         return image
 
 
+class Rover(JaxEnv):
+    """The charging-station task (thesis 4.4): two wheel commands in ``[-1, 1]``, the agent's sensors as the
+    observation; ``agent`` "simple" (round, 4 range finders) or "real" (two offset wheels), ``backend``
+    "kinematic" or "mjx" (MuJoCo MJX)."""
+
+    def __init__(self, agent: str = "simple", backend: str = "kinematic", reward: str = "hybrid",
+                 render_mode: str | None = None):
+        if agent not in geo.BODIES:
+            raise ValueError(f"invalid agent {agent!r}: allowed are {', '.join(geo.BODIES)}")
+        if backend not in ("kinematic", "mjx"):
+            raise ValueError(f"invalid backend {backend!r}: allowed are kinematic, mjx")
+        super().__init__(rover, rover.default_params(agent, backend), reward, 500, render_mode)
+        self.observation_space = spaces.Box(-np.inf, np.inf, (geo.BODIES[agent].obs_size,), np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+
+    def _observation(self, obs):
+        return np.asarray(obs, np.float32)
+
+    def _action(self, action):
+        return jnp.asarray(action, jnp.float32).reshape(2)
+
+    def render(self):
+        """The arena (walls, pads, the LED's beam) and the rover's position and heading, from above."""
+        if self.render_mode != "rgb_array":
+            return None
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+
+        from sles_jax.thesis.rover_figures import draw_arena
+
+        figure = Figure(figsize=(FRAME / 32, FRAME / 32), dpi=32)
+        canvas, ax = FigureCanvasAgg(figure), figure.add_axes((0, 0, 1, 1))
+        draw_arena(ax)
+        ax.set_axis_off()
+        x, y, yaw = np.asarray(self._state.pose, float)
+        ax.plot([x], [y], "ko", ms=4)
+        ax.plot([x, x + 0.3 * np.cos(yaw)], [y, y + 0.3 * np.sin(yaw)], "k-", lw=1.5)
+        canvas.draw()
+        return np.asarray(canvas.buffer_rgba())[..., :3].copy()
+
+
 gymnasium.register("sles_jax/BitFlip-v0", entry_point=BitFlip)
 gymnasium.register("sles_jax/Pendulum-v0", entry_point=Pendulum)
+gymnasium.register("sles_jax/Rover-v0", entry_point=Rover)

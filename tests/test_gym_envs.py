@@ -1,5 +1,6 @@
 """The thesis's tasks as Gymnasium environments (``sles_jax/gym_envs.py``, issue 46): Gymnasium's own env checker,
-the pendulum step for step against Gymnasium's Pendulum-v1, bit-flip's rewards by hand, seeds, bad input."""
+the pendulum step for step against Gymnasium's Pendulum-v1, bit-flip's rewards by hand, the rover as its module
+steps it, seeds, bad input."""
 import gymnasium
 import numpy as np
 import pytest
@@ -9,7 +10,10 @@ import sles_jax.gym_envs  # noqa: F401  (registers the environments)
 from envs_mjx import bitflip
 
 
-@pytest.mark.parametrize("env_id, kw", [("sles_jax/BitFlip-v0", {"n": 5}), ("sles_jax/Pendulum-v0", {})])
+@pytest.mark.parametrize("env_id, kw", [
+    ("sles_jax/BitFlip-v0", {"n": 5}), ("sles_jax/Pendulum-v0", {}),
+    pytest.param("sles_jax/Rover-v0", {}, marks=pytest.mark.slow),
+    pytest.param("sles_jax/Rover-v0", {"agent": "real", "backend": "mjx"}, marks=[pytest.mark.slow, pytest.mark.full])])
 def test_gymnasiums_env_checker_passes_and_frames_render(env_id, kw):
     env = gymnasium.make(env_id, render_mode="rgb_array", **kw)
     check_env(env.unwrapped, skip_render_check=False)
@@ -69,7 +73,31 @@ def test_the_same_seed_gives_the_same_episode_and_another_differs():
 @pytest.mark.parametrize("env_id, kw, needle", [
     ("sles_jax/BitFlip-v0", {"n": 0}, "invalid n 0: must be >= 1"),
     ("sles_jax/BitFlip-v0", {"reward": "dense"}, "invalid reward 'dense': allowed are shaped, nonshaped"),
-    ("sles_jax/Pendulum-v0", {"max_torque": -1.0}, "invalid max_torque -1.0: must be > 0")])
+    ("sles_jax/Pendulum-v0", {"max_torque": -1.0}, "invalid max_torque -1.0: must be > 0"),
+    ("sles_jax/Rover-v0", {"agent": "tank"}, "invalid agent 'tank': allowed are real, simple"),
+    ("sles_jax/Rover-v0", {"backend": "brax"}, "invalid backend 'brax': allowed are kinematic, mjx")])
 def test_bad_arguments_name_the_value_and_what_is_allowed(env_id, kw, needle):
     with pytest.raises(ValueError, match=needle):
         gymnasium.make(env_id, **kw)
+
+
+@pytest.mark.slow
+def test_the_rover_is_its_modules_reset_and_step_with_the_hybrid_reward():
+    """The real rover's episode through Gymnasium against ``envs_mjx.rover``'s own reset and step on the keys the
+    environment draws, and eq. 4.2's hybrid reward on what it senses."""
+    import jax
+    import envs_mjx.rover as rover
+
+    env = gymnasium.make("sles_jax/Rover-v0", agent="real").unwrapped
+    obs, _ = env.reset(seed=7)
+    params = rover.default_params("real")
+    state = env._state
+    actions = np.random.default_rng(0).uniform(-1, 1, (15, 2)).astype(np.float32)
+    for a in actions:
+        before, sensed = state, obs
+        obs, reward, term, trunc, info = env.step(a)
+        state, expected, _ = rover.step(params, before, jax.numpy.asarray(a), jax.random.PRNGKey(0))
+        np.testing.assert_allclose(np.asarray(env._state.pose), np.asarray(state.pose), rtol=1e-5, atol=1e-6)
+        assert reward == pytest.approx(float(rover.reward_hybrid(params, sensed, a, obs, None)), rel=1e-5)
+        assert not term and not trunc
+        state = env._state

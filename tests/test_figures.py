@@ -63,7 +63,7 @@ def test_curve_figures_name_environment_seeds_and_band(tmp_path, saved_figures):
     figures.draw(run, tmp_path)
     assert_labelled(saved_figures)
     title = saved_figures[0]._suptitle.get_text()
-    assert "bit-flip, n = 5, shaped reward" in title and "1 seed(s)" in title and "band: +- 1 std over seeds" in title
+    assert "bit-flip, n = 5, shaped reward" in title and "1 seed(s)" in title and "band: 95 % t interval of the mean over seeds" in title
     assert "flips" in saved_figures[0].axes[0].get_ylabel()
 
 

@@ -153,10 +153,13 @@ def test_seed_band_averages_test_episodes_first_and_respects_bounds():
     # 3 seeds x 1 evaluation x 4 test episodes: per-seed success 0, 0, 1 (hand-computed below)
     solved = np.array([[[0, 0, 0, 0]], [[0, 0, 0, 0]], [[1, 1, 1, 1]]], np.float32)
     mean, low, high = seed_band(solved, bounds=(0.0, 1.0))
-    std = np.sqrt((2 * (1 / 3) ** 2 + (2 / 3) ** 2) / 3)  # population std of (0, 0, 1)
+    s = np.sqrt((2 * (1 / 3) ** 2 + (2 / 3) ** 2) / 2)  # sample std of (0, 0, 1): 0.577
+    half = 4.302653 * s / np.sqrt(3)  # t(0.975, 2) = 4.3027 (tables): the report's interval of a 3-seed mean
     np.testing.assert_allclose(mean, [1 / 3])
-    np.testing.assert_allclose(low, [0.0])  # 1/3 - 0.471 < 0: clipped to the rate's floor
-    np.testing.assert_allclose(high, [1 / 3 + std])
+    np.testing.assert_allclose(low, [0.0])  # 1/3 - 1.43 < 0: clipped to the rate's floor
+    np.testing.assert_allclose(high, [1.0])  # 1/3 + 1.43 > 1: clipped to its ceiling
+    mean, low, high = seed_band(solved)  # unbounded: the interval itself
+    np.testing.assert_allclose([low[0], high[0]], [1 / 3 - half, 1 / 3 + half], rtol=1e-5)
     # seeds that agree have no band, however spread their test episodes are
     _, low, high = seed_band(np.array([[[0.0, 1.0]], [[1.0, 0.0]]]))
     np.testing.assert_allclose(low, high)

@@ -8,6 +8,8 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from sles_jax.thesis import stats
+
 
 def subplots(*grid, figsize, layout="constrained", **kw):
     """``(figure, axes)`` as pyplot's ``subplots`` gives them, on a ``Figure`` of its own: no pyplot, so no
@@ -27,12 +29,20 @@ def panels_and_lines(meta: dict) -> tuple[str | None, list[str]]:
     return panel, [k for k in varied if k not in (panel, "max_batch")]
 
 
+BAND = "95 % t interval of the mean over seeds (the report's interval)"
+
+
 def seed_band(y: np.ndarray, bounds=(-np.inf, np.inf)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(mean, low, high)`` per evaluation of ``y`` (seeds x evals x test episodes): each seed's test
-    episodes averaged first, the band +- one std over seeds, clipped to the value's ``bounds``."""
+    episodes averaged first, the band the report's interval of a mean over k seeds (Student's t,
+    ``mean +- t(0.975, k - 1) s / sqrt(k)``: ``thesis/stats.py``; none for one seed), clipped to the value's
+    ``bounds``."""
     per_seed = np.nanmean(y.astype(np.float64), axis=-1)
-    mean, std = np.nanmean(per_seed, axis=0), np.nanstd(per_seed, axis=0)
-    return mean, np.maximum(mean - std, bounds[0]), np.minimum(mean + std, bounds[1])
+    mean = np.nanmean(per_seed, axis=0)
+    k = np.sum(np.isfinite(per_seed), axis=0)
+    s = np.nanstd(per_seed, axis=0, ddof=1) if per_seed.shape[0] > 1 else np.zeros_like(mean)
+    half = np.where(k > 1, stats._t().ppf(0.5 + stats.LEVEL / 2, np.maximum(k - 1, 1)) * s / np.sqrt(k), 0.0)
+    return mean, np.maximum(mean - half, bounds[0]), np.minimum(mean + half, bounds[1])
 
 
 UNITS = {"bitflip": "flips"}  # what an environment's steps are called, where not "steps"
@@ -60,7 +70,7 @@ def figure_title(meta: dict) -> str:
     actors = f", {a['actors']} actors per agent" if a.get("actors", 1) > 1 else ""
     return (f"{what}, {a['reward']} reward, {seeds} seed(s){actors}, {a['episodes']} episodes x "
             f"{a['steps_per_episode']} {UNITS.get(a['env'], 'steps')}, {a['eval_episodes']} greedy test episode(s) "
-            f"after every {a['eval_every']}. Line: mean over seeds; band: +- 1 std over seeds of each seed's test mean")
+            f"after every {a['eval_every']}. Line: mean over seeds of each seed's test mean; band: {BAND}")
 
 
 def wrap(text: str, width_in: float, fontsize: float = 8) -> str:

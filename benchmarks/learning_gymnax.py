@@ -29,7 +29,7 @@ from pathlib import Path
 import gymnasium
 import numpy as np
 
-from sles_jax import Grid, load_policy, run_sweep
+from sles_jax import Grid, evaluate as evaluation, load_policy, run_sweep
 from sles_jax.engine.config import ConfigError, parse_set
 from sles_jax.engine.results import device_description, write_csv
 
@@ -57,19 +57,10 @@ TASKS = {
 
 
 def gym_returns(policy, env_id: str, episodes: int = 100, first_seed: int = 0) -> np.ndarray:
-    """The returns of ``policy`` (observation -> action) in ``gymnasium.make(env_id)``, one episode per reset
-    seed ``first_seed``, ``first_seed + 1``, ..."""
-    env = gymnasium.make(env_id)
-    out = []
-    for k in range(episodes):
-        obs, _ = env.reset(seed=first_seed + k)
-        total, done = 0.0, False
-        while not done:
-            obs, r, terminated, truncated, _ = env.step(policy(obs))
-            total += r
-            done = terminated or truncated
-        out.append(total)
-    return np.array(out)
+    """The returns of ``policy`` (a saved policy, or any observation -> action with an ``obs_size``) in
+    ``gymnasium.make(env_id)``, one episode per reset seed ``first_seed``, ``first_seed + 1``, ...
+    (``sles_jax.evaluate.episodes``, what ``python -m sles_jax.evaluate`` runs)."""
+    return evaluation.episodes(policy, gymnasium.make(env_id), episodes, first_seed)[0]
 
 
 def mean_interval(values: np.ndarray) -> str:

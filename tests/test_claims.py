@@ -298,6 +298,8 @@ def _protocol_arms(statistic, cells, attempts):
     return lambda r: (arm(r, 4.0), arm(r, 5.0))
 
 
+@pytest.mark.full
+@pytest.mark.slow
 def test_two_arm_intervals_cover_paired_and_unpaired_at_5_and_34_units():
     """Issue 45: the report's tests are differences of two arms.  Per-seed means, paired (the arms share seeds,
     and a seed effect) and unpaired, at 5 and 34 seeds; the protocol's success rate and largest n at 5 attempts

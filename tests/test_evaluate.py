@@ -41,6 +41,7 @@ def rows(path):
         return list(csv.DictReader(f))
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_evaluate_judges_in_pendulum_v1_as_a_loop_written_here_and_writes_a_playable_mp4(pendulum_run, tmp_path,
                                                                                          capsys):
@@ -58,6 +59,7 @@ def test_evaluate_judges_in_pendulum_v1_as_a_loop_written_here_and_writes_a_play
     assert "| 0 | Pendulum-v1 | 4 |" in capsys.readouterr().out
 
 
+@pytest.mark.full
 @pytest.mark.slow
 @pytest.mark.parametrize("argv, needle", [
     (["--agents", "7"], "invalid agent index 7: "),

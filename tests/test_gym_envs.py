@@ -12,7 +12,7 @@ from envs_mjx import bitflip
 
 @pytest.mark.parametrize("env_id, kw", [
     ("sles_jax/BitFlip-v0", {"n": 5}), ("sles_jax/Pendulum-v0", {}),
-    pytest.param("sles_jax/Rover-v0", {}, marks=pytest.mark.slow),
+    pytest.param("sles_jax/Rover-v0", {}, marks=[pytest.mark.slow, pytest.mark.full]),
     pytest.param("sles_jax/Rover-v0", {"agent": "real", "backend": "mjx"}, marks=[pytest.mark.slow, pytest.mark.full])])
 def test_gymnasiums_env_checker_passes_and_frames_render(env_id, kw):
     env = gymnasium.make(env_id, render_mode="rgb_array", **kw)
@@ -81,6 +81,7 @@ def test_bad_arguments_name_the_value_and_what_is_allowed(env_id, kw, needle):
         gymnasium.make(env_id, **kw)
 
 
+@pytest.mark.full
 @pytest.mark.slow
 def test_the_rover_is_its_modules_reset_and_step_with_the_hybrid_reward():
     """The real rover's episode through Gymnasium against ``envs_mjx.rover``'s own reset and step on the keys the

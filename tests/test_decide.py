@@ -78,6 +78,8 @@ def test_the_plan_takes_claims_fewest_units_first_within_the_budget():
     assert small.limit == decide.TAKEN and large.limit == decide.TIME
     fresh = decide.fresh(stages["bitflip_shaped"], 6)
     assert fresh.seeds == 6 and fresh.overrides["seed"] == decide.FRESH_SEED  # never the first block's seeds
+    assert fresh.overrides["target_seed"] == decide.FRESH_SEED  # nor its target vectors (issue 45)
+    assert "target_seed" not in decide.fresh(stages["pendulum_shaped"], 9).overrides
 
 
 @pytest.mark.parametrize("argv, needle", [

@@ -29,8 +29,9 @@ are taken, fewest units first, while the projected time of the stages they
 need (each stage run once, at the largest units any taken claim needs of it)
 stays within ``--budget-min`` (**time** otherwise).  The plan is printed and
 kept (``DIR/decide/plan.json``) before anything runs; a rerun resumes it.
-The stages then run from seed ``FRESH_SEED`` on (``DIR/decide/runs``), each
-all in one graph per program as the first block ran, and the taken claims are
+The stages then run from seed ``FRESH_SEED`` on (bit-flip attempts on fresh target
+vectors too; ``DIR/decide/runs``), each all in one graph per program as the
+first block ran, and the taken claims are
 evaluated on those runs alone -- the first block's data never enters a
 decision -- with Holm's correction over their tests and the robustness rule
 (``claims.decide``).  ``DIR/decide/DECIDE.md`` and ``decide.csv`` hold the
@@ -131,10 +132,12 @@ def need(r: claims_lib.ClaimResult, z_alpha: float, max_units: int, scale: str =
 
 
 def fresh(stage: reproduce.Stage, units: int) -> reproduce.Stage:
-    """The stage at ``units`` seeds (timing: repeats), from :data:`FRESH_SEED` on."""
+    """The stage at ``units`` seeds (timing: repeats), from :data:`FRESH_SEED` on; a bit-flip stage's attempts
+    also face fresh target vectors (``target_seed`` :data:`FRESH_SEED`: the first block's are table row 0)."""
     if stage.timing_cases:
         return dataclasses.replace(stage, timing_repeats=units)
-    return dataclasses.replace(stage, seeds=units, overrides={**stage.overrides, "seed": FRESH_SEED})
+    targets = {"target_seed": FRESH_SEED} if stage.grid.base.get("env") == "bitflip" else {}
+    return dataclasses.replace(stage, seeds=units, overrides={**stage.overrides, "seed": FRESH_SEED, **targets})
 
 
 def projected_s(stage: reproduce.Stage, units: int, kind: str) -> float:

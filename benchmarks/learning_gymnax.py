@@ -66,12 +66,10 @@ def gym_returns(policy, env_id: str, episodes: int = 100, first_seed: int = 0) -
 def mean_interval(values: np.ndarray) -> str:
     """Mean and the 95 % t interval over seeds: a description of the seeds' spread, not a comparison (its
     coverage at 5 seeds of skewed returns is unchecked; issue 30 is where intervals get checked)."""
-    from scipy import stats
-    n = len(values)
-    if n < 2:
+    if len(values) < 2:
         return f"{values.mean():.1f}"
-    half = stats.t.ppf(0.975, n - 1) * values.std(ddof=1) / np.sqrt(n)
-    return f"{values.mean():.1f} [{values.mean() - half:.1f}, {values.mean() + half:.1f}]"
+    low, high = evaluation.interval(values)
+    return f"{values.mean():.1f} [{low:.1f}, {high:.1f}]"
 
 
 def train_rejax(task: dict, config, seeds: list[int]):

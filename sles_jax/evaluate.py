@@ -93,9 +93,7 @@ def interval(values: np.ndarray) -> tuple[float, float]:
     """The 95 % t interval of the mean of ``values`` (Student's: the report's interval of a mean)."""
     from sles_jax.thesis import stats
 
-    if len(values) < 2:
-        return float(values.mean()), float(values.mean())
-    half = stats._t().ppf(0.5 + stats.LEVEL / 2, len(values) - 1) * values.std(ddof=1) / np.sqrt(len(values))
+    half = float(stats.t_half_width(values.std(ddof=1) if len(values) > 1 else 0.0, len(values)))
     return float(values.mean() - half), float(values.mean() + half)
 
 

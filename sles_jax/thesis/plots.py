@@ -41,7 +41,7 @@ def seed_band(y: np.ndarray, bounds=(-np.inf, np.inf)) -> tuple[np.ndarray, np.n
     mean = np.nanmean(per_seed, axis=0)
     k = np.sum(np.isfinite(per_seed), axis=0)
     s = np.nanstd(per_seed, axis=0, ddof=1) if per_seed.shape[0] > 1 else np.zeros_like(mean)
-    half = np.where(k > 1, stats._t().ppf(0.5 + stats.LEVEL / 2, np.maximum(k - 1, 1)) * s / np.sqrt(k), 0.0)
+    half = stats.t_half_width(s, k)
     return mean, np.maximum(mean - half, bounds[0]), np.minimum(mean + half, bounds[1])
 
 

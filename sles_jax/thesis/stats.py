@@ -182,6 +182,14 @@ def _t():
     return scipy_stats.t
 
 
+def t_half_width(s, k):
+    """Half the width of the 95 % Student's t interval of a mean of ``k`` values with sample std ``s``
+    (arrays broadcast; 0 where ``k`` < 2): the interval :func:`interval` gives a mean."""
+    k = np.asarray(k)
+    return np.where(k > 1, _t().ppf(0.5 + LEVEL / 2, np.maximum(k - 1, 1)) * np.asarray(s) / np.sqrt(np.maximum(k, 1)),
+                    0.0)
+
+
 def _dof(sample: Sample) -> float:
     return sample.k - 1 if sample.dof is None else sample.dof
 

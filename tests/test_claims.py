@@ -184,8 +184,10 @@ def _mutated(claim):
     return dataclasses.replace(claim, tests=tuple(tests))
 
 
-@pytest.mark.parametrize("claim", claims.CLAIMS, ids=lambda c: c.id)
+@pytest.mark.parametrize("claim", [c if i % 4 == 0 else pytest.param(c, marks=[pytest.mark.slow, pytest.mark.full])
+                                   for i, c in enumerate(claims.CLAIMS)], ids=lambda c: c.id)
 def test_a_wrong_predicate_disagrees_in_the_thesis_world(claim, worlds):
+    """Every claim reversed disagrees (a quarter of them in the default tier, all with -m full)."""
     assert claims.evaluate(_mutated(claim), worlds["thesis"]).verdict == "disagrees"
 
 

@@ -50,6 +50,14 @@ class JaxEnv(gymnasium.Env):
         self._state = self._obs = None
         self._t = 0
 
+    def _observation(self, obs):
+        """The module's observation as the observation space holds it (a float32 box; bit-flip: its bits)."""
+        return np.asarray(obs, np.float32)
+
+    def _action(self, action):
+        """Gymnasium's action as the module's step takes it (a float32 vector; bit-flip: an index)."""
+        return jnp.asarray(action, jnp.float32).reshape(self.action_space.shape)
+
     def _key(self):
         return jax.random.PRNGKey(int(self.np_random.integers(0, 2**31 - 1)))
 
@@ -110,12 +118,6 @@ class Pendulum(JaxEnv):
         self.observation_space = spaces.Box(-high, high, dtype=np.float32)
         self.action_space = spaces.Box(-max_torque, max_torque, (1,), np.float32)
 
-    def _observation(self, obs):
-        return np.asarray(obs, np.float32)
-
-    def _action(self, action):
-        return jnp.asarray(action, jnp.float32).reshape(1)
-
     def render(self):
         """The rod from the pivot (centre) towards phi (0 up), on white."""
         if self.render_mode != "rgb_array":
@@ -145,12 +147,6 @@ class Rover(JaxEnv):
         super().__init__(rover, rover.default_params(agent, backend), reward, 500, render_mode)
         self.observation_space = spaces.Box(-np.inf, np.inf, (geo.BODIES[agent].obs_size,), np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
-
-    def _observation(self, obs):
-        return np.asarray(obs, np.float32)
-
-    def _action(self, action):
-        return jnp.asarray(action, jnp.float32).reshape(2)
 
     def render(self):
         """The arena (walls, pads, the LED's beam) and the rover's position and heading, from above."""

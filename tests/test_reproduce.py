@@ -130,8 +130,8 @@ def test_second_stage_decides_on_fresh_seeds(tiny_report, monkeypatch):
 
     real = decide.need
     forced = "bf_s_her_worse"
-    monkeypatch.setattr(decide, "need", lambda r, z, cap: decide.Need(r, decide.TAKEN, 3) if r.claim.id == forced
-                        else dataclasses.replace(real(r, z, cap), limit=decide.CAP))
+    monkeypatch.setattr(decide, "need", lambda r, z, cap, scale="thesis": decide.Need(r, decide.TAKEN, 3)
+                        if r.claim.id == forced else dataclasses.replace(real(r, z, cap, scale), limit=decide.CAP))
     path = decide.decide(out, "quick", 600.0, 8, stages=tiny_stages(), progress=False)
     meta = results.read_config(out / "decide" / "runs" / "bitflip_shaped")
     assert sorted({a["seed"] for a in meta["agents"]}) == [1000, 1001, 1002]

@@ -95,7 +95,7 @@ def test_environment_follows_the_contract(env):
     np.testing.assert_array_equal(np.asarray(again[1][0]), np.asarray(obs))  # same key, same rollout
 
 
-@pytest.mark.parametrize("env", cases(full=("rover", "gymnax:CartPole-v1", "bitflip"),
+@pytest.mark.parametrize("env", cases(full=("rover", "gymnax:CartPole-v1", "bitflip", "chain"),
                                         without=("gymnax:Pendulum-v1", "brax:inverted_pendulum")))
 @pytest.mark.slow
 def test_environment_trains_in_the_loop(env):  # the adapters' learning: test_gymnax_learning.py, RESULTS.md

@@ -106,7 +106,7 @@ def test_update_equals_plain_adam_on_mean_squared_td(algorithm):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("batch_size", [1, pytest.param(16, marks=pytest.mark.full), pytest.param(45, marks=pytest.mark.full), 64])
+@pytest.mark.parametrize("batch_size", [1, *(pytest.param(b, marks=pytest.mark.full) for b in (16, 45, 64))])
 def test_masked_batch_equals_graph_compiled_for_that_batch(batch_size):
     """Batch size as data: B of max_batch=64 masked == an update compiled for exactly B, same sampled slots."""
     hp = hparams(Config(algorithm="ddqn", batch_size=batch_size))

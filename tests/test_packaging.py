@@ -157,7 +157,7 @@ print(envs_mjx.__file__)
 """
 
 
-@pytest.mark.slow
+@pytest.mark.full
 def test_the_installed_package_resets_and_steps_the_mjx_rover_from_another_folder(installed, tmp_path):
     """From a folder outside the checkout, with only the installed wheel on the path: the real rover's MJCF is
     read from the package, and the rover resets and takes a step (at rest) in MJX."""

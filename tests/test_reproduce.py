@@ -78,41 +78,61 @@ def test_from_refuses_a_run_no_stage_needs(tmp_path, capsys):
     assert "is a 'batch_sizes' run: no stage needs it" in capsys.readouterr().err
 
 
-@pytest.fixture(scope="module")
-def tiny_report(tmp_path_factory):
-    """The report of :func:`tiny_stages`: ``(its folder, REPORT.md)``."""
+def report_of(out, stages):
+    """The report of ``stages`` in ``out``: REPORT.md's path (the bootstrap at 1 000 draws: the report's 4 000
+    only narrow the noise of its se)."""
     from sles_jax.thesis import stats
 
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(stats, "N_BOOT", 1000)  # the report's 4 000 draws only narrow the noise of its se
-        out = tmp_path_factory.mktemp("report") / "rep"
-        return out, reproduce.reproduce("quick", out, only=tiny_stages(), progress=False)
+        mp.setattr(stats, "N_BOOT", 1000)
+        return reproduce.reproduce("quick", out, only=stages, progress=False)
 
 
-@pytest.mark.slow
-def test_report_end_to_end_on_a_tiny_run_and_a_rerun_reuses_it(tiny_report, monkeypatch):
-    from sles_jax.thesis import stats
+@pytest.fixture(scope="module")
+def tiny_report(tmp_path_factory):
+    """The report of :func:`tiny_stages`: ``(its folder, REPORT.md)``."""
+    out = tmp_path_factory.mktemp("report") / "rep"
+    return out, report_of(out, tiny_stages())
 
-    monkeypatch.setattr(stats, "N_BOOT", 1000)
-    out, path = tiny_report
+
+def check_report_end_to_end(out, path, stages, figures):
+    """The report of ``stages`` names every claim, shows ``figures``, decides something (the OU study decides at
+    any size), and a rerun trains nothing and writes the same report."""
     text = path.read_text()
     assert f"**{len(claims.CLAIMS)} claims: " in text
     for c in claims.CLAIMS:
         assert f". {c.id.replace('_', '-')}: " in text
-    for fig in ("fig_3_2_ou.png", "fig_3_3_oua.png", "fig_3_5_training_time.png", "fig_3_6_success_shaped.png",
-                "fig_3_8_pendulum_shaped.png", "fig_4_17_rover.png", "fig_4_18_trajectory.png",
-                "fig_4_19_reward_map.png"):
+    for fig in figures:
         assert (out / "figures" / fig).is_file() and f"(figures/{fig})" in text
     rows = results.read_csv(out / "claims.csv")
     assert {r["claim"] for r in rows} == {c.id for c in claims.CLAIMS}
-    assert any(r["verdict"] != "undecided" for r in rows)  # the OU study decides at any size
-    # a rerun trains nothing: every stage's run directory is reused, and the report is the same
+    assert any(r["verdict"] != "undecided" for r in rows)
     before = {p: p.stat().st_mtime for p in (out / "runs").rglob("summary.csv")}
-    again = reproduce.reproduce("quick", out, only=tiny_stages(), progress=False)
+    assert before
+    again = report_of(out, stages)
     assert {p: p.stat().st_mtime for p in (out / "runs").rglob("summary.csv")} == before
     timed = ("wall time", " min |", "* `python -m sles_jax.reproduce")  # the lines that hold times: one per invocation
     strip = lambda t: [line for line in t.splitlines() if not any(w in line for w in timed)]  # noqa: E731
     assert strip(again.read_text()) == strip(text)
+
+
+@pytest.mark.slow
+def test_report_end_to_end_at_its_smallest(tmp_path):
+    """The default tier's case: the OU study and the bit-flip protocol only (every other stage's claims read
+    'not run'), the whole report around them, and its rerun."""
+    stages = [s for s in tiny_stages() if s.name in ("ou_params", "bitflip_shaped")]
+    out = tmp_path / "rep"
+    check_report_end_to_end(out, report_of(out, stages), stages,
+                            ("fig_3_2_ou.png", "fig_3_3_oua.png", "fig_3_6_success_shaped.png"))
+
+
+@pytest.mark.full
+def test_report_end_to_end_on_a_tiny_run_and_a_rerun_reuses_it(tiny_report):
+    out, path = tiny_report
+    check_report_end_to_end(out, path, tiny_stages(),
+                            ("fig_3_2_ou.png", "fig_3_3_oua.png", "fig_3_5_training_time.png",
+                             "fig_3_6_success_shaped.png", "fig_3_8_pendulum_shaped.png", "fig_4_17_rover.png",
+                             "fig_4_18_trajectory.png", "fig_4_19_reward_map.png"))
     # --from puts a finished run in a stage's place
     assert reproduce.read_from([out / "runs" / "rover"]) == {"rover": out / "runs" / "rover"}
 

@@ -48,6 +48,10 @@ def build_parser() -> argparse.ArgumentParser:
                    "-1: only when interrupted, as Ctrl-C and SIGTERM always save one)")
     p.add_argument("--tensorboard", action="store_true",
                    help="also write the live progress as TensorBoard event files in RUN_DIR/tensorboard/")
+    p.add_argument("--wandb", metavar="PROJECT", type=cli.checked(str, lambda v: v.strip() != "", "a W&B project"),
+                   help="also log the live progress to W&B project PROJECT, a run per agent (per grid point past "
+                        "64 agents), offline in RUN_DIR/wandb/ without network or API key (pip install "
+                        "'sles-jax[wandb]')")
     distributed.add_arguments(p)
     fusing = p.add_mutually_exclusive_group()
     fusing.add_argument("--fuse", dest="fuse", action="store_true", default=None,
@@ -82,7 +86,7 @@ def _main(argv) -> int:
                               "--fast-nondeterministic: the run directory has them")
         with distributed.partners_lost():
             resume_sweep(args.resume, progress=not args.no_progress, checkpoint_every=every,
-                         tensorboard=args.tensorboard)
+                         tensorboard=args.tensorboard, wandb=args.wandb)
         return 0
     if args.list:
         for name in sweeps.names():
@@ -101,7 +105,7 @@ def _main(argv) -> int:
     overrides = dict(parse_set(item) for item in args.set)
     with distributed.partners_lost():
         run_sweep(grid, out=args.out, seeds=seeds, overrides=overrides, progress=not args.no_progress,
-                  checkpoint_every=every, tensorboard=args.tensorboard, fuse=args.fuse,
+                  checkpoint_every=every, tensorboard=args.tensorboard, wandb=args.wandb, fuse=args.fuse,
                   slice_=slice_arg(args.slice) if args.slice is not None else None, init_from=args.init_from)
     return 0
 

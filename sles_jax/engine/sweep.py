@@ -24,7 +24,7 @@ import algorithms
 from sles_jax.engine import codegen, distributed, footprint, memory, results, runner, tasks, warm
 from sles_jax.engine.checkpoint import Checkpoints, Resume, load_partial, partial_path, save_partial
 from sles_jax.engine.config import ConfigError, group_configs, learner_defaults, show, static_of
-from sles_jax.engine.progress import ProgressLog, tensorboard_writer_class
+from sles_jax.engine.progress import ProgressLog, sinks, tensorboard_writer_class, wandb_module
 from sles_jax.engine.grid import Grid, expand, varied_fields
 from sles_jax.engine.interrupt import Interrupted, Interrupts
 from sles_jax.engine.placement import Placement, stages_for
@@ -79,7 +79,7 @@ def agent_summary(curves: dict, i: int, episodes: int) -> dict:
 def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = None,
               overrides: dict | None = None, progress: bool = True, root: str | Path = "runs",
               checkpoint_every: float | None = CHECKPOINT_EVERY_S, tensorboard: bool = False,
-              fuse: bool | None = None, deterministic: bool | None = None,
+              wandb: str | None = None, fuse: bool | None = None, deterministic: bool | None = None,
               slice_: tuple[int, int] | None = None, init_from: str | Path | None = None) -> SweepResult:
     """Run every agent of ``grid`` and write its run directory; returns what was written.
 
@@ -90,6 +90,7 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
     deterministic).
     ``checkpoint_every``: seconds between checkpoints (0: after every chunk, None: only when interrupted).
     ``tensorboard``: also write the live progress as TensorBoard event files (``sles_jax.engine.progress``).
+    ``wandb``: a W&B project to log the live progress to as well, a run per series (offline without network).
     ``slice_=(i, n)``: only the i-th of n balanced ranges of the grid's agents (:func:`slice_of`; a job
     array's task), recorded in ``config.json`` for ``python -m sles_jax.merge``.
     ``init_from``: a finished run directory whose trained networks start the agents (``engine/warm.py``).
@@ -99,6 +100,8 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
         raise ConfigError(f"invalid output directory {str(out)!r}: must be a directory path")
     if tensorboard:
         tensorboard_writer_class()  # refuse before anything is written if tensorboardX is missing
+    if wandb:
+        wandb_module()  # and wandb
     task = tasks.get(grid.task)
     if task.prepare:
         grid = task.prepare(grid, overrides or {})
@@ -134,7 +137,8 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
             "varied": varied_fields(grid, overrides), "overrides": {k: str(v) for k, v in (overrides or {}).items()},
             "command": sys.argv if progress else None, "started": datetime.now().isoformat(timespec="seconds"),
             "device": results.device_description(), "versions": results.versions(),
-            "tensorboard": tensorboard, "graphs": [{"static": vars(s), "agents": idx} for s, idx, _ in groups],
+            "tensorboard": tensorboard, "wandb": wandb or None,
+            "graphs": [{"static": vars(s), "agents": idx} for s, idx, _ in groups],
             "devices": len(placement.devices), "processes": jax.process_count(), "determinism": codegen.mode(),
             "fuse": fuse,
             "batches": batches,
@@ -150,7 +154,7 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
         rows = task.run(resolved, run_dir)
         return SweepResult(run_dir, resolved, rows, {}, 0)
     print(memory_line, file=sys.stderr)
-    return _execute(run_dir, meta, resolved, graphs, placement, progress, checkpoint_every, tensorboard)
+    return _execute(run_dir, meta, resolved, graphs, placement, progress, checkpoint_every, tensorboard, wandb)
 
 
 def sliced(configs: list, groups: list, picked: range) -> tuple[list, list]:
@@ -196,8 +200,10 @@ def fuse_by_default(devices) -> bool:
 
 
 def resume_sweep(run_dir: str | Path, *, progress: bool = True,
-                 checkpoint_every: float | None = CHECKPOINT_EVERY_S, tensorboard: bool = False) -> SweepResult:
-    """Continue a sweep that was interrupted, from its newest intact checkpoint and finished graphs."""
+                 checkpoint_every: float | None = CHECKPOINT_EVERY_S, tensorboard: bool = False,
+                 wandb: str | None = None) -> SweepResult:
+    """Continue a sweep that was interrupted, from its newest intact checkpoint and finished graphs (logging
+    where it started logging: TensorBoard, its W&B project, unless ``wandb`` names another)."""
     run_dir = Path(run_dir)
     meta = results.read_config(run_dir)
     codegen.configure(meta.get("determinism", {}).get("gpu_deterministic_ops", True))  # as it started
@@ -225,11 +231,12 @@ def resume_sweep(run_dir: str | Path, *, progress: bool = True,
               for g, (static, indices, group) in enumerate(groups)]
     print(f"resuming {meta['grid']} in {run_dir}", file=sys.stderr)
     return _execute(run_dir, meta, configs, graphs, placement, progress, checkpoint_every,
-                    tensorboard or meta.get("tensorboard", False), resuming=True)
+                    tensorboard or meta.get("tensorboard", False), wandb or meta.get("wandb"), resuming=True)
 
 
 def _execute(run_dir: Path, meta: dict, configs: list, graphs: list, placement: Placement, progress: bool,
-             checkpoint_every: float | None, tensorboard: bool, resuming: bool = False) -> SweepResult:
+             checkpoint_every: float | None, tensorboard: bool, wandb: str | None,
+             resuming: bool = False) -> SweepResult:
     """Compile and train every batch of graphs not finished yet (``meta["batches"]``), then write the results.
 
     SIGINT/SIGTERM stop it at the next chunk's end with a checkpoint (``Interrupted``, exit 130 in the CLI).
@@ -242,7 +249,8 @@ def _execute(run_dir: Path, meta: dict, configs: list, graphs: list, placement: 
     start = checkpoints.newest_intact(batches[todo[0]].indices,
                                       {str(g.index): g.abstract_carry for g in batches[todo[0]].graphs}) \
         if todo else Resume()
-    log = ProgressLog(run_dir, meta["varied"], configs, graphs, tensorboard)
+    log = ProgressLog(run_dir, meta["varied"], configs, graphs,
+                      sinks(run_dir, meta, tensorboard=tensorboard, wandb=wandb))
     done = offsets[todo[0]] + (start.info["chunks_done"] if start.info is not None else 0) if todo else total
     if resuming:
         _say_where(batches, todo, start, done, total)
@@ -285,6 +293,9 @@ def _execute(run_dir: Path, meta: dict, configs: list, graphs: list, placement: 
                 runner.train_batch(batch, b, placement, session, begin, finished)
                 if b != todo[-1] and distributed.agree(interrupts.requested is not None)[0]:
                     raise Interrupted(offsets[b + 1], total, run_dir)
+        except BaseException:
+            log.close(failed=True)
+            raise
         finally:
             bar.close()
             log.close()

@@ -147,7 +147,7 @@ def main() -> None:
         if args.rejax and not task["env"].startswith("gymnax:"):
             raise ConfigError(f"--rejax trains on gymnax tasks only; {args.task} is {task['env']}")
         grid = Grid(name=f"gymnax_{args.task}", description=f"{task['env']}, judged in {task['gym']}",
-                    base={"env": task["env"], **task["base"]}, seeds=args.seeds)
+                    base={"env": task["env"], "preset": "none", **task["base"]}, seeds=args.seeds)
         seeds = list(range(args.first_seed, args.first_seed + args.seeds))
         start = time.perf_counter()
         res = run_sweep(grid, out=args.out, seeds=args.seeds, overrides={**overrides, "seed": seeds[0]},

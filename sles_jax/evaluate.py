@@ -8,7 +8,8 @@ Each agent's final (or kept best) greedy policy (``load_policy``) drives ``gymna
 ``--episodes`` episodes, one per reset seed ``--seed``, ``--seed + 1``, ... (default from 10 000: training
 draws its resets from keys, never from these).  The environment is the reference implementation where one
 exists -- Gymnasium's Pendulum-v1 for the pendulum at Gymnasium's torque (2 N m) and 200 steps, Gymnasium's
-task of the same name for a gymnax one (CartPole-v1, Acrobot-v1, MountainCar-v0, ...) -- and otherwise the
+task of the same name for a gymnax one (CartPole-v1, Acrobot-v1, MountainCar-v0, ...), Gymnasium's MuJoCo
+task for a Brax model of one (``brax:inverted_pendulum``: InvertedPendulum-v5) -- and otherwise the
 thesis's task as a Gymnasium environment (``sles_jax/gym_envs.py``: bit-flip, the rover, the pendulum at the
 thesis's torque 1 N m and 300 steps, or with the non-shaped reward); ``--env`` names another.  Printed per
 agent: the mean return with its 95 % t interval over the episodes and the share of episodes that succeed
@@ -29,6 +30,8 @@ from sles_jax.engine import cli, results
 from sles_jax.engine.config import ConfigError
 
 FIRST_SEED = 10_000  # evaluation resets: apart from anything training draws
+# Brax's MJX models of Gymnasium's MuJoCo tasks: the same model and observation, the action the torque itself
+MUJOCO_COUNTERPARTS = {"brax:inverted_pendulum": "InvertedPendulum-v5"}
 
 
 def reference(config) -> tuple[str, dict]:
@@ -46,6 +49,8 @@ def reference(config) -> tuple[str, dict]:
     if env == "rover":
         return "sles_jax/Rover-v0", {"agent": config.rover_agent, "backend": config.rover_backend,
                                      "reward": config.reward}
+    if env in MUJOCO_COUNTERPARTS:
+        return MUJOCO_COUNTERPARTS[env], {}
     import gymnasium
 
     name = env.split(":", 1)[-1]

@@ -1,4 +1,4 @@
-"""The sweep CLI: ``python -m sles_jax.sweep --grid NAME`` (``--list``, ``--help``, ``--resume RUN_DIR``).
+"""The sweep CLI: ``python -m sles_jax.sweep --grid NAME`` (``--list [presets]``, ``--help``, ``--resume RUN_DIR``).
 
 The front door where the engine (``sles_jax.engine``) and the thesis's
 analyses (``sles_jax.thesis``, which register the figures and protocol
@@ -12,7 +12,7 @@ import sys
 
 import sles_jax.thesis  # noqa: F401  (registers the thesis's task hooks: figures, protocol, OU study)
 import sweeps
-from sles_jax.engine import cli, codegen, distributed
+from sles_jax.engine import cli, codegen, distributed, presets
 from sles_jax.engine.config import ConfigError, describe_components, describe_fields, parse_set
 from sles_jax.engine.interrupt import Interrupted
 from sles_jax.engine.sweep import CHECKPOINT_EVERY_S, SweepResult, resume_sweep, run_sweep
@@ -27,7 +27,9 @@ def build_parser() -> argparse.ArgumentParser:
                    epilog="config keys for --set (kind: static fixes the graph, dynamic is vmapped data):\n"
                    + describe_fields())
     p.add_argument("--grid", help="grid to run (see --list)")
-    p.add_argument("--list", action="store_true", help="list the grids and the registered components")
+    p.add_argument("--list", nargs="?", const="grids", choices=("grids", "presets"),
+                   help="list the grids and the registered components, or (--list presets) the tuned settings a run "
+                        "takes for its env and learner")
     p.add_argument("--seeds", type=str, default=None, help="seeds per grid point (default: the grid's)")
     p.add_argument("--out", default=None, type=cli.out_dir,
                    help="output directory (default: runs/<grid>-<timestamp>/)")
@@ -87,6 +89,9 @@ def _main(argv) -> int:
         with distributed.partners_lost():
             resume_sweep(args.resume, progress=not args.no_progress, checkpoint_every=every,
                          tensorboard=args.tensorboard, wandb=args.wandb)
+        return 0
+    if args.list == "presets":
+        print(presets.describe())
         return 0
     if args.list:
         for name in sweeps.names():

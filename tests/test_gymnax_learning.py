@@ -20,7 +20,7 @@ from sles_jax import Grid, load_policy, run_sweep  # noqa: E402
 @pytest.mark.slow
 def test_ddqn_learns_gymnax_cartpole_judged_in_gymnasium(tmp_path):
     res = run_sweep(Grid(name="cartpole", description="", base={
-        "env": "gymnax:CartPole-v1", "algorithm": "ddqn", "episodes": 40, "steps_per_episode": 500,
+        "env": "gymnax:CartPole-v1", "algorithm": "ddqn", "preset": "none", "episodes": 40, "steps_per_episode": 500,
         "chunk_episodes": 10, "eval_every": 40, "eval_episodes": 2, "gamma": 0.99, "eps_end": 0.05,
         "explore_steps": 10_000, "tau": 0.005, "lr": 3e-4, "batch_size": 128},
         axes={"method": [{}, {"lr": 0.0}]}, seeds=1), out=tmp_path / "cartpole", progress=False,

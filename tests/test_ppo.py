@@ -82,7 +82,7 @@ def test_value_loss_clips_around_the_rollouts_values():
 def test_learns_gymnax_cartpole_and_fails_when_the_update_does_nothing(tmp_path, algorithm, floor):
     pytest.importorskip("gymnax")
     res = run_sweep(Grid(name=algorithm, description="", base={
-        "env": "gymnax:CartPole-v1", "algorithm": algorithm, "episodes": 20, "steps_per_episode": 500,
+        "env": "gymnax:CartPole-v1", "algorithm": algorithm, "preset": "none", "episodes": 20, "steps_per_episode": 500,
         "chunk_episodes": 10, "eval_every": 10, "eval_episodes": 4},
         axes={"method": [{}, {"pg_lr": 0.0}]}, seeds=2), out=tmp_path / algorithm, progress=False,
         checkpoint_every=None)

@@ -42,7 +42,7 @@ from algorithms import actions, actor_critic, demonstrations, exploration, learn
 from algorithms import replay as replay_lib
 from algorithms.replay import adaptive, hindsight, nstep
 from sles_jax.declare import Derived, Field, nonneg, positive
-from sles_jax.engine import compose
+from sles_jax.engine import compose, presets
 
 
 class ConfigError(ValueError):
@@ -76,6 +76,9 @@ CORE = (  # the method RL = (M, E, RM, RF), thesis eq. 3.3, and the schedule
     Field("reward", "shaped", "RF: a reward function of the environment", dtype=np.int32,
           choices=lambda cfg: tuple(envs_mjx.get(cfg.env).REWARDS),
           data=lambda cfg: list(envs_mjx.get(cfg.env).REWARDS).index(cfg.reward)),
+    Field("preset", "auto", "tuned settings of the agent's (env, learner) under the grid's (engine/presets.py, "
+          "--list presets): auto (its own, if any) | none (the raw defaults) | a preset's name", dtype=None,
+          choices=lambda cfg: presets.CHOICES),
     Field("episodes", 50, "training episodes", static=True, check=positive),
     Field("steps_per_episode", 200, "environment steps per episode", static=True, check=positive),
     Field("eval_every", 1, "greedy evaluation after every k-th episode", static=True, check=positive),

@@ -5,8 +5,9 @@ that set several fields together (e.g. ``"method": [{"algorithm": "ddpg",
 "exploration": "ou"}, ...]``, for combinations that are not a product).
 Precedence, lowest first: ``Config`` defaults (the agent's learner's own where
 it declares one, ``algorithms/<learner>.py: DEFAULTS``), the environment's
-``default_config()``, the grid's ``base``, the grid's ``axes``, then the
-user's overrides (``--set``).  An override of a field replaces every axis
+``default_config()``, the preset of the agent's environment and learner
+(``engine/presets.py``; ``preset=none`` skips it), the grid's ``base``, the
+grid's ``axes``, then the user's overrides (``--set``).  An override of a field replaces every axis
 that sets it by the single value.  Agent seeds are ``seed + 0 .. seed + seeds - 1``.
 """
 from __future__ import annotations
@@ -15,6 +16,7 @@ import itertools
 from dataclasses import dataclass, field
 
 import envs_mjx
+from sles_jax.engine import presets
 from sles_jax.engine.config import FIELDS, Config, ConfigError, coerce, validate
 
 
@@ -49,17 +51,34 @@ def expand(grid: Grid, overrides: dict | None = None, seeds: int | None = None) 
     env = overrides.get("env", base.get("env", Config.env))
     if why := envs_mjx.known(env):
         raise ConfigError(f"invalid env {env!r}: {why}")
-    fixed = {**envs_mjx.get(env).default_config(), **base, **overrides}
+    env_defaults = envs_mjx.get(env).default_config()
     axes = [axis_points(k, v) for k, v in grid.axes.items()]
     axes = [points for points in axes if not set(points[0]) & set(overrides)]
     configs = []
     for point in itertools.product(*axes):
-        cfg = Config(**{**fixed, **{k: v for setting in point for k, v in setting.items()}})
+        chosen = {**base, **{k: v for setting in point for k, v in setting.items()}, **overrides}
+        name, settings = preset_of(chosen)
+        cfg = Config(**{**env_defaults, **settings, **chosen, "preset": name})
         for i in range(seeds):
             agent = cfg.replace(seed=cfg.seed + i)
             validate(agent)
             configs.append(agent)
     return configs
+
+
+def preset_of(chosen: dict) -> tuple[str, dict]:
+    """``(name, settings)`` of the preset (``engine/presets.py``) an agent takes under what its grid point and
+    ``--set`` choose (``("none", {})`` where none applies)."""
+    env, algorithm = chosen.get("env", Config.env), chosen.get("algorithm", Config.algorithm)
+    asked = chosen.get("preset", Config.preset)
+    if asked not in presets.CHOICES:
+        raise ConfigError(f"invalid preset {asked!r}: allowed are {', '.join(presets.CHOICES)}")
+    preset = presets.chosen(env, algorithm, asked)
+    if preset is None:
+        return "none", {}
+    if why := presets.mismatch(preset, env, algorithm):
+        raise ConfigError(f"invalid preset {asked!r}: {why}")
+    return preset.name, presets.settings_for(preset, chosen)
 
 
 def varied_fields(grid: Grid, overrides: dict | None = None) -> list[str]:

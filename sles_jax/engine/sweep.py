@@ -21,7 +21,7 @@ from jax.experimental import multihost_utils
 from tqdm import tqdm
 
 import algorithms
-from sles_jax.engine import codegen, distributed, footprint, memory, results, runner, tasks, warm
+from sles_jax.engine import codegen, distributed, footprint, memory, presets, results, runner, tasks, warm
 from sles_jax.engine.checkpoint import Checkpoints, Resume, load_partial, partial_path, save_partial
 from sles_jax.engine.config import ConfigError, group_configs, learner_defaults, show, static_of
 from sles_jax.engine.progress import ProgressLog, sinks, tensorboard_writer_class, wandb_module
@@ -106,7 +106,7 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
     if task.prepare:
         grid = task.prepare(grid, overrides or {})
     configs = expand(grid, overrides, seeds)
-    for line in overridden_defaults(configs, overrides or {}):
+    for line in overridden_defaults(configs, overrides or {}) + presets.lines(configs):
         print(line, file=sys.stderr)
     groups = group_configs(configs)
     picked, total = None, len(configs)
@@ -142,6 +142,7 @@ def run_sweep(grid: Grid, *, out: str | Path | None = None, seeds: int | None = 
             "devices": len(placement.devices), "processes": jax.process_count(), "determinism": codegen.mode(),
             "fuse": fuse,
             "batches": batches,
+            "presets": presets.used(resolved),
             "agents": [c.to_dict() for c in resolved]}
     if source is not None:
         meta["init_from"] = source.record()

@@ -17,9 +17,11 @@ episodes, so the pick's own noisy test does not flatter it.
 Printed as Markdown: per task the table 3.1 defaults on ``--seeds`` seeds
 (one plain sweep with the same budget), then per method every seed's
 re-test, the mean, the paired difference to random search (same seed) with
-a bootstrap 95 % percentile interval over the seeds (``--boot`` resamples,
-from ``--boot-seed``), the verdict (better / worse where the interval
-excludes 0, else undecided), the wall time of its searches and the number of
+the report's tested 95 % interval of a seed-paired difference
+(``sles_jax.thesis.stats.interval``: Student's t over the per-seed
+differences, whose coverage at 5 and 34 seeds ``tests/test_claims.py``
+checks; its bootstrap draws from ``--boot-seed``), the verdict (better /
+worse where the interval excludes 0, else undecided), the wall time of its searches and the number of
 compilations of the search chunk.  Searches that differ only in their seed
 share one executable, so a method compiles once for all its seeds.  Finished
 searches in ``--out`` are read back, not rerun, so an interrupted run goes on.
@@ -37,16 +39,15 @@ import sweeps
 from sles_jax import run_sweep
 from sles_jax.engine import search as engine
 from sles_jax.engine.results import device_description, read_csv
+from sles_jax.thesis import stats
 
 TASKS = {"her": "search_her_bitflip", "pendulum": "search_pendulum_ddpg"}
 
 
-def bootstrap(values, resamples: int, seed: int) -> tuple[float, float, float]:
-    """Mean and bootstrap 95 % percentile interval of the mean over independent values."""
-    v = np.asarray(values, np.float64)
-    draws = np.random.default_rng(seed).integers(0, len(v), (resamples, len(v)))
-    lo, hi = np.percentile(v[draws].mean(axis=1), [2.5, 97.5])
-    return float(v.mean()), float(lo), float(hi)
+def paired_difference(a, b, seed: int) -> stats.Interval:
+    """Mean and tested 95 % interval of ``a - b`` over the same seeds (module docstring)."""
+    units = tuple(range(len(a)))
+    return stats.interval(stats.mean_sample(a, units), stats.mean_sample(b, units), np.random.default_rng(seed))
 
 
 def one_search(task: str, method: str, seed: int, agents: int, budget: int | None, out: Path) -> dict:
@@ -76,21 +77,22 @@ def defaults(task: str, seeds: int, budget: int | None, out: Path) -> np.ndarray
     return np.array([float(r[key]) for r in read_csv(run_dir / "summary.csv")])
 
 
-def report(task: str, rows: list[dict], base: np.ndarray, methods: list[str], boot: int, boot_seed: int) -> str:
+def report(task: str, rows: list[dict], base: np.ndarray, methods: list[str], boot_seed: int) -> str:
     by = {m: {r["seed"]: r for r in rows if r["method"] == m} for m in methods}
     seeds = sorted(set.intersection(*(set(by[m]) for m in methods)))
     score = sweeps.space(TASKS[task]).score
     lines = [f"**{task}** (`{TASKS[task]}`, score: greedy {score}); table 3.1 defaults, last test per seed: "
              f"{', '.join(f'{x:.3f}' for x in base)} (mean {base.mean():.3f})", "",
              f"| method | held-out re-test of the pick, seeds {', '.join(map(str, seeds))} | mean | "
-             "minus random: mean [bootstrap 95 %] | verdict | wall s (all seeds) | compilations |",
+             "minus random: mean [95 % t, paired] | verdict | wall s (all seeds) | compilations |",
              "|---|---|---|---|---|---|---|"]
     for m in methods:
         v = [by[m][s]["retest"] for s in seeds]
         if m != "random" and "random" in by:
-            d = bootstrap([by[m][s]["retest"] - by["random"][s]["retest"] for s in seeds], boot, boot_seed)
-            verdict = "better" if d[1] > 0 else "worse" if d[2] < 0 else "undecided"
-            diff = f"{d[0]:+.3f} [{d[1]:+.3f}, {d[2]:+.3f}]"
+            d = paired_difference([by[m][s]["retest"] for s in seeds], [by["random"][s]["retest"] for s in seeds],
+                                  boot_seed)
+            verdict = "better" if d.low > 0 else "worse" if d.high < 0 else "undecided"
+            diff = f"{d.value:+.3f} [{d.low:+.3f}, {d.high:+.3f}]"
         else:
             diff, verdict = "", ""
         lines.append(f"| {m} | {' / '.join(f'{x:.3f}' for x in v)} | {np.mean(v):.3f} | {diff} | {verdict} | "
@@ -107,8 +109,7 @@ def main(argv=None):
     p.add_argument("--budget", action="append", default=[], metavar="TASK=STEPS",
                    help="environment steps per agent for a task (default: the grid's episodes)")
     p.add_argument("--methods", nargs="+", default=list(engine.METHODS), choices=list(engine.METHODS))
-    p.add_argument("--boot", type=int, default=10_000, help="bootstrap resamples")
-    p.add_argument("--boot-seed", type=int, default=0)
+    p.add_argument("--boot-seed", type=int, default=0, help="seeds the interval's bootstrap draws")
     p.add_argument("--out", type=Path, default=Path("runs/search_evidence"))
     args = p.parse_args(argv)
     budgets = {k: int(v) for k, v in (b.split("=", 1) for b in args.budget)}
@@ -121,7 +122,7 @@ def main(argv=None):
                 rows.append(one_search(task, method, seed, args.agents, budgets.get(task), args.out))
                 print(f"{task} {method} seed {seed}: held-out {rows[-1]['retest']:.3f}, "
                       f"{rows[-1]['wall_s']:.0f} s", flush=True)
-        tables.append(report(task, rows, base, args.methods, args.boot, args.boot_seed))
+        tables.append(report(task, rows, base, args.methods, args.boot_seed))
     print(f"\n{args.agents} agents per search, seeds 0-{args.seeds - 1}, budgets "
           f"{budgets or 'the grids’'} steps per agent; {device_description()}; "
           f"this run {time.perf_counter() - start:.0f} s wall (searches read back from --out keep their "

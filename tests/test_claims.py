@@ -449,3 +449,21 @@ def test_an_unmeasurable_similar_test_keeps_its_margin(worlds):
     runs = {k: v for k, v in worlds["thesis"].items() if k not in similar.runs}
     [test] = [t for t in claims.evaluate(similar, runs).tests if t.relation == "~"]
     assert test.reason and test.margin == 2500.0
+
+
+def test_smaller_batch_sizes_are_not_read_on_a_run_of_one_batch_size(worlds):
+    """Issue 45: at the quick scale the shaped bit-flip stage has batch 128 alone, so bf_s_ddqn_consistent's
+    "even with smaller batch sizes" resolved to 128 and repeated its overall test."""
+    import types
+
+    one = types.SimpleNamespace(task="train", agents=[{"batch_size": 128}], timing=[])
+    small = claims.Arm("bitflip_shaped", "success_rate", {"algorithm": "ddqn", "batch_size": claims.SMALL_BATCH})
+    with pytest.raises(claims.Unmeasurable, match="one batch size .128.: no smaller one"):
+        claims.resolve(small, {"bitflip_shaped": one})
+    large = dataclasses.replace(small, where={"algorithm": "ddqn", "batch_size": claims.LARGE_BATCH})
+    assert claims.resolve(large, {"bitflip_shaped": one}).where["batch_size"] == 128
+    two = types.SimpleNamespace(task="train", agents=[{"batch_size": 16}, {"batch_size": 128}], timing=[])
+    assert claims.resolve(small, {"bitflip_shaped": two}).where["batch_size"] == 16
+    claim = next(c for c in claims.CLAIMS if c.id == "bf_s_ddqn_consistent")
+    result = claims.evaluate(claim, worlds["thesis"])  # two batch sizes: both tests measured
+    assert all(not t.reason for t in result.tests) and result.verdict == "agrees"

@@ -513,7 +513,9 @@ class ClaimResult:
 
 def resolve(arm: Arm | None, runs: dict[str, RunData]) -> Arm | None:
     """``batch_size="small"/"large"`` as the run's smallest / largest batch size, ``n="low"/"high"`` as the
-    lower / upper half of its n values."""
+    lower / upper half of its n values.  "small" in a run of one batch size is :class:`Unmeasurable`: the
+    thesis's "even with smaller batch sizes" is not read on its largest one (which the quick scale's shaped
+    bit-flip stage alone has: the test would repeat its claim's overall one)."""
     if arm is None:
         return None
     where = dict(arm.where)
@@ -524,6 +526,8 @@ def resolve(arm: Arm | None, runs: dict[str, RunData]) -> Arm | None:
     if where.get("batch_size") in (SMALL_BATCH, LARGE_BATCH):
         sizes = sorted({int(r["batch_size"]) for r in run.timing} if run.task == "timing"
                        else {a["batch_size"] for a in run.agents})
+        if where["batch_size"] == SMALL_BATCH and len(sizes) == 1:
+            raise Unmeasurable(f"run {arm.run!r} has one batch size ({sizes[0]}): no smaller one to read")
         where["batch_size"] = sizes[0] if where["batch_size"] == SMALL_BATCH else sizes[-1]
     if where.get("n") in (LOW_N, HIGH_N):
         ns = sorted({a["n"] for a in run.agents})

@@ -41,7 +41,7 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm import tqdm
 
-from sles_jax.engine import codegen, exchange, memory, results, runner
+from sles_jax.engine import codegen, exchange, memory, presets, results, runner
 from sles_jax.engine.config import FIELDS, STATIC_FIELDS, ConfigError, HParams, coerce, resolve_group, stack_hparams
 from sles_jax.engine.grid import Grid, expand
 from sles_jax.engine.placement import Placement, stages_for
@@ -273,7 +273,8 @@ def run_search(grid: Grid, space: Space, options: Options = Options(), *, overri
             "varied": [*space.dims, "seed"], "overrides": {k: str(v) for k, v in (overrides or {}).items()},
             "command": sys.argv if progress else None, "started": datetime.now().isoformat(timespec="seconds"),
             "device": results.device_description(), "determinism": codegen.mode(), "versions": results.versions(),
-            "graphs": [{"static": vars(static), "agents": list(range(n))}], "agents": [c.to_dict() for c in configs]}
+            "graphs": [{"static": vars(static), "agents": list(range(n))}], "presets": presets.used(configs),
+            "agents": [c.to_dict() for c in configs]}
     results.write_json(run_dir / "config.json", meta)
     print(f"{grid.name}: {options.method} search, {n} agents x {base.episodes} episodes, exchanges after episodes "
           f"{exchange_at or 'none'}, on {meta['device']} -> {run_dir}\n{memory_line}", file=sys.stderr)

@@ -467,3 +467,15 @@ def test_smaller_batch_sizes_are_not_read_on_a_run_of_one_batch_size(worlds):
     claim = next(c for c in claims.CLAIMS if c.id == "bf_s_ddqn_consistent")
     result = claims.evaluate(claim, worlds["thesis"])  # two batch sizes: both tests measured
     assert all(not t.reason for t in result.tests) and result.verdict == "agrees"
+
+
+def test_much_larger_on_bit_flip_is_more_than_the_lengths_not_much_allows():
+    """Issue 45: "a much larger number of bit vector lengths", "drastically" were read as > 0; now as more than
+    the 2 lengths within which the same chapter's "not much better" and "pretty much like" agree."""
+    by_id = {c.id: c for c in claims.CLAIMS}
+    for cid in ("bf_shaping_helps_value_learners", "bf_s_value_beats_ddpg", "shaping_helps_every_learner"):
+        bit_flip = [t for t in by_id[cid].tests if t.a.metric == "max_n"]
+        assert bit_flip and all(t.relation == ">" and t.threshold == 2.0 for t in bit_flip), cid
+    for cid in ("bf_ddpg_shaping_gain_small", "bf_ns_ddqn_like_dqn"):
+        [similar] = [t for t in by_id[cid].tests if t.relation == "~"]
+        assert similar.margin == 2.0, cid

@@ -112,6 +112,7 @@ def _pend(run, metric="test_return", **where):
 
 
 A_LOT = math.log(1.5)  # "a lot more" / "drastically" read as at least 1.5x
+MUCH_N = 2.0  # bit-flip lengths: "much larger" / "drastically" more than 2 more n solved; "like" / "not much" within 2
 QUITE_SAME = 0.05  # "quite same" / "very similar": within 5 % of the measure's range (bit-flip success: 0.05)
 TIMED_ALONE = (("each program timed alone, one agent per graph, 5 rounds interleaved so load changes hit all "
                 "programs alike; the replay memories' own cost per learning step, separately",
@@ -213,7 +214,7 @@ CLAIMS = (
     Claim("bf_ns_ddqn_like_dqn", "3.4.2", "fig 3.4",
           "One reason that DDQN behaved in this evaluation pretty much like DQN is the low number of episodes",
           (Compare(_bf(BF_NS, "max_n", algorithm="ddqn"), _bf(BF_NS, "max_n", algorithm="dqn"), relation="~",
-                   margin=2.0),),
+                   margin=MUCH_N),),
           "DDQN's largest n solved within 2 of DQN's over all memories and batch sizes; the same paragraph finds "
           "DDQN solving 'more consistently' (claim bf_ns_ddqn_consistent, on the success rate, the share of "
           "attempts): both hold where DDQN reaches the same lengths as DQN with more of its attempts"),
@@ -269,9 +270,9 @@ CLAIMS = (
           "First, it can be noticed that DQN and DDQN were [...] able to solve a much larger number of bit "
           "vector lengths n. Reward shaping drastically improved the task solving performance.",
           (Compare(_bf(BF_S, "max_n", algorithm=VALUE, batch_size=LARGE_BATCH),
-                   _bf(BF_NS, "max_n", algorithm=VALUE, batch_size=LARGE_BATCH)),),
-          "DQN's and DDQN's largest n solved with the shaped reward above that with the non-shaped one, at the "
-          "largest batch size (paired by attempt)"),
+                   _bf(BF_NS, "max_n", algorithm=VALUE, batch_size=LARGE_BATCH), threshold=MUCH_N),),
+          "DQN's and DDQN's largest n solved with the shaped reward more than 2 above that with the non-shaped one "
+          "('a much larger number', 'drastically'), at the largest batch size (paired by attempt)"),
     Claim("bf_ddpg_shaping_gain_small", "3.4.2", "figs 3.4, 3.6",
           "Only DDPG performed not much better with non shaped rewards.",
           (Compare(Arm(BF_S, "max_n", {"algorithm": "ddpg", "batch_size": LARGE_BATCH},
@@ -281,14 +282,14 @@ CLAIMS = (
                    relation="<"),
            Compare(Arm(BF_S, "max_n", {"algorithm": "ddpg", "batch_size": LARGE_BATCH},
                        minus=Arm(BF_NS, "max_n", {"algorithm": "ddpg", "batch_size": LARGE_BATCH})),
-                   relation="~", margin=2.0)),
+                   relation="~", margin=MUCH_N)),
           "DDPG's gain in largest n solved from shaping below DQN's and DDQN's gain, and within 2 of no gain "
           "('not much better': neither a gain nor a loss of 2 or more n), at the largest batch size"),
     Claim("bf_s_value_beats_ddpg", "3.4.2", "fig 3.6",
           "DQN and DDQN were [...] able to solve a much larger number of bit vector lengths n. [...] Only DDPG "
           "performed not much better",
-          (Compare(_bf(BF_S, "max_n", algorithm=VALUE), _bf(BF_S, "max_n", algorithm="ddpg")),),
-          "with the shaped reward, DQN's and DDQN's largest n solved above DDPG's"),
+          (Compare(_bf(BF_S, "max_n", algorithm=VALUE), _bf(BF_S, "max_n", algorithm="ddpg"), threshold=MUCH_N),),
+          "with the shaped reward, DQN's and DDQN's largest n solved more than 2 above DDPG's ('much larger')"),
     Claim("bf_s_ddqn_consistent", "3.4.2", "fig 3.6",
           "Comparing DQN with DDQN, it can be seen that DDQN solves more consistently a bit vector length, even "
           "with smaller batch sizes, as it was the case with the non shaped reward function.",
@@ -391,10 +392,11 @@ CLAIMS = (
           "Obviously, in all cases a shaped reward function should be used, since it drastically improves the "
           "learning performance.",
           (*(Compare(_bf(BF_S, "max_n", algorithm=a, batch_size=LARGE_BATCH),
-                     _bf(BF_NS, "max_n", algorithm=a, batch_size=LARGE_BATCH)) for a in VALUE),
+                     _bf(BF_NS, "max_n", algorithm=a, batch_size=LARGE_BATCH), threshold=MUCH_N) for a in VALUE),
            *(Compare(_pend(PEND_S, "test_reached", algorithm=a, **PLAIN),
                      _pend(PEND_NS, "test_reached", algorithm=a, **PLAIN)) for a in ("dqn", "ddqn", "ddpg"))),
-          "each learner on its own: DQN's and DDQN's largest n solved on bit-flip (largest batch), and each of "
+          "each learner on its own: DQN's and DDQN's largest n solved on bit-flip (largest batch) more than 2 "
+          "higher ('drastically'), and each of "
           "DQN's, DDQN's and DDPG's share of upright pendulum test episodes (EXPR and PPROP), higher when "
           "trained with the shaped reward; DDPG on bit-flip is claim bf_ddpg_shaping_gain_small's (there the "
           "thesis itself finds it 'not much better')"),

@@ -33,7 +33,8 @@ class Preset:
 
 REPLAY = {"chunk_episodes": 10, "eval_every": 20, "eval_episodes": 10}
 DQN_CLASSIC = {"episodes": 200, "gamma": 0.99, "eps_end": 0.05, "explore_steps": 20_000, "batch_size": 128,
-               "capacity": 10_000, "lr": 1e-4, "tau": 0.005, **REPLAY}  # sweeps/gymnax_cartpole's choice
+               "capacity": 10_000, "lr": 1e-4, "tau": 0.005, **REPLAY,  # sweeps/gymnax_cartpole's choice
+               "keep_best": True}  # the policy of the best greedy test, as RL-Zoo keeps EvalCallback's best model
 ROLLOUTS = {"chunk_episodes": 25, "eval_every": 25, "eval_episodes": 2}
 PENDULUM = {"episodes": 100, "chunk_episodes": 10, "eval_every": 10, "eval_episodes": 2}  # 20 000 steps
 

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Every GPU measurement recorded in benchmarks/RESULTS.md, by stage:
 #   bash benchmarks/gpu_runs.sh OUT_DIR STAGE...
-# Stages: census loops td3_delay throughput breakdown anchors determinism time_to_solve replay fuse rover_speed rover_grid pendulum bitflip her search
+# Stages: census goals loops td3_delay throughput breakdown anchors determinism time_to_solve replay fuse rover_speed rover_grid pendulum bitflip her search
 # (HER_DEADLINE: see her; BREAKDOWN_TASKS / BREAKDOWN_AGENTS narrow the breakdown; STAGE_TIMEOUT (s) caps each stage)
 # reproduce (REPRODUCE_STAGES: which stages of `python -m sles_jax.reproduce --scale thesis`, default all but the rover);
 # reproduce_report (the same into runs/reproduce_thesis, a comma-joined group of stages at a time before REPORT_DEADLINE, the
@@ -19,14 +19,17 @@ for stage in "$@"; do
   case $stage in
     census)  # issue 44: the per-step loop body of every family's compiled chunk on the GPU, beside the CPU's in RESULTS
       python3 benchmarks/hlo_census.py --agents 1 64 1024 2>&1 | grep -vi warn | tee -a "$log" ;;
-    loops)  # issue 44: the family loops against the engine of 87f9829 (BASE, a checkout of it: git archive 87f9829),
-      # side by side on this GPU, then PPO and TD3 against rejax
-      python3 -m benchmarks.versus "${BASE:-.base}" --task ppo ddpg td3 --agents 1 1024 --rounds 1 2>&1 | tee -a "$log"
-      python3 -m benchmarks.versus "${BASE:-.base}" --task ddpg --agents 4096 --rounds 1 2>&1 | tee -a "$log"
+    goals)  # issue 44's GPU goals in priority order: PPO against rejax at 1 / 64 / 1 024 agents, TD3 against rejax at
+      # one agent and at one agent x 64 environments with both memories 64 000, DDPG at 4 096 agents (default mode)
       python3 benchmarks/anchors.py --algorithm ppo --agents 1 64 1024 --no-sb3 2>&1 | grep -vi warn | tee -a "$log"
       python3 benchmarks/anchors.py --algorithm td3 --agents 1 --no-sb3 2>&1 | grep -vi warn | tee -a "$log"
       python3 benchmarks/anchors.py --algorithm td3 --agents 1 --num-envs 64 --rejax-buffer 64000 --no-sb3 2>&1 \
-        | grep -vi warn | tee -a "$log" ;;
+        | grep -vi warn | tee -a "$log"
+      python3 benchmarks/throughput.py --task ddpg --agents 4096 2>&1 | tee -a "$log" ;;
+    loops)  # issue 44: the family loops against the engine of 87f9829 (BASE, a checkout of it: git archive 87f9829),
+      # side by side on this GPU
+      python3 -m benchmarks.versus "${BASE:-.base}" --task ppo ddpg td3 --agents 1 1024 --rounds 1 2>&1 | tee -a "$log"
+      python3 -m benchmarks.versus "${BASE:-.base}" --task ddpg --agents 4096 --rounds 1 2>&1 | tee -a "$log" ;;
     td3_delay)  # issue 44: TD3's shared policy delay as a static phase (branch td3-static-delay, carried as TD3_BRANCH:
       # git archive td3-static-delay | tar -x -C .td3) against main, side by side on this GPU (this / other < 1: the branch is faster)
       python3 -m benchmarks.versus "${TD3_BRANCH:-.td3}" --task td3 --agents 1 64 1024 --rounds 2 2>&1 | tee -a "$log" ;;

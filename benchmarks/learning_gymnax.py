@@ -4,8 +4,8 @@
         [--set KEY=VALUE ...] [--out DIR] [--rejax]
 
 A task (``TASKS``) names the environment the engine trains on (``env=gymnax:NAME`` through
-``envs_mjx/gymnax.py``; ``invertedpendulum`` is Brax's MJX model of Gymnasium's MuJoCo InvertedPendulum,
-``env=brax:inverted_pendulum``, its actions the torque itself in both), its budget (episodes x steps per episode, every field the task sets is printed) and
+``envs_mjx/gymnax.py``; ``invertedpendulum`` is Brax's model of Gymnasium's MuJoCo InvertedPendulum,
+``env=brax:inverted_pendulum``, its [-1, 1] action rescaled onto the control range in both), its budget (episodes x steps per episode, every field the task sets is printed) and
 the Gymnasium environment that judges it.  It trains exactly the settings it prints (``preset=none``: no
 tuned preset underneath; ``benchmarks/presets.py`` judges those).  All seeds train in one graph; ``--first-seed`` picks training
 seeds the task's settings were not tuned on (the settings were chosen on seeds 0..4, RESULTS.md).  Each
@@ -27,7 +27,6 @@ import sys
 import time
 from pathlib import Path
 
-import gymnasium
 import numpy as np
 
 from sles_jax import Grid, evaluate as evaluation, load_policy, run_sweep
@@ -53,15 +52,16 @@ TASKS = {
                               "eval_episodes": 2}),
     "invertedpendulum": dict(env="brax:inverted_pendulum", gym="InvertedPendulum-v5", require=950.0,
                              base={"steps_per_episode": 1000, "episodes": 20, "chunk_episodes": 5, "eval_every": 5,
-                                   "eval_episodes": 2}),  # Brax's MJX model of Gymnasium's MuJoCo task
+                                   "eval_episodes": 2}),  # Brax's model of Gymnasium's MuJoCo task
 }
 
 
-def gym_returns(policy, env_id: str, episodes: int = 100, first_seed: int = 0) -> np.ndarray:
+def gym_returns(policy, env_id: str, episodes: int = 100, first_seed: int = 0, trained_on: str | None = None) -> np.ndarray:
     """The returns of ``policy`` (a saved policy, or any observation -> action with an ``obs_size``) in
-    ``gymnasium.make(env_id)``, one episode per reset seed ``first_seed``, ``first_seed + 1``, ...
+    ``gymnasium.make(env_id)`` (its actions rescaled where ``trained_on`` is a Brax model:
+    ``sles_jax.evaluate.make_judge``), one episode per reset seed ``first_seed``, ``first_seed + 1``, ...
     (``sles_jax.evaluate.episodes``, what ``python -m sles_jax.evaluate`` runs)."""
-    return evaluation.episodes(policy, gymnasium.make(env_id), episodes, first_seed)[0]
+    return evaluation.episodes(policy, evaluation.make_judge(env_id, trained_on), episodes, first_seed)[0]
 
 
 def mean_interval(values: np.ndarray) -> str:
@@ -123,7 +123,7 @@ def judge(label: str, policies, task: dict, episodes: int) -> np.ndarray:
     """Every policy's mean Gymnasium return over ``episodes`` held-out reset seeds, each printed."""
     means = []
     for i, policy in enumerate(policies):
-        returns = gym_returns(policy, task["gym"], episodes, first_seed=10_000)
+        returns = gym_returns(policy, task["gym"], episodes, first_seed=10_000, trained_on=task["env"])
         means.append(returns.mean())
         print(f"{label} seed {i}: {task['gym']} return over {episodes} episodes {returns.mean():8.1f} "
               f"+- {returns.std():5.1f}")

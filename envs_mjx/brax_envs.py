@@ -1,7 +1,8 @@
 """Brax's own environments through the project's contract: ``--set env=brax:inverted_pendulum``.
 
-``brax.envs.get_environment(name)`` (on its default MJX backend) is ``MjxEnv``-like, so the Playground
-adapter (``envs_mjx/playground.py``) hosts it: its reward, its ``done`` as a termination, [-1, 1] actions,
+``brax.envs.get_environment(name)`` (on the environment's default backend: ``generalized`` for
+``inverted_pendulum``) is ``MjxEnv``-like, so the Playground adapter (``envs_mjx/playground.py``) hosts it: its
+reward, its ``done`` as a termination, [-1, 1] actions (which Brax's step maps onto the actuators' control range),
 the loop's window (1 000 steps by default, Brax's episode length) as the time limit.
 """
 from __future__ import annotations

@@ -30,8 +30,19 @@ from sles_jax.engine import cli, results
 from sles_jax.engine.config import ConfigError
 
 FIRST_SEED = 10_000  # evaluation resets: apart from anything training draws
-# Brax's MJX models of Gymnasium's MuJoCo tasks: the same model and observation, the action the torque itself
+# Brax's models of Gymnasium's MuJoCo tasks: the same model and observation; Brax's step maps its [-1, 1] action
+# onto the actuator's control range, Gymnasium takes the control itself (:func:`make_judge` rescales)
 MUJOCO_COUNTERPARTS = {"brax:inverted_pendulum": "InvertedPendulum-v5"}
+
+
+def make_judge(name: str, trained_on: str | None = None, **kwargs):
+    """``gymnasium.make(name, **kwargs)`` as a policy trained on ``trained_on`` acts in it: a policy of a Brax
+    model (:data:`MUJOCO_COUNTERPARTS`) acts in [-1, 1], which ``RescaleAction`` maps onto the control range
+    affinely, as Brax's own ``step`` does (InvertedPendulum: [-3, 3])."""
+    import gymnasium
+
+    env = gymnasium.make(name, **kwargs)
+    return gymnasium.wrappers.RescaleAction(env, -1.0, 1.0) if trained_on in MUJOCO_COUNTERPARTS else env
 
 
 def reference(config) -> tuple[str, dict]:
@@ -132,7 +143,7 @@ def evaluate(run_dir: Path, agents: list[int] | None, count: int, first_seed: in
     for i in chosen:
         name, kwargs = (env_id, {}) if env_id else reference(configs[i])
         try:
-            env = gymnasium.make(name, render_mode="rgb_array" if video is not None else None, **kwargs)
+            env = make_judge(name, configs[i].env, render_mode="rgb_array" if video is not None else None, **kwargs)
         except gymnasium.error.Error as e:
             raise ConfigError(f"invalid env {name!r}: {e}") from None
         policy = load_policy(run_dir, i)

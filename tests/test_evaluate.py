@@ -96,3 +96,27 @@ def test_each_task_is_judged_in_its_reference(base, env_id, tmp_path):
         assert float(r["mean_return"]) == pytest.approx(own_loop(run, 0, env_id, 2, 10_000).mean(), rel=1e-5)
     if env_id.startswith("sles_jax/"):
         assert r["success_rate"] != ""
+
+
+@pytest.mark.full
+@pytest.mark.slow
+def test_a_brax_policys_action_moves_gymnasiums_model_as_it_moves_braxs():
+    """Brax's InvertedPendulum maps its [-1, 1] action onto the control range [-3, 3]; Gymnasium's takes the
+    control itself.  From one state and one action, Brax's step and the judge's (``make_judge``) agree to the
+    backends' difference (Brax's generalized Euler against MuJoCo's RK4: 0.034 here); the raw Gymnasium env,
+    a third of the force, is 1.25 off."""
+    brax_envs = pytest.importorskip("brax.envs")
+    import jax
+    import jax.numpy as jnp
+
+    from sles_jax.evaluate import make_judge
+
+    env = brax_envs.get_environment("inverted_pendulum")
+    q0, v0, action = np.array([0.1, 0.02]), np.array([0.05, -0.03]), np.array([0.8], np.float32)
+    state = env.reset(jax.random.key(0))
+    state = env.step(state.replace(pipeline_state=env.pipeline_init(jnp.asarray(q0), jnp.asarray(v0))), jnp.asarray(action))
+    judge = make_judge("InvertedPendulum-v5", "brax:inverted_pendulum")
+    judge.reset(seed=0)
+    judge.unwrapped.set_state(q0, v0)
+    obs, *_ = judge.step(action)
+    np.testing.assert_allclose(obs, np.asarray(state.obs), atol=0.1)

@@ -8,8 +8,9 @@ Redraws a run directory's PNGs from ``curves.npz`` / ``summary.csv`` /
 ``config.json`` without rerunning anything; the sweep runner calls the same
 code when a grid finishes.  Layout as in the thesis (figs 3.8, 3.9, 4.17):
 one panel per batch size, one line per method, the mean greedy test return
-over seeds with a band of +- one standard deviation over seeds of each seed's
-test mean (the thesis's band is over its 20 test episodes of one run).  A
+over seeds with the report's interval of that mean as its band (``plots.BAND``:
+the 95 % t interval over seeds of each seed's test mean; the thesis's band is
+over its 20 test episodes of one run).  A
 directory that is not a finished run, or the wrong kind of run for
 ``--best``, is refused in one line (exit 2).
 """

@@ -12,7 +12,7 @@ from matplotlib.patches import Polygon
 import envs_mjx.rover as rover
 from envs_mjx.rover import geometry as geo
 from envs_mjx.rover import sensors
-from sles_jax.thesis.plots import seed_band, subplots
+from sles_jax.thesis.plots import BAND, seed_band, subplots
 
 
 def draw_arena(ax) -> None:
@@ -136,7 +136,8 @@ def draw_start_poses(path: Path, runs: list, poses, backend: str = "kinematic", 
 
 def draw_learning_curves(path: Path, runs: list) -> Path:
     """Fig. 4.17 for several runs: mean greedy test return and share of test episodes that charge, each
-    ``(label, run_dir, agent indices)``'s seeds averaged, with a band of +- one standard deviation over seeds."""
+    ``(label, run_dir, agent indices)``'s seeds averaged, with the report's interval of that mean as the band
+    (:data:`plots.BAND`, said in the figure's title)."""
     fig, axes = subplots(1, 2, figsize=(10, 3.8), layout="constrained")
     for label, run_dir, agents in runs:
         with np.load(Path(run_dir) / "curves.npz") as f:
@@ -152,5 +153,6 @@ def draw_learning_curves(path: Path, runs: list) -> Path:
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
     axes[1].legend(fontsize=8)
+    fig.suptitle(f"band: {BAND}", fontsize=8)
     fig.savefig(path, dpi=110)
     return path

@@ -61,6 +61,16 @@ def verdict(rows: list[dict]) -> str:
             f"{rows[0]['device']}")
 
 
+def result(rows: list[dict]) -> str:
+    """The preset's ``result`` string for ``sles_jax/engine/presets.py`` (``tests/test_presets.py`` checks each
+    row's against ``presets.csv``)."""
+    values = np.array([r["mean_return"] for r in rows])
+    low, high = evaluation.interval(values)
+    bar = BARS[rows[0]["judged_in"]]
+    return (f"{len(values)} seeds x {int(rows[0]['env_steps']):,} steps, in {rows[0]['judged_in']}: "
+            f"{values.mean():.1f} [{low:.1f}, {high:.1f}], {'PASS' if values.mean() >= bar else 'FAIL'} (bar {bar:g})")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--presets", nargs="+", default=list(presets.BY_NAME), metavar="NAME")
@@ -78,7 +88,7 @@ def main(argv=None) -> int:
         table = args.out / "presets.csv"
         for name in args.presets:
             rows = judge(presets.BY_NAME[name], args.seeds, args.first_seed, args.episodes, args.runs)
-            print(verdict(rows), flush=True)
+            print(verdict(rows), f"\n  result: {result(rows)!r}", flush=True)
             kept = [r for r in (read_csv(table) if table.is_file() else []) if r["preset"] != name]
             write_csv(table, kept + rows)
     except ConfigError as e:

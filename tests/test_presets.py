@@ -1,9 +1,14 @@
 """Presets (issue 46): a run naming only its env and learner takes the tuned row, records it, and ``preset=none``
 gives the raw defaults; the thesis's tasks and every named grid are untouched."""
+import csv
 import json
+from collections import defaultdict
 from pathlib import Path
 
+import gymnasium
+import numpy as np
 import pytest
+from scipy import stats
 
 import sweeps
 from sles_jax import Grid, run_sweep
@@ -73,6 +78,26 @@ def test_cli_lists_presets_and_refuses_a_wrong_one_in_one_line(capsys):
     assert_one_line_error(capsys.readouterr().err, "invalid preset 'cartpole_ppo': it is for ppo")
 
 
+def test_each_rows_result_quotes_what_its_seeds_reached_in_gymnasium():
+    """Each row's ``result`` holds the mean of its seeds' held-out returns in ``benchmarks/results/presets/
+    presets.csv`` (``python benchmarks/presets.py``) with the 95 % t interval, recomputed here with SciPy's t,
+    and PASS exactly where the mean reaches the task's bar: Gymnasium's ``reward_threshold`` (Pendulum-v1 has
+    none: -200, the bar the project judges it by)."""
+    returns = defaultdict(list)
+    with open(ROOT / "benchmarks/results/presets/presets.csv") as f:
+        for row in csv.DictReader(f):
+            returns[row["preset"]].append((row["judged_in"], float(row["mean_return"])))
+    for p in presets.PRESETS:
+        [judged_in] = {env for env, _ in returns[p.name]}
+        v = np.array([r for _, r in returns[p.name]])
+        half = stats.t.ppf(0.975, len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v))
+        quoted = f"in {judged_in}: {v.mean():.1f} [{v.mean() - half:.1f}, {v.mean() + half:.1f}]"
+        assert len(v) == 8 and quoted in p.result, p.name
+        bar = gymnasium.spec(judged_in).reward_threshold
+        bar = -200.0 if bar is None else bar
+        assert ("PASS" if v.mean() >= bar else "FAIL") + f" (bar {bar:g})" in p.result, p.name
+
+
 @pytest.mark.slow
 def test_a_run_records_its_preset_and_the_values_it_set(tmp_path):
     res = run_sweep(DEFAULTS, out=tmp_path / "run", seeds=1, progress=False, checkpoint_every=None,
@@ -83,7 +108,7 @@ def test_a_run_records_its_preset_and_the_values_it_set(tmp_path):
     assert agent["preset"] == "cartpole_ddqn" and agent["capacity"] == 10_000 and agent["lr"] == 3e-4
     assert meta["presets"] == {"cartpole_ddqn": {"gamma": 0.99, "eps_end": 0.05, "explore_steps": 20_000,
                                                  "batch_size": 128, "capacity": 10_000, "tau": 0.005,
-                                                 "eval_episodes": 10}}
+                                                 "eval_episodes": 10, "keep_best": True}}
     raw = run_sweep(DEFAULTS, out=tmp_path / "raw", seeds=1, progress=False, checkpoint_every=None,
                     overrides={"env": "gymnax:CartPole-v1", "algorithm": "ddqn", "episodes": 1,
                                "steps_per_episode": 150, "hidden": (8, 8), "preset": "none"})

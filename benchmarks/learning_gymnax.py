@@ -56,7 +56,8 @@ TASKS = {
 }
 
 
-def gym_returns(policy, env_id: str, episodes: int = 100, first_seed: int = 0, trained_on: str | None = None) -> np.ndarray:
+def gym_returns(policy, env_id: str, episodes: int = 100, first_seed: int = 0,
+                trained_on: str | None = None) -> np.ndarray:
     """The returns of ``policy`` (a saved policy, or any observation -> action with an ``obs_size``) in
     ``gymnasium.make(env_id)`` (its actions rescaled where ``trained_on`` is a Brax model:
     ``sles_jax.evaluate.make_judge``), one episode per reset seed ``first_seed``, ``first_seed + 1``, ...

@@ -84,12 +84,27 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+def vector_isa() -> str:
+    """The widest x86 vector extension the CPU reports (``/proc/cpuinfo`` flags): 'AVX-512', 'AVX2', or ''.
+    XLA's CPU code differs between them, and with it the rounding: the same run on two hosts that a
+    hypervisor names alike ('AMD EPYC') gives other per-seed values and other speeds (benchmarks/RESULTS.md,
+    presets)."""
+    try:
+        flags = next((line.split(":", 1)[1].split() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                      if line.startswith("flags")), [])
+    except OSError:
+        return ""
+    return "AVX-512" if "avx512f" in flags else "AVX2" if "avx2" in flags else ""
+
+
 def device_description() -> str:
-    """The accelerator JAX runs on, e.g. 'gpu: NVIDIA H100 80GB HBM3 x1' or 'cpu: <model> (N cores, N devices)'."""
+    """The accelerator JAX runs on, e.g. 'gpu: NVIDIA H100 80GB HBM3 x1' or 'cpu: <model> (N cores, ISA, N
+    devices)'."""
     devices = jax.devices()
     d = devices[0]
     if d.platform == "cpu":
-        return f"cpu: {cpu_model()} ({os.cpu_count()} cores" + (f", {len(devices)} devices)" if len(devices) > 1 else ")")
+        parts = [f"{os.cpu_count()} cores", vector_isa(), f"{len(devices)} devices" if len(devices) > 1 else ""]
+        return f"cpu: {cpu_model()} ({', '.join(p for p in parts if p)})"
     return f"{d.platform}: {d.device_kind} x{len(devices)}"
 
 

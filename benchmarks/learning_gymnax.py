@@ -5,8 +5,9 @@
 
 A task (``TASKS``) names the environment the engine trains on (``env=gymnax:NAME`` through
 ``envs_mjx/gymnax.py``; ``invertedpendulum`` is Brax's model of Gymnasium's MuJoCo InvertedPendulum,
-``env=brax:inverted_pendulum``, its [-1, 1] action rescaled onto the control range in both), its budget (episodes x steps per episode, every field the task sets is printed) and
-the Gymnasium environment that judges it.  It trains exactly the settings it prints (``preset=none``: no
+``env=brax:inverted_pendulum``, its [-1, 1] action rescaled onto the control range in both), its budget
+(episodes x steps per episode, every field the task sets is printed) and the Gymnasium environment that
+judges it.  It trains exactly the settings it prints (``preset=none``: no
 tuned preset underneath; ``benchmarks/presets.py`` judges those).  All seeds train in one graph; ``--first-seed`` picks training
 seeds the task's settings were not tuned on (the settings were chosen on seeds 0..4, RESULTS.md).  Each
 seed's final greedy policy, loaded with ``load_policy``, drives ``gymnasium.make(ID)`` for ``--episodes``

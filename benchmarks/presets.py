@@ -5,13 +5,15 @@
 
 Each preset trains ``python -m sles_jax.sweep --grid defaults --set env=ENV --set algorithm=ALGO`` with
 ``--seeds`` training seeds from ``--first-seed`` (100..107: none of them tuned on), all in one graph, and
-each seed's final greedy policy is judged by ``python -m sles_jax.evaluate`` in the task's reference
+each seed's greedy policy (its best test's where the preset sets ``keep_best``) is judged by ``python -m
+sles_jax.evaluate`` in the task's reference
 environment (Gymnasium's of the same name; InvertedPendulum-v5 for Brax's model of it) for ``--episodes``
 episodes on reset seeds 10 000.. (nothing in training draws from Gymnasium's generator).  Printed per
-preset: the per-seed means, their mean with the 95 % t interval over seeds, and PASS where the mean reaches
-the task's bar (Gymnasium's ``reward_threshold``: CartPole 475, Acrobot -100, InvertedPendulum 950; -200
-for Pendulum).  ``OUT/presets.csv`` gets one row per seed (a rerun of a preset replaces its rows); ``RUNS/NAME/`` keeps
-each run directory (``python -m sles_jax.evaluate RUNS/NAME --video DIR`` to watch it).
+preset: the per-seed means, their mean with the 95 % t interval over seeds (the row's ``result`` string),
+and PASS where the mean reaches the task's bar (Gymnasium's ``reward_threshold``: CartPole 475, Acrobot
+-100, InvertedPendulum 950; -200 for Pendulum).  ``OUT/presets.csv`` gets one row per seed (a rerun of a
+preset replaces its rows); ``RUNS/NAME/`` keeps each run directory (``python -m sles_jax.evaluate RUNS/NAME
+--video DIR`` to watch it).
 """
 from __future__ import annotations
 
@@ -49,26 +51,23 @@ def judge(preset: presets.Preset, seeds: int, first_seed: int, episodes: int, ru
              "train_s": round(train_s, 1), "device": device_description()} for c, r in zip(res.configs, rows)]
 
 
-def verdict(rows: list[dict]) -> str:
-    """The preset's line: per-seed means, their mean and t interval, and PASS / FAIL against its bar."""
-    values = np.array([r["mean_return"] for r in rows])
-    low, high = evaluation.interval(values)
-    bar = BARS.get(rows[0]["judged_in"])
-    mark = "--" if bar is None else ("PASS" if values.mean() >= bar else "FAIL") + f" (bar {bar:g})"
-    return (f"{rows[0]['preset']}: {rows[0]['algorithm']} on {rows[0]['env']} judged in {rows[0]['judged_in']}, "
-            f"{len(values)} seeds x {rows[0]['env_steps']:,} steps: {', '.join(f'{v:.1f}' for v in values)}; "
-            f"mean {values.mean():.1f} [{low:.1f}, {high:.1f}] {mark}; trained in {rows[0]['train_s']:.0f} s on "
-            f"{rows[0]['device']}")
-
-
 def result(rows: list[dict]) -> str:
-    """The preset's ``result`` string for ``sles_jax/engine/presets.py`` (``tests/test_presets.py`` checks each
+    """The preset's ``result`` string for ``sles_jax/engine/presets.py``: the mean of its seeds' means with the
+    95 % t interval over seeds, and PASS / FAIL against the task's bar (``tests/test_presets.py`` checks each
     row's against ``presets.csv``)."""
     values = np.array([r["mean_return"] for r in rows])
     low, high = evaluation.interval(values)
-    bar = BARS[rows[0]["judged_in"]]
+    bar = BARS.get(rows[0]["judged_in"])
+    mark = "no bar" if bar is None else ("PASS" if values.mean() >= bar else "FAIL") + f" (bar {bar:g})"
     return (f"{len(values)} seeds x {int(rows[0]['env_steps']):,} steps, in {rows[0]['judged_in']}: "
-            f"{values.mean():.1f} [{low:.1f}, {high:.1f}], {'PASS' if values.mean() >= bar else 'FAIL'} (bar {bar:g})")
+            f"{values.mean():.1f} [{low:.1f}, {high:.1f}], {mark}")
+
+
+def verdict(rows: list[dict]) -> str:
+    """The preset's line: its learner and env, the per-seed means, its :func:`result` and the training time."""
+    per_seed = ", ".join(f"{r['mean_return']:.1f}" for r in rows)
+    return (f"{rows[0]['preset']}: {rows[0]['algorithm']} on {rows[0]['env']}, per seed {per_seed}; "
+            f"{result(rows)}; trained in {rows[0]['train_s']:.0f} s on {rows[0]['device']}")
 
 
 def main(argv=None) -> int:
@@ -88,7 +87,7 @@ def main(argv=None) -> int:
         table = args.out / "presets.csv"
         for name in args.presets:
             rows = judge(presets.BY_NAME[name], args.seeds, args.first_seed, args.episodes, args.runs)
-            print(verdict(rows), f"\n  result: {result(rows)!r}", flush=True)
+            print(verdict(rows), flush=True)
             kept = [r for r in (read_csv(table) if table.is_file() else []) if r["preset"] != name]
             write_csv(table, kept + rows)
     except ConfigError as e:

@@ -286,16 +286,17 @@ def test_the_compile_cache_turned_off_writes_nothing(tmp_path):
     assert not (tmp_path / "xdg" / "sles-jax").exists() and not (tmp_path / "cache").exists()
 
 
-@pytest.mark.parametrize("flags, isa", [("fpu sse2 avx avx2 avx512f avx512bw", "AVX-512"), ("fpu sse2 avx avx2", "AVX2"),
-                                        ("fpu sse2", "")])
+@pytest.mark.parametrize("flags, isa", [("fpu sse2 avx avx2 avx512f avx512bw", "AVX-512"),
+                                        ("fpu sse2 avx avx2", "AVX2"), ("fpu sse2", "")])
 def test_the_cpu_description_names_its_vector_extension(tmp_path, monkeypatch, flags, isa):
-    """Two hosts a hypervisor names alike ('AMD EPYC') run XLA's AVX-512 or AVX2 code, with other rounding and
-    speed: every result's device line says which."""
+    """Two hosts a hypervisor names alike ('AMD EPYC'), one AVX-512 and one AVX2, gave the same run other
+    per-seed values and speeds: every result's device line says which it ran on."""
     from sles_jax.engine import results
 
     cpuinfo = tmp_path / "cpuinfo"
     cpuinfo.write_text(f"processor\t: 0\nmodel name\t: AMD EPYC\nflags\t\t: {flags}\n")
     monkeypatch.setattr(results, "Path", lambda p: cpuinfo if p == "/proc/cpuinfo" else Path(p))
     assert results.vector_isa() == isa
-    expected = f"cpu: AMD EPYC ({os.cpu_count()} cores" + (f", {isa}" if isa else "")
-    assert results.device_description().startswith(expected)
+    line = results.device_description()
+    assert line.startswith(f"cpu: AMD EPYC ({os.cpu_count()} cores")
+    assert (f"cores, {isa}" in line) if isa else ("AVX" not in line)

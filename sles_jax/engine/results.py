@@ -74,26 +74,24 @@ def versions() -> dict:
     return out
 
 
-def cpu_model() -> str:
+def _cpuinfo(field: str) -> str:
+    """The first ``field`` line of ``/proc/cpuinfo`` ('' where there is none)."""
     try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
+        return next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                     if line.startswith(field)), "")
     except OSError:
-        pass
-    return platform.processor() or platform.machine()
+        return ""
+
+
+def cpu_model() -> str:
+    return _cpuinfo("model name") or platform.processor() or platform.machine()
 
 
 def vector_isa() -> str:
     """The widest x86 vector extension the CPU reports (``/proc/cpuinfo`` flags): 'AVX-512', 'AVX2', or ''.
-    XLA's CPU code differs between them, and with it the rounding: the same run on two hosts that a
-    hypervisor names alike ('AMD EPYC') gives other per-seed values and other speeds (benchmarks/RESULTS.md,
-    presets)."""
-    try:
-        flags = next((line.split(":", 1)[1].split() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                      if line.startswith("flags")), [])
-    except OSError:
-        return ""
+    Two hosts a hypervisor names alike ('AMD EPYC'), one AVX-512 and one AVX2, gave the same run other
+    per-seed values and other speeds (benchmarks/RESULTS.md, presets), so a result says which it ran on."""
+    flags = _cpuinfo("flags").split()
     return "AVX-512" if "avx512f" in flags else "AVX2" if "avx2" in flags else ""
 
 

@@ -181,20 +181,20 @@ def ours(algorithm: str, agents: int, profile: bool = False, actors: int = 1, pi
 
     codegen.configure()  # as a sweep runs: one CPU device per core (SLES_CPU_DEVICES=1 for one), unrolled Threefry
 
-    s = SETTINGS[algorithm]
     if algorithm == "ppo":  # its defaults; timed over two rollouts
-        return measure(algorithm, agents, steps=2 * s["rollout"], repeats=3, overrides=dict(actors=actors))[0] * actors
-    overrides = our_settings(algorithm, actors, pipeline)
-    rate = measure(algorithm, agents, steps=200, repeats=3, overrides=overrides)[0] * actors
+        steps, overrides = 2 * SETTINGS[algorithm]["rollout"], dict(actors=actors)
+    else:
+        steps, overrides = 200, our_settings(algorithm, actors, pipeline)
+    rate = measure(algorithm, agents, steps=steps, repeats=3, overrides=overrides)[0] * actors
     if not profile:
         return rate
     from benchmarks.breakdown import profile_ops
 
-    _, chunk, carry, hp, _ = prepare(algorithm, agents, 200, overrides)
+    _, chunk, carry, hp, _ = prepare(algorithm, agents, steps, overrides)
     carry, m = chunk(carry, hp)
     jax.block_until_ready(m)
     op_s, ops = profile_ops(chunk, carry, hp)
-    return [rate, ops / 200, op_s / (agents * 200 * actors) * 1e6]
+    return [rate, ops / steps, op_s / (agents * steps * actors) * 1e6]
 
 
 def in_process(what: str, algorithm: str, *args) -> float | None:

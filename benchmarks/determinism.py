@@ -1,13 +1,22 @@
-"""The same command twice: do the results agree?  With deterministic GPU ops (the default) and without.
+"""The same command twice: do the results agree?  Under each way of compiling for the GPU (issues 31, 44).
 
     python -m benchmarks.determinism [--grid pendulum_shaped] [--set KEY=VALUE ...] [--seeds 2] [--repeats 2]
+                                     [--modes deterministic fast autotune-once deterministic-tuned]
 
-For each replay memory (``--replays``, default PPROP and EXPR) and each mode (the default, then
-``--fast-nondeterministic``), runs ``python -m sles_jax.sweep --grid GRID --set replay=R ...`` ``--repeats``
-times, each in a fresh process, and prints per (memory, mode) how many agents' summaries (final and best
-greedy return, solved episode) differ from the first run's, the largest difference of any curve, and the
-training seconds of each run (``config.json``: the graphs' ``train_s``), with the device.  On the CPU both
-modes are deterministic; on a GPU the fast mode's atomic scatters and reductions may differ run to run.
+For each replay memory (``--replays``, default PPROP and EXPR) and each mode (``MODES``: XLA flags), runs
+``python -m sles_jax.sweep --grid GRID --set replay=R ...`` ``--repeats`` times, each in a fresh process with the
+compile cache off (so each run compiles, and autotunes, anew), and prints per (memory, mode) how many agents'
+summaries (final and best greedy return, solved episode) differ from the first run's, the largest difference of
+any curve, and the training seconds of each run (``config.json``: the graphs' ``train_s``), with the device.
+
+Why the modes: XLA's ``--xla_gpu_deterministic_ops`` (the engine's default) makes scatters deterministic and
+also turns GEMM autotuning off (it takes the first configuration: cuBLAS calls where the fast mode fuses Triton
+gemms), which is what it costs.  ``autotune-once`` keeps autotuning but persists its choices per fusion
+(``--xla_gpu_per_fusion_autotune_cache_dir``, one folder for the mode's runs), so later compilations take the
+same kernels; it shows whether the remaining run-to-run differences come from the choice of kernels or from
+atomics.  ``deterministic-tuned`` asks for deterministic ops with that folder filled first by an
+``autotune-once`` compile (a priming run, not compared), to see whether XLA then keeps the tuned kernels.  On
+the CPU every mode is deterministic.
 """
 from __future__ import annotations
 
@@ -27,12 +36,21 @@ ROOT = Path(__file__).resolve().parents[1]
 COMPARED = ("final_return", "best_return", "solved_episode", "final_solved")
 
 
-def run(out: Path, grid: str, sets: list, seeds: int, fast: bool) -> Path:
+MODES = {  # name: XLA flags ({tune}: a folder the mode's runs share)
+    "deterministic": "--xla_gpu_deterministic_ops=true",
+    "fast": "--xla_gpu_deterministic_ops=false",
+    "autotune-once": "--xla_gpu_deterministic_ops=false --xla_gpu_per_fusion_autotune_cache_dir={tune}",
+    "deterministic-tuned": "--xla_gpu_deterministic_ops=true --xla_gpu_per_fusion_autotune_cache_dir={tune}",
+}
+PRIMED = {"deterministic-tuned": "autotune-once"}  # a mode whose folder another mode's run fills first
+
+
+def run(out: Path, grid: str, sets: list, seeds: int, flags: str) -> Path:
     cmd = [sys.executable, "-m", "sles_jax.sweep", "--grid", grid, "--seeds", str(seeds), "--out", str(out),
            "--no-progress", "--checkpoint-every", "-1", *sum((["--set", s] for s in sets), [])]
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p)}
-    done = subprocess.run(cmd + (["--fast-nondeterministic"] if fast else []), capture_output=True, text=True,
-                          env=env, cwd=ROOT)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p),
+           "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} {flags}".strip(), "SLES_COMPILE_CACHE": "off"}
+    done = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT)
     if done.returncode:
         raise SystemExit(f"{' '.join(cmd)} failed:\n{done.stderr[-3000:]}")
     return out
@@ -55,6 +73,7 @@ def main() -> int:
     p.add_argument("--replays", nargs="+", default=["pprop", "expr"])
     p.add_argument("--seeds", type=int, default=2)
     p.add_argument("--repeats", type=int, default=2)
+    p.add_argument("--modes", nargs="+", choices=sorted(MODES), default=["deterministic", "fast"])
     args = p.parse_args()
     sets = args.set or ["episodes=30"]
     print(f"{args.grid} --seeds {args.seeds} {' '.join('--set ' + s for s in sets)}; {args.repeats} runs each")
@@ -62,14 +81,18 @@ def main() -> int:
     print("|---|---|---|---:|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for replay in args.replays:
-            for fast in (False, True):
-                dirs = [run(Path(tmp) / f"{replay}-{fast}-{r}", args.grid, [f"replay={replay}", *sets], args.seeds,
-                            fast) for r in range(args.repeats)]
+            for mode in args.modes:
+                tune = Path(tmp) / f"tune-{replay}-{PRIMED.get(mode, mode)}"
+                flags = MODES[mode].format(tune=tune)
+                if mode in PRIMED:
+                    run(Path(tmp) / f"{replay}-{mode}-prime", args.grid, [f"replay={replay}", *sets], args.seeds,
+                        MODES[PRIMED[mode]].format(tune=tune))
+                dirs = [run(Path(tmp) / f"{replay}-{mode}-{r}", args.grid, [f"replay={replay}", *sets], args.seeds,
+                            flags) for r in range(args.repeats)]
                 found = [compare(dirs[0], d) for d in dirs[1:]]
                 agents = len(read_csv(dirs[0] / "summary.csv"))
                 train = [sum(g["train_s"] for g in json.loads((d / "config.json").read_text())["graphs"]) for d in dirs]
                 meta = json.loads((dirs[0] / "config.json").read_text())
-                mode = "fast-nondeterministic" if fast else "deterministic (default)"
                 print(f"| {replay} | {mode} | {', '.join(f'{n}/{agents}' for n, _ in found)} | "
                       f"{max(x for _, x in found):.3g} | {', '.join(f'{t:.1f}' for t in train)} | {meta['device']} |",
                       flush=True)

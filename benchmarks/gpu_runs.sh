@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Every GPU measurement recorded in benchmarks/RESULTS.md, by stage:
 #   bash benchmarks/gpu_runs.sh OUT_DIR STAGE...
-# Stages: census goals loops td3_delay throughput breakdown anchors determinism time_to_solve replay fuse
+# Stages: census goals ppo_profile loops td3_delay determinism_modes throughput breakdown anchors determinism time_to_solve replay fuse
 #   rover_speed rover_grid pendulum bitflip her search
 # (HER_DEADLINE: see her; BREAKDOWN_TASKS / BREAKDOWN_AGENTS narrow the breakdown; STAGE_TIMEOUT (s) caps each stage)
 # reproduce (REPRODUCE_STAGES: which stages of `python -m sles_jax.reproduce --scale thesis`, default all but the rover);
@@ -27,6 +27,8 @@ for stage in "$@"; do
       python3 benchmarks/anchors.py --algorithm td3 --agents 1 --num-envs 64 --rejax-buffer 64000 --no-sb3 2>&1 \
         | grep -vi warn | tee -a "$log"
       python3 benchmarks/throughput.py --task ddpg --agents 4096 2>&1 | tee -a "$log" ;;
+    ppo_profile)  # issue 44: where PPO's remaining gap to rejax is: kernels and kernel time per env step, both sides
+      python3 benchmarks/anchors.py --algorithm ppo --agents 1 64 --no-sb3 --profile 2>&1 | grep -vi warn | tee -a "$log" ;;
     loops)  # issue 44: the family loops against the engine of 87f9829 (BASE, a checkout of it: git archive 87f9829),
       # side by side on this GPU
       python3 -m benchmarks.versus "${BASE:-.base}" --task ppo ddpg td3 --agents 1 1024 --rounds 1 2>&1 | tee -a "$log"
@@ -34,6 +36,16 @@ for stage in "$@"; do
     td3_delay)  # issue 44: TD3's shared policy delay as a static phase (branch td3-static-delay, carried as TD3_BRANCH:
       # git archive td3-static-delay | tar -x -C .td3) against main, side by side on this GPU (this / other < 1: the branch is faster)
       python3 -m benchmarks.versus "${TD3_BRANCH:-.td3}" --task td3 --agents 1 64 1024 --rounds 2 2>&1 | tee -a "$log" ;;
+    determinism_modes)  # issue 44 item 3: the price of each way of compiling (benchmarks/determinism.py's MODES):
+      # DDPG and DDQN at 4 096 agents under each, then the same command repeated under each (compile cache off)
+      for m in deterministic fast autotune-once deterministic-tuned; do  # the last reads the folder the third fills
+        flags=$(python3 -c "import sys; from benchmarks.determinism import MODES; print(MODES[sys.argv[1]])" "$m")
+        echo "mode $m: XLA_FLAGS=${flags//\{tune\}/$runs/tune}" | tee -a "$log"
+        XLA_FLAGS="${flags//\{tune\}/$runs/tune}" python3 benchmarks/throughput.py --task ddpg ddqn --agents 4096 \
+          2>&1 | tee -a "$log"
+      done
+      timeout "${STAGE_TIMEOUT:-86400}" python3 -m benchmarks.determinism --modes deterministic-tuned fast \
+        2>&1 | tee -a "$log" ;;
     throughput) python3 benchmarks/throughput.py --task ddpg ddqn td3 --agents 1 64 1024 4096 2>&1 | tee -a "$log" ;;
     breakdown) timeout "${STAGE_TIMEOUT:-86400}" python3 -m benchmarks.breakdown --task ${BREAKDOWN_TASKS:-ddqn ddpg td3} \
                  --agents ${BREAKDOWN_AGENTS:-1 64 1024 4096} 2>&1 | tee -a "$log" ;;

@@ -88,6 +88,26 @@ def test_new_transitions_enter_at_max_priority_and_updates_respect_the_mask():
     assert float(sumtree.total(state.trees)) == pytest.approx(leaves.sum() + 5.0, rel=1e-5)
 
 
+def test_a_slot_drawn_inside_and_outside_the_batch_takes_its_new_priority():
+    """A graph draws ``max_batch`` samples and an agent uses its first B: an unused draw of a used slot must
+    not undo the slot's new priority, and every write to a slot must agree, so no scatter order matters (on
+    a GPU without deterministic ops the order of repeated indices varies run to run)."""
+    h = hp(per_alpha=1.0)
+    state = filled(4, 8, h)
+    indices, mask = jnp.array([2, 0, 2, 2, 3]), jnp.array([True, True, False, False, False])
+    td = jnp.array([5.0, 3.0, 7.0, 8.0, 9.0])  # draws 2-4 are outside the batch: their TD errors are not used
+    out = prioritized.update(state, indices, td, mask, h)
+    np.testing.assert_allclose(np.asarray(sumtree.leaves(out.trees))[:4], [3.0, 1.0, 5.0, 1.0], rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(out.priority)[[0, 2, 3]], [3.0, 5.0, 1.0], rtol=1e-5)  # 3: as added
+    # the same update with the draws in any order: bit for bit the same memory
+    for order in ([4, 3, 2, 1, 0], [2, 4, 0, 3, 1]):
+        first = jnp.argsort(~mask[jnp.array(order)], stable=True)  # keep the used draws a prefix
+        perm = jnp.array(order)[first]
+        other = prioritized.update(state, indices[perm], td[perm], mask[perm], h)
+        for a, b in zip(jax.tree.leaves(out), jax.tree.leaves(other)):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
 def test_rank_based_distribution_after_reranking():
     p = np.array([0.3, 2.0, 0.01, 0.9, 5.0, 0.2, 1.1, 0.05])
     h = hp(replay="prank", per_alpha=0.7)

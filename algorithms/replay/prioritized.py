@@ -95,11 +95,19 @@ def sample(state: State, key: jax.Array, batch: int, hp, progress):
 
 
 def update(state: State, indices, td_error, mask, hp) -> State:
-    """Priorities of the used samples from their TD errors (PRANK: only ``p``; weights at the next re-rank)."""
+    """Priorities of the used samples from their TD errors (PRANK: only ``p``; weights at the next re-rank).
+
+    ``mask`` is a prefix (the agent's batch of the graph's ``max_batch`` draws) or all False.  A scatter's
+    order among repeated indices is unspecified (on a GPU without deterministic ops it varies run to run), so
+    every draw outside the mask writes what draw 0 writes, at draw 0's slot: all writes to a slot then agree.
+    Before, a slot drawn both inside and outside the mask could keep its old weight (the CPU's last write was
+    the unused draw's) and the GPU's fast mode gave different runs (RESULTS.md, issue 44)."""
     p = jnp.abs(td_error) + EPS
     current = sumtree.leaves(state.trees)[indices]
     q = jnp.where(mask & (~hp.rank_based), _weight(p, hp), current)
-    priority = state.priority.at[indices].set(jnp.where(mask, p, state.priority[indices]))
+    new_p = jnp.where(mask, p, state.priority[indices])
+    indices, q, new_p = (jnp.where(mask, x, x[..., :1]) for x in (indices, q, new_p))
+    priority = state.priority.at[indices].set(new_p)
     max_priority = jnp.maximum(state.max_priority, jnp.max(jnp.where(mask, p, 0.0)))
     return State(state.ring, sumtree.set_leaves(state.trees, indices, q), priority, max_priority)
 

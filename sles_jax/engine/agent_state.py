@@ -229,9 +229,14 @@ def hold(before, after, diverged_at, loss, t, learned=True):
     Only the parameters are held back (a small select): everything else of a frozen agent -- its target
     networks, optimiser state, memory, environment, exploration -- runs on unobserved, since nothing it does
     reaches its actions, tests or saved policy again (a search's exchange replaces the whole agent); the
-    loops mask its reward and loss from then on."""
+    loops mask its reward and loss from then on.
+
+    Every parameter is judged at once: one test over all leaves laid end to end (XLA fuses the concatenation
+    into the one reduction), not a sum per leaf -- 6-15 fewer fusions in every off-policy step (issue 44's
+    census), and a large but finite parameter set no longer overflows the test's sum."""
     with jax.named_scope("freeze"):
-        finite = jnp.isfinite(loss) & jnp.isfinite(sum(jnp.sum(x) for x in jax.tree.leaves(after)))
+        flat = jnp.concatenate([jnp.ravel(x) for x in jax.tree.leaves(after)])
+        finite = jnp.isfinite(loss) & jnp.all(jnp.isfinite(flat))
         bad = (diverged_at < 0) & learned & ~finite
         frozen = (diverged_at >= 0) | bad
         return tree_where(frozen, before, after), jnp.where(bad, t, diverged_at)

@@ -243,13 +243,18 @@ def main() -> None:
         p.error("--profile measures once: leave out --repeat")
     if args.rejax_buffer is not None and args.rejax_buffer < 64:
         p.error(f"invalid --rejax-buffer {args.rejax_buffer}: must hold a batch (>= 64)")
+    from sles_jax.engine import codegen
     from sles_jax.engine.results import device_description
 
     a = args.algorithm
     sb3 = None if args.no_sb3 or a == "ppo" else in_process("sb3", a, args.steps)
     memory = "" if a == "ppo" else f"; rejax's replay size {args.rejax_buffer or 131_072:,}" + (
         "" if args.rejax_buffer else " (its default)")
-    print(f"{a}; device: {device_description()}{memory}\n")
+    print(f"{a}; device: {device_description()}{memory}")
+    given = os.environ.get("XLA_FLAGS", "")  # each side's process starts from it; ours adds determinism
+    ours_flags = given if "xla_gpu_deterministic_ops" in given else f"{given} {codegen.DETERMINISTIC_FLAG}".strip()
+    print(f"XLA_FLAGS (a GPU's mode): sles-jax {ours_flags!r} (its default: deterministic ops), "
+          f"rejax {given!r} (XLA's default: not deterministic)\n")
     piped = [f"sles-jax {a} pipeline {args.pipeline}", "pipelined/rejax"] if args.pipeline else []
     unrolled = [f"rejax {REJAX[a]}, unrolled Threefry", "sles/rejax unrolled"] if args.rejax_unrolled else []
     extra = ["ops/step sles", "ops/step rejax", "op us/env-step sles", "op us/env-step rejax"] if args.profile else []

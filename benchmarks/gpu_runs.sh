@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Every GPU measurement recorded in benchmarks/RESULTS.md, by stage:
 #   bash benchmarks/gpu_runs.sh OUT_DIR STAGE...
-# Stages: census goals ppo_profile loops td3_delay determinism_modes throughput breakdown anchors determinism time_to_solve replay fuse
+# Stages: census goals goals_fast ppo_profile loops td3_delay determinism_modes throughput breakdown anchors determinism time_to_solve replay fuse
 #   rover_speed rover_grid pendulum bitflip her search
 # (HER_DEADLINE: see her; BREAKDOWN_TASKS / BREAKDOWN_AGENTS narrow the breakdown; STAGE_TIMEOUT (s) caps each stage)
 # reproduce (REPRODUCE_STAGES: which stages of `python -m sles_jax.reproduce --scale thesis`, default all but the rover);
@@ -27,6 +27,12 @@ for stage in "$@"; do
       python3 benchmarks/anchors.py --algorithm td3 --agents 1 --num-envs 64 --rejax-buffer 64000 --no-sb3 2>&1 \
         | grep -vi warn | tee -a "$log"
       python3 benchmarks/throughput.py --task ddpg --agents 4096 2>&1 | tee -a "$log" ;;
+    goals_fast)  # PPO and TD3 against rejax with both sides in XLA's fast mode (rejax's default: `goals` gives
+      # ours deterministic ops and rejax none), i.e. like for like, and what determinism costs each
+      for a in "ppo --agents 1 64 1024" "td3 --agents 1" "td3 --agents 1 --num-envs 64 --rejax-buffer 64000"; do
+        XLA_FLAGS=--xla_gpu_deterministic_ops=false python3 benchmarks/anchors.py --algorithm $a --no-sb3 2>&1 \
+          | grep -vi warn | tee -a "$log"
+      done ;;
     ppo_profile)  # issue 44: where PPO's remaining gap to rejax is: kernels and kernel time per env step, both sides
       python3 benchmarks/anchors.py --algorithm ppo --agents 1 64 --no-sb3 --profile 2>&1 | grep -vi warn | tee -a "$log" ;;
     loops)  # issue 44: the family loops against the engine of 87f9829 (BASE, a checkout of it: git archive 87f9829),

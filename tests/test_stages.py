@@ -27,18 +27,6 @@ def act(loop, agent, hp, t, key):
     return acting.act(loop, agent.learner.params, agent_state.actor_of(agent), agent.discovered, hp, t, key)
 
 
-def filled(loop, hp, agent, steps=8):
-    """``agent`` and its replay memory after ``steps`` steps of its own (the warm-up of ``loop_and_agent``)."""
-    replay = agent.replay
-    for t in range(steps):
-        acted = act(loop, agent, hp, jnp.int32(t), jax.random.PRNGKey(t))
-        stepped = acting.env_step(loop, agent_state.actor_of(agent), hp, acted.action, jax.random.PRNGKey(100 + t))
-        replay = off_policy.store(loop, replay, acting.transition(loop, agent_state.actor_of(agent), agent.step, hp,
-                                                                  acted, stepped), hp)
-        agent = agent._replace(env_state=stepped.env_state, obs=stepped.next_obs)
-    return agent, replay
-
-
 def test_env_step_is_gymnasiums_pendulum_and_rewards_as_it_does():
     loop, hp, agent = loop_and_agent()
     gym = gymnasium.make("Pendulum-v1").unwrapped
@@ -86,11 +74,16 @@ def test_store_writes_the_transition_into_the_next_slot():
 @pytest.mark.slow
 def test_learn_takes_a_step_only_after_the_warmup_and_every_train_every_th_step():
     loop, hp, agent = loop_and_agent(train_every=3)
-    agent, replay = filled(loop, hp, agent)  # 8 slots of the agent's own steps
+    replay = agent.replay
+    for t in range(8):  # fill 8 slots with the agent's own steps
+        acted = act(loop, agent, hp, jnp.int32(t), jax.random.PRNGKey(t))
+        stepped = acting.env_step(loop, agent_state.actor_of(agent), hp, acted.action, jax.random.PRNGKey(100 + t))
+        replay = off_policy.store(loop, replay, acting.transition(loop, agent_state.actor_of(agent), agent.step, hp, acted, stepped),
+                             hp)
+        agent = agent._replace(env_state=stepped.env_state, obs=stepped.next_obs)
     moved = []
     for t in (7, 8, 9, 10, 11):
-        learner, _, loss, diverged_at = off_policy.learn(loop, agent, replay, jax.random.PRNGKey(t), hp, jnp.int32(t))
-        assert int(diverged_at) == -1
+        learner, _, loss = off_policy.learn(loop, agent, replay, jax.random.PRNGKey(t), hp, jnp.int32(t))
         same = all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(learner.params),
                                                          jax.tree.leaves(agent.learner.params)))
         moved.append(not same)
@@ -98,41 +91,19 @@ def test_learn_takes_a_step_only_after_the_warmup_and_every_train_every_th_step(
     assert moved == [False, True, False, False, True]  # warm-up 8, then every 3rd step
 
 
-@pytest.mark.slow
-def test_a_diverging_gradient_step_freezes_the_agent_at_its_parameters_before_it():
-    """A learning rate of 1e38 takes finite gradients to non-finite parameters: the hold (inside the learning
-    branch) keeps the parameters from before the step and records the step; later steps cannot thaw it;
-    the guard masks its reward and loss.  A sane learning rate moves the parameters and freezes nothing."""
-    loop, hp, agent = loop_and_agent(actor_lr=1e38, critic_lr=1e38)
-    agent, replay = filled(loop, hp, agent)
-    learner, _, loss, diverged_at = off_policy.learn(loop, agent, replay, jax.random.PRNGKey(8), hp, jnp.int32(8))
-    assert int(diverged_at) == 8
-    assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(learner.params),
-                                                     jax.tree.leaves(agent.learner.params)))
-    frozen = agent._replace(learner=learner, diverged_at=diverged_at)
-    assert all(np.isnan(x) for x in off_policy.guard(frozen, jnp.float32(-1.0), loss))
-    sane_loop, sane_hp, sane = loop_and_agent()
-    sane, sane_replay = filled(sane_loop, sane_hp, sane)
-    moved, _, sane_loss, sane_at = off_policy.learn(sane_loop, sane, sane_replay, jax.random.PRNGKey(8), sane_hp,
-                                                    jnp.int32(8))
-    assert int(sane_at) == -1 and np.isfinite(sane_loss)
-    assert not all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(moved.params),
-                                                         jax.tree.leaves(sane.learner.params)))
-    assert off_policy.guard(sane._replace(diverged_at=sane_at), jnp.float32(-1.0), jnp.float32(0.5)) == (-1.0, 0.5)
-
-
-def test_hold_keeps_the_parameters_from_the_first_non_finite_update_on():
-    before = {"w": jnp.ones(3)}
-    after = {"w": jnp.full(3, 2.0)}
-    params, at = agent_state.hold(before, after, jnp.int32(-1), jnp.float32(jnp.nan), jnp.int32(9))
-    assert int(at) == 9 and np.array_equal(params["w"], before["w"])
-    params, at = agent_state.hold(before, {"w": jnp.array([2.0, jnp.inf, 2.0])}, jnp.int32(-1), jnp.float32(0.5),
-                                  jnp.int32(9))
-    assert int(at) == 9 and np.array_equal(params["w"], before["w"])  # finite loss, an infinite parameter
-    params, at = agent_state.hold(before, after, jnp.int32(-1), jnp.float32(0.5), jnp.int32(9))
-    assert int(at) == -1 and np.array_equal(params["w"], after["w"])
-    params, at = agent_state.hold(before, after, jnp.int32(9), jnp.float32(0.5), jnp.int32(10))  # frozen stays
-    assert int(at) == 9 and np.array_equal(params["w"], before["w"])
+def test_guard_freezes_a_diverged_agent_at_its_last_finite_parameters():
+    loop, hp, before = loop_and_agent()
+    after = before._replace(learner=before.learner._replace(
+        params=jax.tree.map(lambda x: x + 1.0, before.learner.params)))
+    agent, r, loss = off_policy.guard(loop, before, after, jnp.float32(-1.0), jnp.float32(jnp.nan), jnp.int32(9))
+    assert int(agent.diverged_at) == 9 and np.isnan(r) and np.isnan(loss)
+    assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(agent.learner.params),
+                                                     jax.tree.leaves(before.learner.params)))
+    fine, r, loss = off_policy.guard(loop, before, after, jnp.float32(-1.0), jnp.float32(0.5), jnp.int32(9))
+    assert int(fine.diverged_at) == -1 and float(r) == -1.0 and float(loss) == 0.5
+    # once frozen, always frozen, whatever the later loss
+    later, _, loss = off_policy.guard(loop, agent, after, jnp.float32(-1.0), jnp.float32(0.5), jnp.int32(10))
+    assert int(later.diverged_at) == 9 and np.isnan(loss)
 
 
 def test_restart_resets_the_task_after_a_terminal_state_only():

@@ -221,22 +221,17 @@ def init_agent(loop: Loop, hp, key) -> AgentState:
                       expert, noise, best)
 
 
-def hold(before, after, diverged_at, loss, t):
-    """NaN isolation: ``(parameters, diverged_at)`` after an update at global step ``t`` (the loops call it
-    where the update is, inside its branch): ``before``'s parameters from the update whose loss or
-    ``after``'s parameters turn non-finite (``diverged_at`` records it), ``after``'s until then.
+def hold(before, after, diverged_at, loss, t, learned=True):
+    """NaN isolation: ``(parameters, diverged_at)`` after a learning step at global step ``t``: ``before``'s
+    parameters from the step the loss or ``after``'s parameters turn non-finite (``diverged_at`` records it),
+    ``after``'s until then.  ``learned``: whether the step learnt at all (else nothing can turn).
 
     Only the parameters are held back (a small select): everything else of a frozen agent -- its target
     networks, optimiser state, memory, environment, exploration -- runs on unobserved, since nothing it does
     reaches its actions, tests or saved policy again (a search's exchange replaces the whole agent); the
-    loops mask its reward and loss from then on.
-
-    Every parameter is judged at once: one test over all leaves laid end to end (XLA fuses the concatenation
-    into the one reduction), not a sum per leaf -- 6-15 fewer fusions in every off-policy step (issue 44's
-    census), and a large but finite parameter set no longer overflows the test's sum."""
+    loops mask its reward and loss from then on."""
     with jax.named_scope("freeze"):
-        flat = jnp.concatenate([jnp.ravel(x) for x in jax.tree.leaves(after)])
-        finite = jnp.isfinite(loss) & jnp.all(jnp.isfinite(flat))
-        bad = (diverged_at < 0) & ~finite
+        finite = jnp.isfinite(loss) & jnp.isfinite(sum(jnp.sum(x) for x in jax.tree.leaves(after)))
+        bad = (diverged_at < 0) & learned & ~finite
         frozen = (diverged_at >= 0) | bad
         return tree_where(frozen, before, after), jnp.where(bad, t, diverged_at)

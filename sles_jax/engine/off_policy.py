@@ -4,10 +4,9 @@ steps on minibatches of it.
 
 * :func:`store` -- the step's transitions into the replay memory;
 * :func:`learn` -- on a learning step (after ``warmup_steps``, every ``train_every``-th): a masked
-  minibatch, HER's relabelling, n-step returns (``algorithms/replay/nstep.py``), the learner's update under
-  the NaN hold (:func:`sles_jax.engine.agent_state.hold`, inside the learning branch, so nothing of the
-  parameters before the step stays live after it), the priorities;
-* :func:`guard` -- a frozen agent's reward and loss masked;
+  minibatch, HER's relabelling, n-step returns (``algorithms/replay/nstep.py``), the learner's update, the
+  priorities;
+* :func:`guard` -- NaN isolation (:func:`sles_jax.engine.agent_state.hold`);
 * :func:`end_of_episode` -- the replay's episode end: store-time HER's copies (:func:`store_hindsight`,
   ``her_store_k``), parameter noise's adapted scale (:func:`adapt_param_noise`), an adaptive memory's
   new size (:func:`resize_replay`, ``algorithms/replay/adaptive.py``);
@@ -47,8 +46,7 @@ def store(loop: Loop, replay_state, item: Transition, hp):
 
 
 def _update(loop: Loop, agent: AgentState, replay_state, key, hp, t):
-    """One gradient step on a masked minibatch under the NaN hold: ``(learner state, indices, TD errors, mask,
-    loss, diverged_at)``, what the replay's priority update needs and the agent's divergence step."""
+    """One gradient step on a masked minibatch; returns what the replay's priority update needs."""
     static = loop.static
     k_sample, k_relabel = jax.random.split(key)
     with jax.named_scope("replay_sample"):
@@ -59,8 +57,7 @@ def _update(loop: Loop, agent: AgentState, replay_state, key, hp, t):
     with jax.named_scope("learner_update"):
         learner_state, td, loss = loop.learner.update(agent.learner, batch, weights, mask, learner_action_mask(loop, hp),
                                                       hp, jax.random.fold_in(key, LEARN_UPDATE))
-    params, diverged_at = hold(agent.learner.params, learner_state.params, agent.diverged_at, loss, t)
-    return learner_state._replace(params=params), indices, td, mask, loss, diverged_at
+    return learner_state, indices, td, mask, loss
 
 
 def learner_batch(loop: Loop, agent: AgentState, replay_state, batch: Transition, indices, key, hp) -> Transition:
@@ -83,8 +80,7 @@ def learner_batch(loop: Loop, agent: AgentState, replay_state, batch: Transition
 
 def _no_update(loop: Loop, agent: AgentState, replay_state, key, hp, t):
     zeros = jnp.zeros((loop.static.max_batch,))
-    return (agent.learner, zeros.astype(jnp.int32), zeros, zeros.astype(jnp.bool_), jnp.float32(jnp.nan),
-            agent.diverged_at)
+    return agent.learner, zeros.astype(jnp.int32), zeros, zeros.astype(jnp.bool_), jnp.float32(jnp.nan)
 
 
 class Priorities(NamedTuple):
@@ -97,54 +93,50 @@ class Priorities(NamedTuple):
 
 
 def _gradient_step(loop: Loop, agent: AgentState, replay_state, key, hp, t, defer=False):
-    """A learning step's gradient step and the sampled slots' priorities: ``(learner, replay, loss,
-    diverged_at)``; with ``defer`` the memory is not touched and :class:`Priorities` take the replay's place.
+    """A learning step's gradient step and the sampled slots' priorities: ``(learner, replay, loss)``; with
+    ``defer`` the memory is not touched and :class:`Priorities` take the replay's place.
 
     A branch, taken on learning steps: computing the update every step and keeping it by a select instead
     (no branch) ran 0.71-0.86x as fast on the 2-core CPU (the select passes over every learner array each
     step; RESULTS.md, issue 44).  The replay memory stays outside the branch, so its (large) buffers are never
-    copied between branches; the NaN hold is inside it, so the parameters from before the step are not
-    needed after it and the branch updates them in place (12 fewer parameter-sized copies per DDPG step)."""
-    learner_state, indices, td, used, loss, diverged_at = jax.lax.cond(
+    copied between branches."""
+    learner_state, indices, td, used, loss = jax.lax.cond(
         learns(loop.static, t), lambda *a: _update(loop, *a), lambda *a: _no_update(loop, *a),
         agent, replay_state, key, hp, t)
     if defer:
-        return learner_state, Priorities(indices, td, used), loss, diverged_at
+        return learner_state, Priorities(indices, td, used), loss
     with jax.named_scope("replay_update"):
         replay_state = loop.memory.update(replay_state, indices, td, used, hp)
-    return learner_state, replay_state, loss, diverged_at
+    return learner_state, replay_state, loss
 
 
 def learn(loop: Loop, agent: AgentState, replay_state, key, hp, t, defer=False):
-    """``(learner state, replay state, loss, diverged_at)`` after global step ``t``: if :func:`learns`,
-    ``updates_per_step`` gradient steps (each on a fresh minibatch under the NaN hold, then its slots'
-    priorities); else as they were (loss NaN).  The loss is the mean over the gradient steps taken.  A
-    gradient step that turns the loss or the parameters non-finite freezes the agent at the parameters
-    before it.  With ``defer`` every gradient step samples the memory as it is and the result's second item
-    is their :class:`Priorities` (``max_updates`` rows)."""
-    learner_state, held, loss, diverged_at = _gradient_step(loop, agent, replay_state, key, hp, t, defer)
+    """``(learner state, replay state, loss)`` after global step ``t``: if :func:`learns`, ``updates_per_step``
+    gradient steps (each on a fresh minibatch, then its slots' priorities); else as they were (loss NaN).
+    The loss is the mean over the gradient steps taken.  With ``defer`` every gradient step samples the memory
+    as it is and the result's second item is their :class:`Priorities` (``max_updates`` rows)."""
+    learner_state, held, loss = _gradient_step(loop, agent, replay_state, key, hp, t, defer)
     if defer:
         held = jax.tree.map(lambda x: jnp.zeros((loop.static.max_updates, *x.shape), x.dtype).at[0].set(x), held)
     if loop.static.max_updates == 1:
-        return learner_state, held, loss, diverged_at
+        return learner_state, held, loss
 
     def more(i, carry):
         """Gradient step ``i`` (from 1) for the agents that take that many, the others as they are."""
-        learner_state, held, total, diverged_at = carry
+        learner_state, held, total = carry
         k = jax.random.fold_in(key, UPDATE_STREAM + i)
         takes = i < hp.updates_per_step
-        new, out, l, d = _gradient_step(loop, agent._replace(learner=learner_state, diverged_at=diverged_at),
-                                        replay_state if defer else held, k, hp, t, defer)
-        learner_state, diverged_at = tree_where(takes, (new, d), (learner_state, diverged_at))
+        new, out, l = _gradient_step(loop, agent._replace(learner=learner_state), replay_state if defer else held,
+                                     k, hp, t, defer)
+        learner_state = tree_where(takes, new, learner_state)
         if defer:
             held = jax.tree.map(lambda rows, x: rows.at[i].set(x), held, out._replace(used=out.used & takes))
         else:
             held = tree_where(takes, out, held)
-        return learner_state, held, total + jnp.where(takes, l, 0.0), diverged_at
+        return learner_state, held, total + jnp.where(takes, l, 0.0)
 
-    learner_state, held, total, diverged_at = jax.lax.fori_loop(1, loop.static.max_updates, more,
-                                                                (learner_state, held, loss, diverged_at))
-    return learner_state, held, total / jnp.minimum(hp.updates_per_step, loop.static.max_updates), diverged_at
+    learner_state, held, total = jax.lax.fori_loop(1, loop.static.max_updates, more, (learner_state, held, loss))
+    return learner_state, held, total / jnp.minimum(hp.updates_per_step, loop.static.max_updates)
 
 
 def reprioritise(loop: Loop, replay_state, priorities: Priorities, hp):
@@ -161,21 +153,26 @@ def live_step(loop: Loop, agent: AgentState, hp, t):
         key, (k_act, k_env, k_reset, k_learn) = step_split(agent.key)
     moved, items, r = actors_step(loop, agent, hp, t, k_act, k_env, k_reset)
     replay_state = store(loop, agent.replay, items, hp)
-    learner_state, replay_state, loss, diverged_at = learn(loop, moved, replay_state, k_learn, hp, t)
-    return moved._replace(learner=learner_state, replay=replay_state, diverged_at=diverged_at, step=agent.step + 1,
-                          key=key), (r, loss)
+    learner_state, replay_state, loss = learn(loop, moved, replay_state, k_learn, hp, t)
+    return moved._replace(learner=learner_state, replay=replay_state, step=agent.step + 1, key=key), (r, loss)
 
 
-def guard(agent: AgentState, r, loss):
-    """A frozen agent's (``diverged_at`` >= 0: its parameters held by :func:`learn`) reward and loss read NaN."""
-    frozen = agent.diverged_at >= 0
-    return jnp.where(frozen, jnp.nan, r), jnp.where(frozen, jnp.nan, loss)
+def guard(loop: Loop, before: AgentState, after: AgentState, r, loss, t):
+    """NaN isolation (:func:`sles_jax.engine.agent_state.hold`) after step ``t``: ``(agent, reward, loss)``, the
+    agent's parameters held at ``before``'s from the step its loss or parameters turn non-finite, its reward
+    and loss reading NaN from then on."""
+    params, diverged_at = hold(before.learner.params, after.learner.params, before.diverged_at, loss, t,
+                               learns(loop.static, t))
+    frozen = diverged_at >= 0
+    agent = after._replace(learner=after.learner._replace(params=params), diverged_at=diverged_at)
+    return agent, jnp.where(frozen, jnp.nan, r), jnp.where(frozen, jnp.nan, loss)
 
 
 def agent_step(loop: Loop, agent: AgentState, hp, t):
-    """One agent's step at global step ``t``: :func:`live_step`, its reward and loss under :func:`guard`."""
-    agent, (r, loss) = live_step(loop, agent, hp, t)
-    return agent, guard(agent, r, loss)
+    """One agent's step at global step ``t``: :func:`live_step` under :func:`guard`."""
+    new, (r, loss) = live_step(loop, agent, hp, t)
+    agent, r, loss = guard(loop, agent, new, r, loss, t)
+    return agent, (r, loss)
 
 
 def store_hindsight(loop: Loop, agent: AgentState, hp) -> AgentState:

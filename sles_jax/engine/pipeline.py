@@ -119,10 +119,9 @@ def _learner(loop: Loop, hp, ts, keys, agent: AgentState, replay):
     ``replay`` as it is: ``(agent, (priorities, loss, frozen))``, stacked over the steps."""
     def one(agent, x):
         t, (_, _, _, k_learn) = x
-        learner_state, priorities, loss, diverged_at = off_policy.learn(loop, agent, replay, k_learn, hp, t, defer=True)
-        agent = agent._replace(learner=learner_state, diverged_at=diverged_at)
-        _, loss = off_policy.guard(agent, jnp.float32(0), loss)
-        return agent, (priorities, loss, diverged_at >= 0)
+        learner_state, priorities, loss = off_policy.learn(loop, agent, replay, k_learn, hp, t, defer=True)
+        agent, _, loss = off_policy.guard(loop, agent, agent._replace(learner=learner_state), jnp.float32(0), loss, t)
+        return agent, (priorities, loss, agent.diverged_at >= 0)
     return jax.lax.scan(one, agent, (ts, keys))
 
 

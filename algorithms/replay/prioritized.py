@@ -99,9 +99,11 @@ def update(state: State, indices, td_error, mask, hp) -> State:
 
     ``mask`` is a prefix (the agent's batch of the graph's ``max_batch`` draws) or all False.  A scatter's
     order among repeated indices is unspecified (on a GPU without deterministic ops it varies run to run), so
-    every draw outside the mask writes what draw 0 writes, at draw 0's slot: all writes to a slot then agree.
-    Before, a slot drawn both inside and outside the mask could keep its old weight (the CPU's last write was
-    the unused draw's) and the GPU's fast mode gave different runs (RESULTS.md, issue 44)."""
+    every draw outside the mask writes what draw 0 writes, at draw 0's slot.  Draws of one slot inside the mask
+    hold the same transition, so their writes agree too -- unless sample-time HER relabelled them with other
+    goals (then the CPU keeps the last, a GPU in fast mode any).  Before, a slot drawn both inside and outside
+    the mask could keep its old weight (the CPU's last write was the unused draw's) and the GPU's fast mode
+    gave different runs (RESULTS.md, issue 44)."""
     p = jnp.abs(td_error) + EPS
     current = sumtree.leaves(state.trees)[indices]
     q = jnp.where(mask & (~hp.rank_based), _weight(p, hp), current)

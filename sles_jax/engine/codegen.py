@@ -26,7 +26,9 @@ internal and does nothing where that internal has moved.
 
 ``gpu_determinism()``: on a GPU, XLA's scatters (the replay memory's writes, the
 sum tree's priority updates) and some reductions use atomics, so the same
-command gave different returns run to run (issue 31: 8 of 8 PPROP agents).  By
+command gave different returns run to run (issue 31: 8 of 8 PPROP agents; issue
+44 found PPROP's repeated-slot writes order-dependent, fixed since, and that the
+flag's price, 18-30 %, is mostly its autotuning turned off).  By
 default the engine asks XLA for deterministic GPU ops
 (``--xla_gpu_deterministic_ops=true`` in ``XLA_FLAGS``, before the backend
 starts); ``configure(deterministic=False)`` (``--fast-nondeterministic``) does

@@ -2,6 +2,7 @@
 
     python -m benchmarks.determinism [--grid pendulum_shaped] [--set KEY=VALUE ...] [--seeds 2] [--repeats 2]
                                      [--modes deterministic fast autotune-once deterministic-tuned]
+                                     [--throughput ddpg ddqn --agents 4096]
 
 For each replay memory (``--replays``, default PPROP and EXPR) and each mode (``MODES``: XLA flags), runs
 ``python -m sles_jax.sweep --grid GRID --set replay=R ...`` ``--repeats`` times, each in a fresh process with the
@@ -16,7 +17,8 @@ gemms), which is what it costs.  ``autotune-once`` keeps autotuning but persists
 same kernels; it shows whether the remaining run-to-run differences come from the choice of kernels or from
 atomics.  ``deterministic-tuned`` asks for deterministic ops with that folder filled first by an
 ``autotune-once`` compile (a priming run, not compared), to see whether XLA then keeps the tuned kernels.  On
-the CPU every mode is deterministic.
+the CPU every mode is deterministic.  ``--throughput TASK ...`` first times ``benchmarks/throughput.py``'s tasks
+at ``--agents`` under each mode (a fresh process each, primed the same way): what each mode costs.
 """
 from __future__ import annotations
 
@@ -45,15 +47,40 @@ MODES = {  # name: XLA flags ({tune}: a folder the mode's runs share)
 PRIMED = {"deterministic-tuned": "autotune-once"}  # a mode whose folder another mode's run fills first
 
 
-def run(out: Path, grid: str, sets: list, seeds: int, flags: str) -> Path:
-    cmd = [sys.executable, "-m", "sles_jax.sweep", "--grid", grid, "--seeds", str(seeds), "--out", str(out),
-           "--no-progress", "--checkpoint-every", "-1", *sum((["--set", s] for s in sets), [])]
+def launched(args: list, flags: str) -> str:
+    """``python ARGS`` in a fresh process with ``flags`` added to ``XLA_FLAGS`` and the compile cache off; its
+    standard output."""
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p),
            "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} {flags}".strip(), "SLES_COMPILE_CACHE": "off"}
-    done = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT)
+    done = subprocess.run([sys.executable, *args], capture_output=True, text=True, env=env, cwd=ROOT)
     if done.returncode:
-        raise SystemExit(f"{' '.join(cmd)} failed:\n{done.stderr[-3000:]}")
+        raise SystemExit(f"{' '.join(args)} failed:\n{done.stderr[-3000:]}")
+    return done.stdout
+
+
+def mode_flags(mode: str, tmp: Path, name: str, prime) -> str:
+    """``mode``'s flags, its autotuning folder ``tmp/tune-NAME-...``; a primed mode's folder filled first by
+    ``prime(flags)`` under the mode that fills it."""
+    tune = tmp / f"tune-{name}-{PRIMED.get(mode, mode)}"
+    if mode in PRIMED:
+        prime(MODES[PRIMED[mode]].format(tune=tune))
+    return MODES[mode].format(tune=tune)
+
+
+def run(out: Path, grid: str, sets: list, seeds: int, flags: str) -> Path:
+    launched(["-m", "sles_jax.sweep", "--grid", grid, "--seeds", str(seeds), "--out", str(out), "--no-progress",
+              "--checkpoint-every", "-1", *sum((["--set", s] for s in sets), [])], flags)
     return out
+
+
+def throughput(tasks: list, agents: list, modes: list, tmp: Path) -> None:
+    """``benchmarks/throughput.py``'s rows for ``tasks`` at ``agents`` under each mode."""
+    cmd = ["benchmarks/throughput.py", "--task", *tasks, "--agents", *map(str, agents)]
+    print("| mode | task | agents | agent-steps/s | compile s | device |\n|---|---|---:|---:|---:|---|")
+    for mode in modes:
+        out = launched(cmd, mode_flags(mode, tmp, "throughput", lambda flags: launched(cmd, flags)))
+        for row in (line for line in out.splitlines() if line.startswith("| ") and line[2:].split(" ")[0] in tasks):
+            print(f"| {mode} {row}", flush=True)
 
 
 def compare(first: Path, other: Path) -> tuple[int, float]:
@@ -74,19 +101,22 @@ def main() -> int:
     p.add_argument("--seeds", type=int, default=2)
     p.add_argument("--repeats", type=int, default=2)
     p.add_argument("--modes", nargs="+", choices=sorted(MODES), default=["deterministic", "fast"])
+    p.add_argument("--throughput", nargs="+", default=[], metavar="TASK", help="also time these throughput.py tasks")
+    p.add_argument("--agents", type=int, nargs="+", default=[4096], help="--throughput's agent counts")
     args = p.parse_args()
     sets = args.set or ["episodes=30"]
+    if args.throughput:
+        with tempfile.TemporaryDirectory() as tmp:
+            throughput(args.throughput, args.agents, args.modes, Path(tmp))
     print(f"{args.grid} --seeds {args.seeds} {' '.join('--set ' + s for s in sets)}; {args.repeats} runs each")
     print("| replay | mode | agents differing from run 1 | largest curve difference | training s per run | device |")
     print("|---|---|---|---:|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for replay in args.replays:
             for mode in args.modes:
-                tune = Path(tmp) / f"tune-{replay}-{PRIMED.get(mode, mode)}"
-                flags = MODES[mode].format(tune=tune)
-                if mode in PRIMED:
-                    run(Path(tmp) / f"{replay}-{mode}-prime", args.grid, [f"replay={replay}", *sets], args.seeds,
-                        MODES[PRIMED[mode]].format(tune=tune))
+                prime = lambda flags: run(Path(tmp) / f"{replay}-{mode}-prime", args.grid,  # noqa: E731
+                                          [f"replay={replay}", *sets], args.seeds, flags)
+                flags = mode_flags(mode, Path(tmp), replay, prime)
                 dirs = [run(Path(tmp) / f"{replay}-{mode}-{r}", args.grid, [f"replay={replay}", *sets], args.seeds,
                             flags) for r in range(args.repeats)]
                 found = [compare(dirs[0], d) for d in dirs[1:]]

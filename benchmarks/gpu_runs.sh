@@ -49,14 +49,8 @@ for stage in "$@"; do
         | tee -a "$log" ;;
     determinism_modes)  # issue 44 item 3: the price of each way of compiling (benchmarks/determinism.py's MODES):
       # DDPG and DDQN at 4 096 agents under each, then the same command repeated under each (compile cache off)
-      for m in deterministic fast autotune-once deterministic-tuned; do  # the last reads the folder the third fills
-        flags=$(python3 -c "import sys; from benchmarks.determinism import MODES; print(MODES[sys.argv[1]])" "$m")
-        echo "mode $m: XLA_FLAGS=${flags//\{tune\}/$runs/tune}" | tee -a "$log"
-        XLA_FLAGS="${flags//\{tune\}/$runs/tune}" python3 benchmarks/throughput.py --task ddpg ddqn --agents 4096 \
-          2>&1 | tee -a "$log"
-      done
-      timeout "${STAGE_TIMEOUT:-86400}" python3 -m benchmarks.determinism --modes deterministic-tuned fast \
-        2>&1 | tee -a "$log" ;;
+      timeout "${STAGE_TIMEOUT:-86400}" python3 -m benchmarks.determinism --throughput ddpg ddqn --agents 4096 \
+        --modes deterministic fast deterministic-tuned 2>&1 | tee -a "$log" ;;
     throughput) python3 benchmarks/throughput.py --task ddpg ddqn td3 --agents 1 64 1024 4096 2>&1 | tee -a "$log" ;;
     breakdown) timeout "${STAGE_TIMEOUT:-86400}" python3 -m benchmarks.breakdown --task ${BREAKDOWN_TASKS:-ddqn ddpg td3} \
                  --agents ${BREAKDOWN_AGENTS:-1 64 1024 4096} 2>&1 | tee -a "$log" ;;

@@ -6,7 +6,7 @@
 # (HER_DEADLINE: see her; BREAKDOWN_TASKS / BREAKDOWN_AGENTS narrow the breakdown; STAGE_TIMEOUT (s) caps each stage)
 # reproduce (REPRODUCE_STAGES: which stages of `python -m sles_jax.reproduce --scale thesis`, default all but the rover);
 # reproduce_report (the same into runs/reproduce_thesis, a comma-joined group of stages at a time before REPORT_DEADLINE, the
-# report copied out after each group).
+# report and the stages' run directories copied out after each group).
 # Each writes OUT_DIR/<stage>.log and, for grids, OUT_DIR/<stage>.tar.gz with the run directories (without per-agent
 # parameters, finished-graph partials or checkpoints).
 set -uo pipefail
@@ -85,6 +85,11 @@ for stage in "$@"; do
           cp runs/reproduce_thesis/REPORT.md runs/reproduce_thesis/claims.csv runs/reproduce_thesis/stages.json "$out/"
           tar -czf "$out/figures.tar.gz" -C runs/reproduce_thesis figures
         fi
+        # every finished stage's run directory (for `reproduce --from` here), in parts under the 16 MiB a file
+        # that comes back (join: cat reproduce_runs.tar.gz.* | tar -xz)
+        rm -f "$out"/reproduce_runs.tar.gz.*
+        [ -d runs/reproduce_thesis/runs ] && tar -cz -C runs/reproduce_thesis --exclude=params --exclude=partial \
+          --exclude=checkpoints runs | split -b 15M - "$out/reproduce_runs.tar.gz."
       done ;;
     search)  # issue 17's evidence at a budget the 2-core CPU could not afford: 64 agents, the pendulum for 100 episodes
       python3 -m benchmarks.search_evidence --agents 64 --budget pendulum=20000 --out "$runs/search" 2>&1 \

@@ -479,3 +479,22 @@ def test_much_larger_on_bit_flip_is_more_than_the_lengths_not_much_allows():
     for cid in ("bf_ddpg_shaping_gain_small", "bf_ns_ddqn_like_dqn"):
         [similar] = [t for t in by_id[cid].tests if t.relation == "~"]
         assert similar.margin == 2.0, cid
+
+
+def test_solve_episode_and_best_round_by_hand(worlds):
+    """The two measures of issue 45's added findings on the thesis world, from its construction rule: a DDQN
+    attempt s solves its first test at episode 4 + s % 2 (DQN 3 + s % 2), every n <= 2 solved by the attempts
+    below SCALE x the largest k of any memory (DDQN 5, DQN 4); a real rover of seed < 10 charged in one of its
+    2 test episodes of one mid-run round, the others never."""
+    from sles_jax.thesis.measures import Arm, sample
+
+    for algorithm, k, first in (("ddqn", 5, 4), ("dqn", 4, 3)):
+        s = sample(worlds["thesis"], Arm(claims.BF_NS, "solve_episode", {"algorithm": algorithm, "n": (1, 2)}))
+        seeds = range(thesis_world.SCALE * k)
+        assert s.units == ("seed", tuple(seeds)) and s.value == pytest.approx(np.mean([first + x % 2 for x in seeds]))
+    best = sample(worlds["thesis"], Arm(claims.ROVER, "test_reached_best", {"rover_agent": "real"}))
+    assert best.k == thesis_world.ROVER_SEEDS and best.value == pytest.approx(0.5 * 10 / thesis_world.ROVER_SEEDS)
+    last = sample(worlds["thesis"], Arm(claims.ROVER, "test_reached", {"rover_agent": "real"}))
+    assert last.value == 0.0 and stats.paired(last, best)
+    with pytest.raises(Exception, match="attempt"):  # nothing solved: no unit, no interval
+        sample(worlds["thesis"], Arm(claims.BF_NS, "solve_episode", {"algorithm": "ddqn", "n": (thesis_world.N,)}))

@@ -123,7 +123,7 @@ def test_ddqn_learns_shaped_bitflip_n8(tmp_path):
 @pytest.mark.slow
 def test_pendulum_grid_one_graph_per_family_and_figures(tmp_path):
     from sles_jax.thesis import figures
-    from sweeps.pendulum_shaped import METHODS
+    from sweeps.pendulum_shaped import PLAIN as METHODS
 
     base = {"env": "pendulum", "episodes": 4, "steps_per_episode": 20, "eval_every": 2, "eval_episodes": 3,
             "warmup_steps": 8, "hidden": (16, 16), "max_torque": 2.0}

@@ -45,11 +45,18 @@ BATCHES = (16, 128)
 PEND = {
     "shaped": {("ddpg", "egc", "EXPR"): -200, ("ddpg", "egc", "PPROP"): -230, ("ddpg", "ou", "EXPR"): -260,
                ("ddpg", "ou", "PPROP"): -290, ("ddqn", "eg", "EXPR"): -500, ("ddqn", "eg", "PPROP"): -530,
-               ("dqn", "eg", "EXPR"): -700, ("dqn", "eg", "PPROP"): -730},
+               ("dqn", "eg", "EXPR"): -700, ("dqn", "eg", "PPROP"): -730,
+               # HER and HERGD "performed poorly" with the shaped reward (3.4.3)
+               **{(a, e, m): v - 150 for (a, e), v in ((("ddpg", "egc"), -200), (("ddpg", "ou"), -260),
+                                                         (("ddqn", "eg"), -500), (("dqn", "eg"), -700))
+                  for m in ("HER", "HERGD")}},
     "nonshaped": {("ddpg", "egc", "EXPR"): -40, ("ddpg", "egc", "PPROP"): -140, ("ddpg", "ou", "EXPR"): -120,
                   ("ddpg", "ou", "PPROP"): -180, ("ddqn", "eg", "EXPR"): -50, ("ddqn", "eg", "PPROP"): -150,
                   ("dqn", "eg", "EXPR"): -250, ("dqn", "eg", "PPROP"): -260, ("ddpg", "egc", "HERGD"): -290,
-                  ("ddpg", "ou", "HERGD"): -290, ("ddqn", "eg", "HERGD"): -290, ("dqn", "eg", "HERGD"): -290},
+                  ("ddpg", "ou", "HERGD"): -290, ("ddqn", "eg", "HERGD"): -290, ("dqn", "eg", "HERGD"): -290,
+                  # HER "quite the same result as HERGD" (3.4.3)
+                  ("ddpg", "egc", "HER"): -285, ("ddpg", "ou", "HER"): -285, ("ddqn", "eg", "HER"): -285,
+                  ("dqn", "eg", "HER"): -285},
 }
 
 
@@ -83,7 +90,8 @@ def bitflip(root: Path, reward: str, world: str) -> Path:
                                              reward=reward, batch_size=batch, n=n, seed=seed,
                                              exploration="eg" if algorithm != "ddpg" else "egc"))
                         solved = n <= cap and seed < solving if world == "thesis" else (n <= cap or (n + seed) % 3 == 0)
-                        summary.append({"agent": len(summary), "solved_episode": 3 if solved else ""})
+                        first = 3 + seed % 2 + (algorithm == "ddqn" and world == "thesis")  # DDQN needs longer
+                        summary.append({"agent": len(summary), "solved_episode": first if solved else ""})
     return _write(root / f"bitflip_{reward}", {"grid": f"bitflip_{reward}", "task": "bitflip_protocol",
                                                "agents": agents}, summary)
 
@@ -134,6 +142,8 @@ def rover(root: Path, world: str, last_episode: int = 1500) -> Path:
             returns.append(np.repeat(curve[:, None], 2, axis=1))
             docked = np.repeat((curve > 0)[:, None], 2, axis=1)
             docked[-1, 1] &= seed != 0  # one missed test episode: the docking shares are not all 1
+            if kind == "real" and world == "thesis" and seed < ROVER_SEEDS // 2:
+                docked[len(episodes) // 2, 0] = True  # charged once mid-run, not repeated ("will not learn to repeat")
             charged.append(docked)
     curves = {"eval_episode": np.broadcast_to(episodes.astype(np.int32), (len(agents), len(episodes))).copy(),
               "eval_return": np.array(returns, np.float32), "eval_solved": np.array(charged)}
@@ -145,7 +155,7 @@ def ou(root: Path, world: str) -> Path:
     rng = np.random.default_rng(2)
     runs, windows = 50, 20
     rows = []  # (process, theta, sigma, near_zero, near_bounds, window curve)
-    for theta, sigma, zero, bounds in ((0.15, 0.3, 0.15, 0.2), (0.3, 0.2, 0.4, 0.001), (0.3, 0.3, 0.25, 0.05)):
+    for theta, sigma, zero, bounds in ((0.15, 0.3, 0.15, 0.2), (0.3, 0.2, 0.4, 0.001), (0.3, 0.3, 0.25, 0.12)):
         rows.append(("ou", theta, sigma, zero, bounds, np.full(windows, 0.4)))
     t = np.arange(windows) / (windows - 1)
     fall = 0.6 * (1 - t)
@@ -172,7 +182,7 @@ def timing(root: Path, world: str) -> Path:
     cost = {"expr": 1.0, "pprop": 1.6, "her": 1.1, "hergd_pprop": 1.7}
     for env, reward, memories, batches in (("bitflip", "nonshaped", tuple(cost), BATCHES),
                                            ("bitflip", "shaped", ("expr",), BATCHES),
-                                           ("pendulum", "shaped", ("expr", "pprop"), (64,))):
+                                           ("pendulum", "shaped", ("expr", "pprop", "her"), (64,))):
         for family, base in (("dqn", 0.01), ("ddpg", 0.02)):
             for memory in memories:
                 for batch in batches:

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sles_jax.thesis import stats
-from sles_jax.thesis.measures import Arm, RunData, Unmeasurable, sample, value_range
+from sles_jax.thesis.measures import Arm, RunData, Unmeasurable, matches, sample, value_range
 from sles_jax.thesis.protocol import method_name
 
 BF_NS, BF_S, PEND_S, PEND_NS = "bitflip_nonshaped", "bitflip_shaped", "pendulum_shaped", "pendulum_nonshaped"
@@ -34,6 +34,7 @@ HERGD = {"hindsight": "hergd", "replay": "expr"}
 HERGD_PPROP = {"hindsight": "hergd", "replay": "pprop"}
 EXPR = {"hindsight": "none", "replay": "expr"}
 PPROP = {"hindsight": "none", "replay": "pprop"}
+FIG_3_9 = {"hindsight": ("none", "hergd")}  # the memories of fig. 3.9 (HER run too, "omitted" as HERGD's like)
 SMALL_BATCH, LARGE_BATCH = "small", "large"  # resolved to the run's smallest / largest batch size
 LOW_N, HIGH_N = "low", "high"  # resolved to the lower / upper half of the run's n values
 FINDING, SANITY, OURS = "finding", "sanity check", "our hypothesis"
@@ -111,8 +112,20 @@ def _pend(run, metric="test_return", **where):
     return Arm(run, metric, where)
 
 
+def _left_out(exclude: tuple, run: str) -> str:
+    """What a table 3.3 cell leaves out of its candidates, and why."""
+    if not exclude:
+        return ""
+    if run in (BF_NS, BF_S):
+        return "; HER is no candidate (the thesis recommends HERGD for not needing the goal in advance)"
+    if run == PEND_S:
+        return "; the candidates of fig. 3.8 (EXPR, PPROP): HER and HERGD were discarded there"
+    return "; the candidates of fig. 3.9 (EXPR, PPROP, HERGD): HER was omitted there"
+
+
 A_LOT = math.log(1.5)  # "a lot more" / "drastically" read as at least 1.5x
 MUCH_N = 2.0  # bit-flip lengths: "much larger" / "drastically" more than 2 more n solved; "like" / "not much" within 2
+UNIFORM_SHARE = 0.1  # the share of [-1, 1] within 0.1 of zero (or of the bounds): an even spread's
 QUITE_SAME = 0.05  # "quite same" / "very similar": within 5 % of the measure's range (bit-flip success: 0.05)
 TIMED_ALONE = (("each program timed alone, one agent per graph, 5 rounds interleaved so load changes hit all "
                 "programs alike; the replay memories' own cost per learning step, separately",
@@ -140,6 +153,13 @@ CLAIMS = (
           "OU(0.3, 0.3) has more values near the bounds than the fine setting and more near zero than the abrupt "
           "one; a sanity check: its stationary spread lies between theirs, so the ordering is guaranteed",
           kind=SANITY),
+    Claim("ou_equal_concentrated", "3.4.1", "fig 3.2(e, f), table 3.2",
+          "the output values are concentrated close to zero and at the boundaries of the range",
+          (Compare(_ou("near_zero", "ou", 0.3, 0.3), threshold=UNIFORM_SHARE),
+           Compare(_ou("near_bounds", "ou", 0.3, 0.3), threshold=UNIFORM_SHARE)),
+          "in absolute terms (the orderings are claim ou_entire's): OU(0.3, 0.3)'s share of |x| <= 0.1 and its "
+          "share of |x| >= 0.9 each above 0.1, the share a value spread evenly over [-1, 1] puts there -- "
+          "'concentrated' as more than an even spread"),
     Claim("oua_decreases", "3.4.1", "fig 3.3(c-f)",
           "Especially in the second (θ = 1.0 and σ = 0.5) and third evaluation (θ = 0.5 and σ = 1.0) a linear "
           "decreasing of the output values can be observed.",
@@ -218,6 +238,14 @@ CLAIMS = (
           "DDQN's largest n solved within 2 of DQN's over all memories and batch sizes; the same paragraph finds "
           "DDQN solving 'more consistently' (claim bf_ns_ddqn_consistent, on the success rate, the share of "
           "attempts): both hold where DDQN reaches the same lengths as DQN with more of its attempts"),
+    Claim("ddqn_needs_more_steps", "3.4.2", "figs 3.4, 3.6",
+          "Since the target network used by DDQN is updated only slowly to avoid divergence, this method requires "
+          "more training steps than DQN.",
+          tuple(Compare(_bf(run, "solve_episode", algorithm="ddqn", n=LOW_N),
+                        _bf(run, "solve_episode", algorithm="dqn", n=LOW_N)) for run in (BF_NS, BF_S)),
+          "with either reward: DDQN's first solving test episode later than DQN's, per attempt over the lower "
+          "half of the n values (where both mostly solve), over the agents that solved, all memories and batch "
+          "sizes; paired by attempt where both arms have the same attempts that solved"),
     Claim("bf_ns_ddpg_unexpectedly_good", "3.4.2", "fig 3.4",
           "Although the DDPG results may not seem promising at first glance, they are unexpectedly good.",
           (Compare(_bf(BF_NS, "max_n", algorithm="ddpg"), threshold=2.0),),
@@ -257,6 +285,14 @@ CLAIMS = (
           (Compare(_time(env="pendulum", memory="pprop"), _time(env="pendulum", memory="expr"), threshold=A_LOT,
                    ratio=True),),
           "PPROP's seconds per pendulum episode over EXPR's at least 1.5x ('drastically')",
+          checks=TIMED_ALONE),
+    Claim("time_expr_least_pendulum", "3.5", "fig 3.8 (training time)",
+          "For continuous state space environments it is recommended to use EXPR as replay memory, because it "
+          "performs quite same as PPROP and HERGD, but requires less training time.",
+          (Compare(_time(env="pendulum", memory="pprop"), _time(env="pendulum", memory="expr"), ratio=True),
+           Compare(_time(env="pendulum", memory="her"), _time(env="pendulum", memory="expr"), ratio=True)),
+          "seconds per pendulum episode of PPROP and of HERGD over EXPR's each above 1 (HERGD runs HER's program: "
+          "timing.PROGRAM_OF; 'quite same' is the table 3.3 cells')",
           checks=TIMED_ALONE),
     Claim("time_shaped_like_nonshaped", "3.4.2", "fig 3.6 (training time)",
           "The average training times do not differ much from the non shaped ones",
@@ -321,17 +357,18 @@ CLAIMS = (
     # -- 3.4.3, pendulum, shaped (fig 3.8): mean greedy test return of the last tests --
     Claim("pend_s_ddpg_best", "3.4.3", "fig 3.8",
           "DDPG performed very well, while DQN and DDQN did very poorly in comparison.",
-          (Compare(_pend(PEND_S, algorithm="ddpg"), _pend(PEND_S, algorithm="ddqn")),
-           Compare(_pend(PEND_S, algorithm="ddpg"), _pend(PEND_S, algorithm="dqn"))),
-          "DDPG's test return above DDQN's and above DQN's (all explorations, memories, batch sizes)"),
+          (Compare(_pend(PEND_S, algorithm="ddpg", **PLAIN), _pend(PEND_S, algorithm="ddqn", **PLAIN)),
+           Compare(_pend(PEND_S, algorithm="ddpg", **PLAIN), _pend(PEND_S, algorithm="dqn", **PLAIN))),
+          "DDPG's test return above DDQN's and above DQN's (all explorations, fig. 3.8's memories EXPR and PPROP, "
+          "batch sizes)"),
     Claim("pend_s_ddpg_very_well", "3.4.3", "fig 3.8",
           "DDPG performed very well",
-          (Compare(_pend(PEND_S, "test_reached", algorithm="ddpg"), threshold=0.8),),
+          (Compare(_pend(PEND_S, "test_reached", algorithm="ddpg", **PLAIN), threshold=0.8),),
           "in absolute terms: DDPG reaches upright (within 1 degree) in more than 80 % of its shaped test "
-          "episodes (all explorations, memories, batch sizes)"),
+          "episodes (all explorations, EXPR and PPROP, batch sizes)"),
     Claim("pend_s_value_learners_poor", "3.4.3", "fig 3.8",
           "DQN and DDQN did very poorly in comparison",
-          (Compare(_pend(PEND_S, "test_reached", algorithm=VALUE), relation="<", threshold=0.5),),
+          (Compare(_pend(PEND_S, "test_reached", algorithm=VALUE, **PLAIN), relation="<", threshold=0.5),),
           "in absolute terms (the comparison is claim pend_s_ddpg_best): DQN and DDQN reach upright in fewer than "
           "half of their shaped test episodes"),
     Claim("pend_s_expr_beats_pprop", "3.4.3", "fig 3.8",
@@ -348,17 +385,23 @@ CLAIMS = (
           "EXPR's lead over PPROP in test return larger at the smallest batch size than at the largest"),
     Claim("pend_s_egc_beats_ou", "3.4.3", "fig 3.8",
           "For the exploration methods it can be said that EGC performed better than OU.",
-          (Compare(_pend(PEND_S, algorithm="ddpg", exploration="egc"),
-                   _pend(PEND_S, algorithm="ddpg", exploration="ou")),),
-          "DDPG with EGC: test return above DDPG with OU (both memories, all batch sizes)"),
+          (Compare(_pend(PEND_S, algorithm="ddpg", exploration="egc", **PLAIN),
+                   _pend(PEND_S, algorithm="ddpg", exploration="ou", **PLAIN)),),
+          "DDPG with EGC: test return above DDPG with OU (EXPR and PPROP, all batch sizes)"),
+    Claim("pend_s_hindsight_poor", "3.4.3", "fig 3.8",
+          "HER and HERGD in combination with shaped reward functions, already mentioned in Section 3.4.3, "
+          "performed poorly, these evaluations are discarded",
+          (Compare(_pend(PEND_S, **EXPR), _pend(PEND_S, **HER)), Compare(_pend(PEND_S, **EXPR), _pend(PEND_S, **HERGD))),
+          "the shaped test return of EXPR above HER's and above HERGD's (both over EXPR), over the same learners, "
+          "explorations and batch sizes, paired by seed"),
     # -- 3.4.3, pendulum, non-shaped (fig 3.9) --
     Claim("pend_ns_quite_bad", "3.4.3", "fig 3.9",
           "In general it can be said that the task solving performance was quite bad.",
-          (Compare(_pend(PEND_NS), relation="<"),),
+          (Compare(_pend(PEND_NS, **FIG_3_9), relation="<"),),
           "mean non-shaped test return over all methods below 0: upright (within 1 degree) less than half the "
           "time; decided only where DDPG learned the shaped pendulum at this budget (upright in more than 10 % of "
           "its test episodes), so that 'bad' is the reward's doing, not the budget's",
-          requires=(Compare(_pend(PEND_S, "test_reached", algorithm="ddpg"), threshold=0.1),)),
+          requires=(Compare(_pend(PEND_S, "test_reached", algorithm="ddpg", **PLAIN), threshold=0.1),)),
     Claim("pend_ns_harder", "3.4.3", "figs 3.8, 3.9",
           "Again, as it was the case in the bit-flip environment 3.4.2, it can be seen that with non shaped rewards "
           "the task is much harder to solve.",
@@ -373,6 +416,18 @@ CLAIMS = (
           "only where EXPR reached upright in more than 5 % of its non-shaped test episodes (else nothing learned "
           "at this budget and 'HERGD fails' says nothing)",
           requires=(Compare(_pend(PEND_NS, "test_reached", **EXPR), threshold=0.05),)),
+    Claim("pend_ns_her_like_hergd", "3.4.3", "fig 3.9",
+          "The HER delivers quite the same result as HERGD and is therefore omitted.",
+          (Compare(_pend(PEND_NS, **HER), _pend(PEND_NS, **HERGD), relation="~", margin=QUITE_SAME * 2 * 300),),
+          "HER's non-shaped test return within 30 (5 % of the return's range: 300 steps of -1 .. +1, eq. 3.7) of "
+          "HERGD's, both over EXPR, same learners, explorations and batch sizes, paired by seed"),
+    Claim("pprop_hergd_bad_continuous", "4.3", "figs 3.8, 3.9",
+          "Since PPROP and HERGD performed bad in continuous state space environments, EXPR is selected as replay "
+          "memory method.",
+          tuple(Compare(_pend(run, **EXPR), _pend(run, **other)) for run in (PEND_S, PEND_NS)
+                for other in (PPROP, HERGD)),
+          "on the pendulum (the continuous state space), with either reward: EXPR's test return above PPROP's "
+          "and above HERGD's (over EXPR), same learners, explorations and batch sizes, paired by seed"),
     Claim("pend_ns_only_expr_eg_acceptable", "3.4.3", "fig 3.9",
           "Only, DDQN and DDPG in combination with EXPR as replay memory and EG or EGC as exploration method somehow "
           "managed to [...] perform acceptable.",
@@ -411,32 +466,31 @@ CLAIMS = (
     # -- table 3.3: each cell's pick beats every other candidate of its class --
     *(Claim(f"table_3_3_{cell}", "3.5", "table 3.3", f"{label}: {pick}",
             (Best(run, metric, {"algorithm": algorithms}, expected, within=within,
-                  noninferior=QUITE_SAME if state == "cont" else 0.0, exclude=(HER,) if exclude_her else ()),),
+                  noninferior=QUITE_SAME if state == "cont" else 0.0, exclude=exclude),),
             f"{'success rate of the protocol' if metric == 'success_rate' else 'test return'} of {pick} "
             + ("above every other (algorithm, memory) of the class" if state == "dis" else
                "above every candidate of another algorithm, and no more than 5 % of the return's range below any "
                "other memory of its algorithm (the thesis recommends EXPR 'because it performs quite same as "
                "PPROP and HERGD, but requires less training time'; the time is claim time_pprop_pendulum's)")
             + (", each with its best exploration" if within else "")
-            + ("; HER is no candidate (the thesis recommends HERGD for not needing the goal in advance)"
-               if exclude_her else ""))
-      for cell, label, run, metric, algorithms, expected, pick, within, state, exclude_her in (
+            + _left_out(exclude, run))
+      for cell, label, run, metric, algorithms, expected, pick, within, state, exclude in (
           ("cont_cont_nonshaped", "cont. action space, cont. state space, non shaped", PEND_NS, "test_return",
-           ("ddpg",), {"algorithm": "ddpg", **EXPR}, "DDPG, EXPR", "exploration", "cont", False),
+           ("ddpg",), {"algorithm": "ddpg", **EXPR}, "DDPG, EXPR", "exploration", "cont", (HER,)),
           ("dis_cont_nonshaped", "dis. action space, cont. state space, non shaped", PEND_NS, "test_return", VALUE,
-           {"algorithm": "ddqn", **EXPR}, "DDQN, EXPR", None, "cont", False),
+           {"algorithm": "ddqn", **EXPR}, "DDQN, EXPR", None, "cont", (HER,)),
           ("cont_dis_nonshaped", "cont. action space, dis. state space, non shaped", BF_NS, "success_rate",
-           ("ddpg",), {"algorithm": "ddpg", **HERGD_PPROP}, "DDPG, HERGD(PPROP)", None, "dis", True),
+           ("ddpg",), {"algorithm": "ddpg", **HERGD_PPROP}, "DDPG, HERGD(PPROP)", None, "dis", (HER,)),
           ("dis_dis_nonshaped", "dis. action space, dis. state space, non shaped", BF_NS, "success_rate", VALUE,
-           {"algorithm": "ddqn", **HERGD_PPROP}, "DDQN, HERGD(PPROP)", None, "dis", True),
+           {"algorithm": "ddqn", **HERGD_PPROP}, "DDQN, HERGD(PPROP)", None, "dis", (HER,)),
           ("cont_cont_shaped", "cont. action space, cont. state space, shaped", PEND_S, "test_return", ("ddpg",),
-           {"algorithm": "ddpg", **EXPR}, "DDPG, EXPR", "exploration", "cont", False),
+           {"algorithm": "ddpg", **EXPR}, "DDPG, EXPR", "exploration", "cont", (HER, HERGD)),
           ("dis_cont_shaped", "dis. action space, cont. state space, shaped", PEND_S, "test_return", VALUE,
-           {"algorithm": "ddqn", **EXPR}, "DDQN, EXPR", None, "cont", False),
+           {"algorithm": "ddqn", **EXPR}, "DDQN, EXPR", None, "cont", (HER, HERGD)),
           ("cont_dis_shaped", "cont. action space, dis. state space, shaped", BF_S, "success_rate", ("ddpg",),
-           {"algorithm": "ddpg", **EXPR}, "DDPG, EXPR", None, "dis", False),
+           {"algorithm": "ddpg", **EXPR}, "DDPG, EXPR", None, "dis", ()),
           ("dis_dis_shaped", "dis. action space, dis. state space, shaped", BF_S, "success_rate", VALUE,
-           {"algorithm": "ddqn", **PPROP}, "DDQN, PPROP", None, "dis", False))),
+           {"algorithm": "ddqn", **PPROP}, "DDQN, PPROP", None, "dis", ()))),
     # -- 4.4, the rover (fig 4.17) --
     Claim("rover_simple_positive_by_400", "4.4", "fig 4.17",
           "Considering the simple agent, whose line is drawn in red, it can be observed that after ≈ 400 episodes "
@@ -471,6 +525,15 @@ CLAIMS = (
           "the real agent charges in fewer than 10 % of its last test episodes, and in fewer than the simple "
           "agent; decided only where the simple agent charges in more than 10 % (else no rover learned at this "
           "budget)", requires=(Compare(Arm(ROVER, "test_reached", {"rover_agent": "simple"}), threshold=0.1),)),
+    Claim("rover_real_reached_not_repeated", "4.4", "fig 4.17",
+          "Even if the agent has managed to reach the charging pads properly within an episode, it will not learn "
+          "to repeat this behaviour after training ends",
+          (Compare(Arm(ROVER, "test_reached", {"rover_agent": "real"}),
+                   Arm(ROVER, "test_reached_best", {"rover_agent": "real"}), relation="<"),),
+          "the real agent's share of charging last test episodes below the best share it reached in any one round "
+          "of tests, paired by seed; decided only where some round of its tests charged (it 'managed to reach "
+          "the charging pads')",
+          requires=(Compare(Arm(ROVER, "test_reached_best", {"rover_agent": "real"}), threshold=0.0),)),
 )
 
 
@@ -574,7 +637,7 @@ def _compare(test: Compare, runs, rng) -> TestResult:
 def candidates(run: RunData, best: Best) -> list[dict]:
     """The class's candidates, each as the selector of its agents (with its best ``within`` value)."""
     out = []
-    excluded = {i for where in best.exclude for i in run.select({**best.where, **where})}
+    excluded = {i for where in best.exclude for i, a in enumerate(run.agents) if matches(a, {**best.where, **where})}
     chosen = [i for i in run.select(best.where) if i not in excluded]
     for key in dict.fromkeys(tuple(run.agents[i][k] for k in best.by) for i in chosen):
         where = {**best.where, **dict(zip(best.by, key))}

@@ -17,7 +17,12 @@ timing: over its timed graphs).  The metrics:
   first), per run; ``late_rise`` -- the largest rise of the mean-over-runs |x|
   curve above its running minimum, relative to its first value.
 * bit-flip protocol runs, apart from the protocol: ``solved_share`` -- per attempt
-  (seed), the share of the selected agents (cells x n) that solved; units are seeds.
+  (seed), the share of the selected agents (cells x n) that solved; ``solve_episode``
+  -- per attempt, the mean over the selected agents that solved of the first test
+  episode that solved (an attempt that solved none is no unit); units are seeds.
+* curve runs: ``test_reached_best`` -- per seed, the largest share of test episodes
+  that reached the goal in any one round of tests (what it once managed), averaged
+  over the selected agents of the seed.
 * OU study: ``end_level`` -- per run, mean |x| of the last window over the first's.
 * timing runs (fig. 3.5): ``log_seconds`` -- the log of seconds per training
   episode of each selected graph, per timed repeat, averaged over graphs
@@ -151,6 +156,38 @@ def _solved_share(run: RunData, arm: Arm) -> stats.Sample:
                              proportion=True)
 
 
+def _solve_episode(run: RunData, arm: Arm) -> stats.Sample:
+    """Per attempt (seed): the mean first solving test episode of the selected agents that solved -- the
+    training a solve took (thesis 3.4.2: "requires more training steps").  Unsolved agents are left out rather
+    than counted at the budget, which would make a less consistent method look slower; an attempt that solved
+    none is no unit (two arms then pair over the attempts both have, or not at all)."""
+    _require_protocol(run, arm)
+    by_seed: dict[int, list[float]] = {}
+    for i in run.select(arm.where):
+        if run.summary[i]["solved_episode"] != "":
+            by_seed.setdefault(run.agents[i]["seed"], []).append(float(run.summary[i]["solved_episode"]))
+    if len(by_seed) < 2:
+        raise Unmeasurable(f"{arm.label()}: {len(by_seed)} attempt(s) solved, an interval needs 2")
+    seeds = sorted(by_seed)
+    return stats.mean_sample([np.mean(by_seed[s]) for s in seeds], ("seed", tuple(seeds)), "attempts that solved")
+
+
+def _best_round(run: RunData, arm: Arm) -> stats.Sample:
+    """Per seed: the largest share of a round's test episodes that reached the goal, over every round of tests
+    of the run (what an agent once managed, whether or not it kept it), averaged over the seed's agents."""
+    if run.task != "train":
+        raise Unmeasurable(f"{arm.metric} needs a training run; {run.name} is a {run.task} run")
+    chosen = run.select(arm.where)
+    valid = run.curves["eval_episode"][chosen[0]] > 0
+    best = run.curves["eval_solved"][chosen][:, valid].astype(np.float64).mean(axis=2).max(axis=1)
+    by_seed: dict[int, list[float]] = {}
+    for i, v in zip(chosen, best):
+        by_seed.setdefault(run.agents[i]["seed"], []).append(v)
+    seeds = sorted(by_seed)
+    return stats.mean_sample([np.mean(by_seed[seed]) for seed in seeds], ("seed", tuple(seeds)), "seeds",
+                             proportion=True)
+
+
 def _tests(run: RunData, arm: Arm, chosen: list[int], value: str) -> np.ndarray:
     """Per agent: the metric over its selected tests (the last ones, or those up to ``arm.episode``)."""
     episodes = run.curves["eval_episode"][chosen[0]]
@@ -245,7 +282,7 @@ def value_range(run: RunData, metric: str) -> float:
     """The span a measure can take, for margins stated as a share of it ("quite same" within 5 %): shares and
     success rates 1; a pendulum test return ``steps x`` the span of one step's reward (shaped, eq. 3.6: the
     largest cost ``pi^2 + 0.1 * 8^2 + 0.001 * max_torque^2``; non-shaped, eq. 3.7: from -1 to +1)."""
-    if metric in ("success_rate", "test_reached", "solved_share"):
+    if metric in ("success_rate", "test_reached", "test_reached_best", "solved_share"):
         return 1.0
     agent = run.agents[0]
     if metric == "test_return" and agent.get("env") == "pendulum":
@@ -261,6 +298,6 @@ METRICS = {
     "test_reached": lambda run, arm: _per_seed(run, arm, "eval_solved"),
     "near_zero": _ou_share("near_zero_runs"), "near_bounds": _ou_share("at_bounds_runs"),
     "abs_change": _ou_abs_change, "late_rise": _ou_late_rise, "end_level": _ou_end_level,
-    "solved_share": _solved_share,
+    "solved_share": _solved_share, "solve_episode": _solve_episode, "test_reached_best": _best_round,
     "log_seconds": _log_seconds,
 }

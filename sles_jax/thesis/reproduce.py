@@ -94,7 +94,7 @@ def _pendulum(name, episodes, batches, eval_episodes, seeds=5):
 def _timing(bitflip: dict, shaped: dict, pendulum: dict, batches, pendulum_batches) -> Stage:
     bf = timing.cases("bitflip", bitflip, ("dqn", "ddpg"), tuple(timing.MEMORIES), batches)
     bf_s = timing.cases("bitflip", shaped, ("dqn", "ddpg"), ("expr",), batches)  # 3.4.2: "do not differ much"
-    pd = timing.cases("pendulum", pendulum, ("dqn", "ddpg"), ("expr", "pprop"), pendulum_batches)
+    pd = timing.cases("pendulum", pendulum, ("dqn", "ddpg"), ("expr", "pprop", "her"), pendulum_batches)
     return Stage("timing", f"seconds per training episode of {len(bf)} bit-flip (and {len(bf_s)} with the shaped "
                            f"reward) and {len(pd)} pendulum programs, one agent each in a graph of its own, 5 "
                            "interleaved repeats", timing_cases=tuple(bf + bf_s + pd))

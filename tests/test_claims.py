@@ -498,3 +498,33 @@ def test_solve_episode_and_best_round_by_hand(worlds):
     assert last.value == 0.0 and stats.paired(last, best)
     with pytest.raises(Exception, match="attempt"):  # nothing solved: no unit, no interval
         sample(worlds["thesis"], Arm(claims.BF_NS, "solve_episode", {"algorithm": "ddqn", "n": (thesis_world.N,)}))
+
+
+def test_bimodal_seeds_are_flagged_and_the_t_interval_covers_where_both_modes_show():
+    """Issue 45: per-seed values where a few seeds learned and the rest did not.  A mixture of N(0, 1) and
+    N(10, 1) with a share p of seeds in the upper mode, 5 seeds: among the samples flagged bimodal (both modes
+    show) the report's interval covers the mixture's mean 10 p >= 0.93 of the time; one that takes the seeds'
+    split between the modes as fixed (the spread within the modes alone) falls far below.  Normal and uniform
+    values are rarely flagged."""
+    rng = np.random.default_rng(11)
+    for p in (0.1, 0.3, 0.5):
+        hits, fixed_split, flagged = 0, 0, 0
+        for _ in range(700):
+            v = np.where(rng.random(5) < p, 10.0, 0.0) + rng.standard_normal(5)
+            s = stats.mean_sample(v, ("seed", tuple(range(5))))
+            if not s.bimodal:
+                continue
+            flagged += 1
+            iv = stats.interval(s, None, rng, n_boot=500)
+            hits += iv.low <= 10 * p <= iv.high
+            within = np.where(v > 5, v - 10, v).std(ddof=1) / np.sqrt(5)
+            fixed_split += abs(iv.value - 10 * p) <= stats.t_half_width(within * np.sqrt(5), 5)
+        assert flagged > 150 and hits / flagged >= 0.93, (p, flagged, hits / flagged)
+        assert fixed_split / flagged < 0.8, (p, fixed_split / flagged)
+    for draw in (rng.standard_normal, lambda n: rng.random(n)):
+        assert np.mean([bool(stats.bimodal(draw(5))) for _ in range(2000)]) < 0.08
+    assert stats.bimodal([0.0, 0.0, 0.0, 0.0, 0.9]).startswith("bimodal: 1 of 5 units at 0.9")
+    assert stats.bimodal([0.5] * 5) == "" and stats.bimodal([1.0, 2.0]) == ""
+    # a paired difference keeps its arms' flags, and --decide gives such a claim BIMODAL_UNITS seeds
+    a, b = (stats.mean_sample(x, ("seed", tuple(range(5)))) for x in ([0, 0, 0, 0, 9.0], [1, 2, 3, 4, 5.0]))
+    assert stats.combine(a, b, np.subtract).bimodal == a.bimodal

@@ -97,3 +97,34 @@ def test_a_reproduction_without_its_report_is_refused(tmp_path, capsys):
     (tmp_path / "reproduce.json").write_text('{"scale": "quick"}')
     assert main(["--scale", "quick", "--out", str(tmp_path), "--decide"]) == 2
     assert_one_line_error(capsys.readouterr().err, "holds no finished report")
+
+
+def test_one_holm_family_across_both_blocks_by_hand():
+    """Holm over the first block's claims and the fresh ones together (issue 45): two-sided agree p-values
+    a = 0.02, b = 0.6 in the first block, b again on fresh seeds.  Alone, a's adjusted p is 2 x 0.02 = 0.04:
+    agrees.  With fresh b = 0.3 the family has 3 members: a's is 3 x 0.02 = 0.06, demoted; with fresh b = 0.01:
+    3 x 0.01 = 0.03 (b agrees), then max(0.03, 2 x 0.02) = 0.04 (a still agrees).  Fresh b = 0.04 would agree in
+    a family of its own; in the joint one it does not (3 x 0.02 = 0.06 stops Holm at the first step)."""
+    def claim(cid, p):
+        t = claims.TestResult(cid, stats.UNDECIDED, interval=stats.Interval(0.0, -1.0, 1.0, False, 0.5, 4),
+                              p=(p / 2, 1 - p / 2))
+        return claims.ClaimResult(claims.Claim(cid, "3.4.2", "fig", "quote", (), "reading"), stats.UNDECIDED, [t])
+
+    first = claims.decide([claim("a", 0.02), claim("b", 0.6)])
+    assert [r.final for r in first] == ["agrees", "undecided"]
+    for fresh_p, demoted, fresh_final in ((0.3, ["a"], "undecided"), (0.01, [], "agrees"), (0.04, ["a"], "undecided")):
+        block = claims.decide([claim("a", 0.02), claim("b", 0.6)])
+        fresh = [claim("b", fresh_p)]
+        assert decide.joint_family(block, fresh) == demoted and fresh[0].final == fresh_final, fresh_p
+        assert claims.decide([claim("b", fresh_p)])[0].final == ("agrees" if fresh_p < 0.05 else "undecided")
+
+
+def test_a_bimodal_arm_asks_for_at_least_bimodal_units_seeds():
+    z = decide.z_for(1)
+    plain = measured(3.0, 0.1)  # decided at the first block's 5 units by the sample-size rule
+    flagged = measured(3.0, 0.1)
+    flagged.bimodal = "bimodal: 1 of 5 units at 9, 4 at 0"
+    assert decide.need(result(plain), z, 40).units == 5
+    n = decide.need(result(flagged), z, 40)
+    assert (n.limit, n.units) == (decide.TAKEN, stats.BIMODAL_UNITS) and n.why.startswith("bimodal: 1 of 5")
+    assert decide.need(result(flagged), z, stats.BIMODAL_UNITS - 1).limit == decide.CAP

@@ -559,6 +559,7 @@ class TestResult:
     adjusted: str = stats.UNDECIDED  # the verdict after Holm's correction over the report's family (decide)
     repeat_of: str = ""  # the label of an earlier test of the claim that this one repeats (not counted)
     runs: tuple = ()  # the runs its arms read (a repeat reads the same runs with the same arms)
+    bimodal: str = ""  # an arm's per-unit values in two clusters (stats.bimodal): few seeds decide little there
 
     @property
     def counted(self) -> bool:
@@ -628,8 +629,10 @@ def _compare(test: Compare, runs, rng) -> TestResult:
     units = min(sa.k, sb.k) if sb else sa.k
     left_out = tuple(_verdict(stats.interval(sa.less(j), sb.less(j) if sb else None, rng), test, short)
                      for j in range(units)) if units > 2 else ()
-    return TestResult(label, _verdict(iv, test, short), sa.point(), sb.point() if sb else None, iv, sa.count,
-                      test.relation, test.threshold, test.margin, test.ratio, reason=short, units=units,
+    flag = "; ".join(x for x in (sa.bimodal, sb.bimodal if sb else "") if x)
+    return TestResult(label, _verdict(iv, test, short), sa.point(), sb.point() if sb else None, iv,
+                      sa.count + (f"; {flag}" if flag else ""),
+                      test.relation, test.threshold, test.margin, test.ratio, reason=short, units=units, bimodal=flag,
                       left_out=left_out, p=stats.p_values(iv, test.relation, test.threshold, test.margin),
                       runs=_runs_of(a, b))
 

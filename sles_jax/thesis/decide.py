@@ -20,7 +20,10 @@ undecided finding and hypothesis of ours is sorted by what limits it:
   step: a bound for the later ones) and ``z_b`` the normal quantile for
   ``POWER``; the claim needs every undecided test decided (the largest
   ``k'``) -- or, where a test leans towards disagreeing, that test alone
-  (the smallest such ``k'``); never fewer than the first block's units.
+  (the smallest such ``k'``); never fewer than the first block's units, and
+  at least ``stats.BIMODAL_UNITS`` where an undecided test's per-seed values
+  are bimodal (``stats.bimodal``: how many seeds land in each cluster decides
+  such a mean, and 5 seeds say little about that).
 
 Claims needing more than ``--max-units`` are left out: at ``--scale thesis`` as **cap**, at a shorter
 scale as **budget** (an effect near zero in a shortened run says to rerun at the thesis's scale, not
@@ -33,9 +36,13 @@ The stages then run from seed ``FRESH_SEED`` on (bit-flip attempts on fresh targ
 vectors too; ``DIR/decide/runs``), each all in one graph per program as the
 first block ran, and the taken claims are
 evaluated on those runs alone -- the first block's data never enters a
-decision -- with Holm's correction over their tests and the robustness rule
-(``claims.decide``).  ``DIR/decide/DECIDE.md`` and ``decide.csv`` hold the
-outcome.
+decision -- and Holm's correction runs over *one family across both blocks*
+(:func:`joint_family`): every first-block claim and every fresh one is a member,
+so the family-wise error of everything the two blocks decide stays at 5 %
+(two families of 5 % each would allow about 10 %; issue 45), and a first-block
+verdict the larger family no longer holds is demoted and listed.  Then the
+robustness rule (``claims.decide``).  ``DIR/decide/DECIDE.md`` and
+``decide.csv`` hold the outcome.
 """
 from __future__ import annotations
 
@@ -124,11 +131,14 @@ def need(r: claims_lib.ClaimResult, z_alpha: float, max_units: int, scale: str =
     if math.isinf(units):
         return Need(r, EFFECT, why="an undecided test's estimate lies on its boundary or has no spread")
     units = max(math.ceil(units), max(t.units for t in counted))
+    flagged = [t for t in open_ if t.bimodal]
+    if flagged:  # a few seeds learned, the rest not: the seeds' split, not the spread, decides (stats.bimodal)
+        units = max(units, stats.BIMODAL_UNITS)
     if units > max_units and scale != "thesis":
         return Need(r, BUDGET, units, f"budget: rerun at --scale thesis (about {units} units at --scale {scale})")
     if units > max_units:
         return Need(r, CAP, units, f"needs about {units} units")
-    return Need(r, TAKEN, units)
+    return Need(r, TAKEN, units, f"{flagged[0].bimodal} (at least {stats.BIMODAL_UNITS} seeds)" if flagged else "")
 
 
 def fresh(stage: reproduce.Stage, units: int) -> reproduce.Stage:
@@ -232,9 +242,22 @@ def decide(out: Path, scale: str, budget_s: float, max_units: int, stages: list 
                             "command": sys.argv, "finished": time.strftime("%Y-%m-%d %H:%M:%S")})
     results.write_json(plan_path, log)
     taken = [n.result.claim for n in needs if n.limit == TAKEN]
-    decided = {r.claim.id: r for r in claims_lib.judge({n: RunData(n, d) for n, d in dirs.items()}, taken)}
-    write(here, scale, needs, decided, log)
+    fresh_runs = {n: RunData(n, d) for n, d in dirs.items()}
+    decided = {r.claim.id: r for r in (claims_lib.evaluate(c, fresh_runs) for c in taken)}
+    demoted = {cid: next(r for r in evaluated if r.claim.id == cid).final
+               for cid in joint_family(evaluated, list(decided.values()))}
+    write(here, scale, needs, decided, log, demoted)
     return here / "DECIDE.md"
+
+
+def joint_family(first: list[claims_lib.ClaimResult], fresh: list[claims_lib.ClaimResult]) -> list[str]:
+    """Holm over claims (``claims.decide``) with the first block's claims and the fresh block's as one family,
+    each block's claim a member of its own (a claim run twice has two p-values, from independent seeds).  The
+    verdicts of both lists are set in place; returns the ids of the first-block claims whose final verdict the
+    joint family changes (a verdict that held among the first block's claims alone, not among both blocks')."""
+    before = {id(r): r.final for r in first}
+    claims_lib.decide([*first, *fresh])
+    return [r.claim.id for r in first if r.final != before[id(r)]]
 
 
 def describe_units(stage: reproduce.Stage, units: int) -> str:
@@ -260,8 +283,11 @@ def _interval(t: claims_lib.TestResult) -> str:
     return f"{iv.value:.3g} [{iv.low:.3g}, {iv.high:.3g}]" if iv else t.reason
 
 
-def write(here: Path, scale: str, needs: list[Need], decided: dict, log: dict) -> None:
-    """``DECIDE.md`` and ``decide.csv``: per undecided claim its limit, units, and the verdict on fresh seeds."""
+def write(here: Path, scale: str, needs: list[Need], decided: dict, log: dict, demoted: dict | None = None) -> None:
+    """``DECIDE.md`` and ``decide.csv``: per undecided claim its limit, units, and the verdict on fresh seeds
+    (Holm over both blocks as one family); ``demoted``: first-block claims whose verdict that family changes,
+    with the verdict it gives them."""
+    demoted = demoted or {}
     rows = []
     for n in needs:
         r = decided.get(n.result.claim.id)
@@ -284,8 +310,10 @@ def write(here: Path, scale: str, needs: list[Need], decided: dict, log: dict) -
             f"{log['budget_s'] / 60:g} min, at most {log['max_units']} units a claim.", "",
             "Method (`sles_jax/thesis/decide.py`): the units a claim needs come from its first-block standard "
             f"errors, k' = k ((z_a + z_b) se / d)^2 with z_a = {log['z_alpha']:.2f} (Bonferroni over the "
-            f"candidates' tests) and power {POWER:g}; the fresh runs are decided alone, with Holm's correction "
-            "over the taken claims' tests and the leave-one-unit-out robustness rule of the report.", "",
+            f"candidates' tests) and power {POWER:g}; the fresh runs are decided alone (the first block's data "
+            "unused), with one p-value per claim and Holm's correction over claims in one family across both "
+            "blocks -- every first-block claim and every fresh one a member, so what both blocks decide together "
+            "keeps a 5 % family-wise error -- and the leave-one-unit-out robustness rule of the report.", "",
             "| claim | kind | first block | limit | units | fresh raw | fresh Holm | robustness | fresh final |",
             "|---|---|---|---|---|---|---|---|---|"]
     for n in needs:
@@ -294,6 +322,11 @@ def write(here: Path, scale: str, needs: list[Need], decided: dict, log: dict) -
                     f"{n.units or ''} | {r.verdict if r else ''} | {r.adjusted if r else ''} | "
                     f"{'' if r is None or math.isnan(r.robustness) else f'{r.robustness:.2f}'} | "
                     f"{'**' + r.final + '**' if r else n.why} |")
+    if demoted:
+        text += ["", f"## First-block verdicts the joint family does not hold ({len(demoted)})", "",
+                 "Decided in REPORT.md among the first block's claims alone; among both blocks' claims their "
+                 "Holm-adjusted p-value is no longer below 0.05:", ""]
+        text += [f"* {cid}: now {verdict}" for cid, verdict in demoted.items()]
     for limit in (BUDGET, EFFECT, CAP, TIME):
         chosen = [n for n in needs if n.limit == limit]
         if chosen:

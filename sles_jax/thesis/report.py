@@ -217,7 +217,9 @@ MULTIPLICITY = (
     "largest of its tests' (all must agree), to disagree, the smallest times its number of tests (one "
     "suffices: Bonferroni within the claim), the smaller of the two in the direction it points -- and these "
     "enter Holm's step-down procedure over the family of the findings and our hypotheses (the sanity checks "
-    "are a family of their own), which keeps the chance of any false claim verdict in the family at most 5 %. "
+    "are a family of their own), which keeps the chance of any false claim verdict in the family at most 5 %; "
+    "`--decide` later runs one Holm family across this report's claims and its fresh ones together, and lists "
+    "any verdict of this report that the larger family no longer holds. "
     "A test's Holm verdict is its own at its claim's multiplier. **Robustness** is the share of the claim's leave-one-unit-out subsets (the j-th seed or "
     f"attempt left out of every sample) whose raw verdict is the claim's. The **verdict** is the Holm-adjusted "
     f"one, reported undecided where the robustness is below {stats.ROBUST:g}. A precondition that did not "
@@ -226,6 +228,18 @@ MULTIPLICITY = (
     "hypotheses are apart too.")
 SECTIONS = ((claims_lib.FINDING, "The thesis's findings"), (claims_lib.OURS, "Our hypotheses"),
             (claims_lib.SANITY, "Sanity checks (hold by construction)"))
+
+
+def _bimodal_note(evaluated: list) -> list[str]:
+    """The claims whose tests read an arm with per-seed values in two clusters (``stats.bimodal``)."""
+    flagged = [r.claim.id for r in evaluated if any(t.bimodal for t in r.tests)]
+    if not flagged:
+        return []
+    return [f"**Bimodal seeds.** In {len(flagged)} claims a test reads an arm whose per-seed values fall into two "
+            "clusters (a few seeds learned, the rest not; the units column says how they split): its mean is "
+            "decided by how many seeds land in each, which 5 seeds say little about, and a cluster no seed "
+            "reached is not seen at all. `--decide` gives these claims at least "
+            f"{stats.BIMODAL_UNITS} seeds: {', '.join(flagged)}.", ""]
 
 
 def render(scale: str, evaluated: list, runs: dict[str, RunData], log: dict, written: list[str]) -> str:
@@ -237,7 +251,7 @@ def render(scale: str, evaluated: list, runs: dict[str, RunData], log: dict, wri
            f"ours: {_tally(evaluated, claims_lib.OURS, 'final')}; {counts[claims_lib.SANITY]} sanity checks: "
            f"{_tally(evaluated, claims_lib.SANITY, 'final')}. Every verdict is computed by "
            "`sles_jax/thesis/claims.py` from the run directories below; none is typed by hand.", "",
-           METHOD, "", MULTIPLICITY, "", "## Verdicts", "",
+           METHOD, "", MULTIPLICITY, "", *_bimodal_note(evaluated), "## Verdicts", "",
            "| # | claim | kind | section | raw | Holm | robustness | verdict | first test: measured |",
            "|---:|---|---|---|---|---|---:|---|---|"]
     for k, r in enumerate(evaluated, 1):

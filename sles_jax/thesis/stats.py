@@ -26,6 +26,13 @@ protocol data at 5 units.  Two refinements keep it honest where the data are deg
   of zero spread: its standard error is floored at the Jeffreys one, ``sqrt(p (1 - p) / k)`` with
   ``p = (k x + 1/2) / (k + 1)``.
 
+* per-seed values that fall into two clusters -- a few seeds learned, the rest not (the rover, pendulum
+  returns) -- are flagged (:func:`bimodal`; the report shows it, ``--decide`` gives such a claim at least
+  ``BIMODAL_UNITS`` seeds).  Where a sample shows both clusters the t interval covers >= 0.93 of the mixture's
+  mean at 5 seeds (simulated: a share of 0.1-0.5 of seeds in the upper mode); where the rarer mode is in none
+  of the 5 seeds no interval from those seeds can cover it (a t interval covered 0.42-0.67 unconditionally,
+  issue 45), and nothing flags that: more seeds are the only remedy.
+
 Where both samples are over the same seeds (agents sharing seeds) the seed draws are paired: resampling seeds
 jointly keeps the two arms' real joint outcomes.  Every draw comes
 from a ``numpy.random.Generator`` seeded from the claim's id (:func:`rng_for`), so a report is reproducible
@@ -52,6 +59,8 @@ LEVEL = 0.95
 ROBUST = 0.8  # a verdict that fewer than this share of the leave-one-unit-out subsets keep is reported undecided
 AGREES, DISAGREES, UNDECIDED = "agrees", "disagrees", "undecided"
 RELATIONS = (">", "<", "~")
+BIMODAL_GAP = 8.0  # a sample is bimodal when its largest gap exceeds this many within-cluster standard deviations
+BIMODAL_UNITS = 20  # the seeds --decide gives a claim with a bimodal arm, at least
 
 
 def rng_for(name: str) -> np.random.Generator:
@@ -85,6 +94,7 @@ class Sample:
     short_of: str = ""  # set where the run is shorter than the claim's horizon: it can confirm, not refute
     minus: Callable[["Sample", Callable], "Sample"] | None = None  # (other, op) -> op(self, other) drawn jointly
     outcomes: np.ndarray | None = None  # the protocol's bool outcomes [cells, N, A] (what ``minus`` pairs)
+    bimodal: str = ""  # per-unit values in two clusters (:func:`bimodal`): what the report and --decide flag
 
     def point(self) -> float:
         return self.value
@@ -111,6 +121,24 @@ def jeffreys_floor(values: np.ndarray) -> float:
     return math.sqrt(p * (1 - p) / k)
 
 
+def bimodal(values) -> str:
+    """A note where the per-unit values fall into two clusters, else ``""``: split at their largest gap, the
+    gap is more than ``BIMODAL_GAP`` times the clusters' pooled standard deviation (or the clusters have no
+    spread at all).  At 5 units normal values are flagged 3-4 % of the time, uniform 6 %, log-normal 18 %
+    (simulated); a mixture whose modes lie 10 standard deviations apart, whenever the gap shows."""
+    v = np.sort(np.asarray(values, np.float64))
+    k = len(v)
+    if k < 3:
+        return ""
+    gaps = np.diff(v)
+    j = int(gaps.argmax())
+    low, high = v[: j + 1], v[j + 1:]
+    within = math.sqrt((((low - low.mean()) ** 2).sum() + ((high - high.mean()) ** 2).sum()) / (k - 2))
+    if gaps[j] == 0 or gaps[j] <= BIMODAL_GAP * within:
+        return ""
+    return f"bimodal: {len(high)} of {k} units at {high.mean():.4g}, {len(low)} at {low.mean():.4g}"
+
+
 def mean_sample(values, units: tuple, what: str = "seeds", proportion: bool = False) -> Sample:
     """The mean of per-unit values (one value per seed, run or repeat); ``proportion``: the values are
     shares in [0, 1], so ``k`` equal 0/1 values get the Jeffreys floor."""
@@ -119,7 +147,7 @@ def mean_sample(values, units: tuple, what: str = "seeds", proportion: bool = Fa
         raise ValueError(f"need finite per-unit values, got {v!r}")
     return Sample(len(v), float(v.mean()), lambda idx: v[idx].mean(axis=-1), (len(v),), tuple(units),
                   f"{len(v)} {what}", lambda j: mean_sample(np.delete(v, j), units, what, proportion),
-                  jeffreys_floor(v) if proportion else 0.0)
+                  jeffreys_floor(v) if proportion else 0.0, bimodal=bimodal(v))
 
 
 def resampled(values: np.ndarray, statistic: Callable[[np.ndarray], np.ndarray], units: tuple, count: str) -> Sample:
@@ -137,9 +165,10 @@ def combine(a: Sample, b: Sample, op: Callable[[np.ndarray, np.ndarray], np.ndar
     if a.kind != "index" and paired(a, b):
         return a.minus(b, op)
     value, less = float(op(np.float64(a.value), np.float64(b.value))), lambda j: combine(a.less(j), b.less(j), op)
+    flag = "; ".join(x for x in (a.bimodal, b.bimodal) if x)
     if a.kind == "index":
         return Sample(a.k, value, lambda d: op(a.stat(d), b.stat(d)), a.shape, a.units, a.count, less,
-                      math.hypot(a.floor, b.floor), a.kind, a.dof)
+                      math.hypot(a.floor, b.floor), a.kind, a.dof, bimodal=flag)
     # outcome draws with no joint model (a difference of differences): the two drawn independently
     return Sample(a.k, value, lambda d: op(a.stat(d[:, 0]), b.stat(d[:, 1])), (2, *a.shape), a.units, a.count,
                   less, math.hypot(a.floor, b.floor), a.kind, a.dof)

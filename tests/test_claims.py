@@ -483,13 +483,13 @@ def test_much_larger_on_bit_flip_is_more_than_the_lengths_not_much_allows():
 
 def test_solve_episode_and_best_round_by_hand(worlds):
     """The two measures of issue 45's added findings on the thesis world, from its construction rule: a DDQN
-    attempt s solves its first test at episode 4 + s % 2 (DQN 3 + s % 2), every n <= 2 solved by the attempts
+    attempt s solves its first test at episode 4 + s % 2 (DQN 3 + s % 2), every n = 3 solved by the attempts
     below SCALE x the largest k of any memory (DDQN 5, DQN 4); a real rover of seed < 10 charged in one of its
     2 test episodes of one mid-run round, the others never."""
     from sles_jax.thesis.measures import Arm, sample
 
     for algorithm, k, first in (("ddqn", 5, 4), ("dqn", 4, 3)):
-        s = sample(worlds["thesis"], Arm(claims.BF_NS, "solve_episode", {"algorithm": algorithm, "n": (1, 2)}))
+        s = sample(worlds["thesis"], Arm(claims.BF_NS, "solve_episode", {"algorithm": algorithm, "n": (3,)}))
         seeds = range(thesis_world.SCALE * k)
         assert s.units == ("seed", tuple(seeds)) and s.value == pytest.approx(np.mean([first + x % 2 for x in seeds]))
     best = sample(worlds["thesis"], Arm(claims.ROVER, "test_reached_best", {"rover_agent": "real"}))
@@ -528,3 +528,28 @@ def test_bimodal_seeds_are_flagged_and_the_t_interval_covers_where_both_modes_sh
     # a paired difference keeps its arms' flags, and --decide gives such a claim BIMODAL_UNITS seeds
     a, b = (stats.mean_sample(x, ("seed", tuple(range(5)))) for x in ([0, 0, 0, 0, 9.0], [1, 2, 3, 4, 5.0]))
     assert stats.combine(a, b, np.subtract).bimodal == a.bimodal
+
+
+def test_timing_intervals_cover_a_session_effect_and_rounds_as_units_do_not():
+    """Issue 45: two programs timed in 3 sessions (processes) of 3 rounds; each session shifts each program's
+    log time by its own N(0, 0.1) (compilation, layout, clocks), rounds within a session vary by N(0, 0.02).
+    The ratio's interval over sessions (``measures.timing_sample``) covers the true log ratio >= 0.93 of the
+    time; the same rows with the sessions ignored -- the 9 rounds as units, as before issue 45 -- do not."""
+    from sles_jax.thesis.measures import timing_sample
+
+    rng = np.random.default_rng(5)
+
+    def rows(program, mu, sessions):
+        return [{"graph": program, "session": s, "seconds_per_episode": float(np.exp(mu + shift + e))}
+                for s, shift in zip(sessions, rng.normal(0, 0.1, 3)) for e in rng.normal(0, 0.02, 3)]
+
+    covered, pooled = 0, 0
+    for _ in range(400):
+        a, b = rows("pprop", np.log(0.02), range(3)), rows("expr", np.log(0.01), range(3))
+        iv = stats.interval(timing_sample(a), timing_sample(b), rng, n_boot=400)
+        covered += iv.low <= np.log(2) <= iv.high
+        one = [dict(r, session=0) for r in a], [dict(r, session=0) for r in b]
+        iv = stats.interval(timing_sample(one[0]), timing_sample(one[1]), rng, n_boot=400)
+        pooled += iv.low <= np.log(2) <= iv.high
+    assert covered / 400 >= 0.93 and pooled / 400 < 0.8, (covered / 400, pooled / 400)
+    assert timing_sample(a).count.startswith("3 timing sessions") and timing_sample(a).k == 3

@@ -27,7 +27,8 @@ def tiny_stages():
     return [
         Stage("ou_params", "tiny OU study", sweeps.get("ou_params"), {"steps_per_episode": 400}, 5),
         Stage("timing", "tiny timing", timing_cases=tuple(timing.cases("bitflip", base, ("dqn",), ("expr", "pprop"),
-                                                                       (16, 32))), timing_repeats=2),
+                                                                       (16, 32))), timing_repeats=2,
+              timing_sessions=2),
         Stage("bitflip_shaped", "tiny protocol", bitflip, {**TINY, "n_max": 3, "episodes": 2, "steps_per_episode": 20},
               5),
         Stage("pendulum_shaped", "tiny pendulum", pendulum, {**TINY, "episodes": 2, "steps_per_episode": 30,
@@ -135,6 +136,10 @@ def test_report_end_to_end_on_a_tiny_run_and_a_rerun_reuses_it(tiny_report):
                              "fig_4_18_trajectory.png", "fig_4_19_reward_map.png"))
     # --from puts a finished run in a stage's place
     assert reproduce.read_from([out / "runs" / "rover"]) == {"rover": out / "runs" / "rover"}
+    # the timing stage ran 2 sessions (processes) of 2 rounds each, and its claims read the sessions as units
+    rows = results.read_csv(out / "runs" / "timing" / "timing.csv")
+    assert sorted({(int(r["session"]), int(r["repeat"])) for r in rows}) == [(0, 0), (0, 1), (1, 0), (1, 1)]
+    assert any("2 timing sessions (processes)" in r["units"] for r in results.read_csv(out / "claims.csv"))
 
 
 @pytest.mark.full

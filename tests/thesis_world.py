@@ -23,7 +23,8 @@ SCALE = 2  # bit-flip: each k below counts SCALE attempts, so SCALE * SEEDS atte
 ATTEMPTS = SCALE * SEEDS  # intervals draw the arms' joint outcomes, smoothed: a contrast needs that many, issue 45)
 N = 16
 # bit-flip, per (reward, algorithm): memory -> (cap, k) at the large batch: attempts (seeds) 0 .. SCALE k - 1 solve every
-# n <= cap and no attempt solves a larger n.  k is what the success rate sees ("solves more consistently": DDQN's
+# n <= cap and no attempt solves a larger n; non-shaped at the large batch, every attempt solves n = 1 (so that each method
+# on its own is seen to find larger n harder).  k is what the success rate sees ("solves more consistently": DDQN's
 # k is DQN's + 1 at the same caps), cap what the largest solved n sees.  Non-shaped, at the small batch, every
 # memory but EXPR solves with half the attempts ("larger batch sizes ... with HER, HERGD or PPROP really help");
 # shaped, both batches alike.  (The report's protocol intervals redraw outcomes from smoothed rates, so
@@ -31,7 +32,7 @@ N = 16
 CAPS = {
     ("nonshaped", "ddqn"): {"EXPR": (5, 2), "PPROP": (5, 2), "HER": (10, 5), "HERGD": (8, 3), "HERGD(PPROP)": (11, 5)},
     ("nonshaped", "dqn"): {"EXPR": (5, 1), "PPROP": (5, 1), "HER": (10, 4), "HERGD": (8, 2), "HERGD(PPROP)": (11, 4)},
-    ("nonshaped", "ddpg"): {"EXPR": (3, 2), "PPROP": (3, 2), "HER": (5, 3), "HERGD": (4, 2), "HERGD(PPROP)": (6, 4)},
+    ("nonshaped", "ddpg"): {"EXPR": (3, 2), "PPROP": (3, 2), "HER": (5, 3), "HERGD": (4, 2), "HERGD(PPROP)": (6, 5)},
     ("shaped", "ddqn"): {"EXPR": (12, 4), "PPROP": (14, 5), "HER": (11, 3), "HERGD": (11, 3), "HERGD(PPROP)": (11, 3)},
     ("shaped", "dqn"): {"EXPR": (12, 3), "PPROP": (14, 4), "HER": (11, 2), "HERGD": (11, 2), "HERGD(PPROP)": (11, 2)},
     # DDPG gains nothing from shaping on average ("not much better"): +3, +2, -2, -1, -2 in largest n (large batch)
@@ -89,7 +90,9 @@ def bitflip(root: Path, reward: str, world: str) -> Path:
                         agents.append(_agent(env="bitflip", algorithm=algorithm, replay=replay, hindsight=hindsight,
                                              reward=reward, batch_size=batch, n=n, seed=seed,
                                              exploration="eg" if algorithm != "ddpg" else "egc"))
-                        solved = n <= cap and seed < solving if world == "thesis" else (n <= cap or (n + seed) % 3 == 0)
+                        easy = n <= 2 and reward == "nonshaped" and batch == BATCHES[-1]  # every attempt solves it
+                        solved = (easy or n <= cap and seed < solving if world == "thesis"
+                                  else (n <= cap or (n + seed) % 3 == 0))
                         first = 3 + seed % 2 + (algorithm == "ddqn" and world == "thesis")  # DDQN needs longer
                         summary.append({"agent": len(summary), "solved_episode": first if solved else ""})
     return _write(root / f"bitflip_{reward}", {"grid": f"bitflip_{reward}", "task": "bitflip_protocol",
@@ -190,7 +193,7 @@ def timing(root: Path, world: str) -> Path:
                         s = base * cost[memory] * (1.5 if batch == 128 else 1.0) if world == "thesis" else 0.01
                         rows.append({"graph": f"{env}-{reward}/{family}/{memory}/{batch}", "env": env,
                                      "reward": reward, "family": family,
-                                     "memory": memory, "batch_size": batch, "repeat": r,
+                                     "memory": memory, "batch_size": batch, "session": r, "repeat": 0,
                                      "seconds_per_episode": s * rng.uniform(0.97, 1.03), "device": "hand-built"})
     run_dir = root / "timing"
     agents = [{k: r[k] for k in ("env", "reward", "family", "memory", "batch_size")} for r in rows

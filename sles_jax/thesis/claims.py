@@ -228,9 +228,12 @@ CLAIMS = (
     Claim("bf_ns_harder_with_n", "3.4.2", "fig 3.4",
           "All methods suffered from the fact, that with raising bit vector lengths n the target bit vector BVT_n "
           "is more difficult to discover.",
-          (Compare(_bf(BF_NS, "solved_share", n=LOW_N), _bf(BF_NS, "solved_share", n=HIGH_N)),),
-          "the share of attempts solved at the lower half of the n values above that at the upper half (every "
-          "n of every method counted, without the protocol's stopping rule), paired by attempt"),
+          tuple(Compare(_bf(BF_NS, "solved_share", n=LOW_N, algorithm=a, **m),
+                        _bf(BF_NS, "solved_share", n=HIGH_N, algorithm=a, **m))
+                for a in ("dqn", "ddqn", "ddpg") for m in (EXPR, PPROP, HER, HERGD, HERGD_PPROP)),
+          "'all methods', each on its own: for each of the 15 (learner, memory) methods, the share of attempts "
+          "solved at the lower half of the n values above that at the upper half (every n counted, without the "
+          "protocol's stopping rule; all batch sizes), paired by attempt"),
     Claim("bf_ns_ddqn_like_dqn", "3.4.2", "fig 3.4",
           "One reason that DDQN behaved in this evaluation pretty much like DQN is the low number of episodes",
           (Compare(_bf(BF_NS, "max_n", algorithm="ddqn"), _bf(BF_NS, "max_n", algorithm="dqn"), relation="~",
@@ -368,9 +371,11 @@ CLAIMS = (
           "episodes (all explorations, EXPR and PPROP, batch sizes)"),
     Claim("pend_s_value_learners_poor", "3.4.3", "fig 3.8",
           "DQN and DDQN did very poorly in comparison",
-          (Compare(_pend(PEND_S, "test_reached", algorithm=VALUE, **PLAIN), relation="<", threshold=0.5),),
-          "in absolute terms (the comparison is claim pend_s_ddpg_best): DQN and DDQN reach upright in fewer than "
-          "half of their shaped test episodes"),
+          (Compare(_pend(PEND_S, "test_reached", algorithm="ddpg", **PLAIN),
+                   _pend(PEND_S, "test_reached", algorithm=VALUE, **PLAIN), threshold=0.25),),
+          "'very poorly in comparison' with DDPG: DDPG's share of shaped test episodes that reach upright more "
+          "than 0.25 (a quarter of the share's range) above DQN's and DDQN's, EXPR and PPROP, paired by seed (the "
+          "test return's order is claim pend_s_ddpg_best's)"),
     Claim("pend_s_expr_beats_pprop", "3.4.3", "fig 3.8",
           "Surprisingly, EXPR delivered a little bit better results than PPROP.",
           (Compare(_pend(PEND_S, **EXPR), _pend(PEND_S, **PPROP)),),

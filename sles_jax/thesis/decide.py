@@ -12,7 +12,7 @@ undecided finding and hypothesis of ours is sorted by what limits it:
   (it can confirm, not refute);
 * **effect** -- the estimate sits on the decision boundary (or has no spread):
   no number of seeds is estimated to decide it;
-* otherwise the **units** (seeds, attempts per n, timing repeats) estimated to
+* otherwise the **units** (seeds, attempts per n, timing sessions) estimated to
   decide it: the normal sample-size rule ``k' = k ((z_a + z_b) se / d)^2`` per
   undecided test, ``d`` the estimate's distance from the boundary of its
   relation, ``se`` its standard error at ``k`` units, ``z_a`` the two-sided
@@ -75,7 +75,7 @@ class Need:
 
     result: claims_lib.ClaimResult  # its first-block evaluation
     limit: str  # BUDGET | EFFECT | CAP | TIME | TAKEN
-    units: int = 0  # estimated seeds / attempts / repeats (0 where BUDGET or EFFECT)
+    units: int = 0  # estimated seeds / attempts / timing sessions (0 where BUDGET or EFFECT)
     why: str = ""
 
 
@@ -142,10 +142,10 @@ def need(r: claims_lib.ClaimResult, z_alpha: float, max_units: int, scale: str =
 
 
 def fresh(stage: reproduce.Stage, units: int) -> reproduce.Stage:
-    """The stage at ``units`` seeds (timing: repeats), from :data:`FRESH_SEED` on; a bit-flip stage's attempts
+    """The stage at ``units`` seeds (timing: sessions), from :data:`FRESH_SEED` on; a bit-flip stage's attempts
     also face fresh target vectors (``target_seed`` :data:`FRESH_SEED`: the first block's are table row 0)."""
     if stage.timing_cases:
-        return dataclasses.replace(stage, timing_repeats=units)
+        return dataclasses.replace(stage, timing_sessions=units)
     targets = {"target_seed": FRESH_SEED} if stage.grid.base.get("env") == "bitflip" else {}
     return dataclasses.replace(stage, seeds=units, overrides={**stage.overrides, "seed": FRESH_SEED, **targets})
 
@@ -261,7 +261,7 @@ def joint_family(first: list[claims_lib.ClaimResult], fresh: list[claims_lib.Cla
 
 
 def describe_units(stage: reproduce.Stage, units: int) -> str:
-    return f"{units} timing repeats" if stage.timing_cases else f"{units} seeds from seed {FRESH_SEED}"
+    return f"{units} timing sessions" if stage.timing_cases else f"{units} seeds from seed {FRESH_SEED}"
 
 
 def render_plan(needs, units, stages, kind, budget_s, max_units, z_alpha) -> str:

@@ -25,8 +25,11 @@ timing: over its timed graphs).  The metrics:
   over the selected agents of the seed.
 * OU study: ``end_level`` -- per run, mean |x| of the last window over the first's.
 * timing runs (fig. 3.5): ``log_seconds`` -- the log of seconds per training
-  episode of each selected graph, per timed repeat, averaged over graphs
-  (a difference of two arms is the log of their time ratio); unpaired.
+  episode of the selected graphs, averaged over graphs and over the rounds of a
+  session (a process of its own, ``timing.py``), per session: the sessions are
+  the units, so what differs between processes is in the interval (a run of one
+  session falls back to its rounds as units); a difference of two arms is the
+  log of their time ratio; unpaired.
 """
 from __future__ import annotations
 
@@ -270,12 +273,24 @@ def _log_seconds(run: RunData, arm: Arm) -> stats.Sample:
     rows = [r for r in run.timing if matches({**r, "batch_size": int(r["batch_size"])}, arm.where)]
     if not rows:
         raise Unmeasurable(f"no timed graph of {run.name} matches {arm.where}")
-    graphs: dict[str, list[float]] = {}
+    return timing_sample(rows)
+
+
+def timing_sample(rows: list[dict]) -> stats.Sample:
+    """The mean log seconds per episode of the rows' graphs as a sample over timing sessions (module
+    docstring): per session, the mean over graphs of each graph's mean over the session's rounds."""
+    cells: dict[tuple, list[float]] = {}  # (session, graph) -> log seconds of its rounds
     for r in rows:
-        graphs.setdefault(r["graph"], []).append(np.log(float(r["seconds_per_episode"])))
-    repeats = min(len(v) for v in graphs.values())
-    values = np.mean([v[:repeats] for v in graphs.values()], axis=0)
-    return stats.mean_sample(values, ("repeats of", tuple(sorted(graphs))), f"timed repeats x {len(graphs)} graph(s)")
+        cells.setdefault((int(r.get("session") or 0), r["graph"]), []).append(np.log(float(r["seconds_per_episode"])))
+    sessions, graphs = sorted({s for s, _ in cells}), sorted({g for _, g in cells})
+    if len(sessions) == 1:  # one process: its rounds are the units (the session effect is not in the interval)
+        repeats = min(len(v) for v in cells.values())
+        values = np.mean([cells[sessions[0], g][:repeats] for g in graphs], axis=0)
+        return stats.mean_sample(values, ("repeats of", tuple(graphs)), f"timed repeats x {len(graphs)} graph(s), "
+                                                                         "one session")
+    values = [np.mean([np.mean(cells[s, g]) for g in graphs if (s, g) in cells]) for s in sessions]
+    return stats.mean_sample(values, ("sessions of", tuple(graphs)),
+                             f"timing sessions (processes) x {len(graphs)} graph(s)")
 
 
 def value_range(run: RunData, metric: str) -> float:

@@ -62,7 +62,8 @@ class Stage:
     overrides: dict = field(default_factory=dict)
     seeds: int | None = None
     timing_cases: tuple = ()
-    timing_repeats: int = 5
+    timing_repeats: int = 3  # rounds per session
+    timing_sessions: int = 3  # processes, one after another (timing.py): a session's mean is a claim's unit
 
 
 def per_batch_graphs(grid: Grid, sizes) -> Grid:
@@ -96,8 +97,8 @@ def _timing(bitflip: dict, shaped: dict, pendulum: dict, batches, pendulum_batch
     bf_s = timing.cases("bitflip", shaped, ("dqn", "ddpg"), ("expr",), batches)  # 3.4.2: "do not differ much"
     pd = timing.cases("pendulum", pendulum, ("dqn", "ddpg"), ("expr", "pprop", "her"), pendulum_batches)
     return Stage("timing", f"seconds per training episode of {len(bf)} bit-flip (and {len(bf_s)} with the shaped "
-                           f"reward) and {len(pd)} pendulum programs, one agent each in a graph of its own, 5 "
-                           "interleaved repeats", timing_cases=tuple(bf + bf_s + pd))
+                           f"reward) and {len(pd)} pendulum programs, one agent each in a graph of its own, 3 "
+                           "processes of 3 interleaved rounds each", timing_cases=tuple(bf + bf_s + pd))
 
 
 def _protocol_base(grid_name: str, overrides: dict) -> dict:
@@ -161,7 +162,8 @@ def plan(stage: Stage, with_memory: bool = True, calibrate: bool = False) -> Pla
     its graphs run here (``engine/calibrate.py``)."""
     if stage.timing_cases:
         n = len(stage.timing_cases)
-        return Plan(stage, [], 0, 0, {k: n * (COMPILE_S[k] + TIMING_ROUND_S * stage.timing_repeats) for k in COMPILE_S})
+        return Plan(stage, [], 0, 0, {k: stage.timing_sessions * n * (COMPILE_S[k] + TIMING_ROUND_S * stage.timing_repeats)
+                                      for k in COMPILE_S})
     if stage.grid.task == "ou_study":
         return Plan(stage, [], 0, 0, {"cpu": 10.0, "gpu": 10.0})
     groups = _expand(stage)
@@ -240,7 +242,7 @@ def run_stage(stage: Stage, out: Path, given: dict[str, Path], checkpoint_every:
         return given[stage.name]
     run_dir = out / "runs" / stage.name
     if stage.timing_cases:
-        timing.run(run_dir, list(stage.timing_cases), stage.timing_repeats, progress)
+        timing.run(run_dir, list(stage.timing_cases), stage.timing_repeats, progress, stage.timing_sessions)
         return run_dir
     if (run_dir / "summary.csv").is_file():
         return run_dir

@@ -9,11 +9,18 @@ HERGD(PPROP)) x batch size -- is compiled for one agent (the thesis trained one
 at a time) and timed over whole chunks of ``eval_every`` training episodes
 (each with its greedy test), after the warm-up.  The timed repeats run in
 interleaved rounds, every program once per round, so a change in the machine's
-load falls on all programs alike.  ``timing.csv`` is rewritten after every
-round; a rerun keeps the finished rounds.
+load falls on all programs alike.  The rounds run in ``sessions`` processes one
+after another, each compiling every program afresh: what one process's
+compilation, memory layout or clock state adds is then part of the spread
+(two invocations' intervals of one ratio were disjoint when the repeats of one
+process were the units: 1.41x [1.28, 1.55] and 1.81x [1.66, 1.97]; issue 45), and
+the claims take a session's mean as the unit (``measures``).  ``timing.csv``
+is rewritten after every round; a rerun keeps the finished rounds and sessions.
 """
 from __future__ import annotations
 
+import argparse
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -64,50 +71,75 @@ def _graph_name(case: dict) -> str:
     return f"{case['env']}-{case['base']['reward']}/{case['family']}/{case['memory']}/{case['batch_size']}"
 
 
-def run(run_dir: Path, todo: list[dict], repeats: int, progress: bool = True) -> list[dict]:
-    """Time every case ``repeats`` times into ``run_dir/timing.csv`` (a new run directory, or one to finish)."""
+def _read(run_dir: Path) -> list[dict]:
+    """The timed rows so far (rows of a run before sessions count as session 0)."""
+    rows = results.read_csv(run_dir / "timing.csv") if (run_dir / "timing.csv").is_file() else []
+    return [{**r, "session": int(r.get("session") or 0), "repeat": int(r["repeat"])} for r in rows]
+
+
+def run(run_dir: Path, todo: list[dict], repeats: int, progress: bool = True, sessions: int = 1) -> list[dict]:
+    """Time every case ``repeats`` times in each of ``sessions`` processes (one after another) into
+    ``run_dir/timing.csv``: a new run directory, or one to finish."""
     run_dir = Path(run_dir)
-    done = results.read_csv(run_dir / "timing.csv") if (run_dir / "timing.csv").is_file() else []
     if not (run_dir / "config.json").is_file():
         run_dir.mkdir(parents=True, exist_ok=True)
         groups = [group_configs([_config(c, repeats)])[0] for c in todo]  # one graph per case, one agent each
         results.write_json(run_dir / "config.json", {
             "grid": "timing", "task": "timing", "device": results.device_description(), "versions": results.versions(),
-            "cases": [{k: v for k, v in c.items()} for c in todo], "repeats": repeats,
+            "cases": [{k: v for k, v in c.items()} for c in todo], "repeats": repeats, "sessions": sessions,
             "agents": [configs[0].to_dict() for _, _, configs in groups],
             "graphs": [{"static": vars(static), "agents": [i]} for i, (static, _, _) in enumerate(groups)]})
-    rounds_done = min([sum(r["graph"] == _graph_name(c) for r in done) for c in todo] or [0])
-    rows = [r for r in done if int(r["repeat"]) < rounds_done]
-    if rounds_done >= repeats and (run_dir / "summary.csv").is_file():
-        return rows
-    if rounds_done < repeats:
-        graphs = []
-        for case in tqdm(todo, desc="compiling timed graphs", disable=not progress, file=sys.stderr):
-            chunk_eps = chunk_episodes(case)
-            [(static, _, configs)] = group_configs([_config(case, repeats)])
-            train = make_train(static)
-            hp = jax.device_put(stack_hparams(configs))
-            carry = train.init(hp, jax.vmap(jax.random.PRNGKey)(hp.seed))
-            chunk = train.chunk.lower(carry, hp).compile()
-            for _ in range(warmup_chunks(case) + rounds_done):  # past the warm-up (and the rounds already timed)
-                carry, m = chunk(carry, hp)
-            jax.block_until_ready(m)
-            graphs.append([case, chunk, carry, hp, chunk_eps])
-        device = results.device_description()
-        for r in tqdm(range(rounds_done, repeats), desc="timing rounds", disable=not progress, file=sys.stderr):
-            for g in graphs:
-                case, chunk, carry, hp, chunk_eps = g
-                start = time.perf_counter()
-                carry, m = chunk(carry, hp)
-                jax.block_until_ready(m)
-                g[2] = carry
-                rows.append({"graph": _graph_name(case), "env": case["env"], "reward": case["base"]["reward"],
-                             "family": case["family"],
-                             "memory": case["memory"], "batch_size": case["batch_size"], "repeat": r,
-                             "seconds_per_episode": (time.perf_counter() - start) / chunk_eps, "device": device})
-            results.write_csv(run_dir / "timing.csv", rows)
+    elif (run_dir / "summary.csv").is_file() and {r["session"] for r in _read(run_dir)} >= set(range(sessions)):
+        return _read(run_dir)
+    for session in range(sessions):
+        command = [sys.executable, "-m", "sles_jax.thesis.timing", str(run_dir), "--session", str(session),
+                   "--repeats", str(repeats)] + ([] if progress else ["--no-progress"])
+        if subprocess.run(command).returncode != 0:
+            raise RuntimeError(f"timing session {session} of {str(run_dir)!r} failed: rerun to continue it")
+    rows = _read(run_dir)
     results.write_csv(run_dir / "summary.csv", rows)  # its presence marks the run complete
     return rows
+
+
+def time_session(run_dir: Path, session: int, repeats: int, progress: bool = True) -> None:
+    """One session (this process): the config's cases compiled here, then the rounds it lacks, each appended
+    to ``timing.csv`` as it ends."""
+    run_dir = Path(run_dir)
+    todo = [{**c, "base": {k: tuple(v) if isinstance(v, list) else v for k, v in c["base"].items()}}
+            for c in results.read_config(run_dir)["cases"]]  # JSON gave the tuples back as lists
+    done = _read(run_dir)
+    mine = [r for r in done if r["session"] == session]
+    rounds_done = min([sum(r["graph"] == _graph_name(c) for r in mine) for c in todo] or [0])
+    rows = [r for r in done if r["session"] != session or r["repeat"] < rounds_done]
+    if rounds_done >= repeats:
+        return
+    graphs = []
+    for case in tqdm(todo, desc="compiling timed graphs", disable=not progress, file=sys.stderr):
+        chunk_eps = chunk_episodes(case)
+        [(static, _, configs)] = group_configs([_config(case, repeats)])
+        train = make_train(static)
+        hp = jax.device_put(stack_hparams(configs))
+        carry = train.init(hp, jax.vmap(jax.random.PRNGKey)(hp.seed))
+        chunk = train.chunk.lower(carry, hp).compile()
+        for _ in range(warmup_chunks(case) + rounds_done):  # past the warm-up (and the rounds already timed)
+            carry, m = chunk(carry, hp)
+        jax.block_until_ready(m)
+        graphs.append([case, chunk, carry, hp, chunk_eps])
+    device = results.device_description()
+    for r in tqdm(range(rounds_done, repeats), desc=f"timing rounds, session {session}", disable=not progress,
+                  file=sys.stderr):
+        for g in graphs:
+            case, chunk, carry, hp, chunk_eps = g
+            start = time.perf_counter()
+            carry, m = chunk(carry, hp)
+            jax.block_until_ready(m)
+            g[2] = carry
+            rows.append({"graph": _graph_name(case), "env": case["env"], "reward": case["base"]["reward"],
+                         "family": case["family"],
+                         "memory": case["memory"], "batch_size": case["batch_size"], "session": session,
+                         "repeat": r, "seconds_per_episode": (time.perf_counter() - start) / chunk_eps,
+                         "device": device})
+        results.write_csv(run_dir / "timing.csv", rows)
 
 
 def seconds_per_episode(rows: list[dict], env: str, reward: str) -> dict[tuple, np.ndarray]:
@@ -156,3 +188,20 @@ def draw_fig_3_5(path: Path, rows: list[dict], protocol_rows: list[dict] | None,
         ax.grid(axis="y", alpha=0.3)
     fig.savefig(path, dpi=110)
     return path
+
+
+def main(argv=None) -> int:
+    """``python -m sles_jax.thesis.timing RUN_DIR --session S --repeats R``: one timing session (``run``
+    starts each in a process of its own)."""
+    parser = argparse.ArgumentParser(description=main.__doc__)
+    parser.add_argument("run_dir")
+    parser.add_argument("--session", type=int, required=True)
+    parser.add_argument("--repeats", type=int, required=True)
+    parser.add_argument("--no-progress", action="store_true")
+    args = parser.parse_args(argv)
+    time_session(Path(args.run_dir), args.session, args.repeats, not args.no_progress)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

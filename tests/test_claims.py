@@ -524,7 +524,7 @@ def test_bimodal_seeds_are_flagged_and_the_t_interval_covers_where_both_modes_sh
     for draw in (rng.standard_normal, lambda n: rng.random(n)):
         assert np.mean([bool(stats.bimodal(draw(5))) for _ in range(2000)]) < 0.08
     assert stats.bimodal([0.0, 0.0, 0.0, 0.0, 0.9]).startswith("bimodal: 1 of 5 units at 0.9")
-    assert stats.bimodal([0.5] * 5) == "" and stats.bimodal([1.0, 2.0]) == ""
+    assert stats.bimodal([0.5] * 5) == "" and stats.bimodal([0.0, 0.0, 9.0]) == ""  # 3 values: never
     # a paired difference keeps its arms' flags, and --decide gives such a claim BIMODAL_UNITS seeds
     a, b = (stats.mean_sample(x, ("seed", tuple(range(5)))) for x in ([0, 0, 0, 0, 9.0], [1, 2, 3, 4, 5.0]))
     assert stats.combine(a, b, np.subtract).bimodal == a.bimodal

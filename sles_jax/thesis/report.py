@@ -235,7 +235,7 @@ def _bimodal_note(evaluated: list) -> list[str]:
     flagged = [r.claim.id for r in evaluated if any(t.bimodal for t in r.tests)]
     if not flagged:
         return []
-    return [f"**Bimodal seeds.** In {len(flagged)} claims a test reads an arm whose per-seed values fall into two "
+    return [f"**Bimodal seeds.** In {len(flagged)} claim{'s' if len(flagged) != 1 else ''} a test reads an arm whose per-seed values fall into two "
             "clusters (a few seeds learned, the rest not; the units column says how they split): its mean is "
             "decided by how many seeds land in each, which 5 seeds say little about, and a cluster no seed "
             "reached is not seen at all. `--decide` gives these claims at least "

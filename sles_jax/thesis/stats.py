@@ -124,11 +124,11 @@ def jeffreys_floor(values: np.ndarray) -> float:
 def bimodal(values) -> str:
     """A note where the per-unit values fall into two clusters, else ``""``: split at their largest gap, the
     gap is more than ``BIMODAL_GAP`` times the clusters' pooled standard deviation (or the clusters have no
-    spread at all).  At 5 units normal values are flagged 3-4 % of the time, uniform 6 %, log-normal 18 %
+    spread at all); fewer than 5 values are never flagged.  At 5 units normal values are flagged 3-4 % of the time, uniform 6 %, log-normal 18 %
     (simulated); a mixture whose modes lie 10 standard deviations apart, whenever the gap shows."""
     v = np.sort(np.asarray(values, np.float64))
     k = len(v)
-    if k < 3:
+    if k < 5:  # 3 or 4 values (timing sessions) leave the within-cluster spread all but unestimated
         return ""
     gaps = np.diff(v)
     j = int(gaps.argmax())

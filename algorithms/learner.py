@@ -15,7 +15,9 @@ class Learner(NamedTuple):
     init: Any  # (key, obs_example, hp) -> state
     greedy: Any  # (params, obs, action_mask) -> action: the greedy policy (tests, export, serving)
     act: Any  # (params, obs, action_mask, key) -> the behaviour action exploration starts from
-    update: Any  # (state, batch, weights, mask, action_mask, hp, key) -> (state, td_error, loss)
+    update: Any  # (state, batch, weights, mask, action_mask, hp, key) -> (state, td_error, loss); a learner
+    # whose module derives an ``update_period`` p > 0 for a graph also takes ``phase=`` (static, 0..p-1): the
+    # gradient step's count mod p, known from the step (TD3's shared policy delay)
 
 
 def deterministic(greedy):

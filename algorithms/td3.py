@@ -17,7 +17,11 @@ the agent's masked minibatch:
 
 ``policy_delay``, ``target_noise``, ``noise_clip`` and ``twin_q`` are per-agent
 data, so TD3 variants share one graph; ``policy_delay=1, target_noise=0,
-twin_q=false`` is DDPG's update exactly (the second critic trains, unused).
+twin_q=false`` is DDPG's update exactly (the second critic trains, unused).  Where a graph's agents share
+one ``policy_delay`` d (and take one gradient step per learning step), the engine knows each gradient step's
+phase in the delay's cycle from the step alone (:data:`DERIVED` ``update_period``) and passes it to ``update``:
+the actor's step is then in or out of the compiled update, not behind a branch of its own
+(``engine/off_policy.py``).
 
 Defaults (:data:`DEFAULTS`) are the paper's (appendix C, table 3; sec. 6.1):
 Adam at 1e-3 for both networks, tau 5e-3, gamma 0.99, minibatch 100, hidden
@@ -38,7 +42,7 @@ from algorithms import actor_critic
 from algorithms.actor_critic import actor_objective
 from algorithms.learner import Learner, adam_step, deterministic, discount, soft_update, when
 from algorithms.networks import MLP
-from sles_jax.declare import Field, nonneg, positive
+from sles_jax.declare import Derived, Field, nonneg, positive
 
 ALGORITHMS = ("td3",)
 DISCRETE = False
@@ -50,6 +54,18 @@ FIELDS = actor_critic.FIELDS + (
     Field("noise_clip", 0.5, "TD3: the smoothing noise is clipped to +-noise_clip", check=nonneg),
     Field("twin_q", True, "TD3: target from the min of both critics (false: critic 1 alone, DDPG's)"),
 )
+
+
+def shared_delay(configs) -> int:
+    """A TD3 graph's one ``policy_delay`` where all its agents share it and take one gradient step per learning
+    step (a gradient step's count is then the step's), else 0 (the delay read from the learner's counter)."""
+    if configs[0].algorithm not in ALGORITHMS or any(c.updates_per_step != 1 for c in configs):
+        return 0
+    delays = {c.policy_delay for c in configs}
+    return delays.pop() if len(delays) == 1 else 0
+
+
+DERIVED = (Derived("update_period", int, shared_delay, group=True, default=0),)
 DEFAULTS = {"actor_lr": 1e-3, "critic_lr": 1e-3, "tau": 5e-3, "gamma": 0.99, "batch_size": 100, "hidden": (400, 300),
             "critic_action_layer": 0, "exploration": "gauss", "gauss_sigma": 0.1, "warmup_steps": 1000,
             "random_warmup": True}
@@ -81,7 +97,9 @@ def make(hidden, action_size: int, critic_action_layer: int = 0) -> Learner:
         del action_mask
         return actor.apply(params["actor"], obs)
 
-    def update(state: State, batch, weights, mask, action_mask, hp, key):
+    def update(state: State, batch, weights, mask, action_mask, hp, key, phase=None):
+        """One gradient step; ``phase`` (static, where the graph shares the delay): ``updates % policy_delay``,
+        0 being the actor's turn."""
         del action_mask
         noise = jnp.clip(hp.target_noise * jax.random.normal(key, batch.action.shape), -hp.noise_clip, hp.noise_clip)
         next_action = jnp.clip(actor.apply(state.target["actor"], batch.next_obs) + noise, -1.0, 1.0)
@@ -106,10 +124,13 @@ def make(hidden, action_size: int, critic_action_layer: int = 0) -> Learner:
             params = {"actor": actor_params, "critic": critic_params}
             return actor_params, actor_opt, soft_update(target, params, hp.tau)
 
-        delayed = state.updates % jnp.maximum(hp.policy_delay, 1) == 0
-        actor_params, actor_opt, target = when(
-            delayed, delayed_update, (state.params["actor"], state.actor_opt, state.target),
-            (critic_params, state.params["actor"], state.actor_opt, state.target, batch, mask, hp))
+        keep = (state.params["actor"], state.actor_opt, state.target)
+        operands = (critic_params, state.params["actor"], state.actor_opt, state.target, batch, mask, hp)
+        if phase is None:
+            delayed = state.updates % jnp.maximum(hp.policy_delay, 1) == 0
+            actor_params, actor_opt, target = when(delayed, delayed_update, keep, operands)
+        else:
+            actor_params, actor_opt, target = delayed_update(operands) if phase == 0 else keep
         params = {"actor": actor_params, "critic": critic_params}
         return State(params, target, actor_opt, critic_opt, state.updates + 1), td, loss
 

@@ -5,9 +5,11 @@
 
 For each family (``dqn``, ``ddqn``, ``ddpg``, ``td3``, ``sac`` -- off-policy; ``ppo``, ``a2c`` -- on-policy)
 the chunk is compiled as ``benchmarks/throughput.py`` compiles it (learning from the first step, no test inside
-the timed chunk) on whatever backend JAX runs, and its optimised HLO (``compiled.as_text()``) is read: the
-per-step loop is the ``while`` whose known trip count is the episode's ``--steps`` (an on-policy learner's: its
-block's, gcd(steps, rollout_steps)); inside its body (and every
+the timed chunk), as an accelerator's program (``make_train``'s ``branch_free``; the CPU's own keeps a branch
+per off-policy step), on whatever backend JAX runs, and its optimised HLO (``compiled.as_text()``) is read: the
+per-step loop is the ``while`` whose known trip count is the episode's ``--steps`` (an off-policy learner's
+over ``Train.cycle`` steps an iteration, counts per step; an on-policy learner's: its block's, gcd(steps,
+rollout_steps)); inside its body (and every
 computation it calls, nested loops and branches included) the script counts
 
 * ``conditional``: a ``lax.cond`` / ``lax.switch`` kept as a branch (on a GPU, XLA copies each predicate to the
@@ -117,9 +119,10 @@ def dims(shape: str) -> tuple | None:
     return None if match is None else tuple(int(d) for d in match[1].split(",") if d)
 
 
-def census(text: str, steps: int, param_shapes) -> Counter:
-    """Counts of :data:`KINDS` in the per-step loop body of an HLO module's text (every computation it reaches;
-    a fusion's own computation is read for its scatters only)."""
+def census(text: str, steps: int, param_shapes, per_iteration: int = 1) -> Counter:
+    """Counts of :data:`KINDS` per environment step in the step loop's body of an HLO module's text (every
+    computation it reaches; a fusion's own computation is read for its scatters only): the body's counts over
+    the ``per_iteration`` steps an iteration takes (an off-policy learning block's cycle: ``Train.cycle``)."""
     comps, entry = computations(text)
     bodies = step_bodies(comps, entry, steps)
     if not bodies:
@@ -141,19 +144,21 @@ def census(text: str, steps: int, param_shapes) -> Counter:
                 if op == "copy" and dims(shape) in params:
                     count["param copies"] += 1
             todo += [(c, fused or op == "fusion") for c in callees(line)]
-    return count
+    return Counter({k: v / per_iteration if k in KINDS else v for k, v in count.items()})
 
 
 def compiled_chunk(family: str, agents: int, steps: int):
-    """``(HLO text, the learner's parameter shapes with the agent axis, the per-step loop's trip count)`` of a
-    family's compiled chunk: the episode's steps, or an on-policy learner's blocks of gcd(steps, T) steps
-    (``engine/on_policy.py``; T read off its rollout buffer, ``[agents, T, actors, ...]``)."""
+    """``(HLO text, the learner's parameter shapes with the agent axis, the step loop's trip count, steps per
+    iteration)`` of a family's compiled chunk: the episode's steps, ``Train.cycle`` at a time (TD3's shared
+    delay: 2), or an on-policy learner's blocks of gcd(steps, T) steps (``engine/on_policy.py``; T read off its
+    rollout buffer, ``[agents, T, actors, ...]``)."""
     task, overrides = FAMILIES[family]
-    _, chunk, carry, _, _ = prepare(task, agents, steps, overrides)
+    train, chunk, carry, _, _ = prepare(task, agents, steps, overrides, branch_free=True)
     shapes = [np.shape(x) for x in jax.tree.leaves(carry.agents.learner.params)]
     replay = carry.agents.replay
-    trip = math.gcd(steps, jax.tree.leaves(replay)[0].shape[1]) if isinstance(replay, Transition) else steps
-    return chunk.as_text(), shapes, trip
+    if isinstance(replay, Transition):
+        return chunk.as_text(), shapes, math.gcd(steps, jax.tree.leaves(replay)[0].shape[1]), 1
+    return chunk.as_text(), shapes, steps // train.cycle, train.cycle
 
 
 def main(argv=None) -> None:
@@ -171,9 +176,9 @@ def main(argv=None) -> None:
     print("|---|---:|" + "---:|" * len(KINDS))
     for family in args.family:
         for agents in args.agents:
-            text, shapes, trip = compiled_chunk(family, agents, args.steps)
-            count = census(text, trip, shapes)
-            print(f"| {family} | {agents} | " + " | ".join(str(count[k]) for k in KINDS) + " |", flush=True)
+            text, shapes, trip, per = compiled_chunk(family, agents, args.steps)
+            count = census(text, trip, shapes, per)
+            print(f"| {family} | {agents} | " + " | ".join(f"{count[k]:g}" for k in KINDS) + " |", flush=True)
 
 
 if __name__ == "__main__":

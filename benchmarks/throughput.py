@@ -50,8 +50,10 @@ TASKS = {
 }
 
 
-def prepare(task: str, agents: int, steps: int, overrides: dict | None = None, chunks: int = 2):
-    """The task's graph for ``agents`` agents, compiled: ``(train, compiled chunk, carry, hparams, compile s)``.
+def prepare(task: str, agents: int, steps: int, overrides: dict | None = None, chunks: int = 2,
+            branch_free: bool | None = None):
+    """The task's graph for ``agents`` agents, compiled: ``(train, compiled chunk, carry, hparams, compile s)``
+    (``branch_free``: ``make_train``'s; default the device's own loop).
 
     ``overrides`` may set ``episodes`` to size the replay memory as a long run
     would (only ``chunks`` chunks are meant to run; the evaluation at the end never does)."""
@@ -61,7 +63,7 @@ def prepare(task: str, agents: int, steps: int, overrides: dict | None = None, c
                     **(overrides or {}), "episodes": episodes, "eval_every": episodes})
     [(static, _, configs)] = group_configs([cfg.replace(seed=i) for i in range(agents)])
     placement = Placement(graphs=[agents], stages=stages_for([static]))  # as a sweep places them
-    train = make_train(static, placement.mesh)
+    train = make_train(static, placement.mesh, branch_free)
     configs = pad_agents(configs, placement.padded(agents))
     hp = placement.put(stack_hparams(configs))
     carry = placement.place(train.init(hp, placement.put(np.asarray(jax.vmap(jax.random.PRNGKey)(np.asarray(hp.seed))))))
@@ -70,9 +72,10 @@ def prepare(task: str, agents: int, steps: int, overrides: dict | None = None, c
     return train, chunk, carry, hp, time.perf_counter() - start
 
 
-def measure(task: str, agents: int, steps: int, repeats: int, overrides: dict | None = None) -> tuple[float, float]:
+def measure(task: str, agents: int, steps: int, repeats: int, overrides: dict | None = None,
+            branch_free: bool | None = None) -> tuple[float, float]:
     """Agent-steps per second (median over ``repeats`` chunks after a warm one) and compile seconds."""
-    _, chunk, carry, hp, compile_s = prepare(task, agents, steps, overrides, chunks=repeats + 1)
+    _, chunk, carry, hp, compile_s = prepare(task, agents, steps, overrides, chunks=repeats + 1, branch_free=branch_free)
     carry, m = chunk(carry, hp)
     jax.block_until_ready(m)
     times = []
@@ -93,13 +96,17 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=200, help="env steps per timed chunk")
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config field")
+    p.add_argument("--loop", choices=("device", "branch-free", "branch-per-step"), default="device",
+                   help="an off-policy graph's program: the device's own (default), an accelerator's (no branch "
+                        "per step after the warm-up) or the CPU's (a branch per step), e.g. to compare them on a GPU")
     args = p.parse_args()
+    branch_free = {"device": None, "branch-free": True, "branch-per-step": False}[args.loop]
     overrides = dict(parse_set(item) for item in args.set)
     device = device_description()
-    print("| task | agents | agent-steps/s | compile s | device |\n|---|---:|---:|---:|---|")
+    print(f"loop: {args.loop}\n| task | agents | agent-steps/s | compile s | device |\n|---|---:|---:|---:|---|")
     for task in args.task:
         for agents in args.agents:
-            rate, compile_s = measure(task, agents, args.steps, args.repeats, overrides)
+            rate, compile_s = measure(task, agents, args.steps, args.repeats, overrides, branch_free)
             print(f"| {task} | {agents} | {rate:,.0f} | {compile_s:.1f} | {device} |", flush=True)
 
 

@@ -87,15 +87,17 @@ def test_the_census_counts_what_a_reader_counts_by_hand():
         census(HAND, 9, [])
 
 
-# The counts in the per-step loop body on the CPU at 87f9829 (one agent, 64 steps an episode; RESULTS.md "The
+# The counts per step in the step loop's body on the CPU (one agent, 64 steps an episode; RESULTS.md "The
 # compiled step, counted"): ceilings that a change may lower, never raise.  Issue 44's goals: on-policy learners
-# no conditional and no parameter copy per step; off-policy at most one conditional per step after the warm-up.
+# no conditional and no parameter copy per step; off-policy after the warm-up none either (which steps learn,
+# and TD3's shared delay, known at trace time: engine/off_policy.py); at 87f9829 they held 1 (TD3 2) and
+# 8-45 parameter copies.
 CEILINGS = {
-    "dqn": {"conditional": 1, "param copies": 8, "scatter": 1},
-    "ddqn": {"conditional": 1, "param copies": 8, "scatter": 1},
-    "ddpg": {"conditional": 1, "param copies": 14, "scatter": 0},
-    "td3": {"conditional": 2, "param copies": 45, "scatter": 0},
-    "sac": {"conditional": 1, "param copies": 12, "scatter": 0},
+    "dqn": {"conditional": 0, "param copies": 3, "scatter": 1},
+    "ddqn": {"conditional": 0, "param copies": 3, "scatter": 1},
+    "ddpg": {"conditional": 0, "param copies": 3, "scatter": 0},
+    "td3": {"conditional": 0, "param copies": 1.5, "scatter": 0},  # two steps an iteration (its shared delay)
+    "sac": {"conditional": 0, "param copies": 1, "scatter": 0},
     "ppo": {"conditional": 0, "param copies": 0, "scatter": 0},  # a scan of acting steps (engine/on_policy.py)
     "a2c": {"conditional": 0, "param copies": 0, "scatter": 0},
 }
@@ -106,7 +108,7 @@ DEFAULT_TIER = ("ddpg", "ppo")  # one family of each loop; the others: -m full
 @pytest.mark.parametrize("family", [f if f in DEFAULT_TIER else pytest.param(f, marks=pytest.mark.full)
                                     for f in CEILINGS])
 def test_the_compiled_step_adds_no_branch_copy_or_scatter(family):
-    text, shapes, trip = compiled_chunk(family, 1, 64)
-    count = census(text, trip, shapes)
+    text, shapes, trip, per = compiled_chunk(family, 1, 64)
+    count = census(text, trip, shapes, per)
     over = {k: (count[k], most) for k, most in CEILINGS[family].items() if count[k] > most}
     assert not over, f"{family}'s per-step loop body has more than its ceiling (found, ceiling): {over}"

@@ -125,3 +125,16 @@ def test_td3_learns_the_pendulum_with_its_own_defaults(tmp_path):
 
     learned, frozen = learned_vs_frozen(tmp_path, "td3")
     assert learned.mean() >= -400 and learned.min() > frozen.max(), (learned, frozen)
+
+
+def test_a_phase_fixed_at_trace_time_is_the_counters_update():
+    """``update(phase=k)`` (the engine's, where the graph shares the delay) moves everything as the update that
+    reads ``updates % policy_delay`` = k from the learner's counter."""
+    hp, learner, state, batch = td3_setup(policy_delay=3)
+    for i in range(4):
+        state = state._replace(updates=jnp.int32(i))
+        args = (state, batch, jnp.ones(5), MASK, None, hp, jax.random.PRNGKey(i))
+        counted = jax.jit(learner.update)(*args)
+        fixed = jax.jit(lambda *a: learner.update(*a, phase=i % 3))(*args)
+        for x, y in zip(jax.tree.leaves(counted), jax.tree.leaves(fixed)):
+            np.testing.assert_allclose(np.asarray(y), np.asarray(x), rtol=1e-6, atol=1e-7)

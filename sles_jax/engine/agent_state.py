@@ -81,6 +81,7 @@ class Train(NamedTuple):
     chunk: Any
     evaluate: Any = None  # (agents, hparams) -> every agent's greedy test episodes: (return, steps, solved)
     agent_step: Any = None  # off-policy: (agents, hparams, t) -> (agents, (reward, loss)), every agent's step t
+    cycle: int = 1  # off-policy: environment steps per iteration of a learning block's loop (off_policy.cycle)
 
 
 class Loop(NamedTuple):

@@ -10,13 +10,16 @@ steps on minibatches of it.
 * :func:`end_of_episode` -- the replay's episode end: store-time HER's copies (:func:`store_hindsight`,
   ``her_store_k``), parameter noise's adapted scale (:func:`adapt_param_noise`), an adaptive memory's
   new size (:func:`resize_replay`, ``algorithms/replay/adaptive.py``);
-* :func:`agent_step` and :func:`run_episode` -- an agent's step and training episode.
+* :func:`agent_step`, :func:`run_steps`, :func:`run_episode` and :func:`make_chunk` -- an agent's step, an
+  episode's steps, a training episode and a chunk of them: on an accelerator, after the warm-up, which steps
+  learn (and TD3's delay) is known at trace time, with no branch per step.
 
 With ``pipeline`` K the same stages run on two devices at once (``engine/pipeline.py``): the actors'
 (:func:`sles_jax.engine.acting.actors_step`) and the learner's (:func:`learn`, its priorities deferred).
 """
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import jax
@@ -29,7 +32,7 @@ from sles_jax.engine.agent_state import (HER_STORE_STREAM, LEARN_UPDATE, PARAM_S
                                          AgentState, Loop, agent_reward, hold, held, learner_action_mask, net_input,
                                          over_actors, ring_of, tree_where)
 from sles_jax.engine.config import Static
-from sles_jax.engine.episodes import episode_steps, finish_episode, start_episode
+from sles_jax.engine.episodes import chunk_of, episode_steps, finish_episode, start_episode
 
 
 def learns(static: Static, t):
@@ -45,8 +48,9 @@ def store(loop: Loop, replay_state, item: Transition, hp):
         return loop.memory.add_many(replay_state, item, hp)
 
 
-def _update(loop: Loop, agent: AgentState, replay_state, key, hp, t):
-    """One gradient step on a masked minibatch; returns what the replay's priority update needs."""
+def _update(loop: Loop, agent: AgentState, replay_state, key, hp, t, phase=None):
+    """One gradient step on a masked minibatch (``phase``: its phase in the learner's update period, where
+    fixed at trace time: :func:`cycle`); returns what the replay's priority update needs."""
     static = loop.static
     k_sample, k_relabel = jax.random.split(key)
     with jax.named_scope("replay_sample"):
@@ -56,7 +60,8 @@ def _update(loop: Loop, agent: AgentState, replay_state, key, hp, t):
     mask = jnp.arange(static.max_batch) < hp.batch_size
     with jax.named_scope("learner_update"):
         learner_state, td, loss = loop.learner.update(agent.learner, batch, weights, mask, learner_action_mask(loop, hp),
-                                                      hp, jax.random.fold_in(key, LEARN_UPDATE))
+                                                      hp, jax.random.fold_in(key, LEARN_UPDATE),
+                                                      **({} if phase is None else {"phase": phase}))
     return learner_state, indices, td, mask, loss
 
 
@@ -92,17 +97,22 @@ class Priorities(NamedTuple):
     used: jax.Array  # bool: a sample of a gradient step taken (False: nothing to take)
 
 
-def _gradient_step(loop: Loop, agent: AgentState, replay_state, key, hp, t, defer=False):
+def _gradient_step(loop: Loop, agent: AgentState, replay_state, key, hp, t, defer=False, branch=True, phase=None):
     """A learning step's gradient step and the sampled slots' priorities: ``(learner, replay, loss)``; with
-    ``defer`` the memory is not touched and :class:`Priorities` take the replay's place.
+    ``defer`` the memory is not touched and :class:`Priorities` take the replay's place (``phase``: as
+    :func:`_update`'s).
 
-    A branch, taken on learning steps: computing the update every step and keeping it by a select instead
-    (no branch) ran 0.71-0.86x as fast on the 2-core CPU (the select passes over every learner array each
-    step; RESULTS.md, issue 44).  The replay memory stays outside the branch, so its (large) buffers are never
-    copied between branches."""
-    learner_state, indices, td, used, loss = jax.lax.cond(
-        learns(loop.static, t), lambda *a: _update(loop, *a), lambda *a: _no_update(loop, *a),
-        agent, replay_state, key, hp, t)
+    With ``branch`` the update is a branch taken where :func:`learns` (a step whose learning is not known at
+    trace time); without, the step is known to learn.  Computing the update every step and keeping it by a
+    select instead (no branch) ran 0.71-0.86x as fast on the 2-core CPU (the select passes over every learner
+    array each step; RESULTS.md, issue 44).  The replay memory stays outside the branch, so its (large)
+    buffers are never copied between branches."""
+    if branch:
+        learner_state, indices, td, used, loss = jax.lax.cond(
+            learns(loop.static, t), lambda *a: _update(loop, *a), lambda *a: _no_update(loop, *a),
+            agent, replay_state, key, hp, t)
+    else:
+        learner_state, indices, td, used, loss = _update(loop, agent, replay_state, key, hp, t, phase)
     if defer:
         return learner_state, Priorities(indices, td, used), loss
     with jax.named_scope("replay_update"):
@@ -110,12 +120,13 @@ def _gradient_step(loop: Loop, agent: AgentState, replay_state, key, hp, t, defe
     return learner_state, replay_state, loss
 
 
-def learn(loop: Loop, agent: AgentState, replay_state, key, hp, t, defer=False):
+def learn(loop: Loop, agent: AgentState, replay_state, key, hp, t, defer=False, branch=True, phase=None):
     """``(learner state, replay state, loss)`` after global step ``t``: if :func:`learns`, ``updates_per_step``
     gradient steps (each on a fresh minibatch, then its slots' priorities); else as they were (loss NaN).
     The loss is the mean over the gradient steps taken.  With ``defer`` every gradient step samples the memory
-    as it is and the result's second item is their :class:`Priorities` (``max_updates`` rows)."""
-    learner_state, held, loss = _gradient_step(loop, agent, replay_state, key, hp, t, defer)
+    as it is and the result's second item is their :class:`Priorities` (``max_updates`` rows).  Without
+    ``branch`` step ``t`` is known to learn, with ``phase`` where fixed (:func:`run_steps`)."""
+    learner_state, held, loss = _gradient_step(loop, agent, replay_state, key, hp, t, defer, branch, phase)
     if defer:
         held = jax.tree.map(lambda x: jnp.zeros((loop.static.max_updates, *x.shape), x.dtype).at[0].set(x), held)
     if loop.static.max_updates == 1:
@@ -127,7 +138,7 @@ def learn(loop: Loop, agent: AgentState, replay_state, key, hp, t, defer=False):
         k = jax.random.fold_in(key, UPDATE_STREAM + i)
         takes = i < hp.updates_per_step
         new, out, l = _gradient_step(loop, agent._replace(learner=learner_state), replay_state if defer else held,
-                                     k, hp, t, defer)
+                                     k, hp, t, defer, branch)
         learner_state = tree_where(takes, new, learner_state)
         if defer:
             held = jax.tree.map(lambda rows, x: rows.at[i].set(x), held, out._replace(used=out.used & takes))
@@ -146,33 +157,97 @@ def reprioritise(loop: Loop, replay_state, priorities: Priorities, hp):
         return jax.lax.scan(lambda m, p: (loop.memory.update(m, *p, hp), None), replay_state, rows)[0]
 
 
-def live_step(loop: Loop, agent: AgentState, hp, t):
+def live_step(loop: Loop, agent: AgentState, hp, t, learning=None, phase=None):
     """One step of a live agent: the actors' step (:func:`actors_step`), their transitions stored, the
-    learner's learning step."""
+    learner's learning step.  ``learning``: whether step ``t`` learns, where known at trace time (``None``:
+    :func:`learns` decides, a branch); ``phase``: the gradient step's, where fixed (:func:`cycle`)."""
     with jax.named_scope("keys"):
         key, (k_act, k_env, k_reset, k_learn) = step_split(agent.key)
     moved, items, r = actors_step(loop, agent, hp, t, k_act, k_env, k_reset)
     replay_state = store(loop, agent.replay, items, hp)
-    learner_state, replay_state, loss = learn(loop, moved, replay_state, k_learn, hp, t)
+    if learning is False:
+        learner_state, loss = moved.learner, jnp.float32(jnp.nan)
+    else:
+        learner_state, replay_state, loss = learn(loop, moved, replay_state, k_learn, hp, t, branch=learning is None,
+                                                  phase=phase)
     return moved._replace(learner=learner_state, replay=replay_state, step=agent.step + 1, key=key), (r, loss)
 
 
-def guard(loop: Loop, before: AgentState, after: AgentState, r, loss, t):
+def guard(loop: Loop, before: AgentState, after: AgentState, r, loss, t, learned=None):
     """NaN isolation (:func:`sles_jax.engine.agent_state.hold`) after step ``t``: ``(agent, reward, loss)``, the
     agent's parameters held at ``before``'s from the step its loss or parameters turn non-finite, its reward
-    and loss reading NaN from then on."""
+    and loss reading NaN from then on.  ``learned``: whether step ``t`` learnt, where known at trace time
+    (``None``: :func:`learns`); a step known not to learn changes no parameters and only masks."""
+    if learned is False:
+        frozen = before.diverged_at >= 0
+        return after, jnp.where(frozen, jnp.nan, r), jnp.where(frozen, jnp.nan, loss)
     params, diverged_at = hold(before.learner.params, after.learner.params, before.diverged_at, loss, t,
-                               learns(loop.static, t))
+                               learns(loop.static, t) if learned is None else True)
     frozen = diverged_at >= 0
     agent = after._replace(learner=after.learner._replace(params=params), diverged_at=diverged_at)
     return agent, jnp.where(frozen, jnp.nan, r), jnp.where(frozen, jnp.nan, loss)
 
 
-def agent_step(loop: Loop, agent: AgentState, hp, t):
-    """One agent's step at global step ``t``: :func:`live_step` under :func:`guard`."""
-    new, (r, loss) = live_step(loop, agent, hp, t)
-    agent, r, loss = guard(loop, agent, new, r, loss, t)
+def agent_step(loop: Loop, agent: AgentState, hp, t, learning=None, phase=None):
+    """One agent's step at global step ``t``: :func:`live_step` under :func:`guard` (``learning``, ``phase``
+    as there)."""
+    new, (r, loss) = live_step(loop, agent, hp, t, learning, phase)
+    agent, r, loss = guard(loop, agent, new, r, loss, t, learning)
     return agent, (r, loss)
+
+
+def alignment(static: Static) -> int:
+    """g: every training chunk after the warm-up starts g-aligned after ``warmup_steps`` (the greatest common
+    divisor of the episode's length and the warm-up's), so a step's place in a run of g fixes which of the
+    steps learn and each gradient step's phase (:func:`cycle`)."""
+    return math.gcd(static.steps_per_episode, static.warmup_steps)
+
+
+def cycle(static: Static) -> tuple[int, int]:
+    """``(c, p)``: after the warm-up an episode's steps run c at a time, each step's learning fixed at trace time
+    (a gradient step at every ``train_every``-th, k); with p > 1 also each gradient step's phase in the
+    learner's ``update_period`` (TD3's policy delay where the graph's agents share it), c = k p.  Where c does
+    not divide :func:`alignment`, p = 1 (the learner reads its phase from its counter), and where k does not
+    either, c = 1 with a branch per step (:func:`learns`)."""
+    g, k, p = alignment(static), static.train_every, max(static.update_period, 1)
+    return (k * p, p) if g % (k * p) == 0 else (k, 1) if g % k == 0 else (1, 1)
+
+
+def run_steps(loop: Loop, agent: AgentState, hp, ts, learning):
+    """An episode's steps ``ts``: ``(agent, (rewards, losses))``, a row per step, as :func:`agent_step` after
+    :func:`agent_step`.  ``learning``: ``None`` -- each step decides by a branch whether it learns (an episode
+    of a chunk that holds warm-up steps); ``False`` -- no step learns (a chunk wholly in the warm-up); ``True``
+    -- the warm-up is over: :func:`cycle`'s c steps at a time, the first of every ``train_every`` learning
+    (with p > 1 the j-th gradient step of the c having phase j), the others acting only."""
+    static = loop.static
+    c, p = cycle(static)
+    every = c // p
+
+    def steps(agent, ts, learning):
+        return jax.lax.scan(lambda a, t: agent_step(loop, a, hp, t, learning), agent, ts)
+
+    def iteration(agent, ts):  # c steps: p times one that learns (phase j), then every - 1 that act only
+        outs = []
+        for j in range(p):
+            agent, out = agent_step(loop, agent, hp, ts[j * every], True, j if p > 1 else None)
+            out = jax.tree.map(lambda x: x[None], out)
+            if every > 1:
+                agent, rest = steps(agent, ts[j * every + 1:(j + 1) * every], False)
+                out = jax.tree.map(lambda x, xs: jnp.concatenate([x, xs]), out, rest)
+            outs.append(out)
+        return agent, jax.tree.map(lambda *xs: jnp.concatenate(xs), *outs)
+
+    if learning is True and c > 1:
+        return flat(jax.lax.scan(iteration, agent, ts.reshape(-1, c)))
+    if learning is True and static.train_every > 1:  # train_every does not divide the alignment
+        learning = None
+    return steps(agent, ts, learning)
+
+
+def flat(result):
+    """A scan over runs of steps' ``(carry, per-step outputs)`` with the outputs' two step axes merged."""
+    carry, out = result
+    return carry, jax.tree.map(lambda x: x.reshape((-1, *x.shape[2:])), out)
 
 
 def store_hindsight(loop: Loop, agent: AgentState, hp) -> AgentState:
@@ -234,11 +309,33 @@ def end_of_episode(loop: Loop, agent: AgentState, hp, episode) -> AgentState:
     return agent
 
 
-def run_episode(loop: Loop, agent: AgentState, hp, episode):
-    """Training episode ``episode`` (from 0) of one agent (each of its actors starting its own), its replay's
-    episode end, then its greedy tests if one is due."""
+def run_episode(loop: Loop, agent: AgentState, hp, episode, learning):
+    """Training episode ``episode`` (from 0) of one agent (each of its actors starting its own; ``learning`` as
+    :func:`run_steps`'s), its replay's episode end, then its greedy tests if one is due."""
     agent = start_episode(loop, agent, hp, episode)
-    agent, (rewards, losses) = jax.lax.scan(lambda a, t: agent_step(loop, a, hp, t), agent,
-                                            episode_steps(loop, episode))
+    agent, (rewards, losses) = run_steps(loop, agent, hp, episode_steps(loop, episode), learning)
     agent = end_of_episode(loop, agent, hp, episode)
     return finish_episode(loop, agent, hp, episode, rewards, losses, held(loop, agent.replay))
+
+
+def make_chunk(loop: Loop, branch_free: bool):
+    """``chunk(carry, hparams)`` (``episodes.chunk_of``'s).  ``branch_free`` (an accelerator's program): after
+    the warm-up, episodes whose learning is known at trace time (:func:`run_steps`), and a chunk that holds
+    warm-up steps runs its steps deciding each by a branch (none learning where the warm-up fills every chunk
+    it touches): one branch per chunk chooses, so the learning step is compiled twice where the warm-up ends
+    inside a chunk.  Otherwise (the CPU's) every step decides by a branch: one program.  The choice is made per
+    chunk, not per episode or run of steps, because a branch copies what it carries through (XLA's
+    conditional: the replay memory)."""
+    static = loop.static
+    if not branch_free:
+        return chunk_of(loop, lambda *a: run_episode(*a, learning=None))
+    after = chunk_of(loop, lambda *a: run_episode(*a, learning=True))
+    if static.warmup_steps == 0:
+        return after
+    chunk_steps = static.chunk_episodes * static.steps_per_episode
+    during = chunk_of(loop, lambda *a: run_episode(*a, learning=None if static.warmup_steps % chunk_steps else False))
+
+    def chunk(carry, hparams):
+        return jax.lax.cond(carry.episode * static.steps_per_episode < static.warmup_steps, during, after,
+                            carry, hparams)
+    return chunk

@@ -9,7 +9,9 @@ at trace time.
   (``engine/episodes.py``'s ``chunk_of``), each its family's episode:
 
   - off-policy (``engine/off_policy.py``): a scan of steps, each the actors' step (``engine/acting.py``),
-    the store into the replay memory, the learning step, the NaN guard; the replay's episode end;
+    the store into the replay memory, the learning step, the NaN guard; on an accelerator, after the warm-up
+    which steps learn (and TD3's delay) is known at trace time, a chunk holding warm-up steps deciding step by
+    step (on the CPU every step does); the replay's episode end;
   - on-policy (``engine/on_policy.py``): blocks of acting steps whose transitions are the scan's outputs,
     the update where a rollout ends;
   - with ``pipeline`` K, off-policy: the actors and the learner on two devices at once, exchanging every K
@@ -51,21 +53,33 @@ def loop_of(static: Static) -> Loop:
                 exploration.for_learner(static.discrete, static.explorations), tuple(env.REWARDS.values()))
 
 
-def make_train(static: Static, mesh=None) -> Train:
+def on_accelerator(mesh=None) -> bool:
+    """Whether the graph runs on an accelerator (the default backend, or ``mesh``'s devices)."""
+    return (jax.default_backend() if mesh is None else mesh.devices.flat[0].platform) != "cpu"
+
+
+def make_train(static: Static, mesh=None, branch_free: bool | None = None) -> Train:
     """The graph of ``static``: its agents' init and chunk, vmapped over agents and jitted.  With ``pipeline``
     the chunk runs each agent's actors and learner on two devices (``engine/pipeline.py``) over ``mesh``'s
-    ``stage`` axis (the placement's: ``Placement(..., stages=2)``; default all devices in pairs)."""
+    ``stage`` axis (the placement's: ``Placement(..., stages=2)``; default all devices in pairs).
+
+    ``branch_free`` (default: on an accelerator) compiles an off-policy graph's steps after the warm-up without
+    a branch per step (``off_policy.make_chunk``): a GPU waits for each branch's predicate on the host.  The
+    CPU keeps one branch per step, which costs it nothing of the kind: without it DDQN ran 0.83x as fast at one
+    agent there (RESULTS.md, issue 44), and the warm-up's own program costs compile time."""
     loop = loop_of(static)
 
     def init(hparams, keys) -> Carry:
         return Carry(jax.vmap(lambda hp, k: init_agent(loop, hp, k))(hparams, keys), jnp.int32(0))
 
-    agent_step = None
+    agent_step, cycle = None, 1
     if static.on_policy:
         chunk = chunk_of(loop, on_policy.run_episode)
     elif not static.pipeline:
-        chunk = chunk_of(loop, off_policy.run_episode)
+        branch_free = on_accelerator(mesh) if branch_free is None else branch_free
+        chunk = off_policy.make_chunk(loop, branch_free)
         agent_step = jax.jit(jax.vmap(lambda a, hp, t: off_policy.agent_step(loop, a, hp, t), in_axes=(0, 0, None)))
+        cycle = off_policy.cycle(static)[0] if branch_free else 1
     else:
         if static.pipeline * static.actors > static.memory_slots:  # a block's writes would overlap themselves
             raise ConfigError(f"invalid pipeline {static.pipeline}: a block's {static.pipeline} x {static.actors} "
@@ -75,4 +89,5 @@ def make_train(static: Static, mesh=None) -> Train:
                               "(engine/placement.py: Placement(..., stages=2))")
         chunk = pipeline.make_chunk(loop, placement.pair_mesh() if mesh is None else mesh)
     return Train(init=jax.jit(init), chunk=jax.jit(chunk, donate_argnums=0),
-                 evaluate=jax.jit(jax.vmap(lambda a, hp: evaluate(loop, a, hp))), agent_step=agent_step)
+                 evaluate=jax.jit(jax.vmap(lambda a, hp: evaluate(loop, a, hp))), agent_step=agent_step,
+                 cycle=cycle)

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Every GPU measurement recorded in benchmarks/RESULTS.md, by stage:
 #   bash benchmarks/gpu_runs.sh OUT_DIR STAGE...
-# Stages: census goals goals_fast ppo_profile loops td3_delay hold_branch determinism_modes throughput breakdown anchors determinism time_to_solve replay fuse
+# Stages: census goals goals_fast ppo_profile loops branch_free hold_branch determinism_modes throughput breakdown anchors determinism time_to_solve replay fuse
 #   rover_speed rover_grid pendulum bitflip her search
 # (HER_DEADLINE: see her; BREAKDOWN_TASKS / BREAKDOWN_AGENTS narrow the breakdown; STAGE_TIMEOUT (s) caps each stage)
 # reproduce (REPRODUCE_STAGES: which stages of `python -m sles_jax.reproduce --scale thesis`, default all but the rover);
@@ -39,9 +39,11 @@ for stage in "$@"; do
       # side by side on this GPU
       python3 -m benchmarks.versus "${BASE:-.base}" --task ppo ddpg td3 --agents 1 1024 --rounds 1 2>&1 | tee -a "$log"
       python3 -m benchmarks.versus "${BASE:-.base}" --task ddpg --agents 4096 --rounds 1 2>&1 | tee -a "$log" ;;
-    td3_delay)  # issue 44: TD3's shared policy delay as a static phase (branch td3-static-delay, carried as TD3_BRANCH:
-      # git archive td3-static-delay | tar -x -C .td3) against main, side by side on this GPU (this / other < 1: the branch is faster)
-      python3 -m benchmarks.versus "${TD3_BRANCH:-.td3}" --task td3 --agents 1 64 1024 --rounds 2 2>&1 | tee -a "$log" ;;
+    branch_free)  # issue 44: the off-policy program without a branch per step after the warm-up (the GPU's default)
+      # against the CPU's program (a branch per step), side by side on this GPU
+      for loop in branch-per-step branch-free; do
+        python3 benchmarks/throughput.py --task ddqn ddpg td3 --agents 1 64 1024 --loop $loop 2>&1 | tee -a "$log"
+      done ;;
     hold_branch)  # issue 44: the off-policy NaN hold inside the learning branch (branch hold-in-branch, carried as
       # HOLD_BRANCH: git archive hold-in-branch | tar -x -C .hold) against main on this GPU (this / other < 1: the
       # branch is faster); on the 2-core CPU it ran DDPG at one agent 0.81x

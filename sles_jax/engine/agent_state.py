@@ -81,7 +81,15 @@ class Train(NamedTuple):
     chunk: Any
     evaluate: Any = None  # (agents, hparams) -> every agent's greedy test episodes: (return, steps, solved)
     agent_step: Any = None  # off-policy: (agents, hparams, t) -> (agents, (reward, loss)), every agent's step t
-    cycle: int = 1  # off-policy: environment steps per iteration of a learning block's loop (off_policy.cycle)
+    cycle: int = 1  # off-policy: environment steps per iteration of the loop after the warm-up (off_policy.cycle)
+    after_warmup: Any = None  # off-policy on an accelerator with a warm-up: the chunk for chunks from warmup_chunks on
+    warmup_chunks: int = 0  # chunks from the start that hold warm-up steps (run by ``chunk``)
+
+    def compiled(self, carry, hparams) -> list:
+        """``[chunk, after]`` compiled for ``carry``: ``after`` is the compiled ``after_warmup``, or ``chunk``
+        itself where there is none (call it from chunk ``warmup_chunks`` on)."""
+        chunk = self.chunk.lower(carry, hparams).compile()
+        return [chunk, chunk if self.after_warmup is None else self.after_warmup.lower(carry, hparams).compile()]
 
 
 class Loop(NamedTuple):

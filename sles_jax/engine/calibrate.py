@@ -50,10 +50,10 @@ def measure(static: Static, configs: list, agents: int) -> Measured:
     carry = placement.place(train.init(hp, placement.put(np.asarray(jax.vmap(jax.random.PRNGKey)(
         np.asarray(hp.seed))))))
     start = time.perf_counter()
-    chunk = train.chunk.lower(carry, hp).compile()
+    chunks = train.compiled(carry, hp)  # an accelerator's off-policy graph: episode 1 has its own program
     compile_s = time.perf_counter() - start
     times = []
-    for _ in range(2):  # episode 0 (off-policy: the warm-up), episode 1 and its tests where they are due
+    for chunk in chunks:  # episode 0 (off-policy: the warm-up), episode 1 and its tests where they are due
         start = time.perf_counter()
         carry, metrics = chunk(carry, hp)
         jax.block_until_ready(metrics)

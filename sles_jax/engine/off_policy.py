@@ -10,7 +10,7 @@ steps on minibatches of it.
 * :func:`end_of_episode` -- the replay's episode end: store-time HER's copies (:func:`store_hindsight`,
   ``her_store_k``), parameter noise's adapted scale (:func:`adapt_param_noise`), an adaptive memory's
   new size (:func:`resize_replay`, ``algorithms/replay/adaptive.py``);
-* :func:`agent_step`, :func:`run_steps`, :func:`run_episode` and :func:`make_chunk` -- an agent's step, an
+* :func:`agent_step`, :func:`run_steps`, :func:`run_episode` and :func:`make_chunks` -- an agent's step, an
   episode's steps, a training episode and a chunk of them: on an accelerator, after the warm-up, which steps
   learn (and TD3's delay) is known at trace time, with no branch per step.
 
@@ -318,24 +318,21 @@ def run_episode(loop: Loop, agent: AgentState, hp, episode, learning):
     return finish_episode(loop, agent, hp, episode, rewards, losses, held(loop, agent.replay))
 
 
-def make_chunk(loop: Loop, branch_free: bool):
-    """``chunk(carry, hparams)`` (``episodes.chunk_of``'s).  ``branch_free`` (an accelerator's program): after
-    the warm-up, episodes whose learning is known at trace time (:func:`run_steps`), and a chunk that holds
-    warm-up steps runs its steps deciding each by a branch (none learning where the warm-up fills every chunk
-    it touches): one branch per chunk chooses, so the learning step is compiled twice where the warm-up ends
-    inside a chunk.  Otherwise (the CPU's) every step decides by a branch: one program.  The choice is made per
-    chunk, not per episode or run of steps, because a branch copies what it carries through (XLA's
-    conditional: the replay memory)."""
-    static = loop.static
+def make_chunks(loop: Loop, branch_free: bool):
+    """``(chunk, after_warmup)``, each ``chunk(carry, hparams)`` (``episodes.chunk_of``'s).  ``chunk`` is right
+    for every chunk of the run: each step decides by a branch whether it learns (:func:`learns`), except with
+    ``branch_free`` and no warm-up, where it is ``after_warmup``'s program.  ``after_warmup`` (``branch_free``
+    with a warm-up: an accelerator's program; else ``None``) is right for a chunk that starts after the
+    warm-up (``warmup_chunks``): which steps learn known at trace time (:func:`run_steps`).  The host chooses
+    between the two, not a branch in the program: XLA copies every array a conditional carries through and
+    writes (the replay memory); in a sweep the runner compiles both (``fuse.fuse``)."""
+    per_step = chunk_of(loop, lambda *a: run_episode(*a, learning=None))
     if not branch_free:
-        return chunk_of(loop, lambda *a: run_episode(*a, learning=None))
+        return per_step, None
     after = chunk_of(loop, lambda *a: run_episode(*a, learning=True))
-    if static.warmup_steps == 0:
-        return after
-    chunk_steps = static.chunk_episodes * static.steps_per_episode
-    during = chunk_of(loop, lambda *a: run_episode(*a, learning=None if static.warmup_steps % chunk_steps else False))
+    return (after, None) if loop.static.warmup_steps == 0 else (per_step, after)
 
-    def chunk(carry, hparams):
-        return jax.lax.cond(carry.episode * static.steps_per_episode < static.warmup_steps, during, after,
-                            carry, hparams)
-    return chunk
+
+def warmup_chunks(static: Static) -> int:
+    """The chunks from a run's start that hold warm-up steps (``after_warmup`` is right from this one on)."""
+    return -(-static.warmup_steps // (static.chunk_episodes * static.steps_per_episode))

@@ -43,6 +43,8 @@ class Batch:
 
     graphs: list
     chunk: object = None  # the compiled fused chunk
+    after_warmup: object = None  # the compiled fused chunk for calls from switch_at on (fuse.Fused)
+    switch_at: int = 0
     num_chunks: tuple = ()
     compile_s: float = 0.0
     xla_bytes: int = 0  # XLA's own plan for the fused chunk: arguments + temporaries + outputs - donated
@@ -77,12 +79,15 @@ def compile_batch(batch: Batch, placement: Placement) -> Batch:
     hps = tuple(placement.abstract(stack_hparams(g.configs)) for g in batch.graphs)
     fused = fuse([g.train for g in batch.graphs], [g.static.num_chunks for g in batch.graphs])
     call = jax.ShapeDtypeStruct((), np.int32, sharding=placement.replicated)
-    batch.chunk = fused.chunk.lower(tuple(g.abstract_carry for g in batch.graphs), hps, call).compile()
+    carries = tuple(g.abstract_carry for g in batch.graphs)
+    batch.chunk = fused.chunk.lower(carries, hps, call).compile()
+    if fused.after_warmup is not None:
+        batch.after_warmup, batch.switch_at = fused.after_warmup.lower(carries, hps, call).compile(), fused.switch_at
     batch.num_chunks, batch.compile_s = fused.num_chunks, time.perf_counter() - start
-    plan = batch.chunk.memory_analysis()
-    if plan is not None:
-        batch.xla_bytes = (plan.argument_size_in_bytes + plan.temp_size_in_bytes + plan.output_size_in_bytes
-                           - plan.alias_size_in_bytes)
+    plans = [e.memory_analysis() for e in (batch.chunk, batch.after_warmup) if e is not None]
+    if plans and None not in plans:
+        batch.xla_bytes = max(p.argument_size_in_bytes + p.temp_size_in_bytes + p.output_size_in_bytes
+                              - p.alias_size_in_bytes for p in plans)
     for g, hp in zip(batch.graphs, hps):
         cost = g.train.chunk.lower(g.abstract_carry, hp).cost_analysis()
         g.flops = float((cost or {}).get("flops", 0.0)) or float(len(g.configs) * g.static.chunk_episodes
@@ -193,7 +198,8 @@ def train_batch(batch: Batch, b: int, placement: Placement, session: Session, st
         finished(g, curves, saved_policies(carry.agents, placement, curves, n), train_s[g.index])
 
     for c in range(done, batch.calls):
-        carries, metrics = batch.chunk(carries, hps, np.int32(c))  # dispatched asynchronously
+        executable = batch.chunk if batch.after_warmup is None or c < batch.switch_at else batch.after_warmup
+        carries, metrics = executable(carries, hps, np.int32(c))  # dispatched asynchronously
         carries = placement.place(carries)  # the executable returns empty arrays (MJX's) replicated: as it takes them
         if pending is not None:
             collect(*pending)

@@ -1,7 +1,7 @@
 """The training loop of algorithms 3-5 as one compiled, vmapped graph: each learner family's loop, chosen once
 at trace time.
 
-``make_train(static)`` returns ``Train(init, chunk, evaluate, agent_step)``:
+``make_train(static)`` returns ``Train(init, chunk, evaluate, agent_step, ...)``:
 
 * ``init(hparams, keys) -> Carry``: every agent's learner, memory, exploration state and environment, from
   per-agent hyperparameters and keys (``engine/agent_state.py``).
@@ -9,9 +9,9 @@ at trace time.
   (``engine/episodes.py``'s ``chunk_of``), each its family's episode:
 
   - off-policy (``engine/off_policy.py``): a scan of steps, each the actors' step (``engine/acting.py``),
-    the store into the replay memory, the learning step, the NaN guard; on an accelerator, after the warm-up
-    which steps learn (and TD3's delay) is known at trace time, a chunk holding warm-up steps deciding step by
-    step (on the CPU every step does); the replay's episode end;
+    the store into the replay memory, the learning step, the NaN guard (each step deciding by a branch whether
+    it learns; on an accelerator, ``after_warmup`` for the chunks after the warm-up: which steps learn, and
+    TD3's delay, known at trace time); the replay's episode end;
   - on-policy (``engine/on_policy.py``): blocks of acting steps whose transitions are the scan's outputs,
     the update where a rollout ends;
   - with ``pipeline`` K, off-policy: the actors and the learner on two devices at once, exchanging every K
@@ -31,6 +31,8 @@ one-environment loop of algorithms 3-5.  Optionally the actors explore on Ape-X'
 (``actor_noise_alpha``: actor i's epsilon and noise times 0.4^(alpha i/(E-1))).
 """
 from __future__ import annotations
+
+import os
 
 import jax
 import jax.numpy as jnp
@@ -53,8 +55,18 @@ def loop_of(static: Static) -> Loop:
                 exploration.for_learner(static.discrete, static.explorations), tuple(env.REWARDS.values()))
 
 
-def on_accelerator(mesh=None) -> bool:
-    """Whether the graph runs on an accelerator (the default backend, or ``mesh``'s devices)."""
+BRANCH_FREE_ENV = "SLES_BRANCH_FREE"  # 1 / 0: every off-policy graph with / without the accelerator's program
+
+
+def branch_free_by_default(mesh=None) -> bool:
+    """``make_train``'s default ``branch_free``: on an accelerator (the default backend, or ``mesh``'s devices),
+    unless ``SLES_BRANCH_FREE`` is 1 or 0 (e.g. the accelerator's program on the CPU, to test it in a sweep)."""
+    env = os.environ.get(BRANCH_FREE_ENV)
+    if env not in (None, "", "0", "1"):
+        raise ConfigError(f"invalid {BRANCH_FREE_ENV}={env!r}: allowed 1 (no branch per step after the warm-up) "
+                          "or 0 (a branch per step)")
+    if env:
+        return env == "1"
     return (jax.default_backend() if mesh is None else mesh.devices.flat[0].platform) != "cpu"
 
 
@@ -63,8 +75,9 @@ def make_train(static: Static, mesh=None, branch_free: bool | None = None) -> Tr
     the chunk runs each agent's actors and learner on two devices (``engine/pipeline.py``) over ``mesh``'s
     ``stage`` axis (the placement's: ``Placement(..., stages=2)``; default all devices in pairs).
 
-    ``branch_free`` (default: on an accelerator) compiles an off-policy graph's steps after the warm-up without
-    a branch per step (``off_policy.make_chunk``): a GPU waits for each branch's predicate on the host.  The
+    ``branch_free`` (default: :func:`branch_free_by_default`, on an accelerator) compiles an off-policy graph's steps after the warm-up without
+    a branch per step (``off_policy.make_chunks``: ``Train.after_warmup`` from chunk ``Train.warmup_chunks`` on,
+    the host choosing): a GPU waits for each branch's predicate on the host.  The
     CPU keeps one branch per step, which costs it nothing of the kind: without it DDQN ran 0.83x as fast at one
     agent there (RESULTS.md, issue 44), and the warm-up's own program costs compile time."""
     loop = loop_of(static)
@@ -72,14 +85,15 @@ def make_train(static: Static, mesh=None, branch_free: bool | None = None) -> Tr
     def init(hparams, keys) -> Carry:
         return Carry(jax.vmap(lambda hp, k: init_agent(loop, hp, k))(hparams, keys), jnp.int32(0))
 
-    agent_step, cycle = None, 1
+    agent_step, cycle, after, warmup = None, 1, None, 0
     if static.on_policy:
         chunk = chunk_of(loop, on_policy.run_episode)
     elif not static.pipeline:
-        branch_free = on_accelerator(mesh) if branch_free is None else branch_free
-        chunk = off_policy.make_chunk(loop, branch_free)
+        branch_free = branch_free_by_default(mesh) if branch_free is None else branch_free
+        chunk, after = off_policy.make_chunks(loop, branch_free)
         agent_step = jax.jit(jax.vmap(lambda a, hp, t: off_policy.agent_step(loop, a, hp, t), in_axes=(0, 0, None)))
         cycle = off_policy.cycle(static)[0] if branch_free else 1
+        warmup = off_policy.warmup_chunks(static) if after is not None else 0
     else:
         if static.pipeline * static.actors > static.memory_slots:  # a block's writes would overlap themselves
             raise ConfigError(f"invalid pipeline {static.pipeline}: a block's {static.pipeline} x {static.actors} "
@@ -90,4 +104,5 @@ def make_train(static: Static, mesh=None, branch_free: bool | None = None) -> Tr
         chunk = pipeline.make_chunk(loop, placement.pair_mesh() if mesh is None else mesh)
     return Train(init=jax.jit(init), chunk=jax.jit(chunk, donate_argnums=0),
                  evaluate=jax.jit(jax.vmap(lambda a, hp: evaluate(loop, a, hp))), agent_step=agent_step,
-                 cycle=cycle)
+                 cycle=cycle, after_warmup=None if after is None else jax.jit(after, donate_argnums=0),
+                 warmup_chunks=warmup)

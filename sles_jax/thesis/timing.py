@@ -120,11 +120,11 @@ def time_session(run_dir: Path, session: int, repeats: int, progress: bool = Tru
         train = make_train(static)
         hp = jax.device_put(stack_hparams(configs))
         carry = train.init(hp, jax.vmap(jax.random.PRNGKey)(hp.seed))
-        chunk = train.chunk.lower(carry, hp).compile()
-        for _ in range(warmup_chunks(case) + rounds_done):  # past the warm-up (and the rounds already timed)
-            carry, m = chunk(carry, hp)
+        during, after = train.compiled(carry, hp)  # an accelerator's off-policy graph: its own after the warm-up
+        for c in range(warmup_chunks(case) + rounds_done):  # past the warm-up (and the rounds already timed)
+            carry, m = (during if c < train.warmup_chunks else after)(carry, hp)
         jax.block_until_ready(m)
-        graphs.append([case, chunk, carry, hp, chunk_eps])
+        graphs.append([case, after, carry, hp, chunk_eps])
     device = results.device_description()
     for r in tqdm(range(rounds_done, repeats), desc=f"timing rounds, session {session}", disable=not progress,
                   file=sys.stderr):

@@ -8,9 +8,10 @@ the chunk is compiled as ``benchmarks/throughput.py`` compiles it (learning from
 the timed chunk), as an accelerator's program (``make_train``'s ``branch_free``; the CPU's own keeps a branch
 per off-policy step), on whatever backend JAX runs, and its optimised HLO (``compiled.as_text()``) is read: the
 per-step loop is the ``while`` whose known trip count is the episode's ``--steps`` (an off-policy learner's
-over ``Train.cycle`` steps an iteration, counts per step; an on-policy learner's: its block's, gcd(steps,
-rollout_steps)); inside its body (and every
-computation it calls, nested loops and branches included) the script counts
+over ``Train.cycle`` steps an iteration, counts per step: the families here learn every step, and with
+``train_every`` k > 1 an iteration's act-only steps would be a loop of their own, counted once; an on-policy
+learner's: its block's, gcd(steps, rollout_steps)); inside its body (and every computation it calls, nested
+loops and branches included) the script counts
 
 * ``conditional``: a ``lax.cond`` / ``lax.switch`` kept as a branch (on a GPU, XLA copies each predicate to the
   host and waits for it: the host cannot run ahead);

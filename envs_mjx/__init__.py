@@ -30,7 +30,10 @@ memory, key)`` and ``has_expert(cfg)`` (a scripted controller for demonstrations
 ``algorithms/demonstrations.py``), ``sample_observations(params, count, rng)`` (observations over the
 environment's range for the int8 export's calibration), ``goal / success / solved`` (what the
 reward functions and the evaluation test; without them: no goal, never a success -- returns
-only), ``goal_is_fixed(params)`` (whether the goal is the task's own, else a policy needs it given).
+only), ``goal_is_fixed(params)`` (whether the goal is the task's own, else a policy needs it given),
+``test_stats(params, start, state, next_state, next_obs)`` (per-step values the greedy tests average over
+each episode, recorded as ``eval_<name>``: the pendulum's share of steps upright, the rover's turning and
+distance from its start; default none).
 """
 from __future__ import annotations
 

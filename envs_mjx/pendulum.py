@@ -130,6 +130,13 @@ def solved(params: Params, steps_to_success: jax.Array) -> jax.Array:
     return steps_to_success > 0
 
 
+def test_stats(params: Params, start: State, state: State, next_state: State, next_obs) -> dict:
+    """Per test step: ``upright``, the reached state within 1 degree of upright (eq. 3.7's +1), so its
+    episode mean is the share of steps upright whatever the reward trained on (eq. 3.7's return rescaled)."""
+    del start, state, next_state
+    return {"upright": success(params, next_obs, goal(params, None)).astype(jnp.float32)}
+
+
 def reward_shaped(params: Params, obs, action, next_obs, goal) -> jax.Array:
     """Eq. 3.6 with tau^2 (SPEC decision): ``-(phi^2 + 0.1 phi_dot^2 + 0.001 u^2)``.
 

@@ -206,6 +206,10 @@ ENV_HOOKS = {  # optional calls of an environment module: name -> what stands in
     "goal_is_fixed": lambda env: (lambda params: True),
     "success": lambda env: _never,
     "solved": lambda env: _never,
+    # (params, start, state, next_state, next_obs) -> {name: float per step}: what the greedy tests record of an
+    # episode besides its return, each the mean over its steps (``eval_<name>`` in curves.npz: the pendulum's
+    # share of steps upright, the rover's turning and distance from its start); None: nothing
+    "test_stats": lambda env: None,
 }
 
 

@@ -131,7 +131,8 @@ def test_evaluate_returns_what_gymnasium_gives_the_same_greedy_policy(seed):
     """The greedy test episode's return (20 steps) equals Pendulum-v1's summed rewards when Gymnasium's own
     environment is driven by the same actor from the same start."""
     loop, hp, agent = loop_and_agent(seed)
-    ret, first, solved = episodes.evaluate(loop, agent, hp)
+    tests = episodes.evaluate(loop, agent, hp)
+    ret, first, solved = tests["eval_return"], tests["eval_steps_to_success"], tests["eval_solved"]
     key = jax.random.split(jax.random.fold_in(agent.key, agent_state.EVAL_STREAM), 1)[0]
     start, _ = loop.env.reset(loop.env.params_from(loop.static, hp), jax.random.split(key)[0])
     gym = gymnasium.make("Pendulum-v1").unwrapped
@@ -145,3 +146,68 @@ def test_evaluate_returns_what_gymnasium_gives_the_same_greedy_policy(seed):
         total += r
     np.testing.assert_allclose(float(ret[0]), total, rtol=1e-4)
     assert int(first[0]) == -1 and not bool(solved[0])  # 20 steps from a random start: not upright
+
+
+def _env_with(env, **calls):
+    """Environment module ``env`` with some of its calls replaced (a test's start, say)."""
+    import types
+    return types.SimpleNamespace(**({k: getattr(env, k) for k in dir(env) if not k.startswith("__")} | calls))
+
+
+def _greedy_fixed(loop, action):
+    """``loop`` whose greedy policy always takes ``action`` (in the learner's [-1, 1] scale)."""
+    fixed = jnp.asarray(action, jnp.float32)
+    return loop._replace(learner=loop.learner._replace(greedy=lambda params, inputs, mask: fixed))
+
+
+@pytest.mark.parametrize("theta0, torque", [(0.002, 0.0), (-0.01, 0.3), (3.0, 1.0)])
+def test_test_upright_share_is_gymnasiums_steps_within_one_degree(theta0, torque):
+    """``eval_upright``: the share of the test's steps whose reached state lies within 1 degree of upright, counted
+    on Gymnasium's Pendulum-v1 from the same start under the same constant torque (a pendulum let go just off
+    the top stays up for some steps, then falls)."""
+    loop, hp, agent = loop_and_agent(0, steps_per_episode=60, eval_episodes=1)
+    start = loop.env.State(jnp.float32(theta0), jnp.float32(0.0))
+    env = _env_with(loop.env, reset=lambda params, key: (start, loop.env.observe(start)))
+    tests = episodes.evaluate(_greedy_fixed(loop._replace(env=env), [torque / 2.0]), agent, hp)
+    gym = gymnasium.make("Pendulum-v1").unwrapped
+    gym.reset(seed=0)
+    gym.state = np.array([theta0, 0.0])
+    upright = 0
+    for _ in range(60):
+        gym.step(np.array([torque]))
+        upright += abs((gym.state[0] + np.pi) % (2 * np.pi) - np.pi) <= np.deg2rad(1.0)
+    assert float(tests["eval_upright"][0]) == pytest.approx(upright / 60, abs=1.5 / 60)  # one step's rounding
+    if theta0 == 3.0:
+        assert upright == 0
+    else:
+        assert 0 < upright < 60
+
+
+def test_rover_test_stats_tell_a_spin_in_place_from_driving():
+    """The rover's ``eval_turn`` and ``eval_away``: turning on the spot (the simple rover's full turn rate,
+    pi rad/s) gives 0.1 pi rad per 0.1 s step and no distance from the start; driving straight on turns
+    nothing and moves off, as far as the poses stepped here by hand say; the claims' ``spun`` tells them apart."""
+    from envs_mjx import rover
+    from sles_jax.thesis.measures import spun
+    cfg = Config(env="rover", algorithm="ddpg", reward="hybrid", steps_per_episode=50, episodes=1, eval_episodes=3,
+                 warmup_steps=8, batch_size=4, hidden=(8, 8))
+    (static, _, (cfg,)), = group_configs([cfg])
+    loop = train.loop_of(static)
+    hp = jax.tree.map(lambda x: jnp.asarray(x)[0], stack_hparams([cfg]))
+    agent = agent_state.init_agent(loop, hp, jax.random.PRNGKey(0))
+    spin = episodes.evaluate(_greedy_fixed(loop, [0.0, 1.0]), agent, hp)
+    np.testing.assert_allclose(spin["eval_turn"], 0.1 * np.pi, rtol=1e-5)
+    np.testing.assert_allclose(spin["eval_away"], 0.0, atol=1e-6)
+    drive = episodes.evaluate(_greedy_fixed(loop, [1.0, 0.0]), agent, hp)
+    np.testing.assert_allclose(drive["eval_turn"], 0.0, atol=1e-6)
+    params = rover.params_from(static, hp)
+    keys = jax.random.split(jax.random.fold_in(agent.key, agent_state.EVAL_STREAM), 3)
+    for e, key in enumerate(keys):
+        state, _ = rover.reset(params, jax.random.split(key)[0])
+        start, away = np.asarray(state.pose[:2]), []
+        for _ in range(50):
+            state, _, _ = rover.step(params, state, jnp.array([1.0, 0.0]), key)
+            away.append(np.linalg.norm(np.asarray(state.pose[:2]) - start))
+        assert float(drive["eval_away"][e]) == pytest.approx(np.mean(away), rel=1e-4)
+    curves = {k: np.stack([spin[k], drive[k]])[:, None] for k in ("eval_turn", "eval_away")}
+    np.testing.assert_array_equal(spun(curves, 50)[:, 0], [[True] * 3, [False] * 3])

@@ -236,6 +236,15 @@ def solved(params: Params, steps_to_success) -> jax.Array:
     return steps_to_success > 0
 
 
+def test_stats(params: Params, start: State, state: State, next_state: State, next_obs) -> dict:
+    """Per test step: ``turn``, the heading's change (rad, absolute), and ``away``, the distance (m) from the
+    episode's start position -- a rover spinning in place (thesis 4.4) turns much and stays near its start."""
+    del params, next_obs
+    dyaw = next_state.pose[2] - state.pose[2]
+    return {"turn": jnp.abs(jnp.arctan2(jnp.sin(dyaw), jnp.cos(dyaw))),
+            "away": jnp.linalg.norm(next_state.pose[:2] - start.pose[:2])}
+
+
 def reward_hybrid(params: Params, obs, action, next_obs, goal) -> jax.Array:
     """Eq. 4.2: +100 while charging, else 10 (-1 + IR value): -10 when the LED is not seen."""
     ir = next_obs[len(geo.BODIES[params.agent].rangers)]

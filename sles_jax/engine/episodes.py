@@ -44,18 +44,21 @@ def episode_steps(loop: Loop, episode):
     return episode * loop.static.steps_per_episode + jnp.arange(loop.static.steps_per_episode)
 
 
-def evaluate(loop: Loop, agent: AgentState, hp):
-    """Greedy episodes: return (summed until a terminal state), steps to first success, solved."""
+def evaluate(loop: Loop, agent: AgentState, hp) -> dict:
+    """Greedy episodes: ``eval_return`` (summed until a terminal state), ``eval_steps_to_success`` (steps to the
+    first success, -1: none), ``eval_solved``, and each of the env's ``test_stats`` as ``eval_<name>``: its mean
+    over the episode's steps until a terminal state."""
     static, env, actions = loop.static, loop.env, loop.actions
     params = env.params_from(static, hp)
     mask = actions.mask(params)
+    test_stats = env_hook(env, "test_stats")
 
     def episode(key):
         k_reset, key = jax.random.split(key)
-        env_state, obs = env.reset(params, k_reset)
+        start, obs = env.reset(params, k_reset)
 
         def one(c, x):
-            env_state, obs, done, ret, first = c
+            env_state, obs, done, ret, first, sums = c
             i, k = x
             goal = env_hook(env, "goal")(params, env_state)
             inputs = features(loop, obs, goal_of(loop, params, env_state), hp, agent.discovered)
@@ -65,22 +68,33 @@ def evaluate(loop: Loop, agent: AgentState, hp):
             ret = ret + jnp.where(done, 0.0, r)
             hit = ~done & (first < 0) & env_hook(env, "success")(params, out.obs, goal)
             first = jnp.where(hit, i + 1, first)
+            if test_stats is not None:  # (steps counted, sums)
+                now = test_stats(params, start, env_state, out.state, out.obs)
+                sums = (sums[0] + ~done, {k: sums[1][k] + jnp.where(done, 0.0, v) for k, v in now.items()})
             ended = out.terminated if out.truncated is None else out.terminated | out.truncated
-            return (out.state, out.obs, done | ended, ret, first), None
+            return (out.state, out.obs, done | ended, ret, first, sums), None
 
         steps = static.steps_per_episode
         xs = (jnp.arange(steps), jax.random.split(key, steps))
-        init = (env_state, obs, jnp.bool_(False), jnp.float32(0), jnp.int32(-1))
-        (_, _, _, ret, first), _ = jax.lax.scan(one, init, xs)
-        return ret, first, env_hook(env, "solved")(params, first)
+        sums = None if test_stats is None else (
+            jnp.int32(0), jax.tree.map(jnp.zeros_like, test_stats(params, start, start, start, obs)))
+        init = (start, obs, jnp.bool_(False), jnp.float32(0), jnp.int32(-1), sums)
+        (_, _, _, ret, first, sums), _ = jax.lax.scan(one, init, xs)
+        out = {"eval_return": ret, "eval_steps_to_success": first,
+               "eval_solved": env_hook(env, "solved")(params, first)}
+        return out if sums is None else out | {f"eval_{k}": v / sums[0] for k, v in sums[1].items()}
 
     keys = jax.random.split(jax.random.fold_in(agent.key, EVAL_STREAM), static.eval_episodes)
     return jax.vmap(episode)(keys)
 
 
-def _no_evaluation(loop: Loop, agent: AgentState, hp):
-    e = loop.static.eval_episodes
-    return (jnp.full((e,), jnp.nan, jnp.float32), jnp.full((e,), -1, jnp.int32), jnp.zeros((e,), jnp.bool_))
+def _no_evaluation(loop: Loop, agent: AgentState, hp) -> dict:
+    """What an episode without tests reports in their place: NaN returns and statistics, no success."""
+    def skipped(s):
+        fill = jnp.nan if jnp.issubdtype(s.dtype, jnp.floating) else (False if s.dtype == jnp.bool_ else -1)
+        return jnp.full(s.shape, fill, s.dtype)
+
+    return jax.tree.map(skipped, jax.eval_shape(lambda a, h: evaluate(loop, a, h), agent, hp))
 
 
 def kept_best(agent: AgentState, hp, evaluated, eval_return) -> AgentState:
@@ -99,16 +113,14 @@ def finish_episode(loop: Loop, agent: AgentState, hp, episode, rewards, losses, 
     static = loop.static
     do_eval = (episode + 1) % static.eval_every == 0
     with jax.named_scope("eval"):
-        eval_return, eval_steps, eval_solved = jax.lax.cond(
-            do_eval, lambda a, h: evaluate(loop, a, h), lambda a, h: _no_evaluation(loop, a, h), agent, hp)
+        tests = jax.lax.cond(do_eval, lambda a, h: evaluate(loop, a, h), lambda a, h: _no_evaluation(loop, a, h),
+                             agent, hp)
     if static.keeps_best:
-        agent = kept_best(agent, hp, do_eval, eval_return)
+        agent = kept_best(agent, hp, do_eval, tests["eval_return"])
     metrics = {
         "train_return": rewards.sum() if static.actors == 1 else rewards.sum(0).mean(),  # an actor's episode
         "loss": jnp.nanmean(losses),
-        "eval_return": eval_return,
-        "eval_steps_to_success": eval_steps,
-        "eval_solved": eval_solved,
+        **tests,
         "diverged": agent.diverged_at >= 0,
         "demo": agent.expert >= 0,  # the env's expert drove this episode
         "replay_held": replay_held,

@@ -107,8 +107,9 @@ def curves_of(static: Static, per_episode: dict) -> dict:
     """Per-episode metrics -> curves: training curves per episode, evaluation rows only where evaluated."""
     evaluated = np.arange(static.eval_every - 1, static.episodes, static.eval_every)
     out = {k: per_episode[k] for k in ("train_return", "loss", "replay_held")}
-    for k in ("eval_return", "eval_steps_to_success", "eval_solved"):
-        out[k] = per_episode[k][:, evaluated]
+    for k in per_episode:
+        if k.startswith("eval_"):  # the greedy tests' metrics, the env's test statistics among them
+            out[k] = per_episode[k][:, evaluated]
     out["eval_episode"] = np.broadcast_to(evaluated + 1, out["eval_return"].shape[:2]).astype(np.int32)
     return out
 

@@ -308,9 +308,8 @@ def _retest(train, state: SearchState, key, rounds: int, score: str, placement) 
     agents, n = as_saved(state.carry.agents), state.point.shape[0]
     tests = []
     for r in range(rounds):
-        ret, _, solved = train.evaluate(agents._replace(key=jax.random.split(jax.random.fold_in(key, r), n)),
-                                        state.hp)
-        tests.append(np.asarray(placement.get(ret if score == "return" else solved), np.float64).mean(axis=-1))
+        tested = train.evaluate(agents._replace(key=jax.random.split(jax.random.fold_in(key, r), n)), state.hp)
+        tests.append(np.asarray(placement.get(tested[SCORES[score]]), np.float64).mean(axis=-1))
     return np.mean(tests, axis=0)
 
 

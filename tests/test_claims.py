@@ -553,3 +553,17 @@ def test_timing_intervals_cover_a_session_effect_and_rounds_as_units_do_not():
         pooled += iv.low <= np.log(2) <= iv.high
     assert covered / 400 >= 0.93 and pooled / 400 < 0.8, (covered / 400, pooled / 400)
     assert timing_sample(a).count.startswith("3 timing sessions") and timing_sample(a).k == 3
+
+
+def test_a_run_whose_tests_recorded_no_statistic_leaves_its_claim_unmeasured(worlds):
+    """A rover run from before the env's test statistics (no eval_turn / eval_away in curves.npz): rover_real_spins
+    is undecided, with the reason, rather than failing the report."""
+    import types
+
+    rover = worlds["thesis"]["rover"]
+    old = types.SimpleNamespace(**{k: getattr(rover, k) for k in ("name", "task", "agents", "select")},
+                                curves={k: v for k, v in rover.curves.items() if k not in ("eval_turn", "eval_away")})
+    claim = next(c for c in claims.CLAIMS if c.id == "rover_real_spins")
+    assert claims.evaluate(claim, worlds["thesis"]).verdict == "agrees"
+    [test] = claims.evaluate(claim, {**worlds["thesis"], "rover": old}).tests
+    assert test.verdict == "undecided" and "eval_turn" in test.reason

@@ -101,7 +101,7 @@ def bitflip(root: Path, reward: str, world: str) -> Path:
 
 def pendulum(root: Path, reward: str, world: str) -> Path:
     rng = np.random.default_rng(1)
-    agents, returns, reached = [], [], []
+    agents, returns, reached, upright = [], [], [], []
     for (algorithm, exploration, memory), value in PEND[reward].items():
         replay, hindsight = MEMORY[memory]
         for batch in BATCHES:
@@ -121,9 +121,14 @@ def pendulum(root: Path, reward: str, world: str) -> Path:
                 share = ((0.9 if algorithm == "ddpg" else 0.3) if reward == "shaped" else 0.1) if world == "thesis" \
                     else 0.5
                 reached.append(np.arange(40).reshape(10, 4) % 10 < share * 10)
+                # the share of test steps upright: DDPG holds the top in 70 % of its shaped steps, the value
+                # learners in 30 %, every learner in 10 % of its non-shaped ones (null world: 50 %)
+                held = ((0.7 if algorithm == "ddpg" else 0.3) if reward == "shaped" else 0.1) if world == "thesis" \
+                    else 0.5
+                upright.append(held + rng.uniform(-0.02, 0.02, size=(10, 4)))
     episodes = np.broadcast_to(np.arange(10, 101, 10, dtype=np.int32), (len(agents), 10)).copy()
     curves = {"eval_episode": episodes, "eval_return": np.array(returns, np.float32),
-              "eval_solved": np.array(reached)}
+              "eval_solved": np.array(reached), "eval_upright": np.array(upright, np.float32)}
     return _write(root / f"pendulum_{reward}", {"grid": f"pendulum_{reward}", "task": "train", "agents": agents},
                   [{"agent": i} for i in range(len(agents))], curves)
 
@@ -133,7 +138,7 @@ ROVER_SEEDS = 20  # 5 seeds that never charge cannot show a rate below 10 % (sta
 
 def rover(root: Path, world: str, last_episode: int = 1500) -> Path:
     episodes = np.arange(50, last_episode + 1, 50)
-    agents, returns, charged = [], [], []
+    agents, returns, charged, turn, away = [], [], [], [], []
     for kind in ("simple", "real"):
         for seed in range(ROVER_SEEDS):
             agents.append(_agent(env="rover", algorithm="ddpg", exploration="ou", reward="hybrid", rover_agent=kind,
@@ -148,8 +153,15 @@ def rover(root: Path, world: str, last_episode: int = 1500) -> Path:
             if kind == "real" and world == "thesis" and seed < ROVER_SEEDS // 2:
                 docked[len(episodes) // 2, 0] = True  # charged once mid-run, not repeated ("will not learn to repeat")
             charged.append(docked)
+            # the real agent spins in place (0.1 rad a step, 0.1 m from its start) in 3 of every 4 test episodes
+            # (thesis world), the simple one drives (0.005 rad a step, 1 m off); null world: both spin in half
+            spins = np.arange(2 * len(episodes)).reshape(-1, 2) % 4 < (3 if kind == "real" and world == "thesis"
+                                                                      else 0 if world == "thesis" else 2)
+            turn.append(np.where(spins, 0.1, 0.005).astype(np.float32))
+            away.append(np.where(spins, 0.1, 1.0).astype(np.float32))
     curves = {"eval_episode": np.broadcast_to(episodes.astype(np.int32), (len(agents), len(episodes))).copy(),
-              "eval_return": np.array(returns, np.float32), "eval_solved": np.array(charged)}
+              "eval_return": np.array(returns, np.float32), "eval_solved": np.array(charged),
+              "eval_turn": np.array(turn), "eval_away": np.array(away)}
     return _write(root / "rover", {"grid": "rover", "task": "train", "agents": agents},
                   [{"agent": i} for i in range(len(agents))], curves)
 

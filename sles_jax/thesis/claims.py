@@ -366,14 +366,16 @@ CLAIMS = (
           "batch sizes)"),
     Claim("pend_s_ddpg_very_well", "3.4.3", "fig 3.8",
           "DDPG performed very well",
-          (Compare(_pend(PEND_S, "test_reached", algorithm="ddpg", **PLAIN), threshold=0.8),),
-          "in absolute terms: DDPG reaches upright (within 1 degree) in more than 80 % of its shaped test "
-          "episodes (all explorations, EXPR and PPROP, batch sizes)"),
+          (Compare(_pend(PEND_S, "test_upright", algorithm="ddpg", **PLAIN), threshold=0.5),),
+          "in absolute terms: DDPG holds the pendulum upright (within 1 degree: eq. 3.7's +1) in more than half of "
+          "its shaped test steps (all explorations, EXPR and PPROP, batch sizes); a policy that swings up within a "
+          "third of the episode and stays scores about 2/3, one that only swings through the top near 0 (the reading "
+          "before, passing within 1 degree at some step, scored DQN/DDQN 0.715 above DDPG's 0.698)"),
     Claim("pend_s_value_learners_poor", "3.4.3", "fig 3.8",
           "DQN and DDQN did very poorly in comparison",
-          (Compare(_pend(PEND_S, "test_reached", algorithm="ddpg", **PLAIN),
-                   _pend(PEND_S, "test_reached", algorithm=VALUE, **PLAIN), threshold=0.25),),
-          "'very poorly in comparison' with DDPG: DDPG's share of shaped test episodes that reach upright more "
+          (Compare(_pend(PEND_S, "test_upright", algorithm="ddpg", **PLAIN),
+                   _pend(PEND_S, "test_upright", algorithm=VALUE, **PLAIN), threshold=0.25),),
+          "'very poorly in comparison' with DDPG: DDPG's share of shaped test steps upright (within 1 degree) more "
           "than 0.25 (a quarter of the share's range) above DQN's and DDQN's, EXPR and PPROP, paired by seed (the "
           "test return's order is claim pend_s_ddpg_best's)"),
     Claim("pend_s_expr_beats_pprop", "3.4.3", "fig 3.8",
@@ -410,9 +412,9 @@ CLAIMS = (
     Claim("pend_ns_harder", "3.4.3", "figs 3.8, 3.9",
           "Again, as it was the case in the bit-flip environment 3.4.2, it can be seen that with non shaped rewards "
           "the task is much harder to solve.",
-          (Compare(_pend(PEND_S, "test_reached", **PLAIN), _pend(PEND_NS, "test_reached", **PLAIN)),),
-          "share of test episodes that reach upright (the one measure both rewards share) higher when trained "
-          "with the shaped reward, same methods, paired by seed"),
+          (Compare(_pend(PEND_S, "test_upright", **PLAIN), _pend(PEND_NS, "test_upright", **PLAIN)),),
+          "share of test steps upright (within 1 degree; the one measure both rewards share: eq. 3.7's return "
+          "rescaled) higher when trained with the shaped reward, same methods, paired by seed"),
     Claim("pend_ns_hergd_fails", "3.4.3", "fig 3.9",
           "HERGD was not able to solve the environment at all.",
           (Compare(_pend(PEND_NS, hindsight="hergd"), relation="<"),
@@ -453,11 +455,11 @@ CLAIMS = (
           "learning performance.",
           (*(Compare(_bf(BF_S, "max_n", algorithm=a, batch_size=LARGE_BATCH),
                      _bf(BF_NS, "max_n", algorithm=a, batch_size=LARGE_BATCH), threshold=MUCH_N) for a in VALUE),
-           *(Compare(_pend(PEND_S, "test_reached", algorithm=a, **PLAIN),
-                     _pend(PEND_NS, "test_reached", algorithm=a, **PLAIN)) for a in ("dqn", "ddqn", "ddpg"))),
+           *(Compare(_pend(PEND_S, "test_upright", algorithm=a, **PLAIN),
+                     _pend(PEND_NS, "test_upright", algorithm=a, **PLAIN)) for a in ("dqn", "ddqn", "ddpg"))),
           "each learner on its own: DQN's and DDQN's largest n solved on bit-flip (largest batch) more than 2 "
           "higher ('drastically'), and each of "
-          "DQN's, DDQN's and DDPG's share of upright pendulum test episodes (EXPR and PPROP), higher when "
+          "DQN's, DDQN's and DDPG's share of pendulum test steps upright (EXPR and PPROP), higher when "
           "trained with the shaped reward; DDPG on bit-flip is claim bf_ddpg_shaping_gain_small's (there the "
           "thesis itself finds it 'not much better')"),
     Claim("batch_matters_more_when_sparse", "3.5", "figs 3.4, 3.6",
@@ -530,6 +532,12 @@ CLAIMS = (
           "the real agent charges in fewer than 10 % of its last test episodes, and in fewer than the simple "
           "agent; decided only where the simple agent charges in more than 10 % (else no rover learned at this "
           "budget)", requires=(Compare(Arm(ROVER, "test_reached", {"rover_agent": "simple"}), threshold=0.1),)),
+    Claim("rover_real_spins", "4.4", "fig 4.17",
+          "Due to the drifting behaviour of OU, in most cases the agent only learns to spin around its own axis.",
+          (Compare(Arm(ROVER, "test_spin", {"rover_agent": "real"}), threshold=0.5),),
+          "'in most cases': the real agent spins in place -- at least two full turns of heading while staying on "
+          "average within 0.3 m (a tenth of the arena's side) of its start (measures.spun) -- in more than half of "
+          "its last test episodes, per seed"),
     Claim("rover_real_reached_not_repeated", "4.4", "fig 4.17",
           "Even if the agent has managed to reach the charging pads properly within an episode, it will not learn "
           "to repeat this behaviour after training ends",

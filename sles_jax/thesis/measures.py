@@ -20,6 +20,9 @@ timing: over its timed graphs).  The metrics:
   (seed), the share of the selected agents (cells x n) that solved; ``solve_episode``
   -- per attempt, the mean over the selected agents that solved of the first test
   episode that solved (an attempt that solved none is no unit); units are seeds.
+* curve runs with the env's test statistics: ``test_upright`` -- per seed, the share of test steps within 1
+  degree of upright (pendulum; eq. 3.7's return rescaled, whatever the reward trained on), and ``test_spin``
+  -- per seed, the share of test episodes in which the rover spun in place (:func:`spun`).
 * curve runs: ``test_reached_best`` -- per seed, the largest share of test episodes
   that reached the goal in any one round of tests (what it once managed), averaged
   over the selected agents of the seed.
@@ -203,14 +206,22 @@ def _tests(run: RunData, arm: Arm, chosen: list[int], value: str) -> np.ndarray:
         keep &= np.cumsum(keep[::-1])[::-1] <= LAST_TESTS  # the last LAST_TESTS tests up to that episode
     else:
         keep = valid & (np.cumsum(valid[::-1])[::-1] <= LAST_TESTS)
-    y = run.curves[value][chosen][:, keep].astype(np.float64)
+    curve = DERIVED[value][1](run) if value in DERIVED else run.curves[value]
+    y = curve[chosen][:, keep].astype(np.float64)
     return y.mean(axis=(1, 2))
 
 
-def _per_seed(run: RunData, arm: Arm, value: str) -> stats.Sample:
+def _per_seed(run: RunData, arm: Arm, value: str, proportion: bool = False) -> stats.Sample:
+    """Per seed: the mean over the seed's selected agents of curves.npz's ``value`` (or of the derived test
+    curve :data:`DERIVED` names) over each agent's selected tests."""
     if run.task != "train":
         raise Unmeasurable(f"{arm.metric} needs a training run; {run.name} is a {run.task} run")
     chosen = run.select(arm.where)
+    missing = [k for k in DERIVED[value][0] if k not in run.curves] if value in DERIVED else \
+        [value] * (value not in run.curves)
+    if missing:
+        raise Unmeasurable(f"{arm.metric} needs {', '.join(missing)} in {run.name}'s curves.npz: rerun it (its "
+                           "tests recorded no such statistic)")
     per_agent = _tests(run, arm, chosen, value)
     by_seed: dict[int, list[float]] = {}
     for i, v in zip(chosen, per_agent):
@@ -218,12 +229,28 @@ def _per_seed(run: RunData, arm: Arm, value: str) -> stats.Sample:
     seeds = sorted(by_seed)
     what = "seeds" + (f", {len(chosen) // len(seeds)} agents each" if len(chosen) > len(seeds) else "")
     out = stats.mean_sample([np.mean(by_seed[seed]) for seed in seeds], ("seed", tuple(seeds)), what,
-                            proportion=value == "eval_solved")
+                            proportion=proportion)
     end = int(run.curves["eval_episode"][chosen[0]].max())
     if arm.episode is not None and end < arm.episode:
         short = f"the run ends at episode {end}, before the thesis's {arm.episode}"
         out = dataclasses.replace(out, count=f"{out.count}; {short}", short_of=short)
     return out
+
+
+SPIN_TURNS = 2.0  # a test episode spins in place: at least two full turns of heading ...
+SPIN_RADIUS = 0.3  # ... and on average within 0.3 m (a tenth of the arena's side) of where it started
+
+
+def spun(curves: dict, steps: int) -> np.ndarray:
+    """Per test episode of a rover run: whether the rover spun in place (thesis 4.4, "only learns to spin around
+    its own axis"): turned at least :data:`SPIN_TURNS` full turns while staying on average within
+    :data:`SPIN_RADIUS` of its start (``eval_turn``, ``eval_away``: per-step means of the env's test_stats)."""
+    return (curves["eval_turn"] * steps >= SPIN_TURNS * 2 * np.pi) & (curves["eval_away"] <= SPIN_RADIUS)
+
+
+DERIVED = {  # a test curve computed from recorded ones: name -> (the curves it reads, how)
+    "eval_spun": (("eval_turn", "eval_away"), lambda run: spun(run.curves, int(run.agents[0]["steps_per_episode"]))),
+}
 
 
 def _ou_rows(run: RunData, arm: Arm) -> np.ndarray:
@@ -297,7 +324,7 @@ def value_range(run: RunData, metric: str) -> float:
     """The span a measure can take, for margins stated as a share of it ("quite same" within 5 %): shares and
     success rates 1; a pendulum test return ``steps x`` the span of one step's reward (shaped, eq. 3.6: the
     largest cost ``pi^2 + 0.1 * 8^2 + 0.001 * max_torque^2``; non-shaped, eq. 3.7: from -1 to +1)."""
-    if metric in ("success_rate", "test_reached", "test_reached_best", "solved_share"):
+    if metric in ("success_rate", "test_reached", "test_reached_best", "solved_share", "test_upright", "test_spin"):
         return 1.0
     agent = run.agents[0]
     if metric == "test_return" and agent.get("env") == "pendulum":
@@ -310,7 +337,9 @@ def value_range(run: RunData, metric: str) -> float:
 METRICS = {
     "success_rate": _protocol, "max_n": _protocol,
     "test_return": lambda run, arm: _per_seed(run, arm, "eval_return"),
-    "test_reached": lambda run, arm: _per_seed(run, arm, "eval_solved"),
+    "test_reached": lambda run, arm: _per_seed(run, arm, "eval_solved", proportion=True),
+    "test_upright": lambda run, arm: _per_seed(run, arm, "eval_upright", proportion=True),
+    "test_spin": lambda run, arm: _per_seed(run, arm, "eval_spun", proportion=True),
     "near_zero": _ou_share("near_zero_runs"), "near_bounds": _ou_share("at_bounds_runs"),
     "abs_change": _ou_abs_change, "late_rise": _ou_late_rise, "end_level": _ou_end_level,
     "solved_share": _solved_share, "solve_episode": _solve_episode, "test_reached_best": _best_round,

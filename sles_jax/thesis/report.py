@@ -11,7 +11,7 @@ import shutil
 from pathlib import Path
 
 from sles_jax.engine import results
-from sles_jax.thesis import claims as claims_lib, figures, plots, protocol, rover_figures, stats, timing
+from sles_jax.thesis import across, claims as claims_lib, figures, plots, protocol, rover_figures, stats, timing
 from sles_jax.thesis.measures import LAST_TESTS, RunData
 
 # What was checked to rule out a bug of ours, per run a claim needs: (what, command).
@@ -226,6 +226,13 @@ MULTIPLICITY = (
     "agree (the comparison arm learned nothing at this budget) leaves a claim undecided. Sanity checks hold by "
     "construction -- they check our code, not the thesis -- and are not counted among the findings; our own "
     "hypotheses are apart too.")
+ACROSS = (
+    "Each learner and each memory over the four tasks it ran on, as rliable aggregates across tasks (Agarwal et al. "
+    "2021): the interquartile mean (IQM) and the mean of per-run scores, with rliable's stratified-bootstrap 95 % "
+    "intervals (runs resampled within each task). A run's score is in [0, 1] on every task: on bit-flip the share "
+    "of the group's (method, batch size, n) agents of that attempt that solved, on the pendulum the share of its "
+    f"last {LAST_TESTS} tests' steps held upright (within 1 degree). Descriptive only: no claim reads these, and "
+    "a percentile bootstrap over 5 runs per task covers less than its nominal 95 % (`sles_jax/thesis/across.py`).")
 SECTIONS = ((claims_lib.FINDING, "The thesis's findings"), (claims_lib.OURS, "Our hypotheses"),
             (claims_lib.SANITY, "Sanity checks (hold by construction)"))
 
@@ -267,7 +274,8 @@ def render(scale: str, evaluated: list, runs: dict[str, RunData], log: dict, wri
                   "`python -m sles_jax.reproduce --scale thesis --dry-run` lists the full protocol's stages."
                   if scale == "quick" else "These are the thesis's protocol in full.")
     out += ["", "## Runs", "", *_runs_table(runs, log), "", scale_note, "",
-            "## Table 3.3 beside the thesis's", "", *table_3_3(evaluated), ""]
+            "## Table 3.3 beside the thesis's", "", *table_3_3(evaluated), "",
+            "## Across tasks", "", ACROSS, "", *across.table(runs), ""]
     numbered = list(enumerate(evaluated, 1))
     for kind, title in SECTIONS:
         out += [f"## {title}", ""]

@@ -34,9 +34,14 @@ def test_scores_are_each_tasks_per_run_values(runs):
 
 
 def test_table_gives_rliables_iqm_of_those_scores_with_an_interval_around_it(runs):
-    """Each row's IQM is SciPy's 25 %-trimmed mean of the group's scores (all runs and tasks pooled, as rliable
-    defines it), its mean theirs, each inside its interval; the same runs give the same table."""
+    """The wiring: each row's IQM is the 25 %-trimmed mean of that group's scores, all runs and tasks pooled (SciPy's
+    trim_mean, which rliable's aggregate_iqm calls: this checks which scores reach it, in which columns, and how
+    the row prints them), its mean theirs, each inside its interval; the same runs give the same table, and
+    NumPy's global generator, which rliable's bootstrap draws from, is left as it was."""
+    np.random.seed(123)
+    before = np.random.get_state()[1].copy()
     rows = across.table(runs)
+    np.testing.assert_array_equal(np.random.get_state()[1], before)
     assert rows == across.table(runs)
     by_group = {r.split(" | ")[0].strip("| "): r for r in rows[2:]}
     assert set(by_group) == {name for name, _ in across.GROUPS}

@@ -160,12 +160,13 @@ def _greedy_fixed(loop, action):
     return loop._replace(learner=loop.learner._replace(greedy=lambda params, inputs, mask: fixed))
 
 
-@pytest.mark.parametrize("theta0, torque", [(0.002, 0.0), (-0.01, 0.3), (3.0, 1.0)])
-def test_test_upright_share_is_gymnasiums_steps_within_one_degree(theta0, torque):
+@pytest.mark.parametrize("theta0, torque, reward", [(0.002, 0.0, "shaped"), (-0.01, 0.3, "nonshaped"),
+                                                    (3.0, 1.0, "shaped")])
+def test_test_upright_share_is_gymnasiums_steps_within_one_degree(theta0, torque, reward):
     """``eval_upright``: the share of the test's steps whose reached state lies within 1 degree of upright, counted
     on Gymnasium's Pendulum-v1 from the same start under the same constant torque (a pendulum let go just off
-    the top stays up for some steps, then falls)."""
-    loop, hp, agent = loop_and_agent(0, steps_per_episode=60, eval_episodes=1)
+    the top stays up for some steps, then falls); with the non-shaped reward it is eq. 3.7's return rescaled."""
+    loop, hp, agent = loop_and_agent(0, steps_per_episode=60, eval_episodes=1, reward=reward)
     start = loop.env.State(jnp.float32(theta0), jnp.float32(0.0))
     env = _env_with(loop.env, reset=lambda params, key: (start, loop.env.observe(start)))
     tests = episodes.evaluate(_greedy_fixed(loop._replace(env=env), [torque / 2.0]), agent, hp)
@@ -176,31 +177,36 @@ def test_test_upright_share_is_gymnasiums_steps_within_one_degree(theta0, torque
     for _ in range(60):
         gym.step(np.array([torque]))
         upright += abs((gym.state[0] + np.pi) % (2 * np.pi) - np.pi) <= np.deg2rad(1.0)
-    assert float(tests["eval_upright"][0]) == pytest.approx(upright / 60, abs=1.5 / 60)  # one step's rounding
-    if theta0 == 3.0:
-        assert upright == 0
-    else:
-        assert 0 < upright < 60
+    assert float(tests["eval_upright"][0]) == pytest.approx(upright / 60, abs=1e-6)
+    assert int(tests["eval_steps"][0]) == 60
+    assert upright == 0 if theta0 == 3.0 else 0 < upright < 60
+    if reward == "nonshaped":  # +1 a step within 1 degree, else -1
+        assert float(tests["eval_return"][0]) == pytest.approx(2 * upright - 60, abs=1e-4)
 
 
-def test_rover_test_stats_tell_a_spin_in_place_from_driving():
-    """The rover's ``eval_turn`` and ``eval_away``: turning on the spot (the simple rover's full turn rate,
-    pi rad/s) gives 0.1 pi rad per 0.1 s step and no distance from the start; driving straight on turns
-    nothing and moves off, as far as the poses stepped here by hand say; the claims' ``spun`` tells them apart."""
+def _rover_graph(steps: int, tests: int):
     from envs_mjx import rover
-    from sles_jax.thesis.measures import spun
-    cfg = Config(env="rover", algorithm="ddpg", reward="hybrid", steps_per_episode=50, episodes=1, eval_episodes=3,
-                 warmup_steps=8, batch_size=4, hidden=(8, 8))
+    cfg = Config(env="rover", algorithm="ddpg", reward="hybrid", steps_per_episode=steps, episodes=1,
+                 eval_episodes=tests, warmup_steps=8, batch_size=4, hidden=(8, 8))
     (static, _, (cfg,)), = group_configs([cfg])
     loop = train.loop_of(static)
     hp = jax.tree.map(lambda x: jnp.asarray(x)[0], stack_hparams([cfg]))
-    agent = agent_state.init_agent(loop, hp, jax.random.PRNGKey(0))
+    return loop, hp, agent_state.init_agent(loop, hp, jax.random.PRNGKey(0)), rover.params_from(static, hp)
+
+
+def test_rover_test_stats_tell_a_spin_in_place_from_driving_and_from_dithering():
+    """The rover's ``eval_turn`` and ``eval_away``: turning on the spot (the simple rover's full turn rate,
+    pi rad/s) gives 0.1 pi rad per 0.1 s step and no distance from the start; driving straight on turns
+    nothing and moves off, as far as the poses stepped here by hand say; steering left and right about a
+    heading at full rate nets almost no turn. The claims' ``spun`` counts the first alone."""
+    from envs_mjx import rover
+    from sles_jax.thesis.measures import spun
+    loop, hp, agent, params = _rover_graph(50, 3)
     spin = episodes.evaluate(_greedy_fixed(loop, [0.0, 1.0]), agent, hp)
     np.testing.assert_allclose(spin["eval_turn"], 0.1 * np.pi, rtol=1e-5)
     np.testing.assert_allclose(spin["eval_away"], 0.0, atol=1e-6)
     drive = episodes.evaluate(_greedy_fixed(loop, [1.0, 0.0]), agent, hp)
     np.testing.assert_allclose(drive["eval_turn"], 0.0, atol=1e-6)
-    params = rover.params_from(static, hp)
     keys = jax.random.split(jax.random.fold_in(agent.key, agent_state.EVAL_STREAM), 3)
     for e, key in enumerate(keys):
         state, _ = rover.reset(params, jax.random.split(key)[0])
@@ -209,5 +215,39 @@ def test_rover_test_stats_tell_a_spin_in_place_from_driving():
             state, _, _ = rover.step(params, state, jnp.array([1.0, 0.0]), key)
             away.append(np.linalg.norm(np.asarray(state.pose[:2]) - start))
         assert float(drive["eval_away"][e]) == pytest.approx(np.mean(away), rel=1e-4)
-    curves = {k: np.stack([spin[k], drive[k]])[:, None] for k in ("eval_turn", "eval_away")}
-    np.testing.assert_array_equal(spun(curves, 50)[:, 0], [[True] * 3, [False] * 3])
+    # toward heading 0 at full turn rate: compass y is -sin(yaw) (sensors.compass), so turn by its sign
+    steer = lambda params, inputs, mask: jnp.stack([0.0, jnp.sign(inputs[8])]).astype(jnp.float32)
+    dither = episodes.evaluate(loop._replace(learner=loop.learner._replace(greedy=steer)), agent, hp)
+    assert (np.abs(dither["eval_turn"] * 50) <= 1.1 * np.pi + 1e-5).all()  # to heading 0 (<= pi), then to and fro
+    curves = {k: np.stack([spin[k], drive[k], dither[k]])[:, None] for k in ("eval_turn", "eval_away", "eval_steps")}
+    np.testing.assert_array_equal(spun(curves)[:, 0], [[True] * 3, [False] * 3, [False] * 3])
+
+
+def test_rover_turn_is_the_heading_change_wrapped_through_pi():
+    from envs_mjx import rover
+    _, _, _, params = _rover_graph(10, 1)
+    state = lambda x, y, yaw: rover.State(jnp.array([x, y, yaw], jnp.float32), jnp.zeros(2), None)
+    stats = rover.test_stats(params, state(1.0, 1.0, 0.0), state(1.0, 2.0, 3.1), state(2.0, 2.0, -3.1), None)
+    assert float(stats["turn"]) == pytest.approx(2 * np.pi - 6.2, abs=1e-5)  # left through pi, not 6.2 right
+    assert float(stats["away"]) == pytest.approx(np.sqrt(2.0), abs=1e-6)
+
+
+def test_test_stats_stop_at_a_terminal_state():
+    """On a corridor that ends after 2 steps right (``chain``, terminal), a statistic is the mean over those 2
+    steps only (the cell reached: 1, then 2) and ``eval_steps`` counts 2, whatever the episode's length."""
+    from envs_mjx import chain
+    cfg = Config(env="chain", algorithm="ddqn", reward="sparse", chain_length=3, steps_per_episode=10, episodes=1,
+                 warmup_steps=4, batch_size=2, hidden=(4, 4), eval_episodes=2)
+    (static, _, (cfg,)), = group_configs([cfg])
+    loop = train.loop_of(static)
+    hp = jax.tree.map(lambda x: jnp.asarray(x)[0], stack_hparams([cfg]))
+    agent = agent_state.init_agent(loop, hp, jax.random.PRNGKey(0))
+    env = _env_with(chain, test_stats=lambda params, start, state, next_state, next_obs: {
+        "cell": next_state.cell.astype(jnp.float32)})
+    right = loop._replace(env=env, learner=loop.learner._replace(greedy=lambda params, inputs, mask: jnp.int32(1)))
+    tests = episodes.evaluate(right, agent, hp)
+    np.testing.assert_array_equal(tests["eval_steps"], [2, 2])
+    np.testing.assert_allclose(tests["eval_cell"], [1.5, 1.5])
+    skipped = episodes._no_evaluation(right, agent, hp)
+    assert set(skipped) == set(tests) and np.isnan(skipped["eval_cell"]).all()
+    assert (skipped["eval_steps"] == -1).all() and not skipped["eval_solved"].any()

@@ -153,7 +153,7 @@ def rover(root: Path, world: str, last_episode: int = 1500) -> Path:
             if kind == "real" and world == "thesis" and seed < ROVER_SEEDS // 2:
                 docked[len(episodes) // 2, 0] = True  # charged once mid-run, not repeated ("will not learn to repeat")
             charged.append(docked)
-            # the real agent spins in place (0.1 rad a step, 0.1 m from its start) in 3 of every 4 test episodes
+            # the real agent spins in place (0.1 rad a step one way, 0.1 m from its start) in 3 of every 4 test episodes
             # (thesis world), the simple one drives (0.005 rad a step, 1 m off); null world: both spin in half
             spins = np.arange(2 * len(episodes)).reshape(-1, 2) % 4 < (3 if kind == "real" and world == "thesis"
                                                                       else 0 if world == "thesis" else 2)
@@ -161,7 +161,8 @@ def rover(root: Path, world: str, last_episode: int = 1500) -> Path:
             away.append(np.where(spins, 0.1, 1.0).astype(np.float32))
     curves = {"eval_episode": np.broadcast_to(episodes.astype(np.int32), (len(agents), len(episodes))).copy(),
               "eval_return": np.array(returns, np.float32), "eval_solved": np.array(charged),
-              "eval_turn": np.array(turn), "eval_away": np.array(away)}
+              "eval_turn": np.array(turn), "eval_away": np.array(away),
+              "eval_steps": np.full(np.shape(turn), 500, np.int32)}
     return _write(root / "rover", {"grid": "rover", "task": "train", "agents": agents},
                   [{"agent": i} for i in range(len(agents))], curves)
 

@@ -237,11 +237,12 @@ def solved(params: Params, steps_to_success) -> jax.Array:
 
 
 def test_stats(params: Params, start: State, state: State, next_state: State, next_obs) -> dict:
-    """Per test step: ``turn``, the heading's change (rad, absolute), and ``away``, the distance (m) from the
-    episode's start position -- a rover spinning in place (thesis 4.4) turns much and stays near its start."""
+    """Per test step: ``turn``, the heading's change (rad, + to the left, wrapped to (-pi, pi]), and ``away``, the
+    distance (m) from the episode's start position -- a rover spinning in place (thesis 4.4) turns one way
+    and stays near its start; one that dithers left and right nets no turn."""
     del params, next_obs
     dyaw = next_state.pose[2] - state.pose[2]
-    return {"turn": jnp.abs(jnp.arctan2(jnp.sin(dyaw), jnp.cos(dyaw))),
+    return {"turn": jnp.arctan2(jnp.sin(dyaw), jnp.cos(dyaw)),
             "away": jnp.linalg.norm(next_state.pose[:2] - start.pose[:2])}
 
 

@@ -46,8 +46,8 @@ def episode_steps(loop: Loop, episode):
 
 def evaluate(loop: Loop, agent: AgentState, hp) -> dict:
     """Greedy episodes: ``eval_return`` (summed until a terminal state), ``eval_steps_to_success`` (steps to the
-    first success, -1: none), ``eval_solved``, and each of the env's ``test_stats`` as ``eval_<name>``: its mean
-    over the episode's steps until a terminal state."""
+    first success, -1: none), ``eval_solved``, and where the env has ``test_stats`` each of them as
+    ``eval_<name>``, its mean over the episode's steps until a terminal state, and ``eval_steps``, how many."""
     static, env, actions = loop.static, loop.env, loop.actions
     params = env.params_from(static, hp)
     mask = actions.mask(params)
@@ -76,13 +76,15 @@ def evaluate(loop: Loop, agent: AgentState, hp) -> dict:
 
         steps = static.steps_per_episode
         xs = (jnp.arange(steps), jax.random.split(key, steps))
-        sums = None if test_stats is None else (
-            jnp.int32(0), jax.tree.map(jnp.zeros_like, test_stats(params, start, start, start, obs)))
+        sums = None if test_stats is None else (jnp.int32(0), jax.tree.map(
+            lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(test_stats, params, start, start, start, obs)))
         init = (start, obs, jnp.bool_(False), jnp.float32(0), jnp.int32(-1), sums)
         (_, _, _, ret, first, sums), _ = jax.lax.scan(one, init, xs)
         out = {"eval_return": ret, "eval_steps_to_success": first,
                "eval_solved": env_hook(env, "solved")(params, first)}
-        return out if sums is None else out | {f"eval_{k}": v / sums[0] for k, v in sums[1].items()}
+        if sums is None:
+            return out
+        return out | {f"eval_{k}": v / sums[0] for k, v in sums[1].items()} | {"eval_steps": sums[0]}
 
     keys = jax.random.split(jax.random.fold_in(agent.key, EVAL_STREAM), static.eval_episodes)
     return jax.vmap(episode)(keys)

@@ -28,8 +28,9 @@ SEED = 0  # the bootstrap's generator: the same runs give the same intervals
 
 
 def scores(runs: dict[str, RunData], where: dict) -> tuple[np.ndarray, list[str]]:
-    """``[runs, tasks]``: per run the group's score on each task it was measured on (the tasks' first ``k``
-    runs, ``k`` the fewest any task has), and the tasks' names."""
+    """``[runs, tasks]``: per run the group's score on each task it was measured on, and the tasks' names; every
+    task keeps its first ``k`` runs, ``k`` the fewest any task has (rliable's matrix has one run count: at the
+    quick scale the pendulum's 5 seeds, so bit-flip keeps 5 of its attempts)."""
     columns, names = [], []
     for run, metric in TASKS:
         try:
@@ -68,4 +69,4 @@ def table(runs: dict[str, RunData]) -> list[str]:
             {name: x}, lambda s: np.array([metrics.aggregate_iqm(s), metrics.aggregate_mean(s)]), reps=REPS))
         cells = [f"{point[name][i]:.3f} [{interval[name][0, i]:.3f}, {interval[name][1, i]:.3f}]" for i in (0, 1)]
         rows.append(f"| {name} | {', '.join(tasks)} | {x.shape[0]} | {cells[0]} | {cells[1]} |")
-    return rows
+    return rows if len(rows) > 2 else ["Not computed: no learner or memory has two runs on any task here."]

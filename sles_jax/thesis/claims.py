@@ -367,10 +367,11 @@ CLAIMS = (
     Claim("pend_s_ddpg_very_well", "3.4.3", "fig 3.8",
           "DDPG performed very well",
           (Compare(_pend(PEND_S, "test_upright", algorithm="ddpg", **PLAIN), threshold=0.5),),
-          "in absolute terms: DDPG holds the pendulum upright (within 1 degree: eq. 3.7's +1) in more than half of "
-          "its shaped test steps (all explorations, EXPR and PPROP, batch sizes); a policy that swings up within a "
-          "third of the episode and stays scores about 2/3, one that only swings through the top near 0 (the reading "
-          "before, passing within 1 degree at some step, scored DQN/DDQN 0.715 above DDPG's 0.698)"),
+          "in absolute terms: DDPG holds the pendulum upright -- within 1 degree, the band eq. 3.7 rewards -- in "
+          "more than half of its shaped test steps ('very well': up for most of the test, swing-up included; all "
+          "explorations, EXPR and PPROP, batch sizes). A policy that holds steady 1.5 degrees off the top scores 0. "
+          "Read before on the share of test episodes that pass within 1 degree at some step, which a pendulum "
+          "swinging through the top also scores (the quick report of 2026-12-24: DDPG 0.53, DQN/DDQN 0.83)"),
     Claim("pend_s_value_learners_poor", "3.4.3", "fig 3.8",
           "DQN and DDQN did very poorly in comparison",
           (Compare(_pend(PEND_S, "test_upright", algorithm="ddpg", **PLAIN),
@@ -534,10 +535,11 @@ CLAIMS = (
           "budget)", requires=(Compare(Arm(ROVER, "test_reached", {"rover_agent": "simple"}), threshold=0.1),)),
     Claim("rover_real_spins", "4.4", "fig 4.17",
           "Due to the drifting behaviour of OU, in most cases the agent only learns to spin around its own axis.",
-          (Compare(Arm(ROVER, "test_spin", {"rover_agent": "real"}), threshold=0.5),),
-          "'in most cases': the real agent spins in place -- at least two full turns of heading while staying on "
-          "average within 0.3 m (a tenth of the arena's side) of its start (measures.spun) -- in more than half of "
-          "its last test episodes, per seed"),
+          (Compare(Arm(ROVER, "test_spin", {"rover_agent": "real"}, episode=1500, early=True), threshold=0.5),),
+          "'in most cases': the real agent spins in place -- nets at least two full turns of heading one way while "
+          "staying on average within 0.3 m (a tenth of the arena's side) of its start (measures.spun) -- in more "
+          "than half of its last test episodes up to episode 1 500, per seed; a shorter run can confirm this, not "
+          "refute it"),
     Claim("rover_real_reached_not_repeated", "4.4", "fig 4.17",
           "Even if the agent has managed to reach the charging pads properly within an episode, it will not learn "
           "to repeat this behaviour after training ends",

@@ -217,11 +217,11 @@ def _per_seed(run: RunData, arm: Arm, value: str, proportion: bool = False) -> s
     if run.task != "train":
         raise Unmeasurable(f"{arm.metric} needs a training run; {run.name} is a {run.task} run")
     chosen = run.select(arm.where)
-    missing = [k for k in DERIVED[value][0] if k not in run.curves] if value in DERIVED else \
-        [value] * (value not in run.curves)
-    if missing:
-        raise Unmeasurable(f"{arm.metric} needs {', '.join(missing)} in {run.name}'s curves.npz: rerun it (its "
-                           "tests recorded no such statistic)")
+    needs = DERIVED[value][0] if value in DERIVED else (value,)
+    if missing := [k for k in needs if k not in run.curves]:
+        raise Unmeasurable(f"{arm.metric} needs {', '.join(missing)} in {run.name}'s curves.npz, which its tests "
+                           "did not record: delete the stage's run directory and rerun it (a finished stage is "
+                           "reused)")
     per_agent = _tests(run, arm, chosen, value)
     by_seed: dict[int, list[float]] = {}
     for i, v in zip(chosen, per_agent):
@@ -237,19 +237,25 @@ def _per_seed(run: RunData, arm: Arm, value: str, proportion: bool = False) -> s
     return out
 
 
-SPIN_TURNS = 2.0  # a test episode spins in place: at least two full turns of heading ...
-SPIN_RADIUS = 0.3  # ... and on average within 0.3 m (a tenth of the arena's side) of where it started
+# A test episode spins in place: it nets at least SPIN_TURNS full turns of heading, one way, while staying on
+# average within SPIN_RADIUS of where it started.  For scale (the kinematic real rover, slip 0.8): spinning at full
+# wheel speed it turns about 1.43 rad/s with its centre on a circle of about 0.08 m, so 2 turns in a 50 s test is
+# under a fifth of that rate, and 0.3 m (a tenth of the arena's side, 1.5 of its lengths) leaves a wide margin;
+# driving across the arena takes it metres away.
+SPIN_TURNS, SPIN_RADIUS = 2.0, 0.3
 
 
-def spun(curves: dict, steps: int) -> np.ndarray:
+def spun(curves: dict) -> np.ndarray:
     """Per test episode of a rover run: whether the rover spun in place (thesis 4.4, "only learns to spin around
-    its own axis"): turned at least :data:`SPIN_TURNS` full turns while staying on average within
-    :data:`SPIN_RADIUS` of its start (``eval_turn``, ``eval_away``: per-step means of the env's test_stats)."""
-    return (curves["eval_turn"] * steps >= SPIN_TURNS * 2 * np.pi) & (curves["eval_away"] <= SPIN_RADIUS)
+    its own axis"): its net turn (``eval_turn``, the mean signed heading change a step, times ``eval_steps``) at
+    least :data:`SPIN_TURNS` full turns either way, its mean distance from its start (``eval_away``) within
+    :data:`SPIN_RADIUS`."""
+    net = np.abs(curves["eval_turn"] * curves["eval_steps"])
+    return (net >= SPIN_TURNS * 2 * np.pi) & (curves["eval_away"] <= SPIN_RADIUS)
 
 
 DERIVED = {  # a test curve computed from recorded ones: name -> (the curves it reads, how)
-    "eval_spun": (("eval_turn", "eval_away"), lambda run: spun(run.curves, int(run.agents[0]["steps_per_episode"]))),
+    "eval_spun": (("eval_turn", "eval_away", "eval_steps"), lambda run: spun(run.curves)),
 }
 
 

@@ -231,8 +231,9 @@ ACROSS = (
     "2021): the interquartile mean (IQM) and the mean of per-run scores, with rliable's stratified-bootstrap 95 % "
     "intervals (runs resampled within each task). A run's score is in [0, 1] on every task: on bit-flip the share "
     "of the group's (method, batch size, n) agents of that attempt that solved, on the pendulum the share of its "
-    f"last {LAST_TESTS} tests' steps held upright (within 1 degree). Descriptive only: no claim reads these, and "
-    "a percentile bootstrap over 5 runs per task covers less than its nominal 95 % (`sles_jax/thesis/across.py`).")
+    f"last {LAST_TESTS} tests' steps held upright (within 1 degree). Each task keeps as many runs as the task "
+    "with the fewest (rliable takes one run count). Descriptive only: no claim reads these, and a percentile "
+    "bootstrap over 5 runs per task covers less than its nominal 95 % (`sles_jax/thesis/across.py`).")
 SECTIONS = ((claims_lib.FINDING, "The thesis's findings"), (claims_lib.OURS, "Our hypotheses"),
             (claims_lib.SANITY, "Sanity checks (hold by construction)"))
 

@@ -191,7 +191,13 @@ def _rover_graph(steps: int, tests: int):
     (static, _, (cfg,)), = group_configs([cfg])
     loop = train.loop_of(static)
     hp = jax.tree.map(lambda x: jnp.asarray(x)[0], stack_hparams([cfg]))
-    return loop, hp, agent_state.init_agent(loop, hp, jax.random.PRNGKey(0)), rover.params_from(static, hp)
+    agent = jax.jit(lambda key: agent_state.init_agent(loop, hp, key))(jax.random.PRNGKey(0))
+    return loop, hp, agent, rover.params_from(static, hp)
+
+
+def _evaluated(loop, agent, hp) -> dict:
+    """``episodes.evaluate`` compiled (run op by op, the rover's takes seconds)."""
+    return jax.jit(lambda a, h: episodes.evaluate(loop, a, h))(agent, hp)
 
 
 def test_rover_test_stats_tell_a_spin_in_place_from_driving_and_from_dithering():
@@ -202,22 +208,27 @@ def test_rover_test_stats_tell_a_spin_in_place_from_driving_and_from_dithering()
     from envs_mjx import rover
     from sles_jax.thesis.measures import spun
     loop, hp, agent, params = _rover_graph(50, 3)
-    spin = episodes.evaluate(_greedy_fixed(loop, [0.0, 1.0]), agent, hp)
+    spin = _evaluated(_greedy_fixed(loop, [0.0, 1.0]), agent, hp)
     np.testing.assert_allclose(spin["eval_turn"], 0.1 * np.pi, rtol=1e-5)
     np.testing.assert_allclose(spin["eval_away"], 0.0, atol=1e-6)
-    drive = episodes.evaluate(_greedy_fixed(loop, [1.0, 0.0]), agent, hp)
+    drive = _evaluated(_greedy_fixed(loop, [1.0, 0.0]), agent, hp)
     np.testing.assert_allclose(drive["eval_turn"], 0.0, atol=1e-6)
     keys = jax.random.split(jax.random.fold_in(agent.key, agent_state.EVAL_STREAM), 3)
+    @jax.jit
+    def poses(key):  # the 50 poses driving straight on from the test's start
+        def forward(state, _):
+            state = rover.step(params, state, jnp.array([1.0, 0.0]), key)[0]
+            return state, state.pose
+        start = rover.reset(params, jax.random.split(key)[0])[0]
+        return start.pose, jax.lax.scan(forward, start, None, 50)[1]
+
     for e, key in enumerate(keys):
-        state, _ = rover.reset(params, jax.random.split(key)[0])
-        start, away = np.asarray(state.pose[:2]), []
-        for _ in range(50):
-            state, _, _ = rover.step(params, state, jnp.array([1.0, 0.0]), key)
-            away.append(np.linalg.norm(np.asarray(state.pose[:2]) - start))
-        assert float(drive["eval_away"][e]) == pytest.approx(np.mean(away), rel=1e-4)
+        start, path = map(np.asarray, poses(key))
+        away = np.linalg.norm(path[:, :2] - start[:2], axis=1)
+        assert float(drive["eval_away"][e]) == pytest.approx(away.mean(), rel=1e-4)
     # toward heading 0 at full turn rate: compass y is -sin(yaw) (sensors.compass), so turn by its sign
     steer = lambda params, inputs, mask: jnp.stack([0.0, jnp.sign(inputs[8])]).astype(jnp.float32)
-    dither = episodes.evaluate(loop._replace(learner=loop.learner._replace(greedy=steer)), agent, hp)
+    dither = _evaluated(loop._replace(learner=loop.learner._replace(greedy=steer)), agent, hp)
     assert (np.abs(dither["eval_turn"] * 50) <= 1.1 * np.pi + 1e-5).all()  # to heading 0 (<= pi), then to and fro
     curves = {k: np.stack([spin[k], drive[k], dither[k]])[:, None] for k in ("eval_turn", "eval_away", "eval_steps")}
     np.testing.assert_array_equal(spun(curves)[:, 0], [[True] * 3, [False] * 3, [False] * 3])

@@ -200,6 +200,8 @@ def _evaluated(loop, agent, hp) -> dict:
     return jax.jit(lambda a, h: episodes.evaluate(loop, a, h))(agent, hp)
 
 
+@pytest.mark.slow
+@pytest.mark.full  # three rover graphs compiled (about 10 s); the wrap test below keeps the rover's stats in the default tier
 def test_rover_test_stats_tell_a_spin_in_place_from_driving_and_from_dithering():
     """The rover's ``eval_turn`` and ``eval_away``: turning on the spot (the simple rover's full turn rate,
     pi rad/s) gives 0.1 pi rad per 0.1 s step and no distance from the start; driving straight on turns

@@ -101,3 +101,22 @@ class Trained:
 @pytest.fixture(scope="session")
 def trained(tmp_path_factory):
     return Trained(tmp_path_factory.mktemp("trained"))
+
+
+@pytest.fixture
+def hide_module(monkeypatch):
+    """``hide_module("name")``: from then on in the test, importing ``name`` (or a submodule) raises ImportError,
+    as where that optional package is not installed."""
+    import builtins
+
+    real = builtins.__import__
+
+    def hide(prefix: str):
+        def blocked(name, *args, **kw):
+            if name.startswith(prefix):
+                raise ImportError(name)
+            return real(name, *args, **kw)
+
+        monkeypatch.setattr(builtins, "__import__", blocked)
+
+    return hide

@@ -1,8 +1,6 @@
 """The report's across-task summary (``sles_jax/thesis/across.py``): the per-run scores it hands rliable, read back
 from hand-built run directories (``thesis_world``), rliable's IQM against SciPy's 25 %-trimmed mean of the same
 scores, and the report's line where rliable is missing."""
-import builtins
-
 import numpy as np
 import pytest
 import scipy.stats
@@ -54,13 +52,6 @@ def test_table_gives_rliables_iqm_of_those_scores_with_an_interval_around_it(run
             assert low <= value <= high and low < high
 
 
-def test_without_rliable_the_report_says_how_to_install_it(runs, monkeypatch):
-    real_import = builtins.__import__
-
-    def no_rliable(name, *args, **kw):
-        if name.startswith("rliable"):
-            raise ImportError(name)
-        return real_import(name, *args, **kw)
-
-    monkeypatch.setattr(builtins, "__import__", no_rliable)
+def test_without_rliable_the_report_says_how_to_install_it(runs, hide_module):
+    hide_module("rliable")
     assert across.table(runs) == ["Not computed: rliable is not installed (`pip install \".[report]\"`)."]

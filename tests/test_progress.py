@@ -118,17 +118,8 @@ def test_tensorboard_has_the_progress_rows(res):
         assert [s for s, _ in scalars["eval_return"]] == [2, 4]
 
 
-def test_tensorboard_without_tensorboardx_is_refused_before_writing(tmp_path, monkeypatch):
-    import builtins
-
-    real = builtins.__import__
-
-    def no_tensorboardx(name, *args, **kw):
-        if name.startswith("tensorboardX"):
-            raise ImportError(name)
-        return real(name, *args, **kw)
-
-    monkeypatch.setattr(builtins, "__import__", no_tensorboardx)
+def test_tensorboard_without_tensorboardx_is_refused_before_writing(tmp_path, hide_module):
+    hide_module("tensorboardX")
     from sles_jax import ConfigError
 
     with pytest.raises(ConfigError, match=r"--tensorboard needs tensorboardX: pip install 'sles-jax\[tensorboard\]'"):

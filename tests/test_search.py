@@ -196,6 +196,23 @@ def test_a_search_compiles_once_and_its_lineage_file_matches_the_copies_made(sea
     assert lineage_figure.draw(res.run_dir).stat().st_size > 0  # the figure of this lineage draws
 
 
+@pytest.mark.slow
+def test_a_search_switches_to_the_accelerators_program_after_the_warm_up(monkeypatch, tmp_path):
+    """``SLES_BRANCH_FREE=1`` on the CPU: a search of a graph with a warm-up compiles its chunk a second time
+    over ``Train.after_warmup`` and runs it once the warm-up is over; the scores and curves match the CPU's
+    program (a branch per step) within float32 rounding (a random search: no exchange for rounding to flip)."""
+    grid = Grid(name="t", description="", base={**TINY, "warmup_steps": 25})  # chunks of 2 episodes: 2 warm
+    options = Options(method="random", agents=4, interval=2, seed=1, retests=1)
+    runs = {}
+    for flag in ("0", "1"):
+        monkeypatch.setenv("SLES_BRANCH_FREE", flag)
+        runs[flag] = run_search(grid, Space({"lr": LogUniform(1e-4, 1e-2)}), options, out=tmp_path / flag,
+                                progress=False)
+        assert runs[flag].compile_count == 1 + int(flag)
+    for k in ("score", "loss", "train_return", "eval_return"):
+        np.testing.assert_allclose(runs["1"].curves[k], runs["0"].curves[k], rtol=1e-5, atol=1e-6, err_msg=k)
+
+
 @pytest.mark.full
 def test_same_seed_same_search_another_seed_another_and_no_recompilation(searched):
     _, (a, b, c) = searched

@@ -7,8 +7,10 @@ per-agent hyperparameters are part of the carried state: one compiled
 chunk), scores each by its greedy tests of that interval, and -- at an
 exchange -- runs PBT or a successive-halving rung across the agent axis
 (``sles_jax.engine.exchange``), all inside the graph.  Static keys stay
-fixed, so one compilation covers the whole search (and searches that differ
-only in their seed reuse it within a process).  ``random`` never exchanges:
+fixed, so one compilation covers the whole search (two on an accelerator,
+whose off-policy graphs have a program of their own for after the warm-up:
+``make_train``), and searches that differ only in their seed reuse it within
+a process.  ``random`` never exchanges:
 random search in one graph.
 
 Every draw (the first population, which agent copies whom, perturbations,
@@ -47,6 +49,7 @@ from sles_jax.engine.grid import Grid, expand
 from sles_jax.engine.placement import Placement, stages_for
 from sles_jax.engine.space import SCORES, Coder, Space, encode
 from sles_jax.engine.sweep import agent_summary
+from sles_jax.engine.train import branch_free_by_default
 from sles_jax.engine.agent_state import Carry
 from sles_jax.engine.episodes import as_saved
 
@@ -160,8 +163,11 @@ def interval_score(metrics: dict, name: str, eval_every: int) -> jax.Array:
     return jnp.mean(tested.astype(jnp.float32), axis=(0, 2))
 
 
-def make_step(train, coder: Coder, options: Options, static, score: str, exchange_at: list):
-    """The search chunk: ``step(state) -> (state, outputs)``, to be compiled once."""
+def make_step(train, coder: Coder, options: Options, static, score: str, exchange_at: list, after_warmup=False):
+    """The search chunk: ``step(state) -> (state, outputs)``, to be compiled once; ``after_warmup``: over
+    ``train.after_warmup`` (an off-policy graph's program for the chunks after its warm-up, an accelerator's:
+    ``make_train``), else over ``train.chunk``."""
+    chunk = train.after_warmup if after_warmup else train.chunk
     at = jnp.asarray(exchange_at or [-1], jnp.int32)
     n = options.agents
 
@@ -182,7 +188,7 @@ def make_step(train, coder: Coder, options: Options, static, score: str, exchang
 
     def step(state: SearchState):
         TRACE_COUNT["search"] += 1  # runs at trace time only
-        carry, metrics = train.chunk(state.carry, state.hp)
+        carry, metrics = chunk(state.carry, state.hp)
         score_now = interval_score(metrics, SCORES[score], static.eval_every)
         key, k_step = jax.random.split(state.key)
         now = jnp.isin(carry.episode, at) & (options.method != "random")
@@ -261,7 +267,7 @@ def run_search(grid: Grid, space: Space, options: Options = Options(), *, overri
                           f"({placement.count}), "
                           "since exchanges run across the whole agent axis")
     signature = (static, n, placement.count, coder.signature(), space.score, tuple(exchange_at),
-                 dataclasses.replace(options, seed=0, retests=0))
+                 dataclasses.replace(options, seed=0, retests=0), branch_free_by_default(placement.mesh))
     compiled = _COMPILED.get(signature)
     graph = runner.prepare(0, static, list(range(n)), configs, placement) if compiled is None else compiled[0]
     _, memory_line = memory.plan([runner.estimate(graph)], placement.devices, n, static.memory_slots)
@@ -284,14 +290,16 @@ def run_search(grid: Grid, space: Space, options: Options = Options(), *, overri
     carry = placement.place(graph.train.init(hp, placement.put(np.asarray(jax.vmap(jax.random.PRNGKey)(seeds)))))
     state = SearchState(carry, hp, placement.put(first_point), jax.random.fold_in(key, EXCHANGES))
     traces, start = TRACE_COUNT["search"], time.perf_counter()
-    if compiled is None:
-        compiled = _COMPILED[signature] = (
-            graph, make_step(graph.train, coder, options, static, space.score, exchange_at).lower(state).compile())
-    step = compiled[1]
+    if compiled is None:  # the search chunk, and where the graph has one its program after the warm-up
+        compiled = _COMPILED[signature] = (graph, [
+            make_step(graph.train, coder, options, static, space.score, exchange_at, after).lower(state).compile()
+            for after in (False, True)[:1 + (graph.train.after_warmup is not None)]])
+    steps = compiled[1]
     compile_s, compile_count = time.perf_counter() - start, TRACE_COUNT["search"] - traces
     start, outs = time.perf_counter(), []
     with tqdm(total=static.num_chunks, unit="chunk", disable=not progress, file=sys.stderr) as bar:
-        for _ in range(static.num_chunks):
+        for c in range(static.num_chunks):
+            step = steps[-1] if c >= graph.train.warmup_chunks else steps[0]  # one program: both the same
             state, o = step(state)
             outs.append(jax.tree.map(np.asarray, placement.get(o)))
             bar.set_postfix_str(f"best interval score {np.nanmax(outs[-1]['score']):.3g}", refresh=False)

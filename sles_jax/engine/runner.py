@@ -1,8 +1,11 @@
-"""Running a sweep's graphs: compile them as one executable, place, train chunk by chunk, checkpoint, resume."""
+"""Running a sweep's graphs: compile them (fused as one executable, or apart side by side), place, train chunk by
+chunk, checkpoint, resume."""
 from __future__ import annotations
 
+import os
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import jax
@@ -39,7 +42,8 @@ class Graph:
 
 @dataclass
 class Batch:
-    """Graphs run together as one executable (``fuse.fuse``): normally all of a sweep's."""
+    """Graphs run together as one executable (``fuse.fuse``): on the CPU all of a sweep's, on a GPU one each
+    (``sweep.fuse_by_default``)."""
 
     graphs: list
     chunk: object = None  # the compiled fused chunk
@@ -73,26 +77,49 @@ def estimate(graph: Graph) -> memory.Estimate:
     return memory.estimate(graph.static, graph.abstract_carry, len(graph.configs), env.obs_size(graph.static))
 
 
-def compile_batch(batch: Batch, placement: Placement) -> Batch:
-    """Compile the batch's graphs as one executable; weigh each graph by XLA's flop count of its chunk."""
-    start = time.perf_counter()
-    hps = tuple(placement.abstract(stack_hparams(g.configs)) for g in batch.graphs)
-    fused = fuse([g.train for g in batch.graphs], [g.static.num_chunks for g in batch.graphs])
+def compile_batches(batches: list[Batch], placement: Placement, workers: int | None = None):
+    """Compile each batch's graphs as one executable, yielding each batch, in order, once it is compiled; weigh
+    each graph by XLA's flop count of its chunk.
+
+    JAX traces and lowers the batches' programs one after another; XLA then compiles them side by side on
+    ``workers`` threads (default: one per core this process may use, at most one per program; a compilation
+    releases the GIL), so a grid run apart -- a GPU's default, one batch per graph
+    (``sweep.fuse_by_default``) -- compiles in about the time of its slowest program rather than the sum
+    (bitflip_shaped at the thesis's scale on an H100: 8 graphs, 16 programs, 182 s one after another).  A
+    batch's ``compile_s`` runs from the first lowering to its own last program, so the largest is the
+    compilation's wall time.  Closing the generator early (an interrupt) drops the compilations not started."""
+    if not batches:
+        return
     call = jax.ShapeDtypeStruct((), np.int32, sharding=placement.replicated)
-    carries = tuple(g.abstract_carry for g in batch.graphs)
-    batch.chunk = fused.chunk.lower(carries, hps, call).compile()
-    if fused.after_warmup is not None:
-        batch.after_warmup, batch.switch_at = fused.after_warmup.lower(carries, hps, call).compile(), fused.switch_at
-    batch.num_chunks, batch.compile_s = fused.num_chunks, time.perf_counter() - start
-    plans = [e.memory_analysis() for e in (batch.chunk, batch.after_warmup) if e is not None]
-    if plans and None not in plans:
-        batch.xla_bytes = max(p.argument_size_in_bytes + p.temp_size_in_bytes + p.output_size_in_bytes
-                              - p.alias_size_in_bytes for p in plans)
-    for g, hp in zip(batch.graphs, hps):
-        cost = g.train.chunk.lower(g.abstract_carry, hp).cost_analysis()
-        g.flops = float((cost or {}).get("flops", 0.0)) or float(len(g.configs) * g.static.chunk_episodes
-                                                                 * g.static.steps_per_episode)
-    return batch
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    pool = ThreadPoolExecutor(max_workers=workers or min(2 * len(batches), cores))
+    timed = lambda lowered: (lowered.compile(), time.perf_counter())
+    start, pending = time.perf_counter(), []
+    try:
+        for batch in batches:
+            hps = tuple(placement.abstract(stack_hparams(g.configs)) for g in batch.graphs)
+            fused = fuse([g.train for g in batch.graphs], [g.static.num_chunks for g in batch.graphs])
+            carries = tuple(g.abstract_carry for g in batch.graphs)
+            programs = [fused.chunk] + ([] if fused.after_warmup is None else [fused.after_warmup])
+            jobs = [pool.submit(timed, p.lower(carries, hps, call)) for p in programs]
+            costs = [g.train.chunk.lower(g.abstract_carry, hp).cost_analysis() for g, hp in zip(batch.graphs, hps)]
+            pending.append((batch, fused, jobs, costs))
+        for batch, fused, jobs, costs in pending:
+            (batch.chunk, done), *after = [job.result() for job in jobs]
+            if after:
+                (batch.after_warmup, done_after), = after
+                batch.switch_at, done = fused.switch_at, max(done, done_after)
+            batch.num_chunks, batch.compile_s = fused.num_chunks, done - start
+            plans = [e.memory_analysis() for e in (batch.chunk, batch.after_warmup) if e is not None]
+            if plans and None not in plans:
+                batch.xla_bytes = max(p.argument_size_in_bytes + p.temp_size_in_bytes + p.output_size_in_bytes
+                                      - p.alias_size_in_bytes for p in plans)
+            for g, cost in zip(batch.graphs, costs):
+                g.flops = float((cost or {}).get("flops", 0.0)) or float(
+                    len(g.configs) * g.static.chunk_episodes * g.static.steps_per_episode)
+            yield batch
+    finally:
+        pool.shutdown(wait=False, cancel_futures=True)
 
 
 def device_peak_bytes(placement: Placement) -> int | None:

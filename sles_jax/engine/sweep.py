@@ -10,6 +10,7 @@ metrics (``sles_jax.engine.progress``) and writes the run directory
 """
 from __future__ import annotations
 
+import contextlib
 import sys
 from dataclasses import dataclass
 from datetime import datetime
@@ -263,12 +264,13 @@ def _execute(run_dir: Path, meta: dict, configs: list, graphs: list, placement: 
               "interrupted)", file=sys.stderr)
     traces_before = TRACE_COUNT["fused"]
     with Interrupts() as interrupts:
-        for b in todo:
-            print(f"compiling {len(batches[b].graphs)} graph(s) as one executable ({sum(len(g.agents) for g in batches[b].graphs)} "
-                  f"agents) ...", file=sys.stderr)
-            runner.compile_batch(batches[b], placement)
-            if distributed.agree(interrupts.requested is not None)[0]:
-                raise Interrupted(done, total, run_dir)
+        if todo:
+            print(f"compiling {len(todo)} executable(s) for {sum(len(batches[b].graphs) for b in todo)} graph(s) "
+                  f"({sum(len(g.agents) for b in todo for g in batches[b].graphs)} agents) ...", file=sys.stderr)
+        with contextlib.closing(runner.compile_batches([batches[b] for b in todo], placement)) as compiled:
+            for _ in compiled:
+                if distributed.agree(interrupts.requested is not None)[0]:
+                    raise Interrupted(done, total, run_dir)
         compile_count = TRACE_COUNT["fused"] - traces_before
         # the bar starts at the chunks already done, so its rate and ETA count only the chunks run from here
         bar = tqdm(total=total, initial=done, unit="chunk", disable=not progress, file=sys.stderr,

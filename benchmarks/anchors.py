@@ -22,10 +22,16 @@ Each anchor runs in a process of its own that does not import sles-jax (whose
 engine changes how JAX lowers random numbers and how many CPU devices it
 makes), so every code runs as its own users get it; sles-jax runs as a sweep
 places it (one CPU device per core; ``SLES_CPU_DEVICES=1`` for one).  Rates
-are agent-steps per second, compilation and learning starts excluded (rejax:
-the difference between a fresh run of twice the steps and one of the steps, so
-its fill of the memory without gradient steps is left out as our warm-up is);
-SB3 is one agent per process, one torch thread.  A column is '-' where its
+are agent-steps per second, compilation and learning starts excluded, both JAX
+codes timed alike: rejax by the difference between a fresh run of twice the
+steps and one of the steps (so its fill of the memory without gradient steps is
+left out as our warm-up is), ours by the difference between a chunk of twice
+the steps and one of the steps (``throughput.measure_difference``), so what one
+call costs whatever its length drops out of both; the column "sles ms/chunk
+call" gives that cost for ours (its dispatch, the episode's start and end, the
+metrics out), which a run pays once per chunk.  (Before 2026-12-25 ours was the
+whole chunk's rate, that cost included.)  SB3 is one agent per process, one
+torch thread.  A column is '-' where its
 library is not installed.
 
 rejax TD3 draws each minibatch without replacement over its whole memory
@@ -172,11 +178,13 @@ def our_settings(algorithm: str, actors: int, pipeline: int = 0) -> dict:
 
 
 def ours(algorithm: str, agents: int, profile: bool = False, actors: int = 1, pipeline: int = 0):
-    """Our env-steps/s (all agents, ``actors`` environments each, one gradient step per vector step;
-    ``pipeline`` K: actors and learner on two devices)."""
+    """``[env-steps/s, fixed ms a chunk call, *profile]``: our rate (all agents, ``actors`` environments each, one
+    gradient step per vector step; ``pipeline`` K: actors and learner on two devices) timed as rejax's is, the
+    difference between chunks of twice the steps and of the steps (``throughput.measure_difference``), and what
+    a chunk call costs beyond its steps (its dispatch, the episode's start and end, the metrics out)."""
     import jax
 
-    from benchmarks.throughput import measure, prepare
+    from benchmarks.throughput import difference_graphs, measure_difference
     from sles_jax.engine import codegen
 
     codegen.configure()  # as a sweep runs: one CPU device per core (SLES_CPU_DEVICES=1 for one), unrolled Threefry
@@ -185,16 +193,19 @@ def ours(algorithm: str, agents: int, profile: bool = False, actors: int = 1, pi
         steps, overrides = 2 * SETTINGS[algorithm]["rollout"], dict(actors=actors)
     else:
         steps, overrides = 200, our_settings(algorithm, actors, pipeline)
-    rate = measure(algorithm, agents, steps=steps, repeats=3, overrides=overrides)[0] * actors
+    rate, fixed_s = measure_difference(algorithm, agents, steps=steps, repeats=3, overrides=overrides)
     if not profile:
-        return rate
+        return [rate * actors, fixed_s * 1e3]
     from benchmarks.breakdown import profile_ops
 
-    _, chunk, carry, hp, _ = prepare(algorithm, agents, steps, overrides)
-    carry, m = chunk(carry, hp)
-    jax.block_until_ready(m)
-    op_s, ops = profile_ops(chunk, carry, hp)
-    return [rate, ops / steps, op_s / (agents * steps * actors) * 1e6]
+    profiled = []  # as rejax's: the difference between the two chunk lengths
+    for _, chunk, carry, hp, _ in difference_graphs(algorithm, agents, steps, 2, overrides):
+        carry, m = chunk(carry, hp)
+        jax.block_until_ready(m)
+        profiled.append(profile_ops(chunk, carry, hp))
+    (short_s, short_ops), (long_s, long_ops) = profiled
+    return [rate * actors, fixed_s * 1e3, (long_ops - short_ops) / steps,
+            (long_s - short_s) / (agents * steps * actors) * 1e6]
 
 
 def in_process(what: str, algorithm: str, *args) -> float | None:
@@ -264,21 +275,23 @@ def main() -> None:
           + (f"; each cell the median (range) of {args.repeat} interleaved rounds, a ratio the median of the "
              "rounds' own ratios" if args.repeat > 1 else "") + ".\n")
     columns = ["agents", "num_envs", f"sles-jax {a}", f"rejax {REJAX[a]}", f"SB3 {a.upper()} (1 thread, 1 agent)",
-               "sles/rejax", "sles/SB3", *piped, *unrolled, *extra]
+               "sles/rejax", "sles/SB3", "sles ms/chunk call", *piped, *unrolled, *extra]
     print("| " + " | ".join(columns) + " |\n|" + "---:|" * len(columns))
     for agents, envs in ((n, e) for n in args.agents for e in args.num_envs):
-        rounds, mine_ops, their_ops = [], [], []
+        rounds, fixed, mine_ops, their_ops = [], [], [], []
         for _ in range(args.repeat):
-            mine = in_process("ours", a, agents, args.profile, envs)
-            pipe = in_process("ours", a, agents, False, envs, args.pipeline) if args.pipeline else None
+            mine, call_ms, *mine_ops = in_process("ours", a, agents, args.profile, envs)
+            fixed.append(call_ms)
+            pipe = in_process("ours", a, agents, False, envs, args.pipeline)[0] if args.pipeline else None
             theirs = in_process("rejax", a, agents, args.steps, args.profile, envs, False, args.rejax_buffer) or 0
             fast = ((in_process("rejax", a, agents, args.steps, False, envs, True, args.rejax_buffer) or 0)
                     if args.rejax_unrolled else None)
-            (mine, *mine_ops), (theirs, *their_ops) = (x if isinstance(x, list) else [x] for x in (mine, theirs))
+            theirs, *their_ops = theirs if isinstance(theirs, list) else [theirs]
             rounds.append((mine, pipe, theirs, fast))
         mine, theirs = (_median([r[i] for r in rounds]) for i in (0, 2))
         cells = [_cell(mine), _cell(theirs) if theirs[0] else "-", f"{sb3:,.0f}" if sb3 else "-",
-                 _ratio(rounds, 0) if theirs[0] else "-", f"{mine[0] / sb3:,.0f}x" if sb3 else "-"]
+                 _ratio(rounds, 0) if theirs[0] else "-", f"{mine[0] / sb3:,.0f}x" if sb3 else "-",
+                 f"{statistics.median(fixed):.2f}"]
         if args.pipeline:
             cells += [_cell(_median([r[1] for r in rounds])), _ratio(rounds, 1) if theirs[0] else "-"]
         if args.rejax_unrolled:

@@ -20,13 +20,13 @@ for stage in "$@"; do
   case $stage in
     census)  # issue 44: the per-step loop body of every family's compiled chunk on the GPU, beside the CPU's in RESULTS
       python3 benchmarks/hlo_census.py --agents 1 64 1024 2>&1 | grep -vi warn | tee -a "$log" ;;
-    goals)  # issue 44's GPU goals in priority order: PPO against rejax at 1 / 64 / 1 024 agents, TD3 against rejax at
-      # one agent and at one agent x 64 environments with both memories 64 000, DDPG at 4 096 agents (default mode)
+    goals)  # issue 44's GPU goals in priority order: PPO against rejax at 1 / 64 / 1 024 agents, DDPG at 4 096 agents
+      # (default mode), TD3 against rejax at one agent and at one agent x 64 environments with both memories 64 000
       python3 benchmarks/anchors.py --algorithm ppo --agents 1 64 1024 --no-sb3 2>&1 | grep -vi warn | tee -a "$log"
+      python3 benchmarks/throughput.py --task ddpg --agents 4096 2>&1 | tee -a "$log"
       python3 benchmarks/anchors.py --algorithm td3 --agents 1 --no-sb3 2>&1 | grep -vi warn | tee -a "$log"
       python3 benchmarks/anchors.py --algorithm td3 --agents 1 --num-envs 64 --rejax-buffer 64000 --no-sb3 2>&1 \
-        | grep -vi warn | tee -a "$log"
-      python3 benchmarks/throughput.py --task ddpg --agents 4096 2>&1 | tee -a "$log" ;;
+        | grep -vi warn | tee -a "$log" ;;
     goals_fast)  # PPO and TD3 against rejax with both sides in XLA's fast mode (rejax's default: `goals` gives
       # ours deterministic ops and rejax none), i.e. like for like, and what determinism costs each
       for a in "ppo --agents 1 64 1024" "td3 --agents 1" "td3 --agents 1 --num-envs 64 --rejax-buffer 64000"; do

@@ -88,6 +88,42 @@ def measure(task: str, agents: int, steps: int, repeats: int, overrides: dict | 
     return agents * steps / statistics.median(times), compile_s
 
 
+def difference_graphs(task: str, agents: int, steps: int, chunks: int, overrides: dict | None = None,
+                      branch_free: bool | None = None) -> list:
+    """:func:`prepare`'s graphs of ``steps`` and ``2 x steps`` steps an episode for at least ``chunks`` chunks
+    each, of as many steps in all (the shorter with twice the episodes: the same replay memory)."""
+    episodes = max(chunks + 1, (overrides or {}).get("episodes", 0))
+    return [prepare(task, agents, n, {**(overrides or {}), "episodes": e}, chunks, branch_free)
+            for n, e in ((steps, 2 * episodes), (2 * steps, episodes))]
+
+
+def measure_difference(task: str, agents: int, steps: int, repeats: int, overrides: dict | None = None,
+                       branch_free: bool | None = None) -> tuple[float, float]:
+    """``(agent-steps/s, seconds)``: the rate of ``steps`` steps beyond a chunk's own and a chunk call's fixed
+    cost.  The rate is the difference between chunks of ``2 x steps`` and of ``steps`` steps (the median of
+    ``repeats`` calls of each, interleaved, after a warm one), so what a call pays whatever its length -- its
+    dispatch, the episode's start and end, the metrics out -- drops out, as it does from
+    ``benchmarks/anchors.py``'s rate of rejax (a run of twice the steps against one of the steps); the fixed
+    cost is what the shorter chunk took beyond its steps at that rate.  Both graphs run as many steps in all
+    (the shorter twice the episodes), so their replay memories are the same size."""
+    graphs = [list(x[1:4]) for x in difference_graphs(task, agents, steps, repeats + 1, overrides, branch_free)]
+    times = [[], []]
+    for rep in range(repeats + 1):
+        for graph, seconds in zip(graphs, times):
+            chunk, carry, hp = graph
+            start = time.perf_counter()
+            carry, m = chunk(carry, hp)
+            jax.block_until_ready(m)
+            if rep:  # the first call of each warms it
+                seconds.append(time.perf_counter() - start)
+            graph[1] = carry
+    short, long = (statistics.median(t) for t in times)
+    if long <= short:
+        raise RuntimeError(f"a chunk of {2 * steps} steps was not slower than one of {steps}: the machine too noisy "
+                           "to time it")
+    return agents * steps / (long - short), 2 * short - long
+
+
 def main() -> None:
     codegen.configure()  # as the engine's command lines run
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])

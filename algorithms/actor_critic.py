@@ -17,7 +17,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from algorithms.learner import masked_mean, optimizer_step
+from algorithms.learner import adam_step, masked_mean
 from algorithms.networks import dense
 from sles_jax.declare import Field, nonneg
 
@@ -93,8 +93,7 @@ class Twins(NamedTuple):
     critic: Critic
     init: Any  # (key, obs_example, action_size) -> stacked params
     apply: Any  # (stacked params, obs, action) -> [2, batch]
-    step: Any  # (optimizer, params, opt_state, batch, y, weights, mask, hp, hold) -> (params, opt_state, td of Q1,
-    # loss, taken)
+    step: Any  # (optimizer, params, opt_state, batch, y, weights, mask, hp) -> (params, opt_state, td of Q1, loss)
 
 
 def twins(hidden, action_layer: int) -> Twins:
@@ -104,17 +103,15 @@ def twins(hidden, action_layer: int) -> Twins:
     def init(key, obs_example, action_size):
         return jax.vmap(lambda k: critic_net.init(k, obs_example, jnp.zeros((action_size,))))(jax.random.split(key))
 
-    def step(optimizer, params, opt_state, batch, y, weights, mask, hp, hold):
-        """Both critics descend ``mean w (y - Qi(s, a))^2 + l2 sum ||W||^2`` (under the NaN hold:
-        :func:`algorithms.learner.optimizer_step`)."""
+    def step(optimizer, params, opt_state, batch, y, weights, mask, hp):
+        """Both critics descend ``mean w (y - Qi(s, a))^2 + l2 sum ||W||^2``."""
         def loss_fn(p):
             td = y - apply(p, batch.obs, batch.action)
             loss = sum(masked_mean(weights * td[i] ** 2, mask) for i in range(2))
             return loss + hp.l2 * l2_penalty(p), td[0]
 
         (loss, td), grads = jax.value_and_grad(loss_fn, has_aux=True)(params)
-        params, opt_state, taken = optimizer_step(optimizer, params, grads, opt_state, hp.critic_lr,
-                                                  hold | ~jnp.isfinite(loss))
-        return params, opt_state, td, loss, taken
+        params, opt_state = adam_step(optimizer, params, grads, opt_state, hp.critic_lr)
+        return params, opt_state, td, loss
 
     return Twins(critic_net, init, apply, step)

@@ -26,7 +26,7 @@ import optax
 
 from algorithms import actor_critic
 from algorithms.actor_critic import actor_objective
-from algorithms.learner import Learner, deterministic, discount, masked_mean, optimizer_step, soft_update
+from algorithms.learner import Learner, adam_step, deterministic, discount, masked_mean, soft_update
 from algorithms.networks import MLP
 
 ALGORITHMS = ("ddpg",)
@@ -62,7 +62,7 @@ def make(hidden, action_size: int, critic_action_layer: int = 1) -> Learner:
         del action_mask
         return actor.apply(params["actor"], obs)
 
-    def update(state: State, batch, weights, mask, action_mask, hp, key, hold=False):
+    def update(state: State, batch, weights, mask, action_mask, hp, key):
         del action_mask, key
         next_q = critic.apply(state.target["critic"], batch.next_obs,
                               actor.apply(state.target["actor"], batch.next_obs))
@@ -74,19 +74,17 @@ def make(hidden, action_size: int, critic_action_layer: int = 1) -> Learner:
             return masked_mean(weights * td**2, mask) + hp.l2 * actor_critic.l2_penalty(p), td
 
         (loss, td), grads = jax.value_and_grad(critic_loss, has_aux=True)(state.params["critic"])
-        critic_params, critic_opt, critic_taken = optimizer_step(optimizer, state.params["critic"], grads,
-                                                                 state.critic_opt, hp.critic_lr, hold | ~jnp.isfinite(loss))
+        critic_params, critic_opt = adam_step(optimizer, state.params["critic"], grads, state.critic_opt,
+                                              hp.critic_lr)
 
         def actor_loss(p):
             action = actor.apply(p, batch.obs)
             return actor_objective(critic.apply(critic_params, batch.obs, action), action, batch, mask, hp)
 
         grads = jax.grad(actor_loss)(state.params["actor"])
-        actor_params, actor_opt, taken = optimizer_step(optimizer, state.params["actor"], grads, state.actor_opt,
-                                                        hp.actor_lr, ~critic_taken)
+        actor_params, actor_opt = adam_step(optimizer, state.params["actor"], grads, state.actor_opt, hp.actor_lr)
         params = {"actor": actor_params, "critic": critic_params}
-        return (State(params, soft_update(state.target, params, hp.tau), actor_opt, critic_opt), td,
-                jnp.where(taken, loss, jnp.nan))
+        return State(params, soft_update(state.target, params, hp.tau), actor_opt, critic_opt), td, loss
 
     return Learner(init, greedy, deterministic(greedy), update)
 

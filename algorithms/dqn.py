@@ -22,7 +22,7 @@ import numpy as np
 import optax
 
 from sles_jax.declare import Derived, Field, nonneg
-from algorithms.learner import Learner, deterministic, discount, masked_mean, optimizer_step, soft_update
+from algorithms.learner import Learner, adam_step, deterministic, discount, masked_mean, soft_update
 from algorithms.networks import MLP
 
 ALGORITHMS = ("dqn", "ddqn")
@@ -67,7 +67,7 @@ def make(hidden, num_actions: int) -> Learner:
     def greedy(params, obs, action_mask):
         return jnp.argmax(masked_q(net.apply(params, obs), action_mask), axis=-1)
 
-    def update(state: State, batch, weights, mask, action_mask, hp, key, hold=False):
+    def update(state: State, batch, weights, mask, action_mask, hp, key):
         del key
         q_next_online = net.apply(state.params, batch.next_obs)
         q_next_target = net.apply(state.target, batch.next_obs)
@@ -82,10 +82,9 @@ def make(hidden, num_actions: int) -> Learner:
             return masked_mean(weights * td**2, mask), td
 
         (loss, td), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
-        params, opt, taken = optimizer_step(optimizer, state.params, grads, state.opt, hp.lr,
-                                            hold | ~jnp.isfinite(loss))
+        params, opt = adam_step(optimizer, state.params, grads, state.opt, hp.lr)
         target = soft_update(state.target, params, hp.tau)
-        return State(params, target, opt), td, jnp.where(taken, loss, jnp.nan)
+        return State(params, target, opt), td, loss
 
     return Learner(init, greedy, deterministic(greedy), update)
 

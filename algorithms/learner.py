@@ -15,11 +15,9 @@ class Learner(NamedTuple):
     init: Any  # (key, obs_example, hp) -> state
     greedy: Any  # (params, obs, action_mask) -> action: the greedy policy (tests, export, serving)
     act: Any  # (params, obs, action_mask, key) -> the behaviour action exploration starts from
-    update: Any  # (state, batch, weights, mask, action_mask, hp, key, hold=False) -> (state, td_error, loss):
-    # every optimiser step under the NaN hold (:func:`optimizer_step`; ``hold``: the agent is frozen, its networks
-    # stay), the loss NaN where a step was not taken.  A learner whose module derives an ``update_period``
-    # p > 0 for a graph also takes ``phase=`` (static, 0..p-1): the gradient step's count mod p, known from the
-    # step (TD3's shared policy delay)
+    update: Any  # (state, batch, weights, mask, action_mask, hp, key) -> (state, td_error, loss); a learner
+    # whose module derives an ``update_period`` p > 0 for a graph also takes ``phase=`` (static, 0..p-1): the
+    # gradient step's count mod p, known from the step (TD3's shared policy delay)
 
 
 def deterministic(greedy):
@@ -95,20 +93,8 @@ def when(pred, update, keep, operands):
     return run(pred, keep, operands)
 
 
-def finite(tree) -> jax.Array:
-    """Whether every entry of ``tree`` is finite, in one reduction (a sum is finite only where every term is;
-    one that overflows counts as non-finite)."""
-    return jnp.isfinite(sum(jnp.sum(x) for x in jax.tree.leaves(tree)))
-
-
-def optimizer_step(optimizer, params, grads, opt_state, lr, hold=False):
-    """One step of ``optimizer`` (a gradient scaling: Adam's, RMSprop's) with a per-agent learning rate ``lr``
-    (data), under the NaN hold: ``(params, opt_state, taken)``, the step taken unless ``hold`` (the agent is
-    frozen, or the loss it descends is non-finite: the caller's to add) or its parameters would turn
-    non-finite -- then ``params`` stay as they are, and the moments run on unobserved, since a frozen agent
-    never moves again (``sles_jax.engine.agent_state.freeze``).  The hold is a select inside the step's own
-    elementwise update: nothing of the parameters before it is kept beyond it."""
+def adam_step(optimizer, params, grads, opt_state, lr):
+    """One step of ``optimizer`` (Adam's scaling) with a per-agent learning rate ``lr``: data, not a constant."""
     updates, opt_state = optimizer.update(grads, opt_state, params)
-    stepped = jax.tree.map(lambda p, u: p - lr * u, params, updates)
-    taken = ~jnp.asarray(hold) & finite(stepped)
-    return jax.tree.map(lambda p, s: jnp.where(taken, s, p), params, stepped), opt_state, taken
+    params = jax.tree.map(lambda p, u: p - lr * u, params, updates)
+    return params, opt_state

@@ -36,7 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from algorithms.learner import Learner, optimizer_step
+from algorithms.learner import Learner
 from algorithms.networks import MLP
 from sles_jax.declare import Derived, Field, above_zero, nonneg, positive, unit
 
@@ -222,9 +222,7 @@ def make(hidden, action_size: int, discrete: bool, rollout_steps: int, epochs: i
         vf = value_loss(value(params, mb["obs"]), mb["value"], mb["ret"], hp.clip_eps, hp.clip_value)
         return pg + hp.vf_coef * vf - hp.ent_coef * jnp.mean(entropy)
 
-    def update(state: State, batch, weights, mask, action_mask, hp, key, hold=False):
-        """The epochs' minibatch steps, each under the NaN hold (:func:`algorithms.learner.optimizer_step`):
-        from a step not taken on none is, and the observation statistics stay as they were."""
+    def update(state: State, batch, weights, mask, action_mask, hp, key):
         del weights, mask
         params = {**state.params, "obs_norm": obs_norm_add(state.params["obs_norm"], batch.obs)}
         v, v_next = value(params, batch.obs), value(params, batch.next_obs)
@@ -237,24 +235,22 @@ def make(hidden, action_size: int, discrete: bool, rollout_steps: int, epochs: i
         lr = hp.pg_lr * jnp.where(hp.anneal_lr, 1.0 - state.updates / hp.pg_updates, 1.0)
 
         def step(carry, idx):
-            weights, opt, taken = carry
+            weights, opt = carry
             mb = jax.tree.map(lambda x: x[idx], rows)
             loss, grads = jax.value_and_grad(
                 lambda w: loss_fn({**w, "obs_norm": params["obs_norm"]}, mb, action_mask, hp))(weights)
             norm = optax.global_norm(grads)
             grads = jax.tree.map(lambda g: g * jnp.minimum(1.0, hp.max_grad_norm / (norm + 1e-6)), grads)
-            return optimizer_step(optimizer, weights, grads, opt, lr, ~taken | ~jnp.isfinite(loss)), loss
+            updates, opt = optimizer.update(grads, opt, weights)
+            return (jax.tree.map(lambda p, u: p - lr * u, weights, updates), opt), loss
 
         def epoch(carry, k):
             order = jax.random.permutation(k, n).reshape(minibatches, n // minibatches)
             return jax.lax.scan(step, carry, order)
 
-        (weights, opt, taken), losses = jax.lax.scan(epoch, (trained(params), state.opt, ~jnp.asarray(hold)),
-                                                     jax.random.split(key, epochs))
-        obs_norm = jax.tree.map(lambda new, old: jnp.where(taken, new, old), params["obs_norm"],
-                                state.params["obs_norm"])
-        return State({**weights, "obs_norm": obs_norm}, opt, state.updates + 1.0), adv.reshape(-1), \
-            jnp.where(taken, jnp.mean(losses), jnp.nan)
+        (weights, opt), losses = jax.lax.scan(epoch, (trained(params), state.opt), jax.random.split(key, epochs))
+        return State({**weights, "obs_norm": params["obs_norm"]}, opt, state.updates + 1.0), adv.reshape(-1), \
+            jnp.mean(losses)
 
     return Learner(init, policy.greedy, policy.sample, update)
 

@@ -36,7 +36,7 @@ import jax.numpy as jnp
 import optax
 
 from algorithms import actor_critic
-from algorithms.learner import Learner, discount, masked_mean, optimizer_step, soft_update
+from algorithms.learner import Learner, adam_step, discount, masked_mean, soft_update
 from algorithms.networks import MLP
 from sles_jax.declare import Field, above_zero, nonneg
 
@@ -99,7 +99,7 @@ def make(hidden, action_size: int, critic_action_layer: int = 0) -> Learner:
         del action_mask
         return squashed_gaussian(actor.apply(params["actor"], obs), key)[0]
 
-    def update(state: State, batch, weights, mask, action_mask, hp, key, hold=False):
+    def update(state: State, batch, weights, mask, action_mask, hp, key):
         del action_mask
         k_next, k_now = jax.random.split(key)
         alpha = jnp.exp(state.log_alpha)
@@ -107,8 +107,8 @@ def make(hidden, action_size: int, critic_action_layer: int = 0) -> Learner:
         next_q = jnp.min(critics.apply(state.target["critic"], batch.next_obs, next_action), axis=0) - alpha * next_logp
         y = jax.lax.stop_gradient(batch.reward + discount(batch, hp) * (1.0 - batch.terminal.astype(jnp.float32))
                                   * next_q)
-        critic_params, critic_opt, td, loss, taken = critics.step(optimizer, state.params["critic"], state.critic_opt,
-                                                                  batch, y, weights, mask, hp, hold)
+        critic_params, critic_opt, td, loss = critics.step(optimizer, state.params["critic"], state.critic_opt, batch,
+                                                           y, weights, mask, hp)
 
         def actor_loss(p):
             action, logp = squashed_gaussian(actor.apply(p, batch.obs), k_now)
@@ -116,18 +116,15 @@ def make(hidden, action_size: int, critic_action_layer: int = 0) -> Learner:
             return masked_mean(alpha * logp - q, mask), logp
 
         (_, logp), grads = jax.value_and_grad(actor_loss, has_aux=True)(state.params["actor"])
-        actor_params, actor_opt, taken = optimizer_step(optimizer, state.params["actor"], grads, state.actor_opt,
-                                                        hp.actor_lr, ~taken)
+        actor_params, actor_opt = adam_step(optimizer, state.params["actor"], grads, state.actor_opt, hp.actor_lr)
         target_entropy = -hp.entropy_scale * action_size
         entropy_gap = jax.lax.stop_gradient(masked_mean(logp, mask) + target_entropy)
         alpha_grad = -entropy_gap  # d/d log_alpha of -log_alpha (log pi + H)
-        log_alpha, alpha_opt, alpha_taken = optimizer_step(optimizer, state.log_alpha, alpha_grad, state.alpha_opt,
-                                                           hp.alpha_lr, ~taken)
+        log_alpha, alpha_opt = adam_step(optimizer, state.log_alpha, alpha_grad, state.alpha_opt, hp.alpha_lr)
         log_alpha = jnp.where(hp.autotune, log_alpha, state.log_alpha)
-        taken = jnp.where(hp.autotune, alpha_taken, taken)  # without autotune the alpha step is not taken
         params = {"actor": actor_params, "critic": critic_params}
         target = {"critic": soft_update(state.target["critic"], critic_params, hp.tau)}
-        return State(params, target, actor_opt, critic_opt, log_alpha, alpha_opt), td, jnp.where(taken, loss, jnp.nan)
+        return State(params, target, actor_opt, critic_opt, log_alpha, alpha_opt), td, loss
 
     return Learner(init, greedy, act, update)
 

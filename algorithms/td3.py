@@ -40,7 +40,7 @@ import optax
 
 from algorithms import actor_critic
 from algorithms.actor_critic import actor_objective
-from algorithms.learner import Learner, deterministic, discount, optimizer_step, soft_update, when
+from algorithms.learner import Learner, adam_step, deterministic, discount, soft_update, when
 from algorithms.networks import MLP
 from sles_jax.declare import Derived, Field, nonneg, positive
 
@@ -97,7 +97,7 @@ def make(hidden, action_size: int, critic_action_layer: int = 0) -> Learner:
         del action_mask
         return actor.apply(params["actor"], obs)
 
-    def update(state: State, batch, weights, mask, action_mask, hp, key, hold=False, phase=None):
+    def update(state: State, batch, weights, mask, action_mask, hp, key, phase=None):
         """One gradient step; ``phase`` (static, where the graph shares the delay): ``updates % policy_delay``,
         0 being the actor's turn."""
         del action_mask
@@ -107,12 +107,12 @@ def make(hidden, action_size: int, critic_action_layer: int = 0) -> Learner:
         next_q = jnp.where(hp.twin_q, jnp.min(next_q, axis=0), next_q[0])
         y = jax.lax.stop_gradient(batch.reward + discount(batch, hp) * (1.0 - batch.terminal.astype(jnp.float32))
                                   * next_q)
-        critic_params, critic_opt, td, loss, taken = critics.step(optimizer, state.params["critic"], state.critic_opt,
-                                                                  batch, y, weights, mask, hp, hold)
+        critic_params, critic_opt, td, loss = critics.step(optimizer, state.params["critic"], state.critic_opt, batch,
+                                                           y, weights, mask, hp)
 
         def delayed_update(x):
             """The actor's step through critic 1, then both targets (every ``policy_delay``-th update)."""
-            critic_params, actor_params, actor_opt, target, batch, mask, hp, taken = x
+            critic_params, actor_params, actor_opt, target, batch, mask, hp = x
             first = jax.tree.map(lambda w: w[0], critic_params)
 
             def actor_loss(p):
@@ -120,20 +120,19 @@ def make(hidden, action_size: int, critic_action_layer: int = 0) -> Learner:
                 return actor_objective(critics.critic.apply(first, batch.obs, action), action, batch, mask, hp)
 
             grads = jax.grad(actor_loss)(actor_params)
-            actor_params, actor_opt, taken = optimizer_step(optimizer, actor_params, grads, actor_opt, hp.actor_lr,
-                                                            ~taken)
+            actor_params, actor_opt = adam_step(optimizer, actor_params, grads, actor_opt, hp.actor_lr)
             params = {"actor": actor_params, "critic": critic_params}
-            return actor_params, actor_opt, soft_update(target, params, hp.tau), taken
+            return actor_params, actor_opt, soft_update(target, params, hp.tau)
 
-        keep = (state.params["actor"], state.actor_opt, state.target, taken)
-        operands = (critic_params, state.params["actor"], state.actor_opt, state.target, batch, mask, hp, taken)
+        keep = (state.params["actor"], state.actor_opt, state.target)
+        operands = (critic_params, state.params["actor"], state.actor_opt, state.target, batch, mask, hp)
         if phase is None:
             delayed = state.updates % jnp.maximum(hp.policy_delay, 1) == 0
-            actor_params, actor_opt, target, taken = when(delayed, delayed_update, keep, operands)
+            actor_params, actor_opt, target = when(delayed, delayed_update, keep, operands)
         else:
-            actor_params, actor_opt, target, taken = delayed_update(operands) if phase == 0 else keep
+            actor_params, actor_opt, target = delayed_update(operands) if phase == 0 else keep
         params = {"actor": actor_params, "critic": critic_params}
-        return State(params, target, actor_opt, critic_opt, state.updates + 1), td, jnp.where(taken, loss, jnp.nan)
+        return State(params, target, actor_opt, critic_opt, state.updates + 1), td, loss
 
     return Learner(init, greedy, deterministic(greedy), update)
 

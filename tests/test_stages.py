@@ -1,14 +1,13 @@
 """The training step's stages (``sles_jax/engine/acting.py``, ``off_policy.py``, ``episodes.py``), each alone,
 against independent references: Gymnasium's Pendulum-v1 for the environment stage and the greedy test, the
-distributions of the warm-up draws, the replay memory's slots, the learning schedule, the NaN guard and hold
-(Adam's first step by hand), the restart on a terminal state."""
+distributions of the warm-up draws, the replay memory's slots, the learning schedule, the NaN guard, the
+restart on a terminal state."""
 import gymnasium
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import algorithms
 from sles_jax.engine import acting, agent_state, episodes, off_policy, train
 from sles_jax.engine.config import Config, group_configs, stack_hparams
 
@@ -26,22 +25,6 @@ def loop_and_agent(seed=0, **kw):
 def act(loop, agent, hp, t, key):
     """The act stage for an agent's one actor."""
     return acting.act(loop, agent.learner.params, agent_state.actor_of(agent), agent.discovered, hp, t, key)
-
-
-def filled(loop, hp, agent, steps):
-    """``agent`` after ``steps`` of its own acting, each transition stored."""
-    replay = agent.replay
-    for t in range(steps):
-        acted = act(loop, agent, hp, jnp.int32(t), jax.random.PRNGKey(t))
-        stepped = acting.env_step(loop, agent_state.actor_of(agent), hp, acted.action, jax.random.PRNGKey(100 + t))
-        replay = off_policy.store(loop, replay, acting.transition(loop, agent_state.actor_of(agent), agent.step, hp,
-                                                                  acted, stepped), hp)
-        agent = agent._replace(env_state=stepped.env_state, obs=stepped.next_obs)
-    return agent._replace(replay=replay)
-
-
-def same(a, b):
-    return all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
 
 
 def test_env_step_is_gymnasiums_pendulum_and_rewards_as_it_does():
@@ -91,117 +74,36 @@ def test_store_writes_the_transition_into_the_next_slot():
 @pytest.mark.slow
 def test_learn_takes_a_step_only_after_the_warmup_and_every_train_every_th_step():
     loop, hp, agent = loop_and_agent(train_every=3)
-    agent = filled(loop, hp, agent, 8)  # 8 slots of the agent's own steps
     replay = agent.replay
+    for t in range(8):  # fill 8 slots with the agent's own steps
+        acted = act(loop, agent, hp, jnp.int32(t), jax.random.PRNGKey(t))
+        stepped = acting.env_step(loop, agent_state.actor_of(agent), hp, acted.action, jax.random.PRNGKey(100 + t))
+        replay = off_policy.store(loop, replay, acting.transition(loop, agent_state.actor_of(agent), agent.step, hp, acted, stepped),
+                             hp)
+        agent = agent._replace(env_state=stepped.env_state, obs=stepped.next_obs)
     moved = []
     for t in (7, 8, 9, 10, 11):
         learner, _, loss = off_policy.learn(loop, agent, replay, jax.random.PRNGKey(t), hp, jnp.int32(t))
-        unchanged = same(learner.params, agent.learner.params)
-        moved.append(not unchanged)
-        assert np.isnan(loss) == unchanged
+        same = all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(learner.params),
+                                                         jax.tree.leaves(agent.learner.params)))
+        moved.append(not same)
+        assert np.isnan(loss) == same
     assert moved == [False, True, False, False, True]  # warm-up 8, then every 3rd step
 
 
-def test_guard_freezes_from_the_step_whose_loss_turns_non_finite_and_masks_from_then_on():
+def test_guard_freezes_a_diverged_agent_at_its_last_finite_parameters():
     loop, hp, before = loop_and_agent()
-    after = before._replace(step=before.step + 1)
+    after = before._replace(learner=before.learner._replace(
+        params=jax.tree.map(lambda x: x + 1.0, before.learner.params)))
     agent, r, loss = off_policy.guard(loop, before, after, jnp.float32(-1.0), jnp.float32(jnp.nan), jnp.int32(9))
-    assert int(agent.diverged_at) == 9 and np.isnan(r) and np.isnan(loss) and int(agent.step) == int(after.step)
+    assert int(agent.diverged_at) == 9 and np.isnan(r) and np.isnan(loss)
+    assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(agent.learner.params),
+                                                     jax.tree.leaves(before.learner.params)))
     fine, r, loss = off_policy.guard(loop, before, after, jnp.float32(-1.0), jnp.float32(0.5), jnp.int32(9))
     assert int(fine.diverged_at) == -1 and float(r) == -1.0 and float(loss) == 0.5
     # once frozen, always frozen, whatever the later loss
     later, _, loss = off_policy.guard(loop, agent, after, jnp.float32(-1.0), jnp.float32(0.5), jnp.int32(10))
     assert int(later.diverged_at) == 9 and np.isnan(loss)
-    # a step known not to learn cannot freeze an agent (its loss is NaN by construction)
-    idle, r, _ = off_policy.guard(loop, before, after, jnp.float32(-1.0), jnp.float32(jnp.nan), jnp.int32(9), False)
-    assert int(idle.diverged_at) == -1 and float(r) == -1.0
-
-
-def test_an_optimizer_step_is_adams_where_taken_and_leaves_the_parameters_otherwise():
-    """Adam's first step by hand: m = (1 - b1) g, v = (1 - b2) g^2, so after bias correction u = g / (|g| + eps)."""
-    import optax
-
-    from algorithms.learner import optimizer_step
-
-    adam = optax.scale_by_adam()
-    params = {"w": jnp.array([1.0, -2.0, 3.0]), "b": jnp.array([0.5])}
-    grads = {"w": jnp.array([0.3, -4.0, 1e-3]), "b": jnp.array([2.0])}
-    step = lambda g, lr=0.1, hold=False, p=params: optimizer_step(adam, p, g, adam.init(p), jnp.float32(lr), hold)
-    new, _, taken = step(grads)
-    assert bool(taken)
-    for k in params:
-        g = np.asarray(grads[k], np.float64)
-        # float32 Adam: its bias corrections (1 - 0.9 and 1 - 0.999 in float32) round the step of 0.1 by ~1e-6
-        np.testing.assert_allclose(new[k], np.asarray(params[k]) - 0.1 * g / (np.abs(g) + 1e-8), atol=1e-5)
-    nan_grad = {**grads, "w": grads["w"].at[1].set(jnp.nan)}
-    huge = {"w": jnp.array([3e38, 0.0, 0.0]), "b": jnp.array([0.0])}
-    for (new, _, taken), given in ((step(grads, hold=True), params), (step(nan_grad), params),  # held; NaN
-                                   (step({"w": -jnp.ones(3), "b": jnp.ones(1)}, lr=1e38, p=huge), huge)):  # overflow
-        assert not bool(taken)
-        for k in params:
-            np.testing.assert_array_equal(new[k], given[k])
-
-
-def registered(rollout: bool, default_tier: tuple) -> list:
-    """Every registered learner's algorithms of one loop (``algorithms.LEARNERS``), those outside
-    ``default_tier`` in the full tier."""
-    names = [a for m in algorithms.learners() if bool(getattr(m, "ROLLOUT", False)) == rollout for a in m.ALGORITHMS]
-    return [a if a in default_tier else pytest.param(a, marks=pytest.mark.full) for a in names]
-
-
-def learner_and_agent(algorithm: str, **kw):
-    """A small graph of ``algorithm`` on bit-flip (discrete actions) or the pendulum (continuous)."""
-    discrete = algorithms.get(algorithms.family_of(algorithm)).DISCRETE is not False
-    return loop_and_agent(algorithm=algorithm, **({"env": "bitflip", "n": 4} if discrete else {}), **kw)
-
-
-@pytest.mark.parametrize("algorithm", registered(False, ("ddqn", "ddpg")))
-def test_every_off_policy_learner_holds_its_networks_while_frozen_or_on_a_non_finite_step(algorithm):
-    """The NaN hold inside the learners' optimiser steps (``algorithms/learner.py``): a live agent's learning
-    step moves its networks; a frozen agent's, or one on a minibatch whose rewards are NaN, leaves every
-    network as it was and reads a NaN loss, which freezes the agent at that step."""
-    loop, hp, agent = learner_and_agent(algorithm)
-    agent = filled(loop, hp, agent, 8)
-    learn = jax.jit(lambda a, r: off_policy.learn(loop, a, r, jax.random.PRNGKey(0), hp, jnp.int32(8))[::2])
-    moved, loss = learn(agent, agent.replay)
-    assert np.isfinite(loss) and not same(moved.params, agent.learner.params)
-    poisoned = agent.replay._replace(data=agent.replay.data._replace(reward=agent.replay.data.reward * jnp.nan))
-    for a, replay in ((agent._replace(diverged_at=jnp.int32(3)), agent.replay), (agent, poisoned)):
-        held, loss = learn(a, replay)
-        assert np.isnan(loss) and same(held.params, agent.learner.params)
-    frozen, _, _ = off_policy.guard(loop, agent, agent, jnp.float32(0), loss, jnp.int32(8))
-    assert int(frozen.diverged_at) == 8
-
-
-@pytest.mark.parametrize("algorithm", [pytest.param(a, marks=pytest.mark.full) if a != "ddpg" else a
-                                       for a in ("ddpg", "td3", "sac")])
-def test_an_actor_step_that_turns_non_finite_is_not_taken_after_a_finite_critic_step(algorithm):
-    """An infinite actor learning rate: the critics' step is taken, the actor's is not, the loss reads NaN
-    (the agent freezes with its critics one step on, as ``agent_state.freeze`` says)."""
-    loop, hp, agent = learner_and_agent(algorithm)
-    hp = hp._replace(actor_lr=jnp.float32(jnp.inf))
-    agent = filled(loop, hp, agent, 8)
-    new, _, loss = jax.jit(lambda a: off_policy.learn(loop, a, a.replay, jax.random.PRNGKey(0), hp,
-                                                      jnp.int32(8)))(agent)
-    assert np.isnan(loss)
-    assert same(new.params["actor"], agent.learner.params["actor"])
-    assert not same(new.params["critic"], agent.learner.params["critic"])
-
-
-@pytest.mark.parametrize("algorithm", registered(True, ("ppo",)))
-def test_every_on_policy_learner_holds_its_networks_while_frozen_or_on_a_non_finite_rollout(algorithm):
-    """As above for a rollout learner, its observation statistics too."""
-    from sles_jax.engine import on_policy
-
-    loop, hp, agent = learner_and_agent(algorithm, rollout_steps=4, minibatches=2, steps_per_episode=8)
-    rollout = jax.tree.map(jnp.ones_like, agent.replay)
-    update = jax.jit(lambda a: on_policy.update(loop, a, jax.random.PRNGKey(0), hp))
-    moved, loss = update(agent._replace(replay=rollout))
-    assert np.isfinite(loss) and not same(moved.params, agent.learner.params)
-    nan = rollout._replace(reward=rollout.reward * jnp.nan)
-    for a in (agent._replace(replay=rollout, diverged_at=jnp.int32(3)), agent._replace(replay=nan)):
-        held, loss = update(a)
-        assert np.isnan(loss) and same(held.params, agent.learner.params)
 
 
 def test_restart_resets_the_task_after_a_terminal_state_only():

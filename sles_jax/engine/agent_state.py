@@ -230,18 +230,17 @@ def init_agent(loop: Loop, hp, key) -> AgentState:
                       expert, noise, best)
 
 
-def freeze(diverged_at, loss, t, learned=True):
-    """NaN isolation: ``diverged_at`` after a learning step at global step ``t`` whose loss is ``loss``: ``t``
-    where a live agent's loss turns non-finite, as it was otherwise.  ``learned``: whether the step learnt at
-    all (else nothing can turn).
+def hold(before, after, diverged_at, loss, t, learned=True):
+    """NaN isolation: ``(parameters, diverged_at)`` after a learning step at global step ``t``: ``before``'s
+    parameters from the step the loss or ``after``'s parameters turn non-finite (``diverged_at`` records it),
+    ``after``'s until then.  ``learned``: whether the step learnt at all (else nothing can turn).
 
-    The parameters are held inside the learner's optimiser steps
-    (:func:`algorithms.learner.optimizer_step`): a step that would make them non-finite is not taken and reads
-    a NaN loss, and a frozen agent's update (``hold=``) takes none.  A frozen agent keeps its parameters of
-    the step before it froze, but for a network an earlier optimiser step of that same update moved (DDPG's
-    critic before its actor, a PPO update's minibatches before the one that turned).  Everything else of it --
-    target networks, optimiser moments, memory, environment, exploration -- runs on unobserved, since nothing
-    it does reaches its actions, tests or saved policy again (a search's exchange replaces the whole agent);
-    the loops mask its reward and loss from then on."""
+    Only the parameters are held back (a small select): everything else of a frozen agent -- its target
+    networks, optimiser state, memory, environment, exploration -- runs on unobserved, since nothing it does
+    reaches its actions, tests or saved policy again (a search's exchange replaces the whole agent); the
+    loops mask its reward and loss from then on."""
     with jax.named_scope("freeze"):
-        return jnp.where((diverged_at < 0) & learned & ~jnp.isfinite(loss), t, diverged_at)
+        finite = jnp.isfinite(loss) & jnp.isfinite(sum(jnp.sum(x) for x in jax.tree.leaves(after)))
+        bad = (diverged_at < 0) & learned & ~finite
+        frozen = (diverged_at >= 0) | bad
+        return tree_where(frozen, before, after), jnp.where(bad, t, diverged_at)

@@ -6,7 +6,7 @@ steps on minibatches of it.
 * :func:`learn` -- on a learning step (after ``warmup_steps``, every ``train_every``-th): a masked
   minibatch, HER's relabelling, n-step returns (``algorithms/replay/nstep.py``), the learner's update, the
   priorities;
-* :func:`guard` -- NaN isolation (:func:`sles_jax.engine.agent_state.freeze`);
+* :func:`guard` -- NaN isolation (:func:`sles_jax.engine.agent_state.hold`);
 * :func:`end_of_episode` -- the replay's episode end: store-time HER's copies (:func:`store_hindsight`,
   ``her_store_k``), parameter noise's adapted scale (:func:`adapt_param_noise`), an adaptive memory's
   new size (:func:`resize_replay`, ``algorithms/replay/adaptive.py``);
@@ -29,7 +29,7 @@ from algorithms import exploration, param_noise
 from algorithms.replay import Transition, adaptive, hindsight, nstep, uniform
 from sles_jax.engine.acting import actors_step, step_split
 from sles_jax.engine.agent_state import (HER_STORE_STREAM, LEARN_UPDATE, PARAM_STREAM, REPLAY_STREAM, UPDATE_STREAM,
-                                         AgentState, Loop, agent_reward, freeze, held, learner_action_mask, net_input,
+                                         AgentState, Loop, agent_reward, hold, held, learner_action_mask, net_input,
                                          over_actors, ring_of, tree_where)
 from sles_jax.engine.config import Static
 from sles_jax.engine.episodes import chunk_of, episode_steps, finish_episode, start_episode
@@ -49,9 +49,8 @@ def store(loop: Loop, replay_state, item: Transition, hp):
 
 
 def _update(loop: Loop, agent: AgentState, replay_state, key, hp, t, phase=None):
-    """One gradient step on a masked minibatch, none for a frozen agent (``phase``: its phase in the learner's
-    update period, where fixed at trace time: :func:`cycle`); returns what the replay's priority update
-    needs."""
+    """One gradient step on a masked minibatch (``phase``: its phase in the learner's update period, where
+    fixed at trace time: :func:`cycle`); returns what the replay's priority update needs."""
     static = loop.static
     k_sample, k_relabel = jax.random.split(key)
     with jax.named_scope("replay_sample"):
@@ -62,7 +61,6 @@ def _update(loop: Loop, agent: AgentState, replay_state, key, hp, t, phase=None)
     with jax.named_scope("learner_update"):
         learner_state, td, loss = loop.learner.update(agent.learner, batch, weights, mask, learner_action_mask(loop, hp),
                                                       hp, jax.random.fold_in(key, LEARN_UPDATE),
-                                                      hold=agent.diverged_at >= 0,
                                                       **({} if phase is None else {"phase": phase}))
     return learner_state, indices, td, mask, loss
 
@@ -139,9 +137,8 @@ def learn(loop: Loop, agent: AgentState, replay_state, key, hp, t, defer=False, 
         learner_state, held, total = carry
         k = jax.random.fold_in(key, UPDATE_STREAM + i)
         takes = i < hp.updates_per_step
-        frozen = freeze(agent.diverged_at, total, t)  # a gradient step before this one may have frozen it
-        new, out, l = _gradient_step(loop, agent._replace(learner=learner_state, diverged_at=frozen),
-                                     replay_state if defer else held, k, hp, t, defer, branch)
+        new, out, l = _gradient_step(loop, agent._replace(learner=learner_state), replay_state if defer else held,
+                                     k, hp, t, defer, branch)
         learner_state = tree_where(takes, new, learner_state)
         if defer:
             held = jax.tree.map(lambda rows, x: rows.at[i].set(x), held, out._replace(used=out.used & takes))
@@ -177,16 +174,18 @@ def live_step(loop: Loop, agent: AgentState, hp, t, learning=None, phase=None):
 
 
 def guard(loop: Loop, before: AgentState, after: AgentState, r, loss, t, learned=None):
-    """NaN isolation (:func:`sles_jax.engine.agent_state.freeze`) after step ``t``: ``(agent, reward, loss)``,
-    ``after`` frozen from the step its loss turns non-finite (its learner's optimiser steps hold its
-    parameters), its reward and loss reading NaN from then on.  ``learned``: whether step ``t`` learnt, where
-    known at trace time (``None``: :func:`learns`); a step known not to learn only masks."""
+    """NaN isolation (:func:`sles_jax.engine.agent_state.hold`) after step ``t``: ``(agent, reward, loss)``, the
+    agent's parameters held at ``before``'s from the step its loss or parameters turn non-finite, its reward
+    and loss reading NaN from then on.  ``learned``: whether step ``t`` learnt, where known at trace time
+    (``None``: :func:`learns`); a step known not to learn changes no parameters and only masks."""
     if learned is False:
         frozen = before.diverged_at >= 0
         return after, jnp.where(frozen, jnp.nan, r), jnp.where(frozen, jnp.nan, loss)
-    diverged_at = freeze(before.diverged_at, loss, t, learns(loop.static, t) if learned is None else True)
+    params, diverged_at = hold(before.learner.params, after.learner.params, before.diverged_at, loss, t,
+                               learns(loop.static, t) if learned is None else True)
     frozen = diverged_at >= 0
-    return after._replace(diverged_at=diverged_at), jnp.where(frozen, jnp.nan, r), jnp.where(frozen, jnp.nan, loss)
+    agent = after._replace(learner=after.learner._replace(params=params), diverged_at=diverged_at)
+    return agent, jnp.where(frozen, jnp.nan, r), jnp.where(frozen, jnp.nan, loss)
 
 
 def agent_step(loop: Loop, agent: AgentState, hp, t, learning=None, phase=None):

@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 
 from sles_jax.engine.acting import actors_step, step_split
-from sles_jax.engine.agent_state import LEARN_UPDATE, AgentState, Loop, freeze, learner_action_mask, net_input
+from sles_jax.engine.agent_state import LEARN_UPDATE, AgentState, Loop, hold, learner_action_mask, net_input
 from sles_jax.engine.episodes import episode_steps, finish_episode, start_episode
 
 
@@ -40,23 +40,22 @@ def acting_step(loop: Loop, agent: AgentState, hp, t):
 
 
 def update(loop: Loop, agent: AgentState, key, hp):
-    """The learner's update on its rollout (``agent.replay``, ``[T, E]``), none for a frozen agent:
-    ``(learner state, loss)``."""
+    """The learner's update on its rollout (``agent.replay``, ``[T, E]``): ``(learner state, loss)``."""
     static = loop.static
     batch = agent.replay
     goal_in = batch.goal if static.goal_input else None
     batch = batch._replace(obs=net_input(batch.obs, goal_in, hp), next_obs=net_input(batch.next_obs, goal_in, hp))
     with jax.named_scope("learner_update"):
         learner_state, _, loss = loop.learner.update(agent.learner, batch, None, None, learner_action_mask(loop, hp),
-                                                     hp, jax.random.fold_in(key, LEARN_UPDATE),
-                                                     hold=agent.diverged_at >= 0)
+                                                     hp, jax.random.fold_in(key, LEARN_UPDATE))
     return learner_state, loss
 
 
 def learn(loop: Loop, agent: AgentState, key, hp, t):
     """The update at the rollout's last step ``t`` under the NaN hold: ``(learner, diverged_at, loss)``."""
     learner, loss = update(loop, agent, key, hp)
-    return learner, freeze(agent.diverged_at, loss, t), loss
+    params, diverged_at = hold(agent.learner.params, learner.params, agent.diverged_at, loss, t)
+    return learner._replace(params=params), diverged_at, loss
 
 
 def block(loop: Loop, agent: AgentState, hp, ts):

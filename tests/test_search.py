@@ -197,6 +197,7 @@ def test_a_search_compiles_once_and_its_lineage_file_matches_the_copies_made(sea
 
 
 @pytest.mark.slow
+@pytest.mark.full  # two searches; the sweep's own switch (tests/test_off_policy.py) is in the default tier
 def test_a_search_switches_to_the_accelerators_program_after_the_warm_up(monkeypatch, tmp_path):
     """``SLES_BRANCH_FREE=1`` on the CPU: a search of a graph with a warm-up compiles its chunk a second time
     over ``Train.after_warmup`` and runs it once the warm-up is over; the scores and curves match the CPU's

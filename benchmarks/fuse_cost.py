@@ -31,8 +31,8 @@ def timed(grid, seeds, overrides, fuse: bool, out: Path) -> dict:
                     fuse=fuse)
     wall = time.perf_counter() - start
     graphs = json.loads((res.run_dir / "config.json").read_text())["graphs"]
-    # apart, the graphs compile side by side (runner.compile_batches): each one's compile_s runs from its
-    # lowering to its last program, so the longest is the compilation's wall time
+    # apart, the graphs compile side by side (runner.compile_batches): each one's compile_s runs from the first
+    # lowering to its own last program, so the longest is the compilation's wall time
     compile_s = graphs[0]["compile_s"] if fuse else max(g["compile_s"] for g in graphs)
     return {"wall": wall, "compile": compile_s, "train": sum(g["train_s"] for g in graphs),
             "compilations": res.compile_count, "graphs": len(graphs), "curves": res.curves}

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from algorithms.learner import when
+from sles_jax.engine import codegen
 from tests.one_line import assert_one_line_error
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -300,3 +301,15 @@ def test_the_cpu_description_names_its_vector_extension(tmp_path, monkeypatch, f
     line = results.device_description()
     assert line.startswith(f"cpu: AMD EPYC ({os.cpu_count()} cores")
     assert (f"cores, {isa}" in line) if isa else ("AVX" not in line)
+
+
+def test_compile_all_returns_each_program_compiled_in_the_order_given():
+    """Programs compiled side by side come back in their order, each computing its own function (a thread pool
+    that returned them as they finished would swap these two)."""
+    x = np.arange(6, dtype=np.float32)
+    programs = [jax.jit(lambda v: v * 2.0), jax.jit(lambda v: jnp.cumsum(v) - 1.0), jax.jit(lambda v: v[::-1])]
+    done = codegen.compile_all([p.lower(x) for p in programs])
+    assert len(done) == 3
+    np.testing.assert_array_equal(done[0](x), x * 2.0)
+    np.testing.assert_array_equal(done[1](x), np.cumsum(x) - 1.0)
+    np.testing.assert_array_equal(done[2](x), x[::-1])

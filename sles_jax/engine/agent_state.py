@@ -20,6 +20,7 @@ import jax.numpy as jnp
 from algorithms import actions as actions_lib, exploration, networks, param_noise, replay as replay_lib
 from algorithms.replay import Transition, adaptive, hindsight
 from sles_jax.declare import env_hook, own_reward
+from sles_jax.engine.codegen import compile_all
 from sles_jax.engine.config import Static
 
 STEP_KEYS = ("carry", "act", "env", "reset", "learn")  # jax.random.split(agent.key, 5), in this order
@@ -85,11 +86,16 @@ class Train(NamedTuple):
     after_warmup: Any = None  # off-policy on an accelerator with a warm-up: the chunk for chunks from warmup_chunks on
     warmup_chunks: int = 0  # chunks from the start that hold warm-up steps (run by ``chunk``)
 
+    def lowered(self, carry, hparams) -> list:
+        """``chunk`` and, where there is one, ``after_warmup`` lowered for ``carry`` (:meth:`compiled` compiles them)."""
+        return [p.lower(carry, hparams) for p in (self.chunk, self.after_warmup) if p is not None]
+
     def compiled(self, carry, hparams) -> list:
-        """``[chunk, after]`` compiled for ``carry``: ``after`` is the compiled ``after_warmup``, or ``chunk``
-        itself where there is none (call it from chunk ``warmup_chunks`` on)."""
-        chunk = self.chunk.lower(carry, hparams).compile()
-        return [chunk, chunk if self.after_warmup is None else self.after_warmup.lower(carry, hparams).compile()]
+        """``[chunk, after]`` compiled for ``carry``, side by side (``codegen.compile_all``): ``after`` is the
+        compiled ``after_warmup``, or ``chunk`` itself where there is none (call it from chunk ``warmup_chunks``
+        on)."""
+        done = compile_all(self.lowered(carry, hparams))
+        return [done[0], done[-1]]
 
 
 class Loop(NamedTuple):

@@ -45,6 +45,7 @@ get it only by asking (``configure(compile_cache=True)``).
 from __future__ import annotations
 
 import os
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import jax
@@ -52,11 +53,24 @@ import jax
 from sles_jax.engine.config import ConfigError
 
 
+def usable_cores() -> int:
+    """The cores this process may run on."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def compile_all(lowered: list) -> list:
+    """The lowered programs compiled, in order, side by side on a thread per program up to :func:`usable_cores`
+    (an XLA compilation releases the GIL): a GPU host's 16 cores compile the timing stage's 104 programs
+    about as fast as a few."""
+    with ThreadPoolExecutor(max_workers=max(1, min(len(lowered), usable_cores()))) as pool:
+        return list(pool.map(lambda program: program.compile(), lowered))
+
+
 def cpu_devices() -> int:
     """CPU devices to ask for: ``SLES_CPU_DEVICES`` if set, else the cores this process may run on."""
     text = os.environ.get("SLES_CPU_DEVICES", "")
     if not text:
-        return len(os.sched_getaffinity(0))
+        return usable_cores()
     if not text.isdigit() or int(text) < 1:
         raise ConfigError(f"invalid SLES_CPU_DEVICES {text!r}: must be a whole number >= 1")
     return int(text)

@@ -2,7 +2,6 @@
 chunk, checkpoint, resume."""
 from __future__ import annotations
 
-import os
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -13,7 +12,7 @@ import numpy as np
 from tqdm import tqdm
 
 import envs_mjx
-from sles_jax.engine import distributed, memory, warm
+from sles_jax.engine import codegen, distributed, memory, warm
 from sles_jax.engine.checkpoint import Checkpoints, Resume
 from sles_jax.engine.config import Config, Static, stack_hparams
 from sles_jax.engine.fuse import fuse
@@ -91,8 +90,7 @@ def compile_batches(batches: list[Batch], placement: Placement, workers: int | N
     if not batches:
         return
     call = jax.ShapeDtypeStruct((), np.int32, sharding=placement.replicated)
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-    pool = ThreadPoolExecutor(max_workers=workers or min(2 * len(batches), cores))
+    pool = ThreadPoolExecutor(max_workers=workers or min(2 * len(batches), codegen.usable_cores()))
     timed = lambda lowered: (lowered.compile(), time.perf_counter())
     start, pending = time.perf_counter(), []
     try:

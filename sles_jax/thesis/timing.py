@@ -30,6 +30,7 @@ import numpy as np
 from tqdm import tqdm
 
 from sles_jax.engine import results
+from sles_jax.engine.codegen import compile_all
 from sles_jax.engine.config import Config, group_configs, stack_hparams
 from sles_jax.engine.train import make_train
 from sles_jax.thesis.plots import subplots, wrap
@@ -113,14 +114,21 @@ def time_session(run_dir: Path, session: int, repeats: int, progress: bool = Tru
     rows = [r for r in done if r["session"] != session or r["repeat"] < rounds_done]
     if rounds_done >= repeats:
         return
-    graphs = []
-    for case in tqdm(todo, desc="compiling timed graphs", disable=not progress, file=sys.stderr):
-        chunk_eps = chunk_episodes(case)
+    built = []
+    for case in tqdm(todo, desc="tracing timed graphs", disable=not progress, file=sys.stderr):
         [(static, _, configs)] = group_configs([_config(case, repeats)])
         train = make_train(static)
         hp = jax.device_put(stack_hparams(configs))
         carry = train.init(hp, jax.vmap(jax.random.PRNGKey)(hp.seed))
-        during, after = train.compiled(carry, hp)  # an accelerator's off-policy graph: its own after the warm-up
+        built.append((case, train, carry, hp, train.lowered(carry, hp)))
+    if progress:
+        print(f"compiling {sum(len(b[-1]) for b in built)} timed programs side by side", file=sys.stderr, flush=True)
+    compiled = iter(compile_all([program for *_, lowered in built for program in lowered]))
+    graphs = []
+    for case, train, carry, hp, lowered in built:
+        during = next(compiled)  # an accelerator's off-policy graph: its own program after the warm-up
+        after = next(compiled) if len(lowered) == 2 else during
+        chunk_eps = chunk_episodes(case)
         for c in range(warmup_chunks(case) + rounds_done):  # past the warm-up (and the rounds already timed)
             carry, m = (during if c < train.warmup_chunks else after)(carry, hp)
         jax.block_until_ready(m)

@@ -242,8 +242,6 @@ print(json.dumps({"done": done, "same": before == after, "devices": jax.device_c
     ({"SLES_COMPILE_CACHE": "off"}, None), ({"SLES_COMPILE_CACHE": "0"}, None), ({"SLES_COMPILE_CACHE": "No"}, None),
 ])
 def test_the_compile_cache_folder_follows_the_environment(monkeypatch, env, expected):
-    from sles_jax.engine import codegen
-
     for name in ("SLES_COMPILE_CACHE", "JAX_COMPILATION_CACHE_DIR", "XDG_CACHE_HOME"):
         monkeypatch.delenv(name, raising=False)
     monkeypatch.setenv("HOME", "/home/u")

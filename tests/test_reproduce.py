@@ -186,3 +186,32 @@ def test_a_second_block_refuses_what_is_not_a_finished_reproduction(tmp_path, ca
     assert second_block.main(["--report", str(tmp_path), "--stage", "rover", "--out", str(tmp_path / "o")]) == 2
     assert_one_line_error(capsys.readouterr().err, "has no finished 'rover' run")
     assert not (tmp_path / "o").exists()  # nothing written
+
+
+@pytest.mark.parametrize("cache", [None, "CACHE"])
+def test_timing_sessions_use_the_invoking_processs_compilation_cache(tmp_path, monkeypatch, cache):
+    """Each timing session's process gets the invoking one's persistent compilation cache (the later sessions load
+    the first one's programs), or SLES_COMPILE_CACHE=off where it has none."""
+    import subprocess
+    from types import SimpleNamespace
+
+    import jax
+
+    envs = []
+
+    def session(command, env):  # what a session leaves: its rows
+        envs.append(env)
+        results.write_csv(tmp_path / "t" / "timing.csv", [{"graph": "g", "session": len(envs) - 1, "repeat": 0}])
+        return SimpleNamespace(returncode=0)
+
+    monkeypatch.setattr(subprocess, "run", session)
+    before = jax.config.jax_compilation_cache_dir
+    folder = None if cache is None else str(tmp_path / cache)
+    jax.config.update("jax_compilation_cache_dir", folder)
+    try:
+        case = timing.cases("bitflip", {"env": "bitflip", "n": 3, "steps_per_episode": 20, "reward": "nonshaped"},
+                            ("dqn",), ("expr",), (16,))
+        timing.run(tmp_path / "t", case, repeats=1, progress=False, sessions=2)
+    finally:
+        jax.config.update("jax_compilation_cache_dir", before)
+    assert [e["SLES_COMPILE_CACHE"] for e in envs] == [folder or "off"] * 2

@@ -10,16 +10,22 @@ at a time) and timed over whole chunks of ``eval_every`` training episodes
 (each with its greedy test), after the warm-up.  The timed repeats run in
 interleaved rounds, every program once per round, so a change in the machine's
 load falls on all programs alike.  The rounds run in ``sessions`` processes one
-after another, each compiling every program afresh: what one process's
-compilation, memory layout or clock state adds is then part of the spread
-(two invocations' intervals of one ratio were disjoint when the repeats of one
-process were the units: 1.41x [1.28, 1.55] and 1.81x [1.66, 1.97]; issue 45), and
-the claims take a session's mean as the unit (``measures``).  ``timing.csv``
+after another, each building every program afresh: what one process's
+memory layout or clock state adds is then part of the spread (two
+invocations' intervals of one ratio were disjoint when the repeats of one
+process were the units: 1.41x [1.28, 1.55] and 1.81x [1.66, 1.97], on a CPU,
+whose compilation is deterministic; issue 45), and the claims take a session's
+mean as the unit (``measures``).  A session compiles its programs side by side
+and, as the invoking command line does (``codegen.configure``: the same device
+mode and persistent compilation cache), keeps them in that cache, so the later
+sessions load the first one's programs instead of compiling them again (on an
+H100 a session of the thesis's 52 cases took 7 to 8 min).  ``timing.csv``
 is rewritten after every round; a rerun keeps the finished rounds and sessions.
 """
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import time
@@ -29,8 +35,7 @@ import jax
 import numpy as np
 from tqdm import tqdm
 
-from sles_jax.engine import results
-from sles_jax.engine.codegen import compile_all
+from sles_jax.engine import codegen, results
 from sles_jax.engine.config import Config, group_configs, stack_hparams
 from sles_jax.engine.train import make_train
 from sles_jax.thesis.plots import subplots, wrap
@@ -92,10 +97,12 @@ def run(run_dir: Path, todo: list[dict], repeats: int, progress: bool = True, se
             "graphs": [{"static": vars(static), "agents": [i]} for i, (static, _, _) in enumerate(groups)]})
     elif (run_dir / "summary.csv").is_file() and {r["session"] for r in _read(run_dir)} >= set(range(sessions)):
         return _read(run_dir)
+    cache = jax.config.jax_compilation_cache_dir  # the invoking command line's (None: turned off)
+    env = {**os.environ, codegen.CACHE_ENV: cache or codegen.CACHE_OFF[0]}  # XLA_FLAGS carry the device mode
     for session in range(sessions):
         command = [sys.executable, "-m", "sles_jax.thesis.timing", str(run_dir), "--session", str(session),
                    "--repeats", str(repeats)] + ([] if progress else ["--no-progress"])
-        if subprocess.run(command).returncode != 0:
+        if subprocess.run(command, env=env).returncode != 0:
             raise RuntimeError(f"timing session {session} of {str(run_dir)!r} failed: rerun to continue it")
     rows = _read(run_dir)
     results.write_csv(run_dir / "summary.csv", rows)  # its presence marks the run complete
@@ -123,7 +130,7 @@ def time_session(run_dir: Path, session: int, repeats: int, progress: bool = Tru
         built.append((case, train, carry, hp, train.lowered(carry, hp)))
     if progress:
         print(f"compiling {sum(len(b[-1]) for b in built)} timed programs side by side", file=sys.stderr, flush=True)
-    compiled = iter(compile_all([program for *_, lowered in built for program in lowered]))
+    compiled = iter(codegen.compile_all([program for *_, lowered in built for program in lowered]))
     graphs = []
     for case, train, carry, hp, lowered in built:
         during = next(compiled)  # an accelerator's off-policy graph: its own program after the warm-up
@@ -207,6 +214,8 @@ def main(argv=None) -> int:
     parser.add_argument("--repeats", type=int, required=True)
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
+    inherited = codegen.DETERMINISTIC_FLAG in os.environ.get("XLA_FLAGS", "").split()  # the invoking process's
+    codegen.configure(deterministic=inherited, compile_cache=True)  # device mode and compilation cache (run)
     time_session(Path(args.run_dir), args.session, args.repeats, not args.no_progress)
     return 0
 

@@ -121,7 +121,7 @@ def time_session(run_dir: Path, session: int, repeats: int, progress: bool = Tru
     rows = [r for r in done if r["session"] != session or r["repeat"] < rounds_done]
     if rounds_done >= repeats:
         return
-    built = []
+    built, phases, start = [], {}, time.perf_counter()
     for case in tqdm(todo, desc="tracing timed graphs", disable=not progress, file=sys.stderr):
         [(static, _, configs)] = group_configs([_config(case, repeats)])
         train = make_train(static)
@@ -130,7 +130,9 @@ def time_session(run_dir: Path, session: int, repeats: int, progress: bool = Tru
         built.append((case, train, carry, hp, train.lowered(carry, hp)))
     if progress:
         print(f"compiling {sum(len(b[-1]) for b in built)} timed programs side by side", file=sys.stderr, flush=True)
+    phases["traced"], start = time.perf_counter() - start, time.perf_counter()
     compiled = iter(codegen.compile_all([program for *_, lowered in built for program in lowered]))
+    phases["compiled"], start = time.perf_counter() - start, time.perf_counter()
     graphs = []
     for case, train, carry, hp, lowered in built:
         during = next(compiled)  # an accelerator's off-policy graph: its own program after the warm-up
@@ -140,21 +142,25 @@ def time_session(run_dir: Path, session: int, repeats: int, progress: bool = Tru
             carry, m = (during if c < train.warmup_chunks else after)(carry, hp)
         jax.block_until_ready(m)
         graphs.append([case, after, carry, hp, chunk_eps])
+    phases["warmed up"], start = time.perf_counter() - start, time.perf_counter()
     device = results.device_description()
     for r in tqdm(range(rounds_done, repeats), desc=f"timing rounds, session {session}", disable=not progress,
                   file=sys.stderr):
         for g in graphs:
             case, chunk, carry, hp, chunk_eps = g
-            start = time.perf_counter()
+            t0 = time.perf_counter()
             carry, m = chunk(carry, hp)
             jax.block_until_ready(m)
             g[2] = carry
             rows.append({"graph": _graph_name(case), "env": case["env"], "reward": case["base"]["reward"],
                          "family": case["family"],
                          "memory": case["memory"], "batch_size": case["batch_size"], "session": session,
-                         "repeat": r, "seconds_per_episode": (time.perf_counter() - start) / chunk_eps,
+                         "repeat": r, "seconds_per_episode": (time.perf_counter() - t0) / chunk_eps,
                          "device": device})
         results.write_csv(run_dir / "timing.csv", rows)
+    phases[f"{repeats - rounds_done} round(s) timed"] = time.perf_counter() - start
+    print(f"timing session {session}: {len(todo)} graphs " + ", ".join(f"{k} in {v:.0f} s" for k, v in phases.items()),
+          file=sys.stderr, flush=True)  # where a session's time goes (a GPU's: issue 44)
 
 
 def seconds_per_episode(rows: list[dict], env: str, reward: str) -> dict[tuple, np.ndarray]:

@@ -60,8 +60,7 @@ def usable_cores() -> int:
 
 def compile_all(lowered: list) -> list:
     """The lowered programs compiled, in order, side by side on a thread per program up to :func:`usable_cores`
-    (an XLA compilation releases the GIL): a GPU host's 16 cores compile the timing stage's 104 programs
-    about as fast as a few."""
+    (an XLA compilation releases the GIL)."""
     with ThreadPoolExecutor(max_workers=max(1, min(len(lowered), usable_cores()))) as pool:
         return list(pool.map(lambda program: program.compile(), lowered))
 

@@ -71,10 +71,9 @@ def per_batch_graphs(grid: Grid, sizes, apart: bool = True) -> Grid:
     """The grid with every method at the batch ``sizes``: each batch size in a graph of its own (``max_batch``
     is static), so small batches do not pay for the largest one; or, not ``apart``, all of them in one graph
     (``max_batch`` the largest; an agent's batch is data, its loss masked: it trains as in a graph built for
-    its batch, ``tests/test_sweep.py``), where a GPU's time is the steps run one after another, not their work:
-    the thesis-scale pendulum's 40 agents a batch size ran about 260 fused kernels a step (the CPU's count) at
-    about 0.9 ms a step on an H100 (2026-12-25: 1 916 of its 2 000 chunks in under 9 min, compilation included), four graphs of 40 costing
-    four times one of 160."""
+    its batch, ``tests/test_sweep.py``), where a GPU's time is the steps run one after another, not their work.
+    The thesis-scale pendulum's step is about 260 fused kernels (the CPU's count) and took about 1 ms on an H100
+    at 40 agents as at 160: its stage took 3.2 min in 2 graphs, and was cut after 9 min in 8 (2026-12-25)."""
     axes = {k: v for k, v in grid.axes.items() if k not in ("batch_size", "method")}
     axes["method"] = [{**m, "batch_size": b, "max_batch": b if apart else max(sizes)}
                       for m in grid.axes["method"] for b in sizes]

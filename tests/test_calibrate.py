@@ -42,3 +42,14 @@ def test_a_measurement_times_the_graphs_parts():
     m = calibrate.measure(static, configs, 6)
     assert m.compile_s > 0 and m.test_s > 0 and m.warmup_s > 0 and m.episode_s > 0
     assert m.per_device == math.ceil(6 / len(jax.devices()))
+
+
+@pytest.mark.full
+def test_a_rover_graph_is_measured_on_every_device():
+    # the rover's MJX state holds empty arrays, which an executable returns replicated; the next chunk takes them
+    # sharded over the agents, so the measurement places the carry between its chunks as a sweep does
+    base = dict(env="rover", rover_backend="mjx", algorithm="ddpg", reward="docking", rover_agent="real", episodes=4,
+                steps_per_episode=8, eval_every=2, eval_episodes=1, hidden=(8, 8), batch_size=4, warmup_steps=8)
+    (static, _, configs), = group_configs([Config(seed=i, **base) for i in range(2 * len(jax.devices()))])
+    m = calibrate.measure(static, configs, len(configs))
+    assert m.episode_s > 0 and m.per_device == 2

@@ -273,3 +273,16 @@ def test_bad_search_options_exit_2(tmp_path, capsys):
         assert err.startswith("error: ") and "\n" not in err, err
     with pytest.raises(ConfigError, match="has axes"):
         run_search(Grid(name="g", description="", base=TINY, axes={"lr": [1e-3, 1e-4]}), SPACE, out=tmp_path / "x")
+
+
+@pytest.mark.full
+def test_a_search_of_the_mjx_rover_runs_its_chunks_on_every_device(tmp_path):
+    # the rover's MJX state holds empty arrays, which the search's step returns replicated; its next call takes
+    # them sharded over the agents, so the search places the carry between calls as a sweep does
+    base = {"env": "rover", "rover_backend": "mjx", "algorithm": "ddpg", "reward": "docking", "rover_agent": "real",
+            "episodes": 4, "steps_per_episode": 8, "eval_every": 2, "eval_episodes": 1, "hidden": (8, 8),
+            "batch_size": 4, "warmup_steps": 8}
+    options = Options(method="pbt", agents=2 * len(jax.devices()), interval=2, seed=1, retests=1)
+    res = run_search(Grid(name="r", description="", base=base), Space({"actor_lr": LogUniform(1e-5, 1e-3)}),
+                     options, out=tmp_path / "r", progress=False)
+    assert np.isfinite(res.curves["score"]).all()

@@ -56,6 +56,7 @@ def measure(static: Static, configs: list, agents: int) -> Measured:
     for chunk in chunks:  # episode 0 (off-policy: the warm-up), episode 1 and its tests where they are due
         start = time.perf_counter()
         carry, metrics = chunk(carry, hp)
+        carry = placement.place(carry)  # the executable returns empty arrays (MJX's) replicated: as it takes them
         jax.block_until_ready(metrics)
         times.append(time.perf_counter() - start)
     jax.block_until_ready(train.evaluate(carry.agents, hp))  # compiled and warm

@@ -301,6 +301,7 @@ def run_search(grid: Grid, space: Space, options: Options = Options(), *, overri
         for c in range(static.num_chunks):
             step = steps[-1] if c >= graph.train.warmup_chunks else steps[0]  # one program: both the same
             state, o = step(state)
+            state = state._replace(carry=placement.place(state.carry))  # MJX's empty arrays come back replicated
             outs.append(jax.tree.map(np.asarray, placement.get(o)))
             bar.set_postfix_str(f"best interval score {np.nanmax(outs[-1]['score']):.3g}", refresh=False)
             bar.update(1)

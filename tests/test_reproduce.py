@@ -1,6 +1,7 @@
 """``python -m sles_jax.reproduce``: the plan, bad input, and the report end to end on a tiny run."""
 import dataclasses
 import json
+from pathlib import Path
 
 import pytest
 
@@ -189,9 +190,11 @@ def test_a_second_block_refuses_what_is_not_a_finished_reproduction(tmp_path, ca
 
 
 @pytest.mark.parametrize("cache", [None, "CACHE"])
-def test_timing_sessions_use_the_invoking_processs_compilation_cache(tmp_path, monkeypatch, cache):
-    """Each timing session's process gets the invoking one's persistent compilation cache (the later sessions load
-    the first one's programs), or SLES_COMPILE_CACHE=off where it has none."""
+def test_timing_sessions_share_their_programs_in_the_invoking_processs_compilation_cache(tmp_path, monkeypatch,
+                                                                                          cache):
+    """Every timing session is handed one folder for its programs (the first saves them, the later ones load
+    them): in the invoking process's compilation cache, so that a rerun finds them, or a temporary one where it
+    has none; and no session uses JAX's cache itself (SLES_COMPILE_CACHE=off)."""
     import subprocess
     from types import SimpleNamespace
 
@@ -200,7 +203,7 @@ def test_timing_sessions_use_the_invoking_processs_compilation_cache(tmp_path, m
     envs = []
 
     def session(command, env):  # what a session leaves: its rows
-        envs.append(env)
+        envs.append({**env, "programs": Path(command[command.index("--programs") + 1])})
         results.write_csv(tmp_path / "t" / "timing.csv", [{"graph": "g", "session": len(envs) - 1, "repeat": 0}])
         return SimpleNamespace(returncode=0)
 
@@ -214,4 +217,7 @@ def test_timing_sessions_use_the_invoking_processs_compilation_cache(tmp_path, m
         timing.run(tmp_path / "t", case, repeats=1, progress=False, sessions=2)
     finally:
         jax.config.update("jax_compilation_cache_dir", before)
-    assert [e["SLES_COMPILE_CACHE"] for e in envs] == [folder or "off"] * 2
+    assert [e["SLES_COMPILE_CACHE"] for e in envs] == ["off"] * 2
+    assert envs[0]["programs"] == envs[1]["programs"]
+    assert (envs[0]["programs"].parent == tmp_path / cache / "sles-timing") if cache else (
+        tmp_path not in envs[0]["programs"].parents)

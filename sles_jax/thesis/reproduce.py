@@ -168,9 +168,9 @@ def plan(stage: Stage, with_memory: bool = True, calibrate: bool = False) -> Pla
     its graphs run here (``engine/calibrate.py``)."""
     if stage.timing_cases:
         n = len(stage.timing_cases)
-        cores = {"cpu": codegen.usable_cores(), "gpu": GPU_HOST_CORES}  # a session compiles its programs side by side
-        return Plan(stage, [], 0, 0, {k: stage.timing_sessions * n * (COMPILE_S[k] / min(n, cores[k])
-                                                                      + TIMING_ROUND_S * stage.timing_repeats)
+        cores = {"cpu": codegen.usable_cores(), "gpu": GPU_HOST_CORES}  # the first session compiles side by side,
+        return Plan(stage, [], 0, 0, {k: n * COMPILE_S[k] / min(n, cores[k])  # the later ones load its programs
+                                      + stage.timing_sessions * n * TIMING_ROUND_S * stage.timing_repeats
                                       for k in COMPILE_S})
     if stage.grid.task == "ou_study":
         return Plan(stage, [], 0, 0, {"cpu": 10.0, "gpu": 10.0})

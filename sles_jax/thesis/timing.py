@@ -10,31 +10,42 @@ at a time) and timed over whole chunks of ``eval_every`` training episodes
 (each with its greedy test), after the warm-up.  The timed repeats run in
 interleaved rounds, every program once per round, so a change in the machine's
 load falls on all programs alike.  The rounds run in ``sessions`` processes one
-after another, each building every program afresh: what one process's
-memory layout or clock state adds is then part of the spread (two
-invocations' intervals of one ratio were disjoint when the repeats of one
-process were the units: 1.41x [1.28, 1.55] and 1.81x [1.66, 1.97], on a CPU,
-whose compilation is deterministic; issue 45), and the claims take a session's
-mean as the unit (``measures``).  A session compiles its programs side by side
-and, as the invoking command line does (``codegen.configure``: the same device
-mode and persistent compilation cache), keeps them in that cache, so the later
-sessions load the first one's programs instead of compiling them again (on an
-H100 a session of the thesis's 52 cases took 7 to 8 min).  ``timing.csv``
-is rewritten after every round; a rerun keeps the finished rounds and sessions.
+after another, each with its own memory layout and clock state, which are then
+part of the spread (two invocations' intervals of one ratio were disjoint when
+the repeats of one process were the units: 1.41x [1.28, 1.55] and 1.81x [1.66,
+1.97], on a CPU, whose compilation is deterministic; issue 45), and the claims
+take a session's mean as the unit (``measures``).  The first session of a
+:func:`run` traces its programs and compiles them side by side, in the invoking
+command line's device mode (``codegen.configure``), and hands the executables
+and each case's initial state to the later sessions
+(``jax.experimental.serialize_executable``; :func:`programs_folder`): they load
+them instead of tracing and compiling again (on an H100 a session of the
+thesis's 52 cases took 7 to 8 min, its timed rounds about one).  ``timing.csv``
+is rewritten after every round; a rerun keeps the finished rounds and sessions,
+and, with the compilation cache on, the saved programs.
 """
 from __future__ import annotations
 
 import argparse
+import hashlib
 import os
+import pickle
+import shutil
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import jax
 import numpy as np
+from jax.experimental import serialize_executable
 from tqdm import tqdm
 
+import algorithms
+import envs_mjx
+import sles_jax
 from sles_jax.engine import codegen, results
 from sles_jax.engine.config import Config, group_configs, stack_hparams
 from sles_jax.engine.train import make_train
@@ -97,21 +108,107 @@ def run(run_dir: Path, todo: list[dict], repeats: int, progress: bool = True, se
             "graphs": [{"static": vars(static), "agents": [i]} for i, (static, _, _) in enumerate(groups)]})
     elif (run_dir / "summary.csv").is_file() and {r["session"] for r in _read(run_dir)} >= set(range(sessions)):
         return _read(run_dir)
+    # A session compiles its programs afresh (on the CPU an executable loaded from JAX's compilation cache
+    # serializes without its code) in the invoking command line's device mode, which XLA_FLAGS carry.
+    env = {**os.environ, codegen.CACHE_ENV: codegen.CACHE_OFF[0]}
     cache = jax.config.jax_compilation_cache_dir  # the invoking command line's (None: turned off)
-    env = {**os.environ, codegen.CACHE_ENV: cache or codegen.CACHE_OFF[0]}  # XLA_FLAGS carry the device mode
-    for session in range(sessions):
-        command = [sys.executable, "-m", "sles_jax.thesis.timing", str(run_dir), "--session", str(session),
-                   "--repeats", str(repeats)] + ([] if progress else ["--no-progress"])
-        if subprocess.run(command, env=env).returncode != 0:
-            raise RuntimeError(f"timing session {session} of {str(run_dir)!r} failed: rerun to continue it")
+    with tempfile.TemporaryDirectory(prefix="sles-timing-") as scratch:
+        programs = Path(scratch) if cache is None else programs_folder(Path(cache), run_dir)
+        programs.mkdir(parents=True, exist_ok=True)
+        for session in range(sessions):
+            command = [sys.executable, "-m", "sles_jax.thesis.timing", str(run_dir), "--session", str(session),
+                       "--repeats", str(repeats), "--programs", str(programs)] + ([] if progress else ["--no-progress"])
+            if subprocess.run(command, env=env).returncode != 0:
+                raise RuntimeError(f"timing session {session} of {str(run_dir)!r} failed: rerun to continue it")
+        shutil.rmtree(programs, ignore_errors=True)
     rows = _read(run_dir)
     results.write_csv(run_dir / "summary.csv", rows)  # its presence marks the run complete
     return rows
 
 
-def time_session(run_dir: Path, session: int, repeats: int, progress: bool = True) -> None:
-    """One session (this process): the config's cases compiled here, then the rounds it lacks, each appended
-    to ``timing.csv`` as it ends."""
+def programs_folder(cache: Path, run_dir: Path) -> Path:
+    """Where a run's sessions share their programs, in the compilation cache so that a rerun of an interrupted
+    run finds them: named by what the programs are built from (the run's config, this code, the JAX versions,
+    the device and XLA_FLAGS), so a change to any of them builds afresh."""
+    key = hashlib.sha256((run_dir / "config.json").read_bytes())
+    for package in (sles_jax, algorithms, envs_mjx):
+        for path in sorted(Path(package.__file__).parent.rglob("*.py")):
+            key.update(path.read_bytes())
+    key.update(repr((results.versions(), results.device_description(), os.environ.get("XLA_FLAGS", ""))).encode())
+    return cache / "sles-timing" / key.hexdigest()[:32]
+
+
+class Program(NamedTuple):
+    """A case's compiled programs (``during`` its warm-up chunks and ``after``: the same where the graph has one
+    program) and the state it starts from."""
+
+    case: dict
+    during: object
+    after: object
+    warmup_chunks: int
+    carry: object
+    hp: object
+
+
+def build(todo: list[dict], repeats: int, phases: dict, progress: bool = True) -> list[Program]:
+    """Every case's programs traced one after another, then compiled side by side; ``phases`` gets the seconds
+    of each part."""
+    built, start = [], time.perf_counter()
+    for case in tqdm(todo, desc="tracing timed graphs", disable=not progress, file=sys.stderr):
+        [(static, _, configs)] = group_configs([_config(case, repeats)])
+        train = make_train(static)
+        hp = jax.device_put(stack_hparams(configs))
+        carry = train.init(hp, jax.vmap(jax.random.PRNGKey)(hp.seed))
+        built.append((case, train.warmup_chunks, carry, hp, train.lowered(carry, hp)))
+    if progress:
+        print(f"compiling {sum(len(b[-1]) for b in built)} timed programs side by side", file=sys.stderr, flush=True)
+    phases["traced"], start = time.perf_counter() - start, time.perf_counter()
+    compiled = iter(codegen.compile_all([program for *_, lowered in built for program in lowered]))
+    phases["compiled"] = time.perf_counter() - start
+    out = []
+    for case, warmup, carry, hp, lowered in built:  # an accelerator's off-policy graph: its own program after
+        during = next(compiled)
+        out.append(Program(case, during, next(compiled) if len(lowered) == 2 else during, warmup, carry, hp))
+    return out
+
+
+def save(folder: Path, programs: list[Program]) -> bool:
+    """The programs' executables and initial states written to ``folder`` (``programs.pkl``, whole or not at all);
+    False where this backend cannot serialize its executables (the later sessions then build their own)."""
+    try:
+        blobs = [(p.case, [serialize_executable.serialize(e) for e in (p.during, p.after)], p.warmup_chunks,
+                  jax.device_get((p.carry, p.hp))) for p in programs]
+    except (ValueError, NotImplementedError, jax.errors.JaxRuntimeError):
+        return False
+    partial = folder / "programs.pkl.partial"
+    with open(partial, "wb") as f:
+        pickle.dump(blobs, f, protocol=pickle.HIGHEST_PROTOCOL)
+    partial.replace(folder / "programs.pkl")
+    return True
+
+
+def load(folder: Path, todo: list[dict]) -> list[Program] | None:
+    """What :func:`save` wrote for these cases, loaded onto this process's first device (None if nothing was)."""
+    path = folder / "programs.pkl"
+    if not path.is_file():
+        return None
+    with open(path, "rb") as f:
+        blobs = pickle.load(f)  # written by an earlier session of this run (programs_folder)
+    if [case for case, *_ in blobs] != todo:
+        return None
+    device = jax.devices()[:1]
+    out = []
+    for case, executables, warmup, state in blobs:
+        during, after = (serialize_executable.deserialize_and_load(*e, execution_devices=device) for e in executables)
+        out.append(Program(case, during, after, warmup, *jax.device_put(state, device[0])))
+    return out
+
+
+def time_session(run_dir: Path, session: int, repeats: int, progress: bool = True,
+                 programs: Path | None = None) -> None:
+    """One session (this process): the config's cases loaded from ``programs`` (a folder an earlier session of
+    this run saved them to) or else built here and saved there, then the rounds it lacks, each appended to
+    ``timing.csv`` as it ends."""
     run_dir = Path(run_dir)
     todo = [{**c, "base": {k: tuple(v) if isinstance(v, list) else v for k, v in c["base"].items()}}
             for c in results.read_config(run_dir)["cases"]]  # JSON gave the tuples back as lists
@@ -121,27 +218,23 @@ def time_session(run_dir: Path, session: int, repeats: int, progress: bool = Tru
     rows = [r for r in done if r["session"] != session or r["repeat"] < rounds_done]
     if rounds_done >= repeats:
         return
-    built, phases, start = [], {}, time.perf_counter()
-    for case in tqdm(todo, desc="tracing timed graphs", disable=not progress, file=sys.stderr):
-        [(static, _, configs)] = group_configs([_config(case, repeats)])
-        train = make_train(static)
-        hp = jax.device_put(stack_hparams(configs))
-        carry = train.init(hp, jax.vmap(jax.random.PRNGKey)(hp.seed))
-        built.append((case, train, carry, hp, train.lowered(carry, hp)))
-    if progress:
-        print(f"compiling {sum(len(b[-1]) for b in built)} timed programs side by side", file=sys.stderr, flush=True)
-    phases["traced"], start = time.perf_counter() - start, time.perf_counter()
-    compiled = iter(codegen.compile_all([program for *_, lowered in built for program in lowered]))
-    phases["compiled"], start = time.perf_counter() - start, time.perf_counter()
-    graphs = []
-    for case, train, carry, hp, lowered in built:
-        during = next(compiled)  # an accelerator's off-policy graph: its own program after the warm-up
-        after = next(compiled) if len(lowered) == 2 else during
-        chunk_eps = chunk_episodes(case)
-        for c in range(warmup_chunks(case) + rounds_done):  # past the warm-up (and the rounds already timed)
-            carry, m = (during if c < train.warmup_chunks else after)(carry, hp)
+    phases, start = {}, time.perf_counter()
+    built = None if programs is None else load(Path(programs), todo)
+    if built is not None:
+        phases["loaded"] = time.perf_counter() - start
+    else:
+        built = build(todo, repeats, phases, progress)
+        if programs is not None:
+            start = time.perf_counter()
+            if save(Path(programs), built):
+                phases["saved"] = time.perf_counter() - start
+    start, graphs = time.perf_counter(), []
+    for p in built:
+        carry = p.carry
+        for c in range(warmup_chunks(p.case) + rounds_done):  # past the warm-up (and the rounds already timed)
+            carry, m = (p.during if c < p.warmup_chunks else p.after)(carry, p.hp)
         jax.block_until_ready(m)
-        graphs.append([case, after, carry, hp, chunk_eps])
+        graphs.append([p.case, p.after, carry, p.hp, chunk_episodes(p.case)])
     phases["warmed up"], start = time.perf_counter() - start, time.perf_counter()
     device = results.device_description()
     for r in tqdm(range(rounds_done, repeats), desc=f"timing rounds, session {session}", disable=not progress,
@@ -218,11 +311,13 @@ def main(argv=None) -> int:
     parser.add_argument("run_dir")
     parser.add_argument("--session", type=int, required=True)
     parser.add_argument("--repeats", type=int, required=True)
+    parser.add_argument("--programs", help="a folder the first session saves its compiled programs to, the rest load")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     inherited = codegen.DETERMINISTIC_FLAG in os.environ.get("XLA_FLAGS", "").split()  # the invoking process's
-    codegen.configure(deterministic=inherited, compile_cache=True)  # device mode and compilation cache (run)
-    time_session(Path(args.run_dir), args.session, args.repeats, not args.no_progress)
+    codegen.configure(deterministic=inherited)  # device mode (run); its programs are its own or loaded:
+    jax.config.update("jax_enable_compilation_cache", False)  # none from JAX's cache (run)
+    time_session(Path(args.run_dir), args.session, args.repeats, not args.no_progress, args.programs)
     return 0
 
 

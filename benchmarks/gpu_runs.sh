@@ -29,7 +29,14 @@ for stage in "$@"; do
         | grep -vi warn | tee -a "$log" ;;
     goals_fast)  # PPO and TD3 against rejax with both sides in XLA's fast mode (rejax's default: `goals` gives
       # ours deterministic ops and rejax none), i.e. like for like, and what determinism costs each
-      for a in "ppo --agents 1 64 1024" "td3 --agents 1" "td3 --agents 1 --num-envs 64 --rejax-buffer 64000"; do
+      # (GOALS_FAST: which of ppo td3 td3_64, default all three)
+      for g in ${GOALS_FAST:-ppo td3 td3_64}; do
+        case $g in
+          ppo) a="ppo --agents 1 64 1024" ;;
+          td3) a="td3 --agents 1" ;;
+          td3_64) a="td3 --agents 1 --num-envs 64 --rejax-buffer 64000" ;;
+          *) echo "invalid GOALS_FAST entry $g: allowed are ppo, td3, td3_64" | tee -a "$log"; continue ;;
+        esac
         XLA_FLAGS=--xla_gpu_deterministic_ops=false python3 benchmarks/anchors.py --algorithm $a --no-sb3 2>&1 \
           | grep -vi warn | tee -a "$log"
       done ;;

@@ -3,7 +3,7 @@
 #   bash benchmarks/gpu_runs.sh OUT_DIR STAGE...
 # Stages: census goals goals_fast ppo_profile loops branch_free hold_branch determinism_modes throughput breakdown anchors determinism time_to_solve replay fuse
 #   rover_speed rover_grid pendulum bitflip her search
-# (HER_DEADLINE: see her; BREAKDOWN_TASKS / BREAKDOWN_AGENTS narrow the breakdown; STAGE_TIMEOUT (s) caps each stage)
+# (GOALS / GOALS_FAST: which goals; ROVER_EPISODES: see rover_grid; HER_DEADLINE: see her; BREAKDOWN_TASKS / BREAKDOWN_AGENTS narrow the breakdown; STAGE_TIMEOUT (s) caps each stage)
 # reproduce (REPRODUCE_STAGES: which stages of `python -m sles_jax.reproduce --scale thesis`, default all but the rover);
 # reproduce_report (the same into runs/reproduce_thesis, a comma-joined group of stages at a time before REPORT_DEADLINE, the
 # report and the stages' run directories copied out after each group).
@@ -14,6 +14,15 @@ out=$1; shift
 mkdir -p "$out"
 export PYTHONUNBUFFERED=1
 runs=$(mktemp -d)
+goal() {  # one of issue 44's GPU goals, by name
+  case $1 in
+    ppo) python3 benchmarks/anchors.py --algorithm ppo --agents 1 64 1024 --no-sb3 ;;
+    ddpg|ddqn) python3 benchmarks/throughput.py --task "$1" --agents 4096 ;;
+    td3) python3 benchmarks/anchors.py --algorithm td3 --agents 1 --no-sb3 ;;
+    td3_64) python3 benchmarks/anchors.py --algorithm td3 --agents 1 --num-envs 64 --rejax-buffer 64000 --no-sb3 ;;
+    *) echo "invalid goal $1: allowed are ppo, ddpg, ddqn, td3, td3_64" ;;
+  esac 2>&1 | grep -vi warn
+}
 for stage in "$@"; do
   log="$out/$stage.log"
   echo "== $stage $(date -u +%FT%TZ)" | tee "$log"
@@ -22,24 +31,12 @@ for stage in "$@"; do
       python3 benchmarks/hlo_census.py --agents 1 64 1024 2>&1 | grep -vi warn | tee -a "$log" ;;
     goals)  # issue 44's GPU goals in priority order: PPO against rejax at 1 / 64 / 1 024 agents, DDPG at 4 096 agents
       # (default mode), TD3 against rejax at one agent and at one agent x 64 environments with both memories 64 000
-      python3 benchmarks/anchors.py --algorithm ppo --agents 1 64 1024 --no-sb3 2>&1 | grep -vi warn | tee -a "$log"
-      python3 benchmarks/throughput.py --task ddpg --agents 4096 2>&1 | tee -a "$log"
-      python3 benchmarks/anchors.py --algorithm td3 --agents 1 --no-sb3 2>&1 | grep -vi warn | tee -a "$log"
-      python3 benchmarks/anchors.py --algorithm td3 --agents 1 --num-envs 64 --rejax-buffer 64000 --no-sb3 2>&1 \
-        | grep -vi warn | tee -a "$log" ;;
+      # (GOALS: which of them, default ppo ddpg td3 td3_64; ddqn: DDQN at 4 096 agents)
+      for g in ${GOALS:-ppo ddpg td3 td3_64}; do goal "$g" | tee -a "$log"; done ;;
     goals_fast)  # PPO and TD3 against rejax with both sides in XLA's fast mode (rejax's default: `goals` gives
       # ours deterministic ops and rejax none), i.e. like for like, and what determinism costs each
-      # (GOALS_FAST: which of ppo td3 td3_64, default all three)
-      for g in ${GOALS_FAST:-ppo td3 td3_64}; do
-        case $g in
-          ppo) a="ppo --agents 1 64 1024" ;;
-          td3) a="td3 --agents 1" ;;
-          td3_64) a="td3 --agents 1 --num-envs 64 --rejax-buffer 64000" ;;
-          *) echo "invalid GOALS_FAST entry $g: allowed are ppo, td3, td3_64" | tee -a "$log"; continue ;;
-        esac
-        XLA_FLAGS=--xla_gpu_deterministic_ops=false python3 benchmarks/anchors.py --algorithm $a --no-sb3 2>&1 \
-          | grep -vi warn | tee -a "$log"
-      done ;;
+      # (GOALS_FAST: which, default ppo td3 td3_64)
+      for g in ${GOALS_FAST:-ppo td3 td3_64}; do XLA_FLAGS=--xla_gpu_deterministic_ops=false goal "$g" | tee -a "$log"; done ;;
     ppo_profile)  # issue 44: where PPO's remaining gap to rejax is: kernels and kernel time per env step, both sides
       python3 benchmarks/anchors.py --algorithm ppo --agents 1 64 --no-sb3 --profile 2>&1 | grep -vi warn | tee -a "$log" ;;
     loops)  # issue 44: the family loops against the engine of 87f9829 (BASE, a checkout of it: git archive 87f9829),
@@ -106,8 +103,9 @@ for stage in "$@"; do
     rover_speed)
       python3 benchmarks/rover_throughput.py --backend mjx --rovers 1024 8192 2>&1 | tee -a "$log"
       python3 benchmarks/rover_throughput.py --backend kinematic --rovers 8192 65536 2>&1 | tee -a "$log" ;;
-    rover_grid)  # the full grid's wall time, projected from its first 200 of 1500 episodes (config.json: train_s)
-      python3 -m sles_jax.sweep --grid rover --set episodes=200 --checkpoint-every 1e9 --out "$runs/rover" \
+    rover_grid)  # the full grid's wall time, projected from its first ROVER_EPISODES (default 200) of 1500 episodes
+      # (config.json: train_s; progress.csv: elapsed_s by episode)
+      python3 -m sles_jax.sweep --grid rover --set episodes=${ROVER_EPISODES:-200} --checkpoint-every 1e9 --out "$runs/rover" \
         --no-progress 2>&1 | tee -a "$log" ;;
     her)  # 60 000 episodes, or as many as fit before HER_DEADLINE (epoch seconds), timed on a 200-episode run
       episodes=60000; her=(benchmarks/learning_her.py --search --n 50 --set capacity=1000000)  # the paper's buffer

@@ -22,7 +22,7 @@ import numpy as np
 import optax
 
 from sles_jax.declare import Derived, Field, nonneg
-from algorithms.learner import Learner, adam_step, deterministic, discount, masked_mean, soft_update
+from algorithms.learner import Learner, adam_step, chosen, deterministic, discount, masked_mean, soft_update
 from algorithms.networks import MLP
 
 ALGORITHMS = ("dqn", "ddqn")
@@ -77,7 +77,7 @@ def make(hidden, num_actions: int) -> Learner:
 
         def loss_fn(params):
             q = net.apply(params, batch.obs)
-            q_sa = jnp.take_along_axis(q, batch.action[:, None].astype(jnp.int32), axis=-1)[:, 0]
+            q_sa = chosen(q, batch.action)
             td = y - q_sa
             return masked_mean(weights * td**2, mask), td
 

@@ -39,6 +39,15 @@ def masked_mean(x: jax.Array, mask: jax.Array) -> jax.Array:
     return jnp.sum(jnp.where(mask, x, 0.0)) / jnp.maximum(jnp.sum(mask), 1)
 
 
+def chosen(values: jax.Array, action: jax.Array) -> jax.Array:
+    """``values[..., action]``: each row's entry at its integer ``action``, as a select and a sum over the last
+    axis.  Its gradient is a select too, where ``take_along_axis``'s is a scatter, which XLA's deterministic
+    GPU mode sorts before scattering, every gradient step (issue 44: the sort in PPO's minibatch step,
+    ``../shared/gpu/hlo_ppo_det``).  The same values: every entry but the chosen one adds zero."""
+    hit = jnp.arange(values.shape[-1]) == action[..., None].astype(jnp.int32)
+    return jnp.sum(jnp.where(hit, values, 0.0), axis=-1)
+
+
 def discount(batch, hp):
     """The discount of each sample's bootstrapped value: ``gamma``, or ``gamma^m`` for an m-step sample
     (``algorithms/replay/nstep.py``)."""

@@ -36,7 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from algorithms.learner import Learner
+from algorithms.learner import Learner, chosen
 from algorithms.networks import MLP
 from sles_jax.declare import Derived, Field, above_zero, nonneg, positive, unit
 
@@ -160,8 +160,7 @@ def categorical(actor) -> Policy:
 
     def log_prob(params, obs, action, mask):
         logp = jax.nn.log_softmax(logits(params, obs, mask))
-        chosen = jnp.take_along_axis(logp, action[..., None].astype(jnp.int32), axis=-1)[..., 0]
-        return chosen, -jnp.sum(jnp.exp(logp) * logp, axis=-1)
+        return chosen(logp, action), -jnp.sum(jnp.exp(logp) * logp, axis=-1)
 
     return Policy(lambda p, o, m, k: jax.random.categorical(k, logits(p, o, m)),
                   lambda p, o, m: jnp.argmax(logits(p, o, m), axis=-1), log_prob)

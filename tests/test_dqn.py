@@ -133,3 +133,24 @@ def test_greedy_ignores_invalid_actions():
     full = int(learner.greedy(params, obs, jnp.ones(4, bool)))
     mask = jnp.ones(4, bool).at[full].set(False)
     assert int(learner.greedy(params, obs, mask)) != full
+
+
+def test_chosen_gives_each_rows_entry_and_its_gradient_without_a_scatter():
+    """``learner.chosen`` (the Q-value of the taken action, PPO's log-probability of it) against NumPy indexing:
+    the same values, a gradient of 1 at the chosen entries only, a non-finite entry elsewhere in its row ignored;
+    and its compiled gradient holds no scatter (take_along_axis's does: XLA's deterministic GPU mode sorts it)."""
+    from algorithms.learner import chosen
+
+    rng = np.random.default_rng(3)
+    q = rng.normal(size=(7, A)).astype(np.float32)
+    q[2, 0], q[4, 1] = np.nan, -1e9  # not chosen below
+    action = np.array([0, 4, 3, 2, 0, 1, 2])
+    action[2], action[4] = 1, 0
+    np.testing.assert_array_equal(np.asarray(chosen(jnp.asarray(q), jnp.asarray(action))), q[np.arange(7), action])
+    grad = np.asarray(jax.grad(lambda v: jnp.sum(chosen(v, jnp.asarray(action))))(jnp.asarray(q)))
+    want = np.zeros_like(q)
+    want[np.arange(7), action] = 1.0
+    np.testing.assert_array_equal(grad, want)
+    loss = lambda v, a: jnp.sum(chosen(v, a) ** 2)  # noqa: E731
+    text = jax.jit(jax.grad(loss)).lower(jnp.asarray(q), jnp.asarray(action)).compile().as_text()
+    assert " scatter(" not in text and " sort(" not in text

@@ -93,8 +93,8 @@ def test_the_census_counts_what_a_reader_counts_by_hand():
 # and TD3's shared delay, known at trace time: engine/off_policy.py); at 87f9829 they held 1 (TD3 2) and
 # 8-45 parameter copies.
 CEILINGS = {
-    "dqn": {"conditional": 0, "param copies": 3, "scatter": 1},
-    "ddqn": {"conditional": 0, "param copies": 3, "scatter": 1},
+    "dqn": {"conditional": 0, "param copies": 3, "scatter": 0},  # 1 until the Q of the action was a select
+    "ddqn": {"conditional": 0, "param copies": 3, "scatter": 0},
     "ddpg": {"conditional": 0, "param copies": 3, "scatter": 0},
     "td3": {"conditional": 0, "param copies": 1.5, "scatter": 0},  # two steps an iteration (its shared delay)
     "sac": {"conditional": 0, "param copies": 1, "scatter": 0},

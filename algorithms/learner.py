@@ -39,13 +39,26 @@ def masked_mean(x: jax.Array, mask: jax.Array) -> jax.Array:
     return jnp.sum(jnp.where(mask, x, 0.0)) / jnp.maximum(jnp.sum(mask), 1)
 
 
+@jax.custom_vjp
 def chosen(values: jax.Array, action: jax.Array) -> jax.Array:
-    """``values[..., action]``: each row's entry at its integer ``action``, as a select and a sum over the last
-    axis.  Its gradient is a select too, where ``take_along_axis``'s is a scatter, which XLA's deterministic
-    GPU mode sorts before scattering, every gradient step (issue 44: the sort in PPO's minibatch step,
-    ``../shared/gpu/hlo_ppo_det``).  The same values: every entry but the chosen one adds zero."""
-    hit = jnp.arange(values.shape[-1]) == action[..., None].astype(jnp.int32)
-    return jnp.sum(jnp.where(hit, values, 0.0), axis=-1)
+    """``values[..., action]``: each row's entry at its integer ``action``.  Its gradient is a select, where
+    ``take_along_axis``'s is a scatter, which XLA's deterministic GPU mode sorts before scattering, every
+    gradient step (issue 44: the sort in PPO's minibatch step, ``../shared/gpu/hlo_ppo_det``).  The values and
+    the gradient's are those of ``take_along_axis``: its forward pass is kept."""
+    return jnp.take_along_axis(values, action[..., None].astype(jnp.int32), axis=-1)[..., 0]
+
+
+def _chosen_forward(values, action):
+    return chosen(values, action), (action, values.shape[-1])
+
+
+def _chosen_backward(residual, g):
+    action, n = residual
+    hit = jnp.arange(n) == action[..., None].astype(jnp.int32)
+    return jnp.where(hit, g[..., None], 0.0).astype(g.dtype), None
+
+
+chosen.defvjp(_chosen_forward, _chosen_backward)
 
 
 def discount(batch, hp):

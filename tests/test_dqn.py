@@ -138,7 +138,8 @@ def test_greedy_ignores_invalid_actions():
 def test_chosen_gives_each_rows_entry_and_its_gradient_without_a_scatter():
     """``learner.chosen`` (the Q-value of the taken action, PPO's log-probability of it) against NumPy indexing:
     the same values, a gradient of 1 at the chosen entries only, a non-finite entry elsewhere in its row ignored;
-    and its compiled gradient holds no scatter (take_along_axis's does: XLA's deterministic GPU mode sorts it)."""
+    and its compiled gradient holds no scatter, where take_along_axis's does (XLA's deterministic GPU mode sorts
+    it)."""
     from algorithms.learner import chosen
 
     rng = np.random.default_rng(3)
@@ -151,6 +152,7 @@ def test_chosen_gives_each_rows_entry_and_its_gradient_without_a_scatter():
     want = np.zeros_like(q)
     want[np.arange(7), action] = 1.0
     np.testing.assert_array_equal(grad, want)
-    loss = lambda v, a: jnp.sum(chosen(v, a) ** 2)  # noqa: E731
-    text = jax.jit(jax.grad(loss)).lower(jnp.asarray(q), jnp.asarray(action)).compile().as_text()
-    assert " scatter(" not in text and " sort(" not in text
+    for pick, scatters in ((chosen, False), (lambda v, a: jnp.take_along_axis(v, a[:, None], axis=-1)[:, 0], True)):
+        loss = lambda v, a: jnp.sum(pick(v, a) ** 2)  # noqa: E731
+        text = jax.jit(jax.grad(loss)).lower(jnp.asarray(q), jnp.asarray(action)).compile().as_text()
+        assert (" scatter(" in text) == scatters

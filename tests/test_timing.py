@@ -30,7 +30,10 @@ def test_the_later_sessions_load_the_first_ones_programs_and_the_run_removes_the
     monkeypatch.setattr(subprocess, "run", session)
     cache = Path(jax.config.jax_compilation_cache_dir)  # the suite's own (conftest)
     rows = timing.run(tmp_path / "t", tiny_cases(), repeats=2, progress=False, sessions=3)
-    lines = [line for line in capfd.readouterr().err.splitlines() if line.startswith("timing session")]
+    err = capfd.readouterr().err.splitlines()
+    assert err[0].startswith("timing session 0: traced in")  # each phase as it ends
+    assert any(line.startswith("timing session 1: loaded 2 in") for line in err)
+    lines = [line for line in err if line.startswith("timing session") and " graphs " in line]  # and a summary
     assert len(lines) == 3 and "traced" in lines[0] and "compiled" in lines[0] and "saved" in lines[0]
     assert all("loaded" in line and "traced" not in line and "compiled" not in line for line in lines[1:])
     assert sorted({(r["graph"], r["session"], r["repeat"]) for r in rows}) == sorted(
@@ -40,22 +43,23 @@ def test_the_later_sessions_load_the_first_ones_programs_and_the_run_removes_the
     assert not seen[0].exists()  # the finished run removed them
 
 
-def test_loaded_programs_train_as_the_built_ones(tmp_path):
+def test_loaded_programs_train_as_the_built_ones_and_a_cut_session_leaves_what_it_compiled(tmp_path):
     # cases no other test compiles: an executable this process loaded from JAX's cache (the suite's) would not
     # serialize its code on the CPU, which is why a session runs without that cache
-    cases = timing.cases("bitflip", {**BASE, "hidden": (8, 4)}, ("ddpg",), ("her",), (4,))
-    built = timing.build(cases, 2, {}, progress=False)
-    state = [jax.device_get((p.carry, p.hp)) for p in built]  # the chunks donate their carry
-    assert timing.save(tmp_path, built)
+    cases = timing.cases("bitflip", {**BASE, "hidden": (8, 4)}, ("ddpg",), ("expr", "her"), (4,))
+    built = timing.build(dict(enumerate(cases)), 2, {}, progress=False, folder=tmp_path)  # each saved as compiled
+    state = {i: jax.device_get((p.carry, p.hp)) for i, p in built.items()}  # the chunks donate their carry
     loaded = timing.load(tmp_path, cases)
-    assert [p.case for p in loaded] == cases and [p.warmup_chunks for p in loaded] == [
-        p.warmup_chunks for p in built]
-    for b, p, (carry, hp) in zip(built, loaded, state):  # the same first chunk from the same initial state
-        want, got = (jax.device_get(program(jax.device_put(carry), jax.device_put(hp))) for program in (b.during,
-                                                                                                        p.during))
+    assert sorted(loaded) == [0, 1] and [p.case for p in loaded.values()] == cases
+    assert [p.warmup_chunks for p in loaded.values()] == [p.warmup_chunks for p in built.values()]
+    for i, (carry, hp) in state.items():  # the same first chunk from the same initial state
+        want, got = (jax.device_get(program(jax.device_put(carry), jax.device_put(hp))) for program in (
+            built[i].during, loaded[i].during))
         for x, y in zip(jax.tree.leaves(want), jax.tree.leaves(got), strict=True):
             np.testing.assert_array_equal(x, y)
-    assert timing.load(tmp_path, tiny_cases()) is None  # saved for other cases: not theirs
+    (tmp_path / "case-1.pkl").unlink()  # a session cut before case 1 was compiled: the next builds case 1 only
+    assert sorted(timing.load(tmp_path, cases)) == [0]
+    assert timing.load(tmp_path, tiny_cases()) == {}  # saved for other cases: not theirs
 
 
 def test_the_programs_folder_is_named_by_the_runs_config(tmp_path):

@@ -35,6 +35,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import NamedTuple
 
@@ -150,57 +151,78 @@ class Program(NamedTuple):
     hp: object
 
 
-def build(todo: list[dict], repeats: int, phases: dict, progress: bool = True) -> list[Program]:
-    """Every case's programs traced one after another, then compiled side by side; ``phases`` gets the seconds
-    of each part."""
-    built, start = [], time.perf_counter()
-    for case in tqdm(todo, desc="tracing timed graphs", disable=not progress, file=sys.stderr):
+class Phases(dict):
+    """A session's seconds by phase, each printed as it ends: a session cut short still says where it was."""
+
+    def __init__(self, session: int):
+        super().__init__()
+        self.session = session
+
+    def __setitem__(self, phase: str, seconds: float):
+        super().__setitem__(phase, seconds)
+        print(f"timing session {self.session}: {phase} in {seconds:.0f} s", file=sys.stderr, flush=True)
+
+
+def build(todo: dict[int, dict], repeats: int, phases: dict, progress: bool = True,
+          folder: Path | None = None) -> dict[int, Program]:
+    """The cases ``todo`` (by index) traced one after another, then compiled side by side, each written to
+    ``folder`` (:func:`save`) as soon as its programs are compiled, so that a session cut short leaves what it
+    finished; ``phases`` gets the seconds of each part."""
+    traced, start = {}, time.perf_counter()
+    for i, case in tqdm(todo.items(), desc="tracing timed graphs", disable=not progress, file=sys.stderr):
         [(static, _, configs)] = group_configs([_config(case, repeats)])
         train = make_train(static)
         hp = jax.device_put(stack_hparams(configs))
         carry = train.init(hp, jax.vmap(jax.random.PRNGKey)(hp.seed))
-        built.append((case, train.warmup_chunks, carry, hp, train.lowered(carry, hp)))
+        traced[i] = (case, train.warmup_chunks, carry, hp, train.lowered(carry, hp))
     if progress:
-        print(f"compiling {sum(len(b[-1]) for b in built)} timed programs side by side", file=sys.stderr, flush=True)
+        print(f"compiling {sum(len(t[-1]) for t in traced.values())} timed programs side by side", file=sys.stderr,
+              flush=True)
     phases["traced"], start = time.perf_counter() - start, time.perf_counter()
-    compiled = iter(codegen.compile_all([program for *_, lowered in built for program in lowered]))
-    phases["compiled"] = time.perf_counter() - start
-    out = []
-    for case, warmup, carry, hp, lowered in built:  # an accelerator's off-policy graph: its own program after
-        during = next(compiled)
-        out.append(Program(case, during, next(compiled) if len(lowered) == 2 else during, warmup, carry, hp))
+
+    def compiled(i):  # an accelerator's off-policy graph: its own program after the warm-up
+        case, warmup, carry, hp, lowered = traced[i]
+        during, *after = [program.compile() for program in lowered]
+        program = Program(case, during, after[0] if after else during, warmup, carry, hp)
+        if folder is not None:
+            save(folder, i, program)
+        return program
+
+    with ThreadPoolExecutor(max_workers=max(1, min(len(traced), codegen.usable_cores()))) as pool:
+        out = dict(zip(traced, pool.map(compiled, traced)))
+    phases["compiled" + (" and saved" if folder is not None else "")] = time.perf_counter() - start
     return out
 
 
-def save(folder: Path, programs: list[Program]) -> bool:
-    """The programs' executables and initial states written to ``folder`` (``programs.pkl``, whole or not at all);
-    False where this backend cannot serialize its executables (the later sessions then build their own)."""
+def save(folder: Path, index: int, program: Program) -> bool:
+    """Case ``index``'s executables and initial state written to ``folder`` (whole or not at all); False where
+    this backend cannot serialize its executables (the later sessions then build their own)."""
     try:
-        blobs = [(p.case, [serialize_executable.serialize(e) for e in (p.during, p.after)], p.warmup_chunks,
-                  jax.device_get((p.carry, p.hp))) for p in programs]
+        blob = (program.case, [serialize_executable.serialize(e) for e in (program.during, program.after)],
+                program.warmup_chunks, jax.device_get((program.carry, program.hp)))
     except (ValueError, NotImplementedError, jax.errors.JaxRuntimeError):
         return False
-    partial = folder / "programs.pkl.partial"
+    partial = folder / f"case-{index}.pkl.partial"
     with open(partial, "wb") as f:
-        pickle.dump(blobs, f, protocol=pickle.HIGHEST_PROTOCOL)
-    partial.replace(folder / "programs.pkl")
+        pickle.dump(blob, f, protocol=pickle.HIGHEST_PROTOCOL)
+    partial.replace(folder / f"case-{index}.pkl")
     return True
 
 
-def load(folder: Path, todo: list[dict]) -> list[Program] | None:
-    """What :func:`save` wrote for these cases, loaded onto this process's first device (None if nothing was)."""
-    path = folder / "programs.pkl"
-    if not path.is_file():
-        return None
-    with open(path, "rb") as f:
-        blobs = pickle.load(f)  # written by an earlier session of this run (programs_folder)
-    if [case for case, *_ in blobs] != todo:
-        return None
-    device = jax.devices()[:1]
-    out = []
-    for case, executables, warmup, state in blobs:
-        during, after = (serialize_executable.deserialize_and_load(*e, execution_devices=device) for e in executables)
-        out.append(Program(case, during, after, warmup, *jax.device_put(state, device[0])))
+def load(folder: Path, todo: list[dict]) -> dict[int, Program]:
+    """The cases of ``todo`` that :func:`save` wrote to ``folder``, by index, loaded onto this process's first
+    device."""
+    device, out = jax.devices()[:1], {}
+    for i, want in enumerate(todo):
+        path = folder / f"case-{i}.pkl"
+        if not path.is_file():
+            continue
+        with open(path, "rb") as f:
+            case, executables, warmup, state = pickle.load(f)  # an earlier session of this run's (programs_folder)
+        if case == want:
+            during, after = (serialize_executable.deserialize_and_load(*e, execution_devices=device)
+                             for e in executables)
+            out[i] = Program(case, during, after, warmup, *jax.device_put(state, device[0]))
     return out
 
 
@@ -218,18 +240,15 @@ def time_session(run_dir: Path, session: int, repeats: int, progress: bool = Tru
     rows = [r for r in done if r["session"] != session or r["repeat"] < rounds_done]
     if rounds_done >= repeats:
         return
-    phases, start = {}, time.perf_counter()
-    built = None if programs is None else load(Path(programs), todo)
-    if built is not None:
-        phases["loaded"] = time.perf_counter() - start
-    else:
-        built = build(todo, repeats, phases, progress)
-        if programs is not None:
-            start = time.perf_counter()
-            if save(Path(programs), built):
-                phases["saved"] = time.perf_counter() - start
+    phases, start = Phases(session), time.perf_counter()
+    folder = None if programs is None else Path(programs)
+    built = {} if folder is None else load(folder, todo)
+    if built:
+        phases[f"loaded {len(built)}"] = time.perf_counter() - start  # cases
+    if len(built) < len(todo):
+        built.update(build({i: c for i, c in enumerate(todo) if i not in built}, repeats, phases, progress, folder))
     start, graphs = time.perf_counter(), []
-    for p in built:
+    for p in (built[i] for i in range(len(todo))):
         carry = p.carry
         for c in range(warmup_chunks(p.case) + rounds_done):  # past the warm-up (and the rounds already timed)
             carry, m = (p.during if c < p.warmup_chunks else p.after)(carry, p.hp)

@@ -21,7 +21,7 @@ goal() {  # one of issue 44's GPU goals, by name
     td3) python3 benchmarks/anchors.py --algorithm td3 --agents 1 --no-sb3 ;;
     td3_64) python3 benchmarks/anchors.py --algorithm td3 --agents 1 --num-envs 64 --rejax-buffer 64000 --no-sb3 ;;
     *) echo "invalid goal $1: allowed are ppo, ddpg, ddqn, td3, td3_64" ;;
-  esac 2>&1 | grep -vi warn
+  esac 2>&1 | grep --line-buffered -vi warn  # line by line: a stage cut by its timeout keeps what it printed
 }
 for stage in "$@"; do
   log="$out/$stage.log"
@@ -105,7 +105,9 @@ for stage in "$@"; do
       python3 benchmarks/rover_throughput.py --backend kinematic --rovers 8192 65536 2>&1 | tee -a "$log" ;;
     rover_grid)  # the full grid's wall time, projected from its first ROVER_EPISODES (default 200) of 1500 episodes
       # (config.json: train_s; progress.csv: elapsed_s by episode)
-      python3 -m sles_jax.sweep --grid rover --set episodes=${ROVER_EPISODES:-200} --checkpoint-every 1e9 --out "$runs/rover" \
+      e=${ROVER_EPISODES:-200}  # its tests every 50 episodes, or at the end of a shorter run
+      python3 -m sles_jax.sweep --grid rover --set episodes=$e --set eval_every=$(( e < 50 ? e : 50 )) \
+        --checkpoint-every 1e9 --out "$runs/rover" \
         --no-progress 2>&1 | tee -a "$log" ;;
     her)  # 60 000 episodes, or as many as fit before HER_DEADLINE (epoch seconds), timed on a 200-episode run
       episodes=60000; her=(benchmarks/learning_her.py --search --n 50 --set capacity=1000000)  # the paper's buffer

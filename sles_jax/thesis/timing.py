@@ -16,13 +16,14 @@ the repeats of one process were the units: 1.41x [1.28, 1.55] and 1.81x [1.66,
 1.97], on a CPU, whose compilation is deterministic; issue 45), and the claims
 take a session's mean as the unit (``measures``).  The first session of a
 :func:`run` traces its programs and compiles them side by side, in the invoking
-command line's device mode (``codegen.configure``), and hands the executables
-and each case's initial state to the later sessions
-(``jax.experimental.serialize_executable``; :func:`programs_folder`): they load
-them instead of tracing and compiling again (on an H100 a session of the
-thesis's 52 cases took 7 to 8 min, its timed rounds about one).  ``timing.csv``
-is rewritten after every round; a rerun keeps the finished rounds and sessions,
-and, with the compilation cache on, the saved programs.
+command line's device mode (``codegen.configure``), and hands each case's
+executables and initial state, as soon as that case is compiled, to the later
+sessions (``jax.experimental.serialize_executable``; :func:`programs_folder`):
+they load them instead of tracing and compiling again (on an H100 the thesis's
+52 cases took about 9 min to build and 1.8 min to load, their timed rounds
+about one).  ``timing.csv`` is rewritten after every round; a rerun keeps the
+finished rounds and sessions and, with the compilation cache on, the cases
+saved so far.
 """
 from __future__ import annotations
 
@@ -229,7 +230,7 @@ def load(folder: Path, todo: list[dict]) -> dict[int, Program]:
 def time_session(run_dir: Path, session: int, repeats: int, progress: bool = True,
                  programs: Path | None = None) -> None:
     """One session (this process): the config's cases loaded from ``programs`` (a folder an earlier session of
-    this run saved them to) or else built here and saved there, then the rounds it lacks, each appended to
+    this run saved them to), the others built here and saved there, then the rounds it lacks, each appended to
     ``timing.csv`` as it ends."""
     run_dir = Path(run_dir)
     todo = [{**c, "base": {k: tuple(v) if isinstance(v, list) else v for k, v in c["base"].items()}}

@@ -46,7 +46,7 @@ def test_the_later_sessions_load_the_first_ones_programs_and_the_run_removes_the
 def test_loaded_programs_train_as_the_built_ones_and_a_cut_session_leaves_what_it_compiled(tmp_path):
     # cases no other test compiles: an executable this process loaded from JAX's cache (the suite's) would not
     # serialize its code on the CPU, which is why a session runs without that cache
-    cases = timing.cases("bitflip", {**BASE, "hidden": (8, 4)}, ("ddpg",), ("expr", "her"), (4,))
+    cases = timing.cases("bitflip", {**BASE, "hidden": (8, 4)}, ("dqn",), ("expr", "her"), (4,))
     built = timing.build(dict(enumerate(cases)), 2, {}, progress=False, folder=tmp_path)  # each saved as compiled
     state = {i: jax.device_get((p.carry, p.hp)) for i, p in built.items()}  # the chunks donate their carry
     loaded = timing.load(tmp_path, cases)

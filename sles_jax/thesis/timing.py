@@ -195,19 +195,18 @@ def build(todo: dict[int, dict], repeats: int, phases: dict, progress: bool = Tr
     return out
 
 
-def save(folder: Path, index: int, program: Program) -> bool:
-    """Case ``index``'s executables and initial state written to ``folder`` (whole or not at all); False where
+def save(folder: Path, index: int, program: Program) -> None:
+    """Case ``index``'s executables and initial state written to ``folder`` (whole or not at all); nothing where
     this backend cannot serialize its executables (the later sessions then build their own)."""
     try:
         blob = (program.case, [serialize_executable.serialize(e) for e in (program.during, program.after)],
                 program.warmup_chunks, jax.device_get((program.carry, program.hp)))
     except (ValueError, NotImplementedError, jax.errors.JaxRuntimeError):
-        return False
+        return
     partial = folder / f"case-{index}.pkl.partial"
     with open(partial, "wb") as f:
         pickle.dump(blob, f, protocol=pickle.HIGHEST_PROTOCOL)
     partial.replace(folder / f"case-{index}.pkl")
-    return True
 
 
 def load(folder: Path, todo: list[dict]) -> dict[int, Program]:

@@ -7,6 +7,8 @@ import jax
 import numpy as np
 
 from sles_jax.engine import results
+from sles_jax.engine.config import group_configs
+from sles_jax.engine.train import make_train
 from sles_jax.thesis import timing
 
 BASE = {"env": "bitflip", "n": 3, "steps_per_episode": 20, "reward": "nonshaped", "hidden": (8, 8),
@@ -51,10 +53,9 @@ def test_loaded_programs_train_as_the_built_ones_and_a_cut_session_leaves_what_i
     state = {i: jax.device_get((p.carry, p.hp)) for i, p in built.items()}  # the chunks donate their carry
     loaded = timing.load(tmp_path, cases)
     assert sorted(loaded) == [0, 1] and [p.case for p in loaded.values()] == cases
-    assert [p.warmup_chunks for p in loaded.values()] == [p.warmup_chunks for p in built.values()]
     for i, (carry, hp) in state.items():  # the same first chunk from the same initial state
         want, got = (jax.device_get(program(jax.device_put(carry), jax.device_put(hp))) for program in (
-            built[i].during, loaded[i].during))
+            built[i].chunk, loaded[i].chunk))
         for x, y in zip(jax.tree.leaves(want), jax.tree.leaves(got), strict=True):
             np.testing.assert_array_equal(x, y)
     (tmp_path / "case-1.pkl").unlink()  # a session cut before case 1 was compiled: the next builds case 1 only
@@ -68,3 +69,19 @@ def test_the_programs_folder_is_named_by_the_runs_config(tmp_path):
         results.write_json(tmp_path / name / "config.json", {"cases": [], "repeats": repeats})
     folder = {n: timing.programs_folder(tmp_path / "cache", tmp_path / n) for n in "abc"}
     assert folder["a"] == folder["b"] != folder["c"]
+
+
+def test_on_an_accelerator_a_case_compiles_only_the_program_after_the_warm_up_and_learns_through_it(
+        monkeypatch, capfd):
+    monkeypatch.setenv("SLES_BRANCH_FREE", "1")  # the accelerator's programs, on the CPU
+    [case] = timing.cases("bitflip", {**BASE, "hidden": (4, 8)}, ("dqn",), ("pprop",), (8,))  # samples an empty tree
+    [(static, _, _)] = group_configs([timing._config(case, 1)])
+    train = make_train(static)
+    assert train.after_warmup is not None and timing.timed_program(train) is train.after_warmup
+    program = timing.build({0: case}, 1, {}, progress=True)[0]
+    assert "compiling 1 timed programs" in capfd.readouterr().err  # not the warm-up's program beside it
+    carry = program.carry
+    for _ in range(timing.warmup_chunks(case) + 1):  # from the first step on, the memory filling
+        carry, m = program.chunk(carry, program.hp)
+    m = jax.device_get(m)
+    assert not m["diverged"].any() and np.isfinite(m["loss"]).all() and (m["loss"] > 0).all()

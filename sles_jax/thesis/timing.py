@@ -20,8 +20,13 @@ command line's device mode (``codegen.configure``), and hands each case's
 executables and initial state, as soon as that case is compiled, to the later
 sessions (``jax.experimental.serialize_executable``; :func:`programs_folder`):
 they load them instead of tracing and compiling again (on an H100 the thesis's
-52 cases took about 9 min to build and 1.8 min to load, their timed rounds
-about one).  ``timing.csv`` is rewritten after every round; a rerun keeps the
+52 cases, then two programs each, took about 9 min to build and 1.8 min to
+load, their timed rounds about one).  A case is one program: on an
+accelerator the one a sweep runs after the warm-up (``Train.after_warmup``),
+which runs the warm-up chunks too -- learning from the first step on the
+memory as it fills, which changes what the untimed chunks learn, not what a
+timed chunk costs (its shapes and kernels are the same whatever the data) --
+so that no case compiles the warm-up's program only to run it once or twice.  ``timing.csv`` is rewritten after every round; a rerun keeps the
 finished rounds and sessions and, with the compilation cache on, the cases
 saved so far.
 """
@@ -141,15 +146,19 @@ def programs_folder(cache: Path, run_dir: Path) -> Path:
 
 
 class Program(NamedTuple):
-    """A case's compiled programs (``during`` its warm-up chunks and ``after``: the same where the graph has one
-    program) and the state it starts from."""
+    """A case's compiled program, which runs every chunk of the case (:func:`timed_program`), and the state it
+    starts from."""
 
     case: dict
-    during: object
-    after: object
-    warmup_chunks: int
+    chunk: object
     carry: object
     hp: object
+
+
+def timed_program(train):
+    """The one program a case's chunks run: the accelerator's program after the warm-up where the graph has one
+    (the warm-up chunks too: module docstring), else the graph's only chunk."""
+    return train.chunk if train.after_warmup is None else train.after_warmup
 
 
 class Phases(dict):
@@ -167,7 +176,7 @@ class Phases(dict):
 def build(todo: dict[int, dict], repeats: int, phases: dict, progress: bool = True,
           folder: Path | None = None) -> dict[int, Program]:
     """The cases ``todo`` (by index) traced one after another, then compiled side by side, each written to
-    ``folder`` (:func:`save`) as soon as its programs are compiled, so that a session cut short leaves what it
+    ``folder`` (:func:`save`) as soon as its program is compiled, so that a session cut short leaves what it
     finished; ``phases`` gets the seconds of each part."""
     traced, start = {}, time.perf_counter()
     for i, case in tqdm(todo.items(), desc="tracing timed graphs", disable=not progress, file=sys.stderr):
@@ -175,16 +184,14 @@ def build(todo: dict[int, dict], repeats: int, phases: dict, progress: bool = Tr
         train = make_train(static)
         hp = jax.device_put(stack_hparams(configs))
         carry = train.init(hp, jax.vmap(jax.random.PRNGKey)(hp.seed))
-        traced[i] = (case, train.warmup_chunks, carry, hp, train.lowered(carry, hp))
+        traced[i] = (case, carry, hp, timed_program(train).lower(carry, hp))
     if progress:
-        print(f"compiling {sum(len(t[-1]) for t in traced.values())} timed programs side by side", file=sys.stderr,
-              flush=True)
+        print(f"compiling {len(traced)} timed programs side by side", file=sys.stderr, flush=True)
     phases["traced"], start = time.perf_counter() - start, time.perf_counter()
 
-    def compiled(i):  # an accelerator's off-policy graph: its own program after the warm-up
-        case, warmup, carry, hp, lowered = traced[i]
-        during, *after = [program.compile() for program in lowered]
-        program = Program(case, during, after[0] if after else during, warmup, carry, hp)
+    def compiled(i):
+        case, carry, hp, lowered = traced[i]
+        program = Program(case, lowered.compile(), carry, hp)
         if folder is not None:
             save(folder, i, program)
         return program
@@ -196,11 +203,10 @@ def build(todo: dict[int, dict], repeats: int, phases: dict, progress: bool = Tr
 
 
 def save(folder: Path, index: int, program: Program) -> None:
-    """Case ``index``'s executables and initial state written to ``folder`` (whole or not at all); nothing where
+    """Case ``index``'s executable and initial state written to ``folder`` (whole or not at all); nothing where
     this backend cannot serialize its executables (the later sessions then build their own)."""
     try:
-        blob = (program.case, [serialize_executable.serialize(e) for e in (program.during, program.after)],
-                program.warmup_chunks, jax.device_get((program.carry, program.hp)))
+        blob = (program.case, serialize_executable.serialize(program.chunk), jax.device_get((program.carry, program.hp)))
     except (ValueError, NotImplementedError, jax.errors.JaxRuntimeError):
         return
     partial = folder / f"case-{index}.pkl.partial"
@@ -211,19 +217,22 @@ def save(folder: Path, index: int, program: Program) -> None:
 
 def load(folder: Path, todo: list[dict]) -> dict[int, Program]:
     """The cases of ``todo`` that :func:`save` wrote to ``folder``, by index, loaded onto this process's first
-    device."""
-    device, out = jax.devices()[:1], {}
-    for i, want in enumerate(todo):
+    device, side by side (XLA loads an executable without holding the interpreter)."""
+    device = jax.devices()[:1]
+
+    def loaded(i):
         path = folder / f"case-{i}.pkl"
         if not path.is_file():
-            continue
+            return None
         with open(path, "rb") as f:
-            case, executables, warmup, state = pickle.load(f)  # an earlier session of this run's (programs_folder)
-        if case == want:
-            during, after = (serialize_executable.deserialize_and_load(*e, execution_devices=device)
-                             for e in executables)
-            out[i] = Program(case, during, after, warmup, *jax.device_put(state, device[0]))
-    return out
+            case, executable, state = pickle.load(f)  # an earlier session of this run's (programs_folder)
+        if case != todo[i]:
+            return None
+        chunk = serialize_executable.deserialize_and_load(*executable, execution_devices=device)
+        return Program(case, chunk, *jax.device_put(state, device[0]))
+
+    with ThreadPoolExecutor(max_workers=max(1, min(len(todo), codegen.usable_cores()))) as pool:
+        return {i: p for i, p in enumerate(pool.map(loaded, range(len(todo)))) if p is not None}
 
 
 def time_session(run_dir: Path, session: int, repeats: int, progress: bool = True,
@@ -250,10 +259,10 @@ def time_session(run_dir: Path, session: int, repeats: int, progress: bool = Tru
     start, graphs = time.perf_counter(), []
     for p in (built[i] for i in range(len(todo))):
         carry = p.carry
-        for c in range(warmup_chunks(p.case) + rounds_done):  # past the warm-up (and the rounds already timed)
-            carry, m = (p.during if c < p.warmup_chunks else p.after)(carry, p.hp)
+        for _ in range(warmup_chunks(p.case) + rounds_done):  # past the warm-up (and the rounds already timed)
+            carry, m = p.chunk(carry, p.hp)
         jax.block_until_ready(m)
-        graphs.append([p.case, p.after, carry, p.hp, chunk_episodes(p.case)])
+        graphs.append([p.case, p.chunk, carry, p.hp, chunk_episodes(p.case)])
     phases["warmed up"], start = time.perf_counter() - start, time.perf_counter()
     device = results.device_description()
     for r in tqdm(range(rounds_done, repeats), desc=f"timing rounds, session {session}", disable=not progress,

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Every GPU measurement recorded in benchmarks/RESULTS.md, by stage:
 #   bash benchmarks/gpu_runs.sh OUT_DIR STAGE...
-# Stages: census goals goals_fast ppo_profile loops branch_free hold_branch determinism_modes throughput breakdown anchors determinism time_to_solve replay fuse
+# Stages: census goals goals_fast concurrency ppo_profile loops branch_free hold_branch determinism_modes throughput breakdown anchors determinism time_to_solve replay fuse
 #   rover_speed rover_grid pendulum bitflip her search
 # (GOALS / GOALS_FAST: which goals; ROVER_EPISODES: see rover_grid; HER_DEADLINE: see her; BREAKDOWN_TASKS / BREAKDOWN_AGENTS narrow the breakdown; STAGE_TIMEOUT (s) caps each stage)
 # reproduce (REPRODUCE_STAGES: which stages of `python -m sles_jax.reproduce --scale thesis`, default all but the rover);
@@ -37,6 +37,10 @@ for stage in "$@"; do
       # ours deterministic ops and rejax none), i.e. like for like, and what determinism costs each
       # (GOALS_FAST: which, default ppo td3 td3_64)
       for g in ${GOALS_FAST:-ppo td3 td3_64}; do XLA_FLAGS=--xla_gpu_deterministic_ops=false goal "$g" | tee -a "$log"; done ;;
+    concurrency)  # issue 44: whether latency-bound graphs (the thesis-scale pendulum's 160 agents, ~1 ms a step) gain
+      # from running in processes side by side on the one GPU
+      for t in ddpg ddqn; do python3 -m benchmarks.concurrency --task $t --agents 160 --processes 1 2 4 2>&1 \
+        | grep --line-buffered -vi warn | tee -a "$log"; done ;;
     ppo_profile)  # issue 44: where PPO's remaining gap to rejax is: kernels and kernel time per env step, both sides
       python3 benchmarks/anchors.py --algorithm ppo --agents 1 64 --no-sb3 --profile 2>&1 | grep -vi warn | tee -a "$log" ;;
     loops)  # issue 44: the family loops against the engine of 87f9829 (BASE, a checkout of it: git archive 87f9829),

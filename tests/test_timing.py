@@ -71,15 +71,16 @@ def test_the_programs_folder_is_named_by_the_runs_config(tmp_path):
     assert folder["a"] == folder["b"] != folder["c"]
 
 
-def test_on_an_accelerator_a_case_compiles_only_the_program_after_the_warm_up_and_learns_through_it(
-        monkeypatch, capfd):
+def test_on_an_accelerator_a_case_compiles_only_the_program_after_the_warm_up_and_learns_through_it(monkeypatch):
     monkeypatch.setenv("SLES_BRANCH_FREE", "1")  # the accelerator's programs, on the CPU
     [case] = timing.cases("bitflip", {**BASE, "hidden": (4, 8)}, ("dqn",), ("pprop",), (8,))  # samples an empty tree
     [(static, _, _)] = group_configs([timing._config(case, 1)])
     train = make_train(static)
     assert train.after_warmup is not None and timing.timed_program(train) is train.after_warmup
-    program = timing.build({0: case}, 1, {}, progress=True)[0]
-    assert "compiling 1 timed programs" in capfd.readouterr().err  # not the warm-up's program beside it
+    compiles, compile = [], jax.stages.Lowered.compile
+    monkeypatch.setattr(jax.stages.Lowered, "compile", lambda self, *a, **k: compiles.append(1) or compile(self, *a, **k))
+    program = timing.build({0: case}, 1, {}, progress=False)[0]
+    assert len(compiles) == 1  # not the warm-up's program beside it
     carry = program.carry
     for _ in range(timing.warmup_chunks(case) + 1):  # from the first step on, the memory filling
         carry, m = program.chunk(carry, program.hp)

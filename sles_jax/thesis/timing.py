@@ -20,8 +20,8 @@ command line's device mode (``codegen.configure``), and hands each case's
 executables and initial state, as soon as that case is compiled, to the later
 sessions (``jax.experimental.serialize_executable``; :func:`programs_folder`):
 they load them instead of tracing and compiling again (on an H100 the thesis's
-52 cases, then two programs each, took about 9 min to build and 1.8 min to
-load, their timed rounds about one).  A case is one program: on an
+52 cases, then two programs each and compiled only once all were traced, took
+about 9 min to build and 1.8 min to load, their timed rounds about one).  A case is one program: on an
 accelerator the one a sweep runs after the warm-up (``Train.after_warmup``),
 which runs the warm-up chunks too -- learning from the first step on the
 memory as it fills, which changes what the untimed chunks learn, not what a
@@ -175,30 +175,29 @@ class Phases(dict):
 
 def build(todo: dict[int, dict], repeats: int, phases: dict, progress: bool = True,
           folder: Path | None = None) -> dict[int, Program]:
-    """The cases ``todo`` (by index) traced one after another, then compiled side by side, each written to
-    ``folder`` (:func:`save`) as soon as its program is compiled, so that a session cut short leaves what it
-    finished; ``phases`` gets the seconds of each part."""
-    traced, start = {}, time.perf_counter()
-    for i, case in tqdm(todo.items(), desc="tracing timed graphs", disable=not progress, file=sys.stderr):
-        [(static, _, configs)] = group_configs([_config(case, repeats)])
-        train = make_train(static)
-        hp = jax.device_put(stack_hparams(configs))
-        carry = train.init(hp, jax.vmap(jax.random.PRNGKey)(hp.seed))
-        traced[i] = (case, carry, hp, timed_program(train).lower(carry, hp))
-    if progress:
-        print(f"compiling {len(traced)} timed programs side by side", file=sys.stderr, flush=True)
-    phases["traced"], start = time.perf_counter() - start, time.perf_counter()
+    """The cases ``todo`` (by index) traced one after another, each compiled as soon as it is traced, side by side
+    with the tracing of the next and the compiling of the others (XLA compiles without holding the interpreter),
+    and written to ``folder`` (:func:`save`) as soon as it is compiled, so that a session cut short leaves what it
+    finished; ``phases`` gets the seconds of the tracing and of the compiling left after it."""
 
-    def compiled(i):
-        case, carry, hp, lowered = traced[i]
+    def compiled(i, case, carry, hp, lowered):
         program = Program(case, lowered.compile(), carry, hp)
         if folder is not None:
             save(folder, i, program)
         return program
 
-    with ThreadPoolExecutor(max_workers=max(1, min(len(traced), codegen.usable_cores()))) as pool:
-        out = dict(zip(traced, pool.map(compiled, traced)))
-    phases["compiled" + (" and saved" if folder is not None else "")] = time.perf_counter() - start
+    jobs, start = {}, time.perf_counter()
+    with ThreadPoolExecutor(max_workers=max(1, min(len(todo), codegen.usable_cores()))) as pool:
+        for i, case in tqdm(todo.items(), desc="tracing timed graphs (each compiled once traced)",
+                            disable=not progress, file=sys.stderr):
+            [(static, _, configs)] = group_configs([_config(case, repeats)])
+            train = make_train(static)
+            hp = jax.device_put(stack_hparams(configs))
+            carry = train.init(hp, jax.vmap(jax.random.PRNGKey)(hp.seed))
+            jobs[i] = pool.submit(compiled, i, case, carry, hp, timed_program(train).lower(carry, hp))
+        phases["traced"], start = time.perf_counter() - start, time.perf_counter()
+        out = {i: job.result() for i, job in jobs.items()}
+    phases["compiled" + (" and saved" if folder is not None else "") + " after that"] = time.perf_counter() - start
     return out
 
 

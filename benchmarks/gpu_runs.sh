@@ -27,8 +27,12 @@ for stage in "$@"; do
   log="$out/$stage.log"
   echo "== $stage $(date -u +%FT%TZ)" | tee "$log"
   case $stage in
-    census)  # issue 44: the per-step loop body of every family's compiled chunk on the GPU, beside the CPU's in RESULTS
-      python3 benchmarks/hlo_census.py --agents 1 64 1024 2>&1 | grep -vi warn | tee -a "$log" ;;
+    census)  # issue 44: the per-step loop body of every family's compiled chunk on the GPU, beside the CPU's in RESULTS,
+      # with its fusions by part of the step, and the same for the thesis-scale stages' graphs (bound by their launches)
+      python3 benchmarks/hlo_census.py --agents 1 64 1024 --by-scope 2>&1 | grep -vi warn | tee -a "$log"
+      for s in pendulum_shaped bitflip_shaped; do
+        python3 benchmarks/hlo_census.py --stage $s --by-scope 2>&1 | grep -vi warn | tee -a "$log"
+      done ;;
     goals)  # issue 44's GPU goals in priority order: PPO against rejax at 1 / 64 / 1 024 agents, DDPG at 4 096 agents
       # (default mode), TD3 against rejax at one agent and at one agent x 64 environments with both memories 64 000
       # (GOALS: which of them, default ppo ddpg td3 td3_64; ddqn: DDQN at 4 096 agents)

@@ -24,6 +24,13 @@ loops and branches included) the script counts
 
 It prints a Markdown table, one row per family and agent count, with the device.  ``tests/test_hlo_census.py``
 holds the CPU counts to a ceiling, so a change that adds a branch or a copy to the step is caught without a GPU.
+
+``--by-scope`` adds a table of the step's fusions by the part of the step each comes from (the engine's named
+scopes, ``benchmarks/breakdown.py``'s ``SCOPES``: ``learner_update``, ``replay_sample``, ``act``, ...).
+``--stage NAME`` counts the graphs of a stage of ``reproduce --scale thesis`` instead (8 agents each, as the
+accelerator compiles them after the warm-up): there every agent runs every memory's and exploration's program
+under ``vmap``, and a graph of a few hundred agents is bound by its step's launches, not its work (the
+pendulum's 160 agents: about 1.0 ms a step on an H100, about as long at 40), so these counts say where to cut.
 """
 from __future__ import annotations
 
@@ -39,6 +46,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: benchmarks/ is a package of the root
 from algorithms.replay import Transition  # noqa: E402
+from benchmarks.breakdown import SCOPES, op_scopes  # noqa: E402
 from benchmarks.throughput import prepare  # noqa: E402
 
 FAMILIES = {  # family -> (throughput.py's task, its overrides)
@@ -123,7 +131,10 @@ def dims(shape: str) -> tuple | None:
 def census(text: str, steps: int, param_shapes, per_iteration: int = 1) -> Counter:
     """Counts of :data:`KINDS` per environment step in the step loop's body of an HLO module's text (every
     computation it reaches; a fusion's own computation is read for its scatters only): the body's counts over
-    the ``per_iteration`` steps an iteration takes (an off-policy learning block's cycle: ``Train.cycle``)."""
+    the ``per_iteration`` steps an iteration takes (an off-policy learning block's cycle: ``Train.cycle``); and,
+    under ``"scope:NAME"``, its fusions by the named scope they come from (``breakdown.op_scopes``; ``other``
+    where none)."""
+    scope_of = op_scopes(text)
     comps, entry = computations(text)
     bodies = step_bodies(comps, entry, steps)
     if not bodies:
@@ -142,10 +153,12 @@ def census(text: str, steps: int, param_shapes, per_iteration: int = 1) -> Count
             if not fused:
                 if op in ("conditional", "fusion", "while"):
                     count[op] += 1
+                if op == "fusion":
+                    count["scope:" + scope_of.get(line.split("=", 1)[0].split()[-1].lstrip("%"), "other")] += 1
                 if op == "copy" and dims(shape) in params:
                     count["param copies"] += 1
             todo += [(c, fused or op == "fusion") for c in callees(line)]
-    return Counter({k: v / per_iteration if k in KINDS else v for k, v in count.items()})
+    return Counter({k: v if k == "loops" else v / per_iteration for k, v in count.items()})
 
 
 def compiled_chunk(family: str, agents: int, steps: int):
@@ -162,6 +175,35 @@ def compiled_chunk(family: str, agents: int, steps: int):
     return chunk.as_text(), shapes, steps // train.cycle, train.cycle
 
 
+def stage_graphs(stage: str, agents: int = 8):
+    """``(name, HLO text, parameter shapes, trip count, steps per iteration)`` of each graph of ``reproduce
+    --scale thesis``'s ``stage``, for its first ``agents`` agents, compiled as an accelerator runs it after the
+    warm-up."""
+    from sles_jax.engine import runner
+    from sles_jax.engine.config import ConfigError, stack_hparams
+    from sles_jax.engine.placement import Placement
+    from sles_jax.engine.train import make_train
+    from sles_jax.thesis import reproduce
+
+    found = [s for s in reproduce.stages("thesis") if s.name == stage]
+    if not found or found[0].timing_cases or found[0].grid.task == "ou_study":
+        raise ConfigError(f"invalid stage {stage!r}: allowed are the thesis scale's grid stages ("
+                          + ", ".join(s.name for s in reproduce.stages("thesis")
+                                      if not s.timing_cases and s.grid.task != "ou_study") + ")")
+    out = []
+    for static, _, configs in reproduce._expand(found[0]):
+        placement = Placement(graphs=[min(agents, len(configs))])
+        graph = runner.prepare(0, static, list(range(len(configs[:agents]))), configs[:agents], placement)
+        train = make_train(static, placement.mesh, branch_free=True)
+        hp = placement.abstract(stack_hparams(graph.configs))
+        program = train.chunk if train.after_warmup is None else train.after_warmup
+        shapes = [x.shape for x in jax.tree.leaves(graph.abstract_carry.agents.learner.params)]
+        name = f"{stage}: {static.learner.__name__.split('.')[-1]}, {len(configs)} agents, batch <= {static.max_batch}"
+        out.append((name, program.lower(graph.abstract_carry, hp).compile().as_text(), shapes,
+                    static.steps_per_episode // train.cycle, train.cycle))
+    return out
+
+
 def main(argv=None) -> None:
     from sles_jax.engine import codegen
     from sles_jax.engine.results import device_description
@@ -170,16 +212,35 @@ def main(argv=None) -> None:
     p.add_argument("--family", nargs="+", default=list(FAMILIES), choices=list(FAMILIES))
     p.add_argument("--agents", nargs="+", type=int, default=[1, 64])
     p.add_argument("--steps", type=int, default=64, help="steps per episode: the per-step loop's trip count")
+    p.add_argument("--by-scope", action="store_true", help="also the step's fusions by the part of the step")
+    p.add_argument("--stage", help="the graphs of this stage of `reproduce --scale thesis` (8 agents each)")
     args = p.parse_args(argv)
     codegen.configure()
-    print(f"device: {device_description()}; per-step loop body of the compiled chunk, {args.steps} steps an episode")
-    print("| family | agents | " + " | ".join(KINDS) + " |")
-    print("|---|---:|" + "---:|" * len(KINDS))
-    for family in args.family:
-        for agents in args.agents:
-            text, shapes, trip, per = compiled_chunk(family, agents, args.steps)
-            count = census(text, trip, shapes, per)
-            print(f"| {family} | {agents} | " + " | ".join(f"{count[k]:g}" for k in KINDS) + " |", flush=True)
+    if args.stage:
+        from sles_jax.engine.config import ConfigError
+        try:
+            rows = [(name, census(text, trip, shapes, per)) for name, text, shapes, trip, per in stage_graphs(args.stage)]
+        except ConfigError as e:
+            raise SystemExit(f"hlo_census: {e}")
+        print(f"device: {device_description()}; per-step loop body of each graph's compiled chunk after the warm-up")
+    else:
+        print(f"device: {device_description()}; per-step loop body of the compiled chunk, {args.steps} steps an episode")
+        rows = []
+        for family in args.family:
+            for agents in args.agents:
+                text, shapes, trip, per = compiled_chunk(family, agents, args.steps)
+                rows.append((f"{family} | {agents}", census(text, trip, shapes, per)))
+    print(("| graph | " if args.stage else "| family | agents | ") + " | ".join(KINDS) + " |")
+    print(("|---|" if args.stage else "|---|---:|") + "---:|" * len(KINDS))
+    for name, count in rows:
+        print(f"| {name} | " + " | ".join(f"{count[k]:g}" for k in KINDS) + " |", flush=True)
+    if args.by_scope:
+        scopes = (*SCOPES, "other")
+        print("\nfusions per step by the part of the step they come from\n")
+        print("| " + ("graph" if args.stage else "family | agents") + " | " + " | ".join(scopes) + " |")
+        print(("|---|" if args.stage else "|---|---:|") + "---:|" * len(scopes))
+        for name, count in rows:
+            print(f"| {name} | " + " | ".join(f"{count['scope:' + k]:g}" for k in scopes) + " |", flush=True)
 
 
 if __name__ == "__main__":

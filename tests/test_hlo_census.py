@@ -3,7 +3,8 @@ module counted by hand, and each learner family's per-step loop held to its coun
 adds a branch, a parameter copy or a scatter to every step fails here, without a GPU."""
 import pytest
 
-from benchmarks.hlo_census import census, compiled_chunk
+from benchmarks.hlo_census import census, compiled_chunk, stage_graphs
+from sles_jax.engine.config import ConfigError
 
 HAND = """HloModule m, entry_computation_layout={()->f32[2,3]{1,0}}
 
@@ -48,7 +49,7 @@ HAND = """HloModule m, entry_computation_layout={()->f32[2,3]{1,0}}
   %learned = f32[2,3]{1,0} conditional(pred[] %p, (f32[2,3]{1,0}) %tw, (f32[2,3]{1,0}) %tw), branch_computations={%branch_learn, %branch_skip}
   %kept = f32[2,3]{1,0} copy(f32[2,3]{1,0} %learned)
   %small = f32[3]{0} copy(f32[3]{0} %x)
-  %f = f32[4]{0} fusion(f32[4]{0} %y, s32[1,1]{1,0} %z, f32[1]{0} %u), kind=kLoop, calls=%fused_computation
+  %f = f32[4]{0} fusion(f32[4]{0} %y, s32[1,1]{1,0} %z, f32[1]{0} %u), kind=kLoop, calls=%fused_computation, metadata={op_name="jit(chunk)/vmap()/replay_add/scatter"}
   ROOT %out = (s32[], f32[2,3]{1,0}) tuple(s32[] %i, f32[2,3]{1,0} %kept)
 }
 
@@ -82,6 +83,7 @@ def test_the_census_counts_what_a_reader_counts_by_hand():
     count = census(HAND, 8, [(2, 3), (3, 4)])
     assert {k: count[k] for k in ("conditional", "param copies", "scatter", "fusion", "while", "loops")} == \
         {"conditional": 1, "param copies": 2, "scatter": 1, "fusion": 1, "while": 0, "loops": 1}
+    assert count["scope:replay_add"] == 1 and sum(v for k, v in count.items() if k.startswith("scope:")) == 1
     assert census(HAND, 8, [(3, 4)])["param copies"] == 0
     with pytest.raises(ValueError, match="no while loop with a known trip count of 9"):
         census(HAND, 9, [])
@@ -112,3 +114,19 @@ def test_the_compiled_step_adds_no_branch_copy_or_scatter(family):
     count = census(text, trip, shapes, per)
     over = {k: (count[k], most) for k, most in CEILINGS[family].items() if count[k] > most}
     assert not over, f"{family}'s per-step loop body has more than its ceiling (found, ceiling): {over}"
+
+
+@pytest.mark.full
+def test_a_thesis_stage_graphs_fusions_add_up_by_part_and_only_its_prioritised_memory_updates_a_tree():
+    """``--stage``: each pendulum graph's fusions split over the parts of the step; its agents running PPROP
+    update priorities (``replay_update``), which the EXPR-only throughput task's step does not."""
+    graphs = stage_graphs("pendulum_shaped", agents=2)
+    assert [name.split(", ")[0] for name, *_ in graphs] == ["pendulum_shaped: ddpg", "pendulum_shaped: dqn"]
+    for name, text, shapes, trip, per in graphs:
+        count = census(text, trip, shapes, per)
+        assert count["fusion"] == sum(v for k, v in count.items() if k.startswith("scope:")) > 0
+        assert count["scope:replay_update"] > 0 and count["scope:learner_update"] > 0 and count["conditional"] == 0
+    text, shapes, trip, per = compiled_chunk("ddpg", 1, 64)
+    assert census(text, trip, shapes, per)["scope:replay_update"] == 0
+    with pytest.raises(ConfigError, match="invalid stage 'timing'"):
+        stage_graphs("timing")

@@ -221,7 +221,8 @@ def main(argv=None) -> None:
         try:
             rows = [(name, census(text, trip, shapes, per)) for name, text, shapes, trip, per in stage_graphs(args.stage)]
         except ConfigError as e:
-            raise SystemExit(f"hlo_census: {e}")
+            print(f"error: {e}", file=sys.stderr)
+            raise SystemExit(2) from None
         print(f"device: {device_description()}; per-step loop body of each graph's compiled chunk after the warm-up")
     else:
         print(f"device: {device_description()}; per-step loop body of the compiled chunk, {args.steps} steps an episode")

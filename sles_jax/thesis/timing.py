@@ -17,18 +17,19 @@ the repeats of one process were the units: 1.41x [1.28, 1.55] and 1.81x [1.66,
 take a session's mean as the unit (``measures``).  The first session of a
 :func:`run` traces its programs and compiles them side by side, in the invoking
 command line's device mode (``codegen.configure``), and hands each case's
-executables and initial state, as soon as that case is compiled, to the later
+executable and initial state, as soon as that case is compiled, to the later
 sessions (``jax.experimental.serialize_executable``; :func:`programs_folder`):
 they load them instead of tracing and compiling again (on an H100 the thesis's
 52 cases, then two programs each and compiled only once all were traced, took
-about 9 min to build and 1.8 min to load, their timed rounds about one).  A case is one program: on an
-accelerator the one a sweep runs after the warm-up (``Train.after_warmup``),
-which runs the warm-up chunks too -- learning from the first step on the
-memory as it fills, which changes what the untimed chunks learn, not what a
-timed chunk costs (its shapes and kernels are the same whatever the data) --
-so that no case compiles the warm-up's program only to run it once or twice.  ``timing.csv`` is rewritten after every round; a rerun keeps the
-finished rounds and sessions and, with the compilation cache on, the cases
-saved so far.
+about 9 min to build and 1.8 min to load, their timed rounds about one). A case
+is one program: on an accelerator the one a sweep runs after the warm-up
+(``Train.after_warmup``), which runs the warm-up chunks too -- learning from
+the first step on the memory as it fills, which changes what the untimed chunks
+learn, not what a timed chunk costs (its shapes and kernels are the same
+whatever the data) -- so that no case compiles the warm-up's program only to
+run it once or twice. ``timing.csv`` is rewritten after every round; a rerun
+keeps the finished rounds and sessions and, with the compilation cache on, the
+cases saved so far.
 """
 from __future__ import annotations
 

@@ -328,14 +328,18 @@ def protocol_outcome(s: np.ndarray, statistic: str) -> np.ndarray:
     ``[cells, B, N, A]``, per (method, batch size) cell and draw, whether attempt ``a`` at ``n = 1 .. N``
     solved.  The protocol goes on to ``n + 1`` while some attempt of ``n`` succeeded; the visited n's
     attempts all count.  Returns ``[B]``: the statistic averaged over cells."""
-    any_n = s.any(axis=-1)
-    leading = np.cumprod(any_n, axis=-1)  # n solved with every smaller n solved
+    # successes per n, laid out as ``s`` (so the means below add in the same order), summed attempt by attempt:
+    # numpy's reduction along the short last axis was the slow part of a claim's interval
+    count = np.zeros_like(s[..., 0], np.int32)
+    for a in range(s.shape[-1]):
+        count += s[..., a]
+    leading = np.cumprod(count > 0, axis=-1)  # n solved with every smaller n solved
     if statistic == "max_n":
         return leading.sum(axis=-1).mean(axis=0)
     if statistic != "success_rate":
         raise ValueError(f"unknown protocol statistic {statistic!r}")
     visited = np.concatenate([np.ones_like(leading[..., :1]), leading[..., :-1]], axis=-1)
-    solved = (s.sum(axis=-1) * visited).sum(axis=-1)
+    solved = (count * visited).sum(axis=-1)
     return (solved / (visited.sum(axis=-1) * s.shape[-1])).mean(axis=0)
 
 
@@ -357,8 +361,9 @@ def protocol_difference(a: np.ndarray, b: np.ndarray, statistic: str, op, units:
 
     def stat(u):
         u = np.moveaxis(u, 1, 0)  # [cells, B, N, A]
-        code = (u[..., None] >= cum[:, None, :, None, :3]).sum(axis=-1)  # 0..3
-        return op(protocol_outcome(code >= 2, statistic), protocol_outcome(code % 2 == 1, statistic))
+        at = lambda j: u >= cum[:, None, :, None, j]  # noqa: E731  (the bounds increase: u passes 0..3 of them)
+        first = at(1)  # the joint outcome is (1, .): u passed two bounds or three
+        return op(protocol_outcome(first, statistic), protocol_outcome((at(0) & ~first) | at(2), statistic))
 
     value = float(op(protocol_outcome(a[:, None], statistic)[0], protocol_outcome(b[:, None], statistic)[0]))
     less = lambda j: protocol_difference(np.delete(a, j, axis=2), np.delete(b, j, axis=2), statistic, op, units,

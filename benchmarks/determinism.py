@@ -1,7 +1,7 @@
 """The same command twice: do the results agree?  Under each way of compiling for the GPU (issues 31, 44).
 
     python -m benchmarks.determinism [--grid pendulum_shaped] [--set KEY=VALUE ...] [--seeds 2] [--repeats 2]
-                                     [--modes deterministic fast autotune-once deterministic-tuned]
+                                     [--modes deterministic fast autotune-once deterministic-tuned deterministic-triton]
                                      [--throughput ddpg ddqn --agents 4096]
 
 For each replay memory (``--replays``, default PPROP and EXPR) and each mode (``MODES``: XLA flags), runs
@@ -17,7 +17,10 @@ gemms), which is what it costs.  ``autotune-once`` keeps autotuning but persists
 same kernels; it shows whether the remaining run-to-run differences come from the choice of kernels or from
 atomics.  ``deterministic-tuned`` asks for deterministic ops with that folder filled first by an
 ``autotune-once`` compile (a priming run, not compared), to see whether XLA then keeps the tuned kernels.  On
-the CPU every mode is deterministic.  ``--throughput TASK ...`` first times ``benchmarks/throughput.py``'s tasks
+the CPU every mode is deterministic.  ``deterministic-triton`` asks for deterministic ops without cuBLAS among a gemm
+fusion's candidates (``--xla_gpu_cublas_fallback=false``): XLA's deterministic mode takes a fusion's first
+configuration, cuBLAS in its backend order, so without it the first is a Triton gemm, fused as in the fast
+mode but untuned.  ``--throughput TASK ...`` first times ``benchmarks/throughput.py``'s tasks
 at ``--agents`` under each mode (a fresh process each, primed the same way): what each mode costs.
 """
 from __future__ import annotations
@@ -43,6 +46,7 @@ MODES = {  # name: XLA flags ({tune}: a folder the mode's runs share)
     "fast": "--xla_gpu_deterministic_ops=false",
     "autotune-once": "--xla_gpu_deterministic_ops=false --xla_gpu_per_fusion_autotune_cache_dir={tune}",
     "deterministic-tuned": "--xla_gpu_deterministic_ops=true --xla_gpu_per_fusion_autotune_cache_dir={tune}",
+    "deterministic-triton": "--xla_gpu_deterministic_ops=true --xla_gpu_cublas_fallback=false",
 }
 PRIMED = {"deterministic-tuned": "autotune-once"}  # a mode whose folder another mode's run fills first
 

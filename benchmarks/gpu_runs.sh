@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Every GPU measurement recorded in benchmarks/RESULTS.md, by stage:
 #   bash benchmarks/gpu_runs.sh OUT_DIR STAGE...
-# Stages: census goals goals_fast concurrency ppo_profile loops branch_free hold_branch determinism_modes throughput breakdown anchors determinism time_to_solve replay fuse
+# Stages: census goals goals_fast concurrency ppo_profile loops branch_free hold_branch determinism_modes
+#   determinism_paths throughput breakdown anchors determinism time_to_solve replay fuse
 #   rover_speed rover_grid pendulum bitflip her search
 # (GOALS / GOALS_FAST: which goals; ROVER_EPISODES: see rover_grid; HER_DEADLINE: see her; BREAKDOWN_TASKS / BREAKDOWN_AGENTS narrow the breakdown; STAGE_TIMEOUT (s) caps each stage)
 # reproduce (REPRODUCE_STAGES: which stages of `python -m sles_jax.reproduce --scale thesis`, default all but the rover);
@@ -65,6 +66,12 @@ for stage in "$@"; do
       # DDPG and DDQN at 4 096 agents under each, then the same command repeated under each (compile cache off)
       timeout "${STAGE_TIMEOUT:-86400}" python3 -m benchmarks.determinism --throughput ddpg ddqn --agents 4096 \
         --modes deterministic fast deterministic-tuned 2>&1 | tee -a "$log" ;;
+    determinism_paths)  # issue 44 item 3, the ways not yet measured: are the autotuned kernels, persisted once
+      # (autotune-once), reproducible since PPROP's writes agree, and is a Triton gemm under deterministic ops
+      # (deterministic-triton) as fast as the fast mode's? Their cost first, beside the two known modes, then PPROP's
+      # two runs under each, the unmeasured modes first (the stage's timeout cuts the rest)
+      timeout "${STAGE_TIMEOUT:-86400}" python3 -m benchmarks.determinism --throughput ddpg ddqn --agents 4096 \
+        --modes autotune-once deterministic-triton fast deterministic --replays pprop 2>&1 | tee -a "$log" ;;
     throughput) python3 benchmarks/throughput.py --task ddpg ddqn td3 --agents 1 64 1024 4096 2>&1 | tee -a "$log" ;;
     breakdown) timeout "${STAGE_TIMEOUT:-86400}" python3 -m benchmarks.breakdown --task ${BREAKDOWN_TASKS:-ddqn ddpg td3} \
                  --agents ${BREAKDOWN_AGENTS:-1 64 1024 4096} 2>&1 | tee -a "$log" ;;

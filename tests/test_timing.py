@@ -5,6 +5,7 @@ from types import SimpleNamespace
 
 import jax
 import numpy as np
+import pytest
 
 from sles_jax.engine import results
 from sles_jax.engine.config import group_configs
@@ -19,6 +20,8 @@ def tiny_cases():
     return timing.cases("bitflip", BASE, ("dqn",), ("expr", "pprop"), (8,))
 
 
+@pytest.mark.full  # the sessions as processes; the default tier loads programs in-process (next test)
+@pytest.mark.slow
 def test_the_later_sessions_load_the_first_ones_programs_and_the_run_removes_them(tmp_path, monkeypatch, capfd):
     seen = []
 
@@ -45,6 +48,7 @@ def test_the_later_sessions_load_the_first_ones_programs_and_the_run_removes_the
     assert not seen[0].exists()  # the finished run removed them
 
 
+@pytest.mark.slow
 def test_loaded_programs_train_as_the_built_ones_and_a_cut_session_leaves_what_it_compiled(tmp_path):
     # cases no other test compiles: an executable this process loaded from JAX's cache (the suite's) would not
     # serialize its code on the CPU, which is why a session runs without that cache
@@ -71,6 +75,7 @@ def test_the_programs_folder_is_named_by_the_runs_config(tmp_path):
     assert folder["a"] == folder["b"] != folder["c"]
 
 
+@pytest.mark.slow
 def test_on_an_accelerator_a_case_compiles_only_the_program_after_the_warm_up_and_learns_through_it(monkeypatch):
     monkeypatch.setenv("SLES_BRANCH_FREE", "1")  # the accelerator's programs, on the CPU
     [case] = timing.cases("bitflip", {**BASE, "hidden": (4, 8)}, ("dqn",), ("pprop",), (8,))  # samples an empty tree

@@ -176,13 +176,14 @@ class Phases(dict):
 
 def build(todo: dict[int, dict], repeats: int, phases: dict, progress: bool = True,
           folder: Path | None = None) -> dict[int, Program]:
-    """The cases ``todo`` (by index) traced one after another, each compiled as soon as it is traced, side by side
-    with the tracing of the next and the compiling of the others (XLA compiles without holding the interpreter),
+    """The cases ``todo`` (by index) traced one after another on their initial states' shapes, each compiled as
+    soon as it is traced and its initial state made, side by side with the tracing of the next and the compiling
+    of the others (XLA compiles without holding the interpreter; each initial state is a program of its own),
     and written to ``folder`` (:func:`save`) as soon as it is compiled, so that a session cut short leaves what it
     finished; ``phases`` gets the seconds of the tracing and of the compiling left after it."""
 
-    def compiled(i, case, carry, hp, lowered):
-        program = Program(case, lowered.compile(), carry, hp)
+    def compiled(i, case, init, hp, keys, lowered):
+        program = Program(case, lowered.compile(), init(hp, keys), hp)
         if folder is not None:
             save(folder, i, program)
         return program
@@ -194,8 +195,10 @@ def build(todo: dict[int, dict], repeats: int, phases: dict, progress: bool = Tr
             [(static, _, configs)] = group_configs([_config(case, repeats)])
             train = make_train(static)
             hp = jax.device_put(stack_hparams(configs))
-            carry = train.init(hp, jax.vmap(jax.random.PRNGKey)(hp.seed))
-            jobs[i] = pool.submit(compiled, i, case, carry, hp, timed_program(train).lower(carry, hp))
+            keys = jax.vmap(jax.random.PRNGKey)(hp.seed)
+            # traced on the initial state's shapes: its own program compiles and runs beside, not here
+            lowered = timed_program(train).lower(jax.eval_shape(train.init, hp, keys), hp)
+            jobs[i] = pool.submit(compiled, i, case, train.init, hp, keys, lowered)
         phases["traced"], start = time.perf_counter() - start, time.perf_counter()
         out = {i: job.result() for i, job in jobs.items()}
     phases["compiled" + (" and saved" if folder is not None else "") + " after that"] = time.perf_counter() - start

@@ -14,6 +14,10 @@ set -uo pipefail
 out=$1; shift
 mkdir -p "$out"
 export PYTHONUNBUFFERED=1
+# the command lines' compile cache in the working tree's git-ignored runs/, which a warm machine keeps between
+# calls, so a stage a call cut after its compiling finds its programs on the next (the rover's MJX graphs
+# compile for over 8 min on an H200)
+export SLES_COMPILE_CACHE=${SLES_COMPILE_CACHE:-$PWD/runs/xla-cache}
 runs=$(mktemp -d)
 goal() {  # one of issue 44's GPU goals, by name
   case $1 in

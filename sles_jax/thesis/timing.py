@@ -19,9 +19,9 @@ take a session's mean as the unit (``measures``).  The first session of a
 command line's device mode (``codegen.configure``), and hands each case's
 executable and initial state, as soon as that case is compiled, to the later
 sessions (``jax.experimental.serialize_executable``; :func:`programs_folder`):
-they load them instead of tracing and compiling again (on an H100 the thesis's
-52 cases, then two programs each and compiled only once all were traced, took
-about 9 min to build and 1.8 min to load, their timed rounds about one). A case
+they load them instead of tracing and compiling again (on an H200 the thesis's
+52 cases, one program each, traced in 284 s with their compiling beside, and
+loaded in 8 s; each session's warm-up and timed rounds took about 70 s). A case
 is one program: on an accelerator the one a sweep runs after the warm-up
 (``Train.after_warmup``), which runs the warm-up chunks too -- learning from
 the first step on the memory as it fills, which changes what the untimed chunks

@@ -96,7 +96,6 @@ def test_the_chunk_trains_as_one_step_at_a_time(case, monkeypatch):
         np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-5, atol=1e-6)
 
 
-@pytest.mark.full  # the default tier: a timing case compiles only that program and learns through it
 @pytest.mark.slow
 def test_a_sweep_switches_to_the_accelerators_program_after_the_warm_up(monkeypatch, tmp_path):
     """``SLES_BRANCH_FREE=1`` on the CPU: the runner compiles a second executable (two graphs fused, one of them

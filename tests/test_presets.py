@@ -98,7 +98,6 @@ def test_each_rows_result_quotes_what_its_seeds_reached_in_gymnasium():
         assert ("PASS" if v.mean() >= bar else "FAIL") + f" (bar {bar:g})" in p.result, p.name
 
 
-@pytest.mark.full  # the presets' choices are the quick tests above; this one runs a sweep to see them recorded
 @pytest.mark.slow
 def test_a_run_records_its_preset_and_the_values_it_set(tmp_path):
     res = run_sweep(DEFAULTS, out=tmp_path / "run", seeds=1, progress=False, checkpoint_every=None,

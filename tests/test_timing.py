@@ -20,7 +20,6 @@ def tiny_cases():
     return timing.cases("bitflip", BASE, ("dqn",), ("expr", "pprop"), (8,))
 
 
-@pytest.mark.full  # the sessions as processes; the default tier loads programs in-process (next test)
 @pytest.mark.slow
 def test_the_later_sessions_load_the_first_ones_programs_and_the_run_removes_them(tmp_path, monkeypatch, capfd):
     seen = []
@@ -48,6 +47,7 @@ def test_the_later_sessions_load_the_first_ones_programs_and_the_run_removes_the
     assert not seen[0].exists()  # the finished run removed them
 
 
+@pytest.mark.full  # a further case of the loading the sessions' test above runs by default
 @pytest.mark.slow
 def test_loaded_programs_train_as_the_built_ones_and_a_cut_session_leaves_what_it_compiled(tmp_path):
     # cases no other test compiles: an executable this process loaded from JAX's cache (the suite's) would not

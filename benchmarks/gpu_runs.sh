@@ -30,7 +30,8 @@ goal() {  # one of issue 44's GPU goals, by name
 }
 for stage in "$@"; do
   log="$out/$stage.log"
-  echo "== $stage $(date -u +%FT%TZ)" | tee "$log"
+  echo "== $stage $(date -u +%FT%TZ) (compile cache $SLES_COMPILE_CACHE: $(ls "$SLES_COMPILE_CACHE" 2>/dev/null \
+    | wc -l) entries before)" | tee "$log"  # a warm cache shortens the compile_s and stage minutes it reports
   case $stage in
     census)  # issue 44: the per-step loop body of every family's compiled chunk on the GPU, beside the CPU's in RESULTS,
       # with its fusions by part of the step, and the same for the thesis-scale stages' graphs (bound by their launches)

@@ -326,8 +326,8 @@ def overall(verdicts: list[str]) -> str:
 def protocol_outcome(s: np.ndarray, statistic: str) -> np.ndarray:
     """The bit-flip protocol's ``success_rate`` or ``max_n`` (thesis 3.4.2) of outcomes ``s``: bool
     ``[cells, B, N, A]``, per (method, batch size) cell and draw, whether attempt ``a`` at ``n = 1 .. N``
-    solved.  The protocol goes on to ``n + 1`` while some attempt of ``n`` succeeded; the visited n's
-    attempts all count.  Returns ``[B]``: the statistic averaged over cells."""
+    solved (at least one attempt).  The protocol goes on to ``n + 1`` while some attempt of ``n`` succeeded;
+    the visited n's attempts all count.  Returns ``[B]``: the statistic averaged over cells."""
     # successes per n, laid out as ``s`` (so the means below add in the same order), summed attempt by attempt:
     # numpy's reduction along the short last axis was the slow part of a claim's interval
     count = np.zeros_like(s[..., 0], np.int32)

@@ -19,9 +19,10 @@ take a session's mean as the unit (``measures``).  The first session of a
 command line's device mode (``codegen.configure``), and hands each case's
 executable and initial state, as soon as that case is compiled, to the later
 sessions (``jax.experimental.serialize_executable``; :func:`programs_folder`):
-they load them instead of tracing and compiling again (on an H200 the thesis's
-52 cases, one program each, traced in 284 s with their compiling beside, and
-loaded in 8 s; each session's warm-up and timed rounds took about 70 s). A case
+they load them instead of tracing and compiling again (on an H200 at 49dd9ea,
+before the initial states left the tracing thread, the thesis's 52 cases, one
+program each, traced in 284 s with their compiling beside, and loaded in 8 s;
+each session's warm-up and timed rounds took about 70 s). A case
 is one program: on an accelerator the one a sweep runs after the warm-up
 (``Train.after_warmup``), which runs the warm-up chunks too -- learning from
 the first step on the memory as it fills, which changes what the untimed chunks
@@ -176,9 +177,9 @@ class Phases(dict):
 
 def build(todo: dict[int, dict], repeats: int, phases: dict, progress: bool = True,
           folder: Path | None = None) -> dict[int, Program]:
-    """The cases ``todo`` (by index) traced one after another on their initial states' shapes, each compiled as
-    soon as it is traced and its initial state made, side by side with the tracing of the next and the compiling
-    of the others (XLA compiles without holding the interpreter; each initial state is a program of its own),
+    """The cases ``todo`` (by index) traced one after another on their initial states' shapes, each compiled on a
+    pool thread as soon as it is traced and its initial state made there after the compile (a program of its
+    own), side by side with the tracing of the next (XLA compiles without holding the interpreter),
     and written to ``folder`` (:func:`save`) as soon as it is compiled, so that a session cut short leaves what it
     finished; ``phases`` gets the seconds of the tracing and of the compiling left after it."""
 

@@ -183,7 +183,7 @@ def stage_graphs(stage: str, agents: int = 8):
     from sles_jax.engine.config import ConfigError, stack_hparams
     from sles_jax.engine.placement import Placement
     from sles_jax.engine.train import make_train
-    from sles_jax.thesis import reproduce
+    from sles_jax.thesis import reproduce, timing
 
     found = [s for s in reproduce.stages("thesis") if s.name == stage]
     if not found or found[0].timing_cases or found[0].grid.task == "ou_study":
@@ -196,7 +196,7 @@ def stage_graphs(stage: str, agents: int = 8):
         graph = runner.prepare(0, static, list(range(len(configs[:agents]))), configs[:agents], placement)
         train = make_train(static, placement.mesh, branch_free=True)
         hp = placement.abstract(stack_hparams(graph.configs))
-        program = train.chunk if train.after_warmup is None else train.after_warmup
+        program = timing.timed_program(train)  # the accelerator's program after the warm-up, where there is one
         shapes = [x.shape for x in jax.tree.leaves(graph.abstract_carry.agents.learner.params)]
         name = f"{stage}: {static.learner.__name__.split('.')[-1]}, {len(configs)} agents, batch <= {static.max_batch}"
         out.append((name, program.lower(graph.abstract_carry, hp).compile().as_text(), shapes,
